@@ -1,0 +1,101 @@
+"""Rigid-body geometry in numpy: rotations, DH transforms, and the spec's fixed frames.
+
+The CasADi model has its own symbolic versions of these formulas and Pinocchio uses its
+own; the three models are cross-checked in the tests, so a slip here cannot hide.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .spec import UVMSSpec
+
+__all__ = [
+    "rot_x",
+    "rot_y",
+    "rot_z",
+    "rpy_to_matrix",
+    "matrix_to_rpy",
+    "skew",
+    "transform",
+    "dh_transform",
+    "mount_transform",
+    "ee_transform",
+    "link_offset",
+    "link_points",
+]
+
+
+def rot_x(a: float) -> np.ndarray:
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def rot_y(a: float) -> np.ndarray:
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def rot_z(a: float) -> np.ndarray:
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def rpy_to_matrix(rpy) -> np.ndarray:
+    """R = Rz(yaw) Ry(pitch) Rx(roll) (thesis eq. 2.2)."""
+    r, p, y = rpy
+    return rot_z(y) @ rot_y(p) @ rot_x(r)
+
+
+def matrix_to_rpy(R: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`rpy_to_matrix` with pitch in [-pi/2, pi/2]."""
+    pitch = np.arcsin(np.clip(-R[2, 0], -1.0, 1.0))
+    roll = np.arctan2(R[2, 1], R[2, 2])
+    yaw = np.arctan2(R[1, 0], R[0, 0])
+    return np.array([roll, pitch, yaw])
+
+
+def skew(a) -> np.ndarray:
+    """S(a) with S(a) b = a x b."""
+    return np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
+
+
+def transform(R: np.ndarray, p) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, p
+    return T
+
+
+def dh_transform(d: float, theta: float, a: float, alpha: float) -> np.ndarray:
+    """Standard DH transform {i-1} -> {i} = Rz(theta) Tz(d) Tx(a) Rx(alpha) (thesis eq. 4.3)."""
+    return transform(rot_z(theta), [0.0, 0.0, 0.0]) @ transform(rot_x(alpha), [a * 1.0, 0.0, d * 1.0])
+
+
+def mount_transform(spec: UVMSSpec) -> np.ndarray:
+    """V_T_0, the arm base in the vehicle frame (thesis eq. 4.2)."""
+    return transform(rpy_to_matrix(spec.arm.mount_rpy), spec.arm.mount_translation)
+
+
+def ee_transform(spec: UVMSSpec) -> np.ndarray:
+    """n_T_E, the end effector in the last DH frame."""
+    return transform(rpy_to_matrix(spec.arm.ee_rpy), spec.arm.ee_translation)
+
+
+def link_offset(spec: UVMSSpec, i: int) -> np.ndarray:
+    """Origin of DH frame {i+1} in the frame of link i+1 (frame {i} turned by q_{i+1}): [a, 0, d].
+
+    Link ``i`` (0-based) spans from this link frame's origin to ``link_offset``; its CG and CB
+    lie at ``fraction * link_offset`` (thesis eqs. 2.60-2.61).
+    """
+    d, _, a, _ = spec.arm.dh[i]
+    return np.array([a, 0.0, d])
+
+
+def link_points(spec: UVMSSpec, eta, q) -> np.ndarray:
+    """World positions of the arm-base origin and every DH frame origin, shape (n + 1, 3)."""
+    T = transform(rpy_to_matrix(eta[3:6]), eta[:3]) @ mount_transform(spec)
+    pts = [T[:3, 3].copy()]
+    for i, (d, theta0, a, alpha) in enumerate(spec.arm.dh):
+        T = T @ dh_transform(d, q[i] + theta0, a, alpha)
+        pts.append(T[:3, 3].copy())
+    return np.array(pts)
