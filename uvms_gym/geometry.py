@@ -23,6 +23,9 @@ __all__ = [
     "ee_transform",
     "link_offset",
     "link_points",
+    "so3_exp",
+    "so3_log",
+    "integrate",
 ]
 
 
@@ -99,3 +102,30 @@ def link_points(spec: UVMSSpec, eta, q) -> np.ndarray:
         T = T @ dh_transform(d, q[i] + theta0, a, alpha)
         pts.append(T[:3, 3].copy())
     return np.array(pts)
+
+
+def so3_exp(w) -> np.ndarray:
+    """Rotation matrix exp(S(w)) (Rodrigues)."""
+    w = np.asarray(w, dtype=float)
+    th = np.linalg.norm(w)
+    K = skew(w)
+    if th < 1e-12:
+        return np.eye(3) + K
+    return np.eye(3) + np.sin(th) / th * K + (1 - np.cos(th)) / th**2 * K @ K
+
+
+def so3_log(R: np.ndarray) -> np.ndarray:
+    """The rotation vector w with exp(S(w)) = R, for rotation angles below pi."""
+    c = np.clip((np.trace(R) - 1) / 2, -1.0, 1.0)
+    th = np.arccos(c)
+    v = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]]) / 2
+    return v if th < 1e-12 else v * th / np.sin(th)
+
+
+def integrate(eta, q, zeta, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """Move (eta, q) for time h at constant body velocity zeta = [v1, v2, qdot] (first order in v1)."""
+    eta, q, zeta = np.asarray(eta, float), np.asarray(q, float), np.asarray(zeta, float)
+    R = rpy_to_matrix(eta[3:6])
+    R_new = R @ so3_exp(zeta[3:6] * h)
+    eta_new = np.concatenate([eta[:3] + R @ zeta[:3] * h, matrix_to_rpy(R_new)])
+    return eta_new, q + zeta[6:] * h
