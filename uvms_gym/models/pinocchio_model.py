@@ -61,6 +61,8 @@ class PinocchioModel:
         mount = _se3(pin.rpy.rpyToMatrix(arm.mount_rpy), arm.mount_translation)
         parent, placement = root, mount
         for i in range(n):
+            # DH frame {i}: the placement of the next joint, before its theta offset.
+            m.addFrame(pin.Frame(f"frame{i}", parent, placement, pin.FrameType.OP_FRAME))
             d, theta0, a, alpha = arm.dh[i]
             placement = placement * _se3(pin.utils.rotate("z", theta0), np.zeros(3))
             jid = m.addJoint(parent, pin.JointModelRZ(), placement, f"joint{i + 1}")
@@ -75,6 +77,7 @@ class PinocchioModel:
             self._masses.append(arm.link_mass[i])
             self._volumes.append(arm.link_volume[i])
             parent, placement = jid, _dh_constant(d, a, alpha)
+        m.addFrame(pin.Frame(f"frame{n}", parent, placement, pin.FrameType.OP_FRAME))
         ee = placement * _se3(pin.rpy.rpyToMatrix(arm.ee_rpy), arm.ee_translation)
         self._ee = m.addFrame(pin.Frame("ee", parent, ee, pin.FrameType.OP_FRAME))
         self.model = m

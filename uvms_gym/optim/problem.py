@@ -1,0 +1,432 @@
+"""The optimal hovering configuration NLP (thesis sec. 3.3) in CasADi.
+
+Decision vector x = [eta (6), q (n), lam_f, lam_mu, u (p, allocation model only)]
+(thesis eq. 3.32 plus the thrusts). Parameter P = [pose (6), c (2), a_f (3), a_mu (3)]: the
+desired EE pose, the objective weights and the wrench axes in the EE frame, so one compiled
+solver serves every task.
+
+Corrections to the thesis (DESIGN.md sec. 3): the wrench map uses the geometric Jacobian;
+the orientation equality is vee(skew(R_d^T R_E)) = 0 with trace(R_d^T R_E) >= 1 instead of
+Euler differences; lam >= 0 along the given axes (flip an axis for the opposite sense), which
+makes |lam| smooth; the default actuator model is the exact thrust allocation.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from ..models._checks import check_vector
+from ..models.casadi_model import CasadiModel, rpy_to_matrix_sx
+from ..models.pinocchio_model import PinocchioModel
+from ..scene import Scene, get_scene
+from ..spec import UVMSSpec
+from ..statics import ACTUATORS, NORMS, box_limits, wrench_norm
+from .solvers import SOLVERS, SolverOutput, run_solver
+from .verify import VerificationReport, hull_reach_bound, verify_configuration
+
+__all__ = ["HoverProblem", "Solution"]
+
+
+@dataclass
+class Solution:
+    """The result of one hovering-configuration solve (DESIGN.md sec. 8)."""
+
+    status: str  # "success", "infeasible" or "failed"
+    success: bool  # solver converged AND independent verification passed
+    eta: np.ndarray
+    q: np.ndarray
+    lam: np.ndarray
+    thrust: np.ndarray | None
+    joint_torque: np.ndarray
+    objective: float  # the wrench norm (thesis eqs. 3.7-3.9), >= 0
+    iterations: int
+    solve_time_s: float
+    max_violation: float
+    solver: str = ""
+    message: str = ""
+    x: np.ndarray | None = field(default=None, repr=False)
+    lam_x: np.ndarray | None = field(default=None, repr=False)
+    lam_g: np.ndarray | None = field(default=None, repr=False)
+    report: VerificationReport | None = field(default=None, repr=False)
+
+    def to_dict(self) -> dict:
+        def arr(a):
+            return None if a is None else [float(v) for v in np.asarray(a).ravel()]
+
+        return {
+            "status": self.status,
+            "success": bool(self.success),
+            "eta": arr(self.eta),
+            "q": arr(self.q),
+            "lam": arr(self.lam),
+            "thrust": arr(self.thrust),
+            "joint_torque": arr(self.joint_torque),
+            "objective": float(self.objective),
+            "iterations": int(self.iterations),
+            "solve_time_s": float(self.solve_time_s),
+            "max_violation": float(self.max_violation) if np.isfinite(self.max_violation) else None,
+            "solver": self.solver,
+            "message": self.message,
+        }
+
+
+def _vee_skew(M):
+    """vee((M - M^T) / 2): zero iff M is symmetric; for M = R_d^T R_E, sin(angle) * axis."""
+    return 0.5 * ca.vertcat(M[2, 1] - M[1, 2], M[0, 2] - M[2, 0], M[1, 0] - M[0, 1])
+
+
+def _box_exterior_sq(p, lo, hi):
+    """Squared Euclidean distance from p to the box [lo, hi] (zero inside); C1 smooth."""
+    d = 0
+    for i in range(3):
+        d += ca.fmax(0, lo[i] - p[i]) ** 2 + ca.fmax(0, p[i] - hi[i]) ** 2
+    return d
+
+
+class HoverProblem:
+    """Maximise the wrench the EE can apply at a desired pose, over the UVMS configuration.
+
+    Args:
+        spec: the UVMS.
+        w: weight between force (1 - w) and moment (w) in the objective norm.
+        norm: "l1" (thesis eq. 3.9, default), "l2" (eq. 3.8) or "linf" (eq. 3.7).
+        actuators: "allocation" (exact: thrusts are decision variables, S_v u = g_v + E_v lam)
+            or "box" (thesis eq. 4.8: tau_min <= g + E lam <= tau_max).
+        force_axis, moment_axis: wrench axes in the EE frame (e_f = I_R_E a_f).
+        fix_roll_pitch: hold the vehicle's roll and pitch at 0 (as in the case studies);
+            otherwise they are bounded by the spec's roll/pitch limits.
+        scene: "valve_panel", a :class:`Scene`, or None (no panel or seabed clearance).
+    """
+
+    def __init__(
+        self,
+        spec: UVMSSpec,
+        w: float = 0.9,
+        norm: str = "l1",
+        actuators: str = "allocation",
+        force_axis=(1.0, 0.0, 0.0),
+        moment_axis=(1.0, 0.0, 0.0),
+        fix_roll_pitch: bool = True,
+        scene: str | Scene | None = "valve_panel",
+    ):
+        if norm not in NORMS:
+            raise ValueError(f"norm: expected one of {NORMS}, got {norm!r}")
+        if actuators not in ACTUATORS:
+            raise ValueError(f"actuators: expected one of {ACTUATORS}, got {actuators!r}")
+        self.spec = spec
+        self.w = self._check_w(w)
+        self.norm, self.actuators = norm, actuators
+        self.force_axis = self._check_axis(force_axis, "force_axis")
+        self.moment_axis = self._check_axis(moment_axis, "moment_axis")
+        self.fix_roll_pitch = bool(fix_roll_pitch)
+        self.scene = get_scene(scene)
+        self.model = CasadiModel(spec)
+        self.numeric = PinocchioModel(spec)
+        self._build()
+        self._solvers: dict = {}
+
+    # ------------------------------------------------------------------ construction
+    @staticmethod
+    def _check_w(w) -> float:
+        w = float(check_vector([w], 1, "w")[0])
+        if not 0.0 <= w <= 1.0:
+            raise ValueError(f"w: must lie in [0, 1], got {w}")
+        return w
+
+    @staticmethod
+    def _check_axis(axis, name) -> np.ndarray:
+        a = check_vector(axis, 3, name)
+        norm = np.linalg.norm(a)
+        if norm < 1e-9:
+            raise ValueError(f"{name}: must be non-zero")
+        return a / norm
+
+    def _build(self) -> None:
+        spec, n, p = self.spec, self.spec.n_joints, self.spec.n_thrusters
+        nu = p if self.actuators == "allocation" else 0
+        self.nx = 6 + n + 2 + nu
+        self.idx = {
+            "eta": slice(0, 6),
+            "q": slice(6, 6 + n),
+            "lam": slice(6 + n, 8 + n),
+            "u": slice(8 + n, 8 + n + nu),
+        }
+        x = ca.SX.sym("x", self.nx)
+        P = ca.SX.sym("P", 14)
+        eta, q, lam, u = (x[self.idx[k]] for k in ("eta", "q", "lam", "u"))
+        pose, c, a_f, a_mu = P[0:6], P[6:8], P[8:11], P[11:14]
+
+        p_E, R_E = self.model.fk_fun(eta, q)
+        J = self.model.jacobian_fun(eta, q)
+        g = self.model.restoring_fun(eta, q)
+        hull, links = self.model.points_fun(eta, q)
+        R_V = rpy_to_matrix_sx(eta[3:6])
+        # E = J^T [e_f 0; 0 e_mu] (thesis eq. 3.22) with axes fixed in the EE frame.
+        E = ca.horzcat(J[:3, :].T @ (R_E @ a_f), J[3:, :].T @ (R_E @ a_mu))
+        tau = g + E @ lam  # statics, thesis eq. 3.2
+
+        blocks: list[tuple[str, ca.SX, np.ndarray, np.ndarray]] = []
+
+        def add(name, expr, lo, hi):
+            k = expr.shape[0]
+            blocks.append((name, expr, np.broadcast_to(lo, (k,)).astype(float), np.broadcast_to(hi, (k,)).astype(float)))
+
+        R_d = rpy_to_matrix_sx(pose[3:6])
+        add("position", p_E - pose[:3], 0.0, 0.0)  # eq. 3.35a
+        add("orientation", _vee_skew(R_d.T @ R_E), 0.0, 0.0)  # eq. 3.35b without Euler wrap
+        add("orientation_sign", ca.trace(R_d.T @ R_E), 1.0, np.inf)  # excludes the 180 deg twin
+        sc = self.scene
+        if sc is not None:
+            # Panel: every hull corner stays behind the panel (nonlinear G(q) <= 0, eq. 3.35e).
+            add("panel", hull[:, 0] - (sc.panel_x - sc.panel_clearance), -np.inf, 0.0)
+            # Seabed: linear A q <= b (eq. 3.35d) with a bound valid for any roll/pitch allowed.
+            add("seabed", eta[2] + hull_reach_bound(spec, self.fix_roll_pitch), -np.inf, sc.seabed_z - sc.seabed_clearance)
+            # Arm links clear of the hull box (distance of link points in {V}).
+            lo, hi = spec.vehicle.hull_min, spec.vehicle.hull_max
+            pts = self._arm_points(links)
+            d2 = ca.vertcat(*[_box_exterior_sq(R_V.T @ (pt - eta[:3]), lo, hi) for pt in pts])
+            add("arm_hull", d2, sc.arm_hull_clearance**2, np.inf)
+        t = spec.arm.torque_limits
+        if self.actuators == "allocation":
+            add("allocation", ca.DM(spec.thrusters.tcm) @ u - tau[:6], 0.0, 0.0)
+            add("joint_torque", tau[6:], -t, t)
+        else:
+            lo, hi = box_limits(spec)
+            add("wrench_box", tau, lo, hi)  # eq. 3.35f / 4.8
+
+        self.blocks = {}
+        offset = 0
+        for name, expr, _, _ in blocks:
+            self.blocks[name] = slice(offset, offset + expr.shape[0])
+            offset += expr.shape[0]
+        self.ng = offset
+        self.lbg = np.concatenate([b[2] for b in blocks])
+        self.ubg = np.concatenate([b[3] for b in blocks])
+        gexpr = ca.vertcat(*[b[1] for b in blocks])
+
+        if self.norm == "l2":
+            f = -(c[0] * lam[0] ** 2 + c[1] * lam[1] ** 2)  # same maximiser as eq. 3.8, smooth at 0
+        else:
+            f = -(c[0] * lam[0] + c[1] * lam[1])  # eq. 3.34 (lam >= 0); linf runs c = e_1 and e_2
+        self._x, self._P, self._f, self._g = x, P, f, gexpr
+        self.nlp = {"x": x, "p": P, "f": f, "g": gexpr}
+        self.f_fun = ca.Function("f", [x, P], [f])
+        self.g_fun = ca.Function("g", [x, P], [gexpr])
+        self.grad_f_fun = ca.Function("grad_f", [x, P], [ca.gradient(f, x)])
+        self.jac_g_fun = ca.Function("jac_g", [x, P], [ca.jacobian(gexpr, x)])
+
+        lbx, ubx = np.full(self.nx, -np.inf), np.full(self.nx, np.inf)
+        v = spec.vehicle
+        if self.fix_roll_pitch:
+            lbx[3:5] = ubx[3:5] = 0.0
+        else:
+            lbx[3:5] = [v.roll_limits[0], v.pitch_limits[0]]
+            ubx[3:5] = [v.roll_limits[1], v.pitch_limits[1]]
+        lbx[self.idx["q"]], ubx[self.idx["q"]] = spec.arm.joint_lower, spec.arm.joint_upper
+        lbx[self.idx["lam"]] = 0.0
+        if nu:
+            lbx[self.idx["u"]], ubx[self.idx["u"]] = spec.thrusters.u_min, spec.thrusters.u_max
+        self.lbx, self.ubx = lbx, ubx
+
+    def _arm_points(self, links):
+        """Arm points checked against the hull: DH origins {2..n} and the midpoints of links 2..n.
+
+        Frames {0} and {1} sit at the mount on the hull's edge and are left out.
+        """
+        n = self.spec.n_joints
+        pts = [links[i, :].T for i in range(2, n + 1)]
+        pts += [0.5 * (links[i, :] + links[i + 1, :]).T for i in range(1, n)]
+        return pts
+
+    # ------------------------------------------------------------------ parameters and starts
+    def parameters(self, pose, w=None, force_axis=None, moment_axis=None, weights=None) -> np.ndarray:
+        """The NLP parameter vector P for a task."""
+        pose = check_vector(pose, 6, "pose")
+        w = self.w if w is None else self._check_w(w)
+        a_f = self.force_axis if force_axis is None else self._check_axis(force_axis, "force_axis")
+        a_mu = self.moment_axis if moment_axis is None else self._check_axis(moment_axis, "moment_axis")
+        c = np.array([1 - w, w]) if weights is None else np.asarray(weights, float)
+        return np.concatenate([pose, c, a_f, a_mu])
+
+    def cold_start(self) -> np.ndarray:
+        """The documented fixed nominal guess: eta = 0, q at mid-range, lam = 0, u = 0.
+
+        Deliberately task-independent: informed starts belong to the warm-start machinery.
+        """
+        x0 = np.zeros(self.nx)
+        x0[self.idx["q"]] = 0.5 * (self.spec.arm.joint_lower + self.spec.arm.joint_upper)
+        return x0
+
+    def pack(self, eta, q, lam=None, thrust=None) -> np.ndarray:
+        """A full NLP start vector from its parts (missing lam/thrust: zeros)."""
+        x = np.zeros(self.nx)
+        x[self.idx["eta"]] = check_vector(eta, 6, "eta")
+        x[self.idx["q"]] = check_vector(q, self.spec.n_joints, "q")
+        if lam is not None:
+            x[self.idx["lam"]] = check_vector(lam, 2, "lam")
+        if thrust is not None and self.actuators == "allocation":
+            x[self.idx["u"]] = check_vector(thrust, self.spec.n_thrusters, "thrust")
+        return x
+
+    def _start_vector(self, start):
+        if isinstance(start, Solution):
+            return start.x, (start.lam_x, start.lam_g) if start.lam_x is not None else None
+        if isinstance(start, str):
+            if start == "cold":
+                return self.cold_start(), None
+            raise ValueError(f"start: expected 'cold', a Solution or an x0 array of length {self.nx}, got {start!r}")
+        return check_vector(start, self.nx, "start"), None
+
+    # ------------------------------------------------------------------ solving
+    def solve(
+        self,
+        pose,
+        start="cold",
+        solver: str = "ipopt",
+        w: float | None = None,
+        force_axis=None,
+        moment_axis=None,
+        multipliers: tuple | None = None,
+        max_iter: int = 500,
+    ) -> Solution:
+        """Solve for the optimal hovering configuration at a desired EE pose.
+
+        Args:
+            pose: desired EE pose [x, y, z, roll, pitch, yaw] in {I} (ZYX Euler).
+            start: "cold" (the fixed nominal guess), an x0 array of length ``nx``, or a previous
+                :class:`Solution` (primal and dual warm start).
+            solver: "ipopt", "sqp" (CasADi sqpmethod + qpOASES active-set QP) or "slsqp" (scipy).
+            w, force_axis, moment_axis: per-task overrides of the problem's defaults.
+            multipliers: (lam_x, lam_g) dual start; used with an array start.
+            max_iter: iteration limit.
+        """
+        if solver not in SOLVERS:
+            raise ValueError(f"solver: expected one of {SOLVERS}, got {solver!r}")
+        t0 = time.perf_counter()
+        pose = check_vector(pose, 6, "pose")
+        w_task = self.w if w is None else self._check_w(w)
+        a_f = self.force_axis if force_axis is None else self._check_axis(force_axis, "force_axis")
+        a_mu = self.moment_axis if moment_axis is None else self._check_axis(moment_axis, "moment_axis")
+        x0, duals = self._start_vector(start)
+        if multipliers is not None:
+            duals = (check_vector(multipliers[0], self.nx, "lam_x"), check_vector(multipliers[1], self.ng, "lam_g"))
+
+        if not self._reachable(pose):
+            return self._unreachable(pose, w_task, solver, time.perf_counter() - t0)
+
+        weight_sets = [np.array([1 - w_task, w_task])]
+        if self.norm == "linf":
+            weight_sets = [np.array([1.0, 0.0]), np.array([0.0, 1.0])]
+        best: tuple | None = None
+        iterations = 0
+        for c in weight_sets:
+            P = np.concatenate([pose, c, a_f, a_mu])
+            out = run_solver(self, solver, x0, P, duals, max_iter)
+            iterations += out.iterations
+            sol = self._finish(out, pose, w_task, a_f, a_mu, solver)
+            key = (sol.success, sol.objective if sol.success else -sol.max_violation)
+            if best is None or key > best[0]:
+                best = (key, sol)
+        sol = best[1]
+        sol.iterations = iterations
+        sol.solve_time_s = time.perf_counter() - t0
+        return sol
+
+    def _finish(self, out: SolverOutput, pose, w, a_f, a_mu, solver) -> Solution:
+        x = np.array(out.x, dtype=float)
+        x[5] = (x[5] + np.pi) % (2 * np.pi) - np.pi  # yaw in [-pi, pi)
+        eta, q, lam = x[self.idx["eta"]], x[self.idx["q"]], x[self.idx["lam"]]
+        thrust = x[self.idx["u"]].copy() if self.actuators == "allocation" else None
+        report = verify_configuration(
+            self.numeric,
+            eta,
+            q,
+            lam,
+            pose,
+            thrust=thrust,
+            actuators=self.actuators,
+            scene=self.scene,
+            force_axis=a_f,
+            moment_axis=a_mu,
+            fix_roll_pitch=self.fix_roll_pitch,
+        )
+        if out.converged and report.ok:
+            status = "success"
+        elif out.infeasible:
+            status = "infeasible"
+        else:
+            status = "failed"
+        message = out.message
+        if out.converged and not report.ok:
+            message = f"solver converged but verification failed: {report.worst}"
+        return Solution(
+            status=status,
+            success=status == "success",
+            eta=eta.copy(),
+            q=q.copy(),
+            lam=lam.copy(),
+            thrust=thrust,
+            joint_torque=report.joint_torque,
+            objective=wrench_norm(lam, w, self.norm),
+            iterations=out.iterations,
+            solve_time_s=0.0,
+            max_violation=report.max_violation,
+            solver=solver,
+            message=message,
+            x=x,
+            lam_x=out.lam_x,
+            lam_g=out.lam_g,
+            report=report,
+        )
+
+    def _reachable(self, pose) -> bool:
+        """Cheap necessary condition: the EE cannot be deeper than the deepest hull allows."""
+        sc = self.scene
+        if sc is None:
+            return True
+        spec = self.spec
+        z_max = sc.seabed_z - sc.seabed_clearance - hull_reach_bound(spec, self.fix_roll_pitch)
+        reach = np.linalg.norm(spec.arm.mount_translation) + sum(
+            np.hypot(a, d) for d, _, a, _ in spec.arm.dh
+        ) + np.linalg.norm(spec.arm.ee_translation)
+        return pose[2] <= z_max + reach
+
+    def _unreachable(self, pose, w, solver, elapsed) -> Solution:
+        x = self.cold_start()
+        n = self.spec.n_joints
+        return Solution(
+            status="infeasible",
+            success=False,
+            eta=x[:6],
+            q=x[self.idx["q"]],
+            lam=np.zeros(2),
+            thrust=None,
+            joint_torque=np.zeros(n),
+            objective=0.0,
+            iterations=0,
+            solve_time_s=elapsed,
+            max_violation=float("inf"),
+            solver=solver,
+            message=f"EE depth z = {pose[2]:g} m is out of reach above the seabed clearance",
+            x=x,
+        )
+
+    def verify(self, solution: Solution, pose, w=None, force_axis=None, moment_axis=None) -> VerificationReport:
+        """Independently re-check a solution with the Pinocchio model."""
+        return verify_configuration(
+            self.numeric,
+            solution.eta,
+            solution.q,
+            solution.lam,
+            check_vector(pose, 6, "pose"),
+            thrust=solution.thrust,
+            actuators=self.actuators,
+            scene=self.scene,
+            force_axis=self.force_axis if force_axis is None else force_axis,
+            moment_axis=self.moment_axis if moment_axis is None else moment_axis,
+            fix_roll_pitch=self.fix_roll_pitch,
+        )

@@ -1,0 +1,177 @@
+"""Three solvers for the hovering NLP behind one call.
+
+- ``ipopt``: interior point (CasADi's IPOPT), the default.
+- ``sqp``: CasADi ``sqpmethod`` with qpOASES, an active-set QP: the closest open analogue of
+  the thesis's fmincon active-set algorithm.
+- ``slsqp``: scipy's SLSQP fed exact CasADi gradients and Jacobians: the MATLAB-like baseline.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import sys
+import warnings
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+from scipy.optimize import minimize
+
+__all__ = ["SOLVERS", "SolverOutput", "run_solver"]
+
+SOLVERS = ("ipopt", "sqp", "slsqp")
+
+_IPOPT_BASE = {
+    "ipopt.print_level": 0,
+    "ipopt.sb": "yes",
+    "print_time": False,
+    "ipopt.tol": 1e-9,
+    "ipopt.constr_viol_tol": 1e-9,
+    "ipopt.acceptable_iter": 0,  # no "acceptable" early exits: converge or say so
+    "ipopt.bound_relax_factor": 0.0,  # bounds hold exactly, so verification sees no slack
+}
+# With a dual start, IPOPT keeps the start close to the boundary instead of pushing it inside.
+_IPOPT_WARM = {
+    "ipopt.warm_start_init_point": "yes",
+    "ipopt.warm_start_bound_push": 1e-9,
+    "ipopt.warm_start_bound_frac": 1e-9,
+    "ipopt.warm_start_slack_bound_push": 1e-9,
+    "ipopt.warm_start_slack_bound_frac": 1e-9,
+    "ipopt.warm_start_mult_bound_push": 1e-9,
+    "ipopt.mu_init": 1e-6,
+}
+_IPOPT_INFEASIBLE = {"Infeasible_Problem_Detected", "Restoration_Failed"}
+
+
+@dataclass
+class SolverOutput:
+    x: np.ndarray
+    lam_x: np.ndarray | None
+    lam_g: np.ndarray | None
+    iterations: int
+    converged: bool
+    infeasible: bool
+    message: str
+
+
+@contextlib.contextmanager
+def _quiet_stdout():
+    """Silence C-level stdout (qpOASES prints a licence banner when a QP solver is created)."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        with open(os.devnull, "w") as devnull:
+            os.dup2(devnull.fileno(), 1)
+            yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
+def _casadi_solver(problem, solver: str, warm: bool, max_iter: int):
+    key = (solver, warm, max_iter)
+    if key not in problem._solvers:
+        if solver == "ipopt":
+            opts = dict(_IPOPT_BASE, **{"ipopt.max_iter": max_iter})
+            if warm:
+                opts.update(_IPOPT_WARM)
+            problem._solvers[key] = ca.nlpsol("hover_ipopt", "ipopt", problem.nlp, opts)
+        else:
+            opts = {
+                "qpsol": "qpoases",
+                "qpsol_options": {"printLevel": "none", "error_on_fail": False},
+                # BFGS, as fmincon's active-set SQP; the exact (indefinite) Hessian stalls here.
+                "hessian_approximation": "limited-memory",
+                "max_iter": max_iter,
+                "tol_pr": 1e-10,
+                "tol_du": 1e-6,
+                "min_step_size": 1e-14,
+                "print_header": False,
+                "print_iteration": False,
+                "print_status": False,
+                "print_time": False,
+                "error_on_fail": False,
+            }
+            with _quiet_stdout():
+                problem._solvers[key] = ca.nlpsol("hover_sqp", "sqpmethod", problem.nlp, opts)
+    return problem._solvers[key]
+
+
+def run_solver(problem, solver: str, x0, P, duals, max_iter: int) -> SolverOutput:
+    """Run ``solver`` on ``problem`` from x0 (and optional duals (lam_x, lam_g))."""
+    x0 = np.clip(np.asarray(x0, float), problem.lbx, problem.ubx)
+    if solver == "slsqp":
+        return _run_slsqp(problem, x0, P, max_iter)
+    warm = duals is not None and solver == "ipopt"
+    nlp = _casadi_solver(problem, solver, warm, max_iter)
+    args = dict(x0=x0, p=P, lbx=problem.lbx, ubx=problem.ubx, lbg=problem.lbg, ubg=problem.ubg)
+    if duals is not None:
+        args["lam_x0"], args["lam_g0"] = duals
+    try:
+        res = nlp(**args)
+    except RuntimeError as exc:  # evaluation errors inside the solver: a failed solve, not a crash
+        return SolverOutput(x0, None, None, 0, False, False, f"{solver} error: {exc}".splitlines()[0])
+    stats = nlp.stats()
+    status = str(stats.get("return_status", ""))
+    iterations = int(stats.get("iter_count", 0))
+    converged = bool(stats.get("success", False))
+    if solver == "ipopt":
+        converged = status == "Solve_Succeeded"
+        infeasible = status in _IPOPT_INFEASIBLE
+    else:
+        infeasible = "infeasib" in status.lower()
+    return SolverOutput(
+        x=np.asarray(res["x"]).ravel(),
+        lam_x=np.asarray(res["lam_x"]).ravel(),
+        lam_g=np.asarray(res["lam_g"]).ravel(),
+        iterations=iterations,
+        converged=converged,
+        infeasible=infeasible,
+        message=status,
+    )
+
+
+def _run_slsqp(problem, x0, P, max_iter: int) -> SolverOutput:
+    """scipy SLSQP with exact CasADi derivatives; two-sided rows split into one-sided ones."""
+    lbg, ubg = problem.lbg, problem.ubg
+    eq = np.flatnonzero(lbg == ubg)
+    lo = np.flatnonzero((lbg != ubg) & np.isfinite(lbg))
+    hi = np.flatnonzero((lbg != ubg) & np.isfinite(ubg))
+
+    def g(x):
+        return np.asarray(problem.g_fun(x, P)).ravel()
+
+    def jac(x):
+        return np.asarray(ca.densify(problem.jac_g_fun(x, P)))
+
+    constraints = [
+        {"type": "eq", "fun": lambda x: g(x)[eq] - lbg[eq], "jac": lambda x: jac(x)[eq]},
+        {
+            "type": "ineq",
+            "fun": lambda x: np.concatenate([g(x)[lo] - lbg[lo], ubg[hi] - g(x)[hi]]),
+            "jac": lambda x: np.vstack([jac(x)[lo], -jac(x)[hi]]),
+        },
+    ]
+    bounds = [(None if not np.isfinite(a) else a, None if not np.isfinite(b) else b) for a, b in zip(problem.lbx, problem.ubx)]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = minimize(
+            lambda x: float(problem.f_fun(x, P)),
+            x0,
+            jac=lambda x: np.asarray(problem.grad_f_fun(x, P)).ravel(),
+            method="SLSQP",
+            bounds=bounds,
+            constraints=constraints,
+            options={"maxiter": max_iter, "ftol": 1e-12},
+        )
+    # SLSQP status 4: "Inequality constraints incompatible", 6: singular matrix in LSQ subproblem.
+    return SolverOutput(
+        x=np.asarray(res.x, float),
+        lam_x=None,
+        lam_g=None,
+        iterations=int(res.nit),
+        converged=bool(res.success),
+        infeasible=res.status == 4,
+        message=str(res.message),
+    )
