@@ -18,7 +18,9 @@ def random_configurations(spec, n, seed=0, attitude=0.5):
     rng = np.random.default_rng(seed)
     out = []
     for _ in range(n):
-        eta = np.concatenate([rng.uniform(-3, 3, 3), rng.uniform(-attitude, attitude, 2), rng.uniform(-np.pi, np.pi, 1)])
+        eta = np.concatenate(
+            [rng.uniform(-3, 3, 3), rng.uniform(-attitude, attitude, 2), rng.uniform(-np.pi, np.pi, 1)]
+        )
         q = rng.uniform(spec.arm.joint_lower, spec.arm.joint_upper)
         out.append((eta, q))
     return out

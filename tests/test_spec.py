@@ -47,7 +47,6 @@ def test_default_spec_values(spec):
     assert "girona500_arm5e" in spec.summary()
 
 
-
 def test_tcm_form_equals_geometry_form(raw):
     data = copy.deepcopy(raw)
     base = spec_from_dict(raw)

@@ -70,7 +70,9 @@ def _cmd_demo(args) -> int:
     eta, q = _reach_configuration(spec)
     png = out / "uvms_valve_panel.png"
     _render_png(spec, eta, q, png)
-    print(f"\nsnapshot of the UVMS at the valve panel (eta = {np.round(eta, 3).tolist()}, q = {np.round(q, 3).tolist()})")
+    print(
+        f"\nsnapshot of the UVMS at the valve panel (eta = {np.round(eta, 3).tolist()}, q = {np.round(q, 3).tolist()})"
+    )
     print(f"  written to {png}")
     return 0
 

@@ -6,12 +6,13 @@ import pytest
 from tests.conftest import random_configurations
 from uvms_gym.geometry import integrate, link_points, so3_log
 from uvms_gym.models.casadi_model import CasadiModel
+from uvms_gym.models.mujoco_model import MujocoModel
 from uvms_gym.models.pinocchio_model import numeric_model
 
 
 @pytest.fixture(scope="module")
 def models(spec):
-    return CasadiModel(spec), numeric_model(spec)
+    return CasadiModel(spec), numeric_model(spec), MujocoModel(spec, scene=None)
 
 
 def test_ee_at_zero_configuration(spec, models):
@@ -24,17 +25,20 @@ def test_ee_at_zero_configuration(spec, models):
     np.testing.assert_allclose(pts[-1][:2], pts[-2][:2], atol=1e-12)
 
 
-def test_casadi_and_pinocchio_agree_at_100_configurations(spec, models):
-    cas, pin_ = models
+def test_three_models_agree_at_100_configurations(spec, models):
+    reference = models[1]  # Pinocchio
     for eta, q in random_configurations(spec, 100, seed=1):
-        p1, R1 = cas.fk(eta, q)
-        p2, R2 = pin_.fk(eta, q)
-        np.testing.assert_allclose(p1, p2, atol=1e-9)
-        np.testing.assert_allclose(R1, R2, atol=1e-9)
-        np.testing.assert_allclose(cas.jacobian(eta, q), pin_.jacobian(eta, q), atol=1e-9)
-        np.testing.assert_allclose(cas.restoring(eta, q), pin_.restoring(eta, q), atol=1e-9)
-        np.testing.assert_allclose(p1, link_points(spec, eta, q)[-1], atol=1e-9)
-    np.testing.assert_array_equal(cas.tcm, pin_.tcm)
+        p_ref, R_ref = reference.fk(eta, q)
+        J_ref, g_ref = reference.jacobian(eta, q), reference.restoring(eta, q)
+        np.testing.assert_allclose(p_ref, link_points(spec, eta, q)[-1], atol=1e-9)
+        for m in (models[0], models[2]):
+            p, R = m.fk(eta, q)
+            np.testing.assert_allclose(p, p_ref, atol=1e-9)
+            np.testing.assert_allclose(R, R_ref, atol=1e-9)
+            np.testing.assert_allclose(m.jacobian(eta, q), J_ref, atol=1e-9)
+            np.testing.assert_allclose(m.restoring(eta, q), g_ref, atol=1e-9)
+    for m in models:
+        np.testing.assert_allclose(m.tcm, spec.thrusters.tcm, atol=1e-12)
 
 
 def test_jacobian_matches_finite_differences(spec, models):
@@ -44,7 +48,7 @@ def test_jacobian_matches_finite_differences(spec, models):
         zeta = rng.normal(size=spec.nv)
         (pp, Rp), (pm, Rm) = (models[1].fk(*integrate(eta, q, zeta, s * h)) for s in (1, -1))
         twist_fd = np.concatenate([(pp - pm) / (2 * h), so3_log(Rp @ Rm.T) / (2 * h)])
-        for m in models:
+        for m in models[:2]:  # MuJoCo's Jacobian is checked against these in the agreement test
             np.testing.assert_allclose(m.jacobian(eta, q) @ zeta, twist_fd, atol=1e-6)
 
 
@@ -56,7 +60,7 @@ def test_restoring_is_the_gradient_of_the_hydrostatic_potential(spec, models):
     for eta, q in random_configurations(spec, 20, seed=5):
         zeta = rng.normal(size=spec.nv)
         dU = (pin_.potential(*integrate(eta, q, zeta, h)) - pin_.potential(*integrate(eta, q, zeta, -h))) / (2 * h)
-        for m in models:
+        for m in models[:2]:
             assert abs(m.restoring(eta, q) @ zeta - dU) < 1e-5 * (1 + abs(dU))
 
 
@@ -76,3 +80,23 @@ def test_bad_configuration_is_rejected(spec, models, bad):
     for m in models:
         with pytest.raises(ValueError, match="eta|q"):
             m.fk(args["eta"], args["q"])
+
+
+def test_mujoco_holds_the_nlp_optimum_with_its_wrench(spec):
+    # DESIGN sec. 7: the optimiser's thrusts and joint torques, with h_e applied at the EE, hold
+    # the UVMS still in MuJoCo (hydrostatics applied explicitly): the statics are physics.
+    from uvms_gym.optim import HoverProblem
+
+    problem = HoverProblem(spec)
+    sim = MujocoModel(spec, scene=None)
+    for pose, w in (([0, 0, 0, 0, 0, 0], 0.9), ([-0.5, 0.3, 0.2, 0.4, 0.1, -0.3], 0.5)):
+        sol = problem.solve(pose, w=w)
+        assert sol.success, sol.message
+        _, R_E = problem.numeric.fk(sol.eta, sol.q)
+        h_e = np.concatenate([sol.lam[0] * R_E[:, 0], sol.lam[1] * R_E[:, 0]])
+        sim.set_state(sol.eta, sol.q)
+        acc = sim.accelerations(np.concatenate([sol.thrust, sol.joint_torque]), ee_wrench=h_e)
+        assert np.abs(acc).max() < 1e-6
+        # without the wrench the same actuation does not balance: the check has teeth
+        acc_free = sim.accelerations(np.concatenate([sol.thrust, sol.joint_torque]))
+        assert np.abs(acc_free).max() > 1e-2

@@ -84,7 +84,9 @@ def test_case_study_goals_solve_with_level_vehicle(problem, spec, case):
     # an optimum of a linear objective in lam leaves some actuator at its limit
     t, u = spec.arm.torque_limits, sol.thrust
     at_limit = np.isclose(np.abs(sol.joint_torque), t, atol=1e-6).any()
-    at_limit |= np.isclose(u, spec.thrusters.u_min, atol=1e-6).any() | np.isclose(u, spec.thrusters.u_max, atol=1e-6).any()
+    at_limit |= (
+        np.isclose(u, spec.thrusters.u_min, atol=1e-6).any() | np.isclose(u, spec.thrusters.u_max, atol=1e-6).any()
+    )
     assert at_limit
     report = verify(spec, sol, pose)
     assert report.ok and report.position_error < 1e-6

@@ -72,8 +72,12 @@ class PinocchioModel:
             cg, cb = arm.cg_fraction[i] * tip, arm.cb_fraction[i] * tip
             inertia = _rod_inertia(arm.link_mass[i], tip, arm.link_radius[i])
             m.appendBodyToJoint(jid, pin.Inertia(arm.link_mass[i], cg, inertia), pin.SE3.Identity())
-            self._cg_frames.append(m.addFrame(pin.Frame(f"cg{i + 1}", jid, _se3(np.eye(3), cg), pin.FrameType.OP_FRAME)))
-            self._cb_frames.append(m.addFrame(pin.Frame(f"cb{i + 1}", jid, _se3(np.eye(3), cb), pin.FrameType.OP_FRAME)))
+            self._cg_frames.append(
+                m.addFrame(pin.Frame(f"cg{i + 1}", jid, _se3(np.eye(3), cg), pin.FrameType.OP_FRAME))
+            )
+            self._cb_frames.append(
+                m.addFrame(pin.Frame(f"cb{i + 1}", jid, _se3(np.eye(3), cb), pin.FrameType.OP_FRAME))
+            )
             self._masses.append(arm.link_mass[i])
             self._volumes.append(arm.link_volume[i])
             parent, placement = jid, _dh_constant(d, a, alpha)
@@ -128,9 +132,7 @@ class PinocchioModel:
         qpin = self.configuration(eta, q)
         gravity = pin.computeGeneralizedGravity(self.model, self.data, qpin).copy()
         rho = self.spec.fluid.rho
-        buoyancy = sum(
-            J.T @ (rho * V * self._g_vec) for J, V in zip(self.point_jacobians(eta, q, "cb"), self._volumes)
-        )
+        buoyancy = sum(J.T @ (rho * V * self._g_vec) for J, V in zip(self.point_jacobians(eta, q, "cb"), self._volumes))
         return gravity + buoyancy
 
     def potential(self, eta, q) -> float:

@@ -173,7 +173,9 @@ class HoverProblem:
 
         def add(name, expr, lo, hi):
             k = expr.shape[0]
-            blocks.append((name, expr, np.broadcast_to(lo, (k,)).astype(float), np.broadcast_to(hi, (k,)).astype(float)))
+            blocks.append(
+                (name, expr, np.broadcast_to(lo, (k,)).astype(float), np.broadcast_to(hi, (k,)).astype(float))
+            )
 
         R_d = rpy_to_matrix_sx(pose[3:6])
         add("position", p_E - pose[:3], 0.0, 0.0)  # eq. 3.35a
@@ -184,7 +186,12 @@ class HoverProblem:
             # Panel: every hull corner stays behind the panel (nonlinear G(q) <= 0, eq. 3.35e).
             add("panel", hull[:, 0] - (sc.panel_x - sc.panel_clearance), -np.inf, 0.0)
             # Seabed: linear A q <= b (eq. 3.35d) with a bound valid for any roll/pitch allowed.
-            add("seabed", eta[2] + hull_reach_bound(spec, self.fix_roll_pitch), -np.inf, sc.seabed_z - sc.seabed_clearance)
+            add(
+                "seabed",
+                eta[2] + hull_reach_bound(spec, self.fix_roll_pitch),
+                -np.inf,
+                sc.seabed_z - sc.seabed_clearance,
+            )
             # Arm links clear of the hull box (distance of link points in {V}).
             lo, hi = spec.vehicle.hull_min, spec.vehicle.hull_max
             pts = self._arm_points(links)
@@ -390,9 +397,11 @@ class HoverProblem:
             return True
         spec = self.spec
         z_max = sc.seabed_z - sc.seabed_clearance - hull_reach_bound(spec, self.fix_roll_pitch)
-        reach = np.linalg.norm(spec.arm.mount_translation) + sum(
-            np.hypot(a, d) for d, _, a, _ in spec.arm.dh
-        ) + np.linalg.norm(spec.arm.ee_translation)
+        reach = (
+            np.linalg.norm(spec.arm.mount_translation)
+            + sum(np.hypot(a, d) for d, _, a, _ in spec.arm.dh)
+            + np.linalg.norm(spec.arm.ee_translation)
+        )
         return pose[2] <= z_max + reach
 
     def _unreachable(self, pose, w, solver, elapsed) -> Solution:

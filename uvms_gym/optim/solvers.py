@@ -153,7 +153,9 @@ def _run_slsqp(problem, x0, P, max_iter: int) -> SolverOutput:
             "jac": lambda x: np.vstack([jac(x)[lo], -jac(x)[hi]]),
         },
     ]
-    bounds = [(None if not np.isfinite(a) else a, None if not np.isfinite(b) else b) for a, b in zip(problem.lbx, problem.ubx)]
+    bounds = [
+        (None if not np.isfinite(a) else a, None if not np.isfinite(b) else b) for a, b in zip(problem.lbx, problem.ubx)
+    ]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         res = minimize(
