@@ -200,7 +200,7 @@ def _as_array(section: str, key: str, value, shape: tuple, dims: dict[str, int])
         raise SpecError(f"{where}: expected numbers, got {value!r}") from None
     if len(shape) != arr.ndim:
         raise SpecError(f"{where}: expected {len(shape)}-D {'scalar' if not shape else 'array'}, got shape {arr.shape}")
-    for axis, (want, got) in enumerate(zip(shape, arr.shape)):
+    for axis, (want, got) in enumerate(zip(shape, arr.shape, strict=True)):
         if isinstance(want, str):
             if want not in dims:
                 dims[want] = got

@@ -103,7 +103,7 @@ def max_wrench(
         S = spec.thrusters.tcm
         A_ub = np.hstack([A_ub, np.zeros((2 * n, p))])
         A_eq, b_eq = np.hstack([-E[:6], S]), g[:6]  # S u = g_v + E_v lam
-        bounds = [(0, None)] * 2 + list(zip(spec.thrusters.u_min, spec.thrusters.u_max))
+        bounds = [(0, None)] * 2 + list(zip(spec.thrusters.u_min, spec.thrusters.u_max, strict=True))
     else:
         lo, hi = box_limits(spec)
         A_ub = np.vstack([A_ub, E[:6], -E[:6]])

@@ -58,7 +58,7 @@ def sample_tasks(n: int, seed: int = 0, distribution: str = "default") -> list[T
     rng = np.random.default_rng(seed)
     poses = rng.uniform(DEFAULT_BOUNDS[:, 0], DEFAULT_BOUNDS[:, 1], size=(int(n), 6))
     weights = rng.choice(DEFAULT_WEIGHTS, size=int(n))
-    return [Task(pose=p, w=float(w)) for p, w in zip(poses, weights)]
+    return [Task(pose=p, w=float(w)) for p, w in zip(poses, weights, strict=True)]
 
 
 def _field(entry: dict, key: str, length: int, index: int, default=None) -> np.ndarray:

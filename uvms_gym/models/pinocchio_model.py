@@ -132,7 +132,7 @@ class PinocchioModel:
         qpin = self.configuration(eta, q)
         gravity = pin.computeGeneralizedGravity(self.model, self.data, qpin).copy()
         rho = self.spec.fluid.rho
-        buoyancy = sum(J.T @ (rho * V * self._g_vec) for J, V in zip(self.point_jacobians(eta, q, "cb"), self._volumes))
+        buoyancy = sum(J.T @ (rho * V * self._g_vec) for J, V in zip(self.point_jacobians(eta, q, "cb"), self._volumes, strict=True))
         return gravity + buoyancy
 
     def potential(self, eta, q) -> float:
@@ -140,7 +140,7 @@ class PinocchioModel:
         self._update(eta, q)
         rho = self.spec.fluid.rho
         u = 0.0
-        for fg, fb, m, V in zip(self._cg_frames, self._cb_frames, self._masses, self._volumes):
+        for fg, fb, m, V in zip(self._cg_frames, self._cb_frames, self._masses, self._volumes, strict=True):
             u -= m * self._g_vec @ self.data.oMf[fg].translation
             u += rho * V * self._g_vec @ self.data.oMf[fb].translation
         return float(u)

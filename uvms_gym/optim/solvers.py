@@ -154,7 +154,7 @@ def _run_slsqp(problem, x0, P, max_iter: int) -> SolverOutput:
         },
     ]
     bounds = [
-        (None if not np.isfinite(a) else a, None if not np.isfinite(b) else b) for a, b in zip(problem.lbx, problem.ubx)
+        (None if not np.isfinite(a) else a, None if not np.isfinite(b) else b) for a, b in zip(problem.lbx, problem.ubx, strict=True)
     ]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
