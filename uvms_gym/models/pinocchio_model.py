@@ -132,7 +132,8 @@ class PinocchioModel:
         qpin = self.configuration(eta, q)
         gravity = pin.computeGeneralizedGravity(self.model, self.data, qpin).copy()
         rho = self.spec.fluid.rho
-        buoyancy = sum(J.T @ (rho * V * self._g_vec) for J, V in zip(self.point_jacobians(eta, q, "cb"), self._volumes, strict=True))
+        jacobians = self.point_jacobians(eta, q, "cb")
+        buoyancy = sum(J.T @ (rho * V * self._g_vec) for J, V in zip(jacobians, self._volumes, strict=True))
         return gravity + buoyancy
 
     def potential(self, eta, q) -> float:

@@ -153,9 +153,7 @@ def _run_slsqp(problem, x0, P, max_iter: int) -> SolverOutput:
             "jac": lambda x: np.vstack([jac(x)[lo], -jac(x)[hi]]),
         },
     ]
-    bounds = [
-        (None if not np.isfinite(a) else a, None if not np.isfinite(b) else b) for a, b in zip(problem.lbx, problem.ubx, strict=True)
-    ]
+    bounds = [(a if np.isfinite(a) else None, b if np.isfinite(b) else None) for a, b in zip(problem.lbx, problem.ubx, strict=True)]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         res = minimize(
