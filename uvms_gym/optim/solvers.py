@@ -153,7 +153,8 @@ def _run_slsqp(problem, x0, P, max_iter: int) -> SolverOutput:
             "jac": lambda x: np.vstack([jac(x)[lo], -jac(x)[hi]]),
         },
     ]
-    bounds = [(a if np.isfinite(a) else None, b if np.isfinite(b) else None) for a, b in zip(problem.lbx, problem.ubx, strict=True)]
+    finite = [(a if np.isfinite(a) else None) for a in np.concatenate([problem.lbx, problem.ubx])]
+    bounds = list(zip(finite[: problem.nx], finite[problem.nx :], strict=True))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         res = minimize(
