@@ -94,6 +94,81 @@ def _render_png(spec: UVMSSpec, eta, q, path: Path, camera: str = "overview") ->
     plt.imsave(path, image)
 
 
+def _cmd_solve(args) -> int:
+    from .optim import HoverProblem
+
+    spec = load_spec(args.spec)
+    problem = HoverProblem(
+        spec, w=args.w, norm=args.norm, actuators=args.actuators, fix_roll_pitch=not args.free_attitude
+    )
+    sol = problem.solve(args.pose, start=args.start, solver=args.solver)
+    if args.json:
+        print(json.dumps(sol.to_dict()))
+    else:
+        print(f"status: {sol.status} ({sol.message})")
+        print(f"  wrench norm {sol.objective:.4f}: lam_f = {sol.lam[0]:.3f} N, lam_mu = {sol.lam[1]:.3f} N m")
+        print(f"  eta = {np.round(sol.eta, 4).tolist()}")
+        print(f"  q   = {np.round(sol.q, 4).tolist()}")
+        if sol.thrust is not None:
+            print(f"  thrust = {np.round(sol.thrust, 3).tolist()} N")
+        print(f"  joint torque = {np.round(sol.joint_torque, 3).tolist()} N m")
+        print(
+            f"  {sol.solver}: {sol.iterations} iterations, {sol.solve_time_s * 1e3:.1f} ms, max violation {sol.max_violation:.2e}"
+        )
+    return 0 if sol.success else 1
+
+
+def _cmd_tasks(args) -> int:
+    from .tasks import sample_tasks, save_tasks
+
+    tasks = sample_tasks(args.n, seed=args.seed, distribution=args.distribution)
+    save_tasks(tasks, args.out)
+    print(f"wrote {len(tasks)} tasks to {args.out}")
+    return 0
+
+
+def _cmd_benchmark(args) -> int:
+    from tqdm import tqdm
+
+    from .eval.benchmark import run_benchmark
+    from .eval.report import results_table
+    from .tasks import load_tasks
+
+    tasks = load_tasks(args.tasks)
+    starts = [s for s in args.starts.split(",") if s]
+    solvers = [s for s in args.solvers.split(",") if s]
+    with tqdm(total=len(tasks), desc="tasks", unit="task", disable=args.quiet) as bar:
+        out = run_benchmark(
+            tasks,
+            starts=starts,
+            solvers=solvers,
+            spec=args.spec,
+            workers=args.workers,
+            multistart_k=args.multistart_k,
+            seed=args.seed,
+            progress=bar.update,
+        )
+    out["meta"]["command"] = "uvms-gym " + " ".join(sys.argv[1:]) if sys.argv[1:2] == ["benchmark"] else ""
+    Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.json).write_text(json.dumps(out, indent=1) + "\n", encoding="utf-8")
+    print(results_table(out))
+    if args.plots:
+        from .eval.plots import benchmark_plots
+
+        for path in benchmark_plots(out, args.plots):
+            print(f"  plot: {path}")
+    print(f"results: {args.json}")
+    return 0
+
+
+def _cmd_report(args) -> int:
+    from .eval.report import update_readme
+
+    update_readme(args.json, args.readme, plots_dir=args.plots)
+    print(f"updated {args.readme} from {args.json}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="uvms-gym", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -102,6 +177,44 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--spec", default="girona500_arm5e", help="shipped spec name or TOML path")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_cmd_spec)
+
+    p = sub.add_parser("solve", help="optimal hovering configuration for one EE pose")
+    p.add_argument("--pose", nargs=6, type=float, required=True, metavar=("X", "Y", "Z", "ROLL", "PITCH", "YAW"))
+    p.add_argument("--w", type=float, default=0.9, help="moment weight in [0, 1] (default 0.9)")
+    p.add_argument("--norm", choices=["l1", "l2", "linf"], default="l1")
+    p.add_argument("--actuators", choices=["allocation", "box"], default="allocation")
+    p.add_argument("--solver", choices=["ipopt", "sqp", "slsqp"], default="ipopt")
+    p.add_argument("--start", default="cold", help="cold (default)")
+    p.add_argument("--free-attitude", action="store_true", help="let roll/pitch move within the spec's limits")
+    p.add_argument("--spec", default="girona500_arm5e", help="shipped spec name or TOML path")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=_cmd_solve)
+
+    p = sub.add_parser("tasks", help="write a seeded task suite (JSON)")
+    p.add_argument("--n", type=int, required=True)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--distribution", default="default")
+    p.add_argument("--out", required=True)
+    p.set_defaults(func=_cmd_tasks)
+
+    p = sub.add_parser("benchmark", help="solve a task suite from several starts with several solvers")
+    p.add_argument("--tasks", required=True, help="task file (JSON list of {pose, w})")
+    p.add_argument("--starts", default="cold", help="comma-separated: cold,multistart")
+    p.add_argument("--solvers", default="ipopt", help="comma-separated: ipopt,sqp,slsqp")
+    p.add_argument("--workers", type=int, default=1)
+    p.add_argument("--multistart-k", type=int, default=8, help="random starts per multistart")
+    p.add_argument("--seed", type=int, default=0, help="seed of the multistart's random starts")
+    p.add_argument("--spec", default="girona500_arm5e")
+    p.add_argument("--json", required=True, help="output JSON")
+    p.add_argument("--plots", help="directory for PNG plots")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_benchmark)
+
+    p = sub.add_parser("report", help="regenerate the README's results section from a benchmark JSON")
+    p.add_argument("--json", required=True)
+    p.add_argument("--readme", default="README.md")
+    p.add_argument("--plots", help="directory of the plots to link (relative to the README)")
+    p.set_defaults(func=_cmd_report)
 
     p = sub.add_parser("demo", help="the main job: spec summary and a rendered snapshot")
     p.add_argument("--spec", default="girona500_arm5e", help="shipped spec name or TOML path")
@@ -114,7 +227,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except (CLIError, SpecError, ValueError) as exc:
+    except (CLIError, SpecError, ValueError, OSError) as exc:
         print(f"uvms-gym: error: {exc}", file=sys.stderr)
         return 2
 

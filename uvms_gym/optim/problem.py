@@ -79,12 +79,9 @@ def _vee_skew(M):
     return 0.5 * ca.vertcat(M[2, 1] - M[1, 2], M[0, 2] - M[2, 0], M[1, 0] - M[0, 1])
 
 
-def _box_exterior_sq(p, lo, hi):
-    """Squared Euclidean distance from p to the box [lo, hi] (zero inside); C1 smooth."""
-    d = 0
-    for i in range(3):
-        d += ca.fmax(0, lo[i] - p[i]) ** 2 + ca.fmax(0, p[i] - hi[i]) ** 2
-    return d
+def _smooth_max_below(a, b, eps: float):
+    """A smooth lower bound of max(a, b), within eps / 2 of it, whose gradient never vanishes."""
+    return 0.5 * (a + b + ca.sqrt((a - b) ** 2 + eps**2)) - 0.5 * eps
 
 
 class HoverProblem:
@@ -192,11 +189,16 @@ class HoverProblem:
                 -np.inf,
                 sc.seabed_z - sc.seabed_clearance,
             )
-            # Arm links clear of the hull box (distance of link points in {V}).
-            lo, hi = spec.vehicle.hull_min, spec.vehicle.hull_max
-            pts = self._arm_points(links)
-            d2 = ca.vertcat(*[_box_exterior_sq(R_V.T @ (pt - eta[:3]), lo, hi) for pt in pts])
-            add("arm_hull", d2, sc.arm_hull_clearance**2, np.inf)
+            # Arm links clear of the hull: every link point lies in front of or below the hull box
+            # by the clearance (smoothly, and conservatively: it implies the Euclidean clearance
+            # that verification checks). Unlike a distance-to-box, its gradient never vanishes,
+            # so linearisations inside the box stay feasible (SQP).
+            hi = spec.vehicle.hull_max
+            clear = []
+            for pt in self._arm_points(links):
+                p_V = R_V.T @ (pt - eta[:3])
+                clear.append(_smooth_max_below(p_V[0] - hi[0], p_V[2] - hi[2], eps=0.01))
+            add("arm_hull", ca.vertcat(*clear), sc.arm_hull_clearance, np.inf)
         t = spec.arm.torque_limits
         if self.actuators == "allocation":
             add("allocation", ca.DM(spec.thrusters.tcm) @ u - tau[:6], 0.0, 0.0)
@@ -235,9 +237,36 @@ class HoverProblem:
             ubx[3:5] = [v.roll_limits[1], v.pitch_limits[1]]
         lbx[self.idx["q"]], ubx[self.idx["q"]] = spec.arm.joint_lower, spec.arm.joint_upper
         lbx[self.idx["lam"]] = 0.0
+        ubx[self.idx["lam"]] = self.lam_bounds()
         if nu:
             lbx[self.idx["u"]], ubx[self.idx["u"]] = spec.thrusters.u_min, spec.thrusters.u_max
         self.lbx, self.ubx = lbx, ubx
+
+    def lam_bounds(self) -> np.ndarray:
+        """Physically valid upper bounds of [lam_f, lam_mu] that keep SQP iterates from running off.
+
+        Vehicle force balance: lam_f <= sum_k |S_k,force| |u_k|max + |net hydrostatic force|.
+        Moment balance about the vehicle origin adds the hydrostatic moments and the force's lever
+        arm (at most the EE's reach). Loose by design: never active at an optimum.
+        """
+        spec = self.spec
+        S = spec.thrusters.tcm
+        umax = np.maximum(np.abs(spec.thrusters.u_min), np.abs(spec.thrusters.u_max))
+        g, rho, veh = spec.fluid.g, spec.fluid.rho, spec.vehicle
+        masses = np.concatenate([[veh.mass], spec.arm.link_mass])
+        volumes = np.concatenate([[veh.volume], spec.arm.link_volume])
+        reach = self._reach()
+        f_max = float(np.linalg.norm(S[:3], axis=0) @ umax) + g * abs(float(np.sum(masses - rho * volumes)))
+        hydro_moment = g * (veh.mass * np.linalg.norm(veh.cg) + rho * veh.volume * np.linalg.norm(veh.cb))
+        hydro_moment += g * reach * float(np.sum(spec.arm.link_mass + rho * spec.arm.link_volume))
+        m_max = float(np.linalg.norm(S[3:], axis=0) @ umax) + hydro_moment + reach * f_max
+        return np.array([f_max, m_max])
+
+    def _reach(self) -> float:
+        """Upper bound of the EE's distance from the vehicle origin."""
+        arm = self.spec.arm
+        links = sum(np.hypot(a, d) for d, _, a, _ in arm.dh)
+        return float(np.linalg.norm(arm.mount_translation) + links + np.linalg.norm(arm.ee_translation))
 
     def _arm_points(self, links):
         """Arm points checked against the hull: DH origins {2..n} and the midpoints of links 2..n.
@@ -267,6 +296,17 @@ class HoverProblem:
         x0 = np.zeros(self.nx)
         x0[self.idx["q"]] = 0.5 * (self.spec.arm.joint_lower + self.spec.arm.joint_upper)
         return x0
+
+    def random_start(self, pose, rng: np.random.Generator) -> np.ndarray:
+        """A random start: q uniform in its limits, vehicle yaw within 90 deg of the EE's, the level
+        vehicle placed so that the EE is at the pose (the multistart reference's sampler)."""
+        pose = check_vector(pose, 6, "pose")
+        q = rng.uniform(self.spec.arm.joint_lower, self.spec.arm.joint_upper)
+        yaw = pose[5] + rng.uniform(-np.pi / 2, np.pi / 2)
+        eta = np.array([0.0, 0.0, 0.0, 0.0, 0.0, yaw])
+        p_E, _ = self.numeric.fk(eta, q)  # EE position relative to the vehicle origin, in {I}
+        eta[:3] = pose[:3] - p_E
+        return self.pack(eta, q)
 
     def pack(self, eta, q, lam=None, thrust=None) -> np.ndarray:
         """A full NLP start vector from its parts (missing lam/thrust: zeros)."""

@@ -70,8 +70,12 @@ def _quiet_stdout():
 
 
 def _casadi_solver(problem, solver: str, warm: bool, max_iter: int):
+    """IPOPT instances are cached per problem; sqpmethod is built afresh for every solve because it
+    carries state (its quasi-Newton Hessian) from one call into the next, which made results depend
+    on call history and poisoned later solves after a failed one. Building it costs ~15 ms, which is
+    counted in the solve time."""
     key = (solver, warm, max_iter)
-    if key not in problem._solvers:
+    if solver == "sqp" or key not in problem._solvers:
         if solver == "ipopt":
             opts = dict(_IPOPT_BASE, **{"ipopt.max_iter": max_iter})
             if warm:
@@ -94,7 +98,7 @@ def _casadi_solver(problem, solver: str, warm: bool, max_iter: int):
                 "error_on_fail": False,
             }
             with _quiet_stdout():
-                problem._solvers[key] = ca.nlpsol("hover_sqp", "sqpmethod", problem.nlp, opts)
+                return ca.nlpsol("hover_sqp", "sqpmethod", problem.nlp, opts)
     return problem._solvers[key]
 
 
@@ -117,7 +121,8 @@ def run_solver(problem, solver: str, x0, P, duals, max_iter: int) -> SolverOutpu
     iterations = int(stats.get("iter_count", 0))
     converged = bool(stats.get("success", False))
     if solver == "ipopt":
-        converged = status == "Solve_Succeeded"
+        # "Acceptable" is a converged point at IPOPT's looser tolerances; verification decides.
+        converged = status in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
         infeasible = status in _IPOPT_INFEASIBLE
     else:
         infeasible = "infeasib" in status.lower()

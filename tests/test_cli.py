@@ -1,0 +1,41 @@
+"""The command line: one JSON object with --json, one-line errors with a nonzero exit."""
+
+import json
+
+import pytest
+
+from uvms_gym.cli import main
+
+
+def test_solve_json(capsys):
+    assert main(["solve", "--pose", "0", "0", "0", "0", "0", "0", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["status"] == "success" and out["success"] is True
+    assert len(out["eta"]) == 6 and len(out["q"]) == 4 and len(out["thrust"]) == 5
+    assert out["max_violation"] <= 1e-6
+
+
+def test_solve_unreachable_is_reported_not_crashed(capsys):
+    assert main(["solve", "--pose", "0", "0", "5", "0", "0", "0", "--json"]) == 1
+    out = json.loads(capsys.readouterr().out)
+    assert out["status"] == "infeasible" and not out["success"]
+
+
+@pytest.mark.parametrize(
+    "argv, match",
+    [
+        (["solve", "--pose", "0", "0", "nan", "0", "0", "0"], "pose: non-finite"),
+        (["solve", "--pose", "0", "0", "0", "0", "0", "0", "--spec", "nope"], "no shipped spec"),
+        (["solve", "--pose", "0", "0", "0", "0", "0", "0", "--w", "3"], "w: must lie"),
+        (["benchmark", "--tasks", "/nonexistent.json", "--json", "/tmp/x.json"], "cannot read task file"),
+    ],
+)
+def test_errors_are_one_line(capsys, argv, match):
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("uvms-gym: error:") and match in err and "\n" not in err
+
+
+def test_spec_json(capsys):
+    assert main(["spec", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["n_joints"] == 4

@@ -1,0 +1,1 @@
+"""Evaluation harness: task suites, warm-vs-cold solve benchmarks, speed measurements, plots."""

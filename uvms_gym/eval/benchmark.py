@@ -1,0 +1,197 @@
+"""Warm-vs-cold solve benchmark over a task suite.
+
+Every task is solved from every start with every solver, interleaved task by task, so that
+machine drift hits all starts alike. Times are wall-clock per solve and include whatever the
+start needs (a multistart's time is the sum of its solves). A solve that raises is recorded as
+status ``error`` and the run goes on.
+
+Output schema (``run_benchmark`` and ``uvms-gym benchmark --json OUT``)::
+
+    {"results": [{"task": int, "start": str, "solver": str, "success": bool, "status": str,
+                  "iterations": int, "solve_time_s": float, "objective": float,
+                  "max_violation": float | null, "eta": [6], "q": [n], "lam": [2],
+                  "message": str}, ...],
+     "summary": {"<start>/<solver>": {"n": int, "success_rate": float,
+                 "median_iterations": float, "p90_iterations": float,
+                 "median_time_s": float, "p90_time_s": float,
+                 "median_gap": float, "within_1pct": float}, ...},
+     "meta": {"n_tasks": int, "starts": [...], "solvers": [...], "multistart_k": int,
+              "seed": int, "workers": int, "spec": str, "machine": str}}
+
+``median_gap`` is the median relative objective gap to the best verified objective any start
+found for that task (successful solves only); ``within_1pct`` the fraction of tasks whose
+start/solver pair succeeded within 1% of that best.
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+
+from ..optim import HoverProblem
+from ..spec import load_spec
+from ..tasks import Task
+
+__all__ = ["STARTS", "run_benchmark", "summarize"]
+
+STARTS = ("cold", "multistart")
+
+_PROBLEMS: dict = {}
+
+
+def _problem(spec_name: str, solver_kwargs: tuple) -> HoverProblem:
+    key = (spec_name, solver_kwargs)
+    if key not in _PROBLEMS:
+        _PROBLEMS[key] = HoverProblem(load_spec(spec_name), **dict(solver_kwargs))
+    return _PROBLEMS[key]
+
+
+def _row(index: int, start: str, solver: str, sol, elapsed: float) -> dict:
+    d = sol.to_dict()
+    return {
+        "task": index,
+        "start": start,
+        "solver": solver,
+        "success": d["success"],
+        "status": d["status"],
+        "iterations": d["iterations"],
+        "solve_time_s": elapsed,
+        "objective": d["objective"],
+        "max_violation": d["max_violation"],
+        "eta": d["eta"],
+        "q": d["q"],
+        "lam": d["lam"],
+        "message": d["message"],
+    }
+
+
+def _solve_one(problem: HoverProblem, task: Task, start: str, solver: str, k: int, seed: int, index: int):
+    kwargs = dict(w=task.w, force_axis=task.force_axis, moment_axis=task.moment_axis, solver=solver)
+    if start == "cold":
+        return problem.solve(task.pose, start="cold", **kwargs), 1
+    if start == "multistart":
+        rng = np.random.default_rng([seed, index])
+        best, iterations = None, 0
+        for _ in range(k):
+            sol = problem.solve(task.pose, start=problem.random_start(task.pose, rng), **kwargs)
+            iterations += sol.iterations
+            if best is None or (sol.success, sol.objective) > (best.success, best.objective):
+                best = sol
+        best.iterations = iterations
+        return best, k
+    raise ValueError(f"start: expected one of {STARTS}, got {start!r}")
+
+
+def _run_chunk(args) -> list[dict]:
+    spec_name, indexed_tasks, starts, solvers, k, seed = args
+    problem = _problem(spec_name, ())
+    rows = []
+    for index, task in indexed_tasks:
+        for start in starts:
+            for solver in solvers:
+                t0 = time.perf_counter()
+                try:
+                    sol, _ = _solve_one(problem, task, start, solver, k, seed, index)
+                    rows.append(_row(index, start, solver, sol, time.perf_counter() - t0))
+                except Exception as exc:  # recorded, the run goes on
+                    rows.append(
+                        {
+                            "task": index,
+                            "start": start,
+                            "solver": solver,
+                            "success": False,
+                            "status": "error",
+                            "iterations": 0,
+                            "solve_time_s": time.perf_counter() - t0,
+                            "objective": 0.0,
+                            "max_violation": None,
+                            "eta": None,
+                            "q": None,
+                            "lam": None,
+                            "message": f"{type(exc).__name__}: {exc}",
+                        }
+                    )
+    return rows
+
+
+def run_benchmark(
+    tasks: Sequence[Task],
+    starts: Sequence[str] = ("cold",),
+    solvers: Sequence[str] = ("ipopt",),
+    spec: str = "girona500_arm5e",
+    workers: int = 1,
+    multistart_k: int = 8,
+    seed: int = 0,
+    progress: Callable[[int], None] | None = None,
+) -> dict:
+    """Solve every task from every start with every solver; see the module docstring for the schema."""
+    for s in starts:
+        if s not in STARTS:
+            raise ValueError(f"starts: unknown start {s!r} (expected some of {STARTS})")
+    load_spec(spec)  # fail early on a bad spec name
+    indexed = list(enumerate(tasks))
+    chunk = max(1, min(8, len(indexed) // max(1, 4 * workers) or 1))
+    jobs = [
+        (spec, indexed[i : i + chunk], tuple(starts), tuple(solvers), multistart_k, seed)
+        for i in range(0, len(indexed), chunk)
+    ]
+    rows: list[dict] = []
+    if workers <= 1:
+        for job in jobs:
+            rows += _run_chunk(job)
+            if progress:
+                progress(len(job[1]))
+    else:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            for out, job in zip(pool.map(_run_chunk, jobs), jobs, strict=True):
+                rows += out
+                if progress:
+                    progress(len(job[1]))
+    rows.sort(key=lambda r: (r["task"], starts.index(r["start"]), solvers.index(r["solver"])))
+    return {
+        "results": rows,
+        "summary": summarize(rows),
+        "meta": {
+            "n_tasks": len(indexed),
+            "starts": list(starts),
+            "solvers": list(solvers),
+            "multistart_k": multistart_k,
+            "seed": seed,
+            "workers": workers,
+            "spec": spec,
+            "machine": f"{platform.machine()} {os.cpu_count()} cores, {platform.python_implementation()} {platform.python_version()}",
+        },
+    }
+
+
+def summarize(rows: list[dict]) -> dict:
+    """Per start/solver: success rate, iteration and time quantiles, objective gap to the best found."""
+    best: dict[int, float] = {}
+    for r in rows:
+        if r["success"]:
+            best[r["task"]] = max(best.get(r["task"], -np.inf), r["objective"])
+    groups: dict[str, list[dict]] = {}
+    for r in rows:
+        groups.setdefault(f"{r['start']}/{r['solver']}", []).append(r)
+    summary = {}
+    for key, rs in groups.items():
+        ok = [r for r in rs if r["success"]]
+        its = np.array([r["iterations"] for r in rs], float)
+        times = np.array([r["solve_time_s"] for r in rs], float)
+        gaps = np.array([(best[r["task"]] - r["objective"]) / max(abs(best[r["task"]]), 1e-9) for r in ok])
+        summary[key] = {
+            "n": len(rs),
+            "success_rate": len(ok) / len(rs),
+            "median_iterations": float(np.median(its)),
+            "p90_iterations": float(np.percentile(its, 90)),
+            "median_time_s": float(np.median(times)),
+            "p90_time_s": float(np.percentile(times, 90)),
+            "median_gap": float(np.median(gaps)) if len(gaps) else None,
+            "within_1pct": float(np.sum(gaps <= 0.01) / len(rs)),
+        }
+    return summary

@@ -1,0 +1,77 @@
+"""Benchmark plots (matplotlib, PNG): solve-time CDF, success rates, objective vs best."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["benchmark_plots"]
+
+
+def benchmark_plots(out: dict, directory: str | Path) -> list[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    groups: dict[str, list[dict]] = {}
+    for r in out["results"]:
+        groups.setdefault(f"{r['start']}/{r['solver']}", []).append(r)
+    paths = []
+
+    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    for key, rs in groups.items():
+        t = np.sort([1e3 * r["solve_time_s"] for r in rs if r["success"]])
+        if len(t):
+            ax.step(t, np.arange(1, len(t) + 1) / len(rs), where="post", label=key)
+    ax.set_xscale("log")
+    ax.set_xlabel("solve time of successful solves [ms]")
+    ax.set_ylabel("fraction of tasks solved")
+    ax.set_ylim(0, 1)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title("Solve-time CDF (verified successes)")
+    fig.tight_layout()
+    paths.append(directory / "solve_time_cdf.png")
+    fig.savefig(paths[-1], dpi=120)
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(6.4, 3.6))
+    keys = list(groups)
+    rates = [100 * np.mean([r["success"] for r in groups[k]]) for k in keys]
+    ax.bar(range(len(keys)), rates, color="tab:blue")
+    ax.set_xticks(range(len(keys)), keys, rotation=20, ha="right", fontsize=8)
+    ax.set_ylabel("verified success [%]")
+    ax.set_ylim(0, 100)
+    for i, v in enumerate(rates):
+        ax.text(i, v + 1, f"{v:.0f}%", ha="center", fontsize=8)
+    ax.set_title("Success rate per start / solver")
+    fig.tight_layout()
+    paths.append(directory / "success_rate.png")
+    fig.savefig(paths[-1], dpi=120)
+    plt.close(fig)
+
+    best: dict[int, float] = {}
+    for r in out["results"]:
+        if r["success"]:
+            best[r["task"]] = max(best.get(r["task"], -np.inf), r["objective"])
+    fig, ax = plt.subplots(figsize=(5, 5))
+    for key, rs in groups.items():
+        pts = [(best[r["task"]], r["objective"]) for r in rs if r["success"]]
+        if pts:
+            b, o = np.array(pts).T
+            ax.scatter(b, o, s=8, label=key, alpha=0.7)
+    lim = max(best.values(), default=1.0) * 1.05
+    ax.plot([0, lim], [0, lim], "k--", lw=0.8)
+    ax.set_xlabel("best verified objective of the task")
+    ax.set_ylabel("objective reached")
+    ax.legend(fontsize=8)
+    ax.set_title("Objective vs best found")
+    fig.tight_layout()
+    paths.append(directory / "objective_scatter.png")
+    fig.savefig(paths[-1], dpi=120)
+    plt.close(fig)
+    return paths
