@@ -372,7 +372,7 @@ class HoverProblem:
         iterations = 0
         for c in weight_sets:
             P = np.concatenate([pose, c, a_f, a_mu])
-            out = run_solver(self, solver, x0, P, duals, max_iter)
+            out = run_solver(self, solver, x0, P, duals, max_iter, cold=isinstance(start, str) and start == "cold")
             iterations += out.iterations
             sol = self._finish(out, pose, w_task, a_f, a_mu, solver)
             key = (sol.success, sol.objective if sol.success else -sol.max_violation)

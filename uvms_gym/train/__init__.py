@@ -1,0 +1,1 @@
+"""Training: expert data from exact multistart solves, and the learned warm-start policy."""

@@ -1,0 +1,159 @@
+"""Expert data: tasks of the default distribution, each solved exactly by a multistart.
+
+Every task is solved from the cold start and from K seeded random starts; the best verified
+optimum is kept with its multipliers. Results are appended to a JSON-lines file as they finish,
+so a crash loses at most the tasks in flight, and a rerun with the same arguments resumes.
+
+Each line: ``{"index", "task": {...}, "success", "objective", "x", "lam_x", "lam_g", "eta", "q",
+"lam", "thrust", "n_starts", "n_success", "time_s"}``.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Iterator
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
+
+import numpy as np
+
+from ..optim import HoverProblem
+from ..spec import load_spec
+from ..tasks import Task, parse_tasks, sample_tasks
+
+__all__ = ["expert_solve", "build_dataset", "load_dataset"]
+
+_PROBLEM: dict = {}
+
+
+def _problem(spec_name: str) -> HoverProblem:
+    if spec_name not in _PROBLEM:
+        _PROBLEM[spec_name] = HoverProblem(load_spec(spec_name))
+    return _PROBLEM[spec_name]
+
+
+def _floats(a) -> list[float] | None:
+    return None if a is None else [float(v) for v in np.asarray(a).ravel()]
+
+
+def expert_solve(problem: HoverProblem, task: Task, k: int, seed: int, index: int) -> dict:
+    """Best verified optimum over the cold start and ``k`` random starts (seeded by task index)."""
+    t0 = time.perf_counter()
+    rng = np.random.default_rng([seed, index, 7919])
+    kwargs = dict(w=task.w, force_axis=task.force_axis, moment_axis=task.moment_axis)
+    starts = ["cold"] + [problem.random_start(task.pose, rng) for _ in range(k)]
+    best, n_success = None, 0
+    for start in starts:
+        sol = problem.solve(task.pose, start=start, **kwargs)
+        n_success += sol.success
+        if sol.success and (best is None or sol.objective > best.objective):
+            best = sol
+    row = {
+        "index": index,
+        "task": task.to_dict(),
+        "success": best is not None,
+        "n_starts": len(starts),
+        "n_success": n_success,
+    }
+    if best is not None:
+        row |= {
+            "objective": best.objective,
+            "x": _floats(best.x),
+            "lam_x": _floats(best.lam_x),
+            "lam_g": _floats(best.lam_g),
+            "eta": _floats(best.eta),
+            "q": _floats(best.q),
+            "lam": _floats(best.lam),
+            "thrust": _floats(best.thrust),
+        }
+    row["time_s"] = time.perf_counter() - t0
+    return row
+
+
+def _work(args) -> list[dict]:
+    spec_name, items, k, seed = args
+    problem = _problem(spec_name)
+    return [expert_solve(problem, task, k, seed, index) for index, task in items]
+
+
+def _done_indices(path: Path) -> set[int]:
+    done = set()
+    if path.exists():
+        with path.open(encoding="utf-8") as fh:
+            for line in fh:
+                try:
+                    done.add(int(json.loads(line)["index"]))
+                except (ValueError, KeyError, json.JSONDecodeError):
+                    continue  # a torn last line from a crash: that task is redone
+    return done
+
+
+def build_dataset(
+    n: int,
+    seed: int,
+    out: str | Path,
+    workers: int = 2,
+    multistart_k: int = 16,
+    spec: str = "girona500_arm5e",
+    backend: str = "process",
+    progress: bool = True,
+) -> Path:
+    """Solve ``n`` seeded tasks with a multistart and append them to ``out`` (JSON lines), resuming."""
+    if backend not in ("process", "ray"):
+        raise ValueError(f"backend: expected 'process' or 'ray', got {backend!r}")
+    load_spec(spec)
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    done = _done_indices(out)
+    todo = [(i, t) for i, t in enumerate(sample_tasks(n, seed=seed)) if i not in done]
+    chunks = [(spec, todo[i : i + 4], multistart_k, seed) for i in range(0, len(todo), 4)]
+    from tqdm import tqdm
+
+    with (
+        out.open("a", encoding="utf-8") as fh,
+        tqdm(total=n, initial=n - len(todo), disable=not progress, unit="task") as bar,
+    ):
+        for rows in _run(chunks, workers, backend):
+            for row in rows:
+                fh.write(json.dumps(row) + "\n")
+            fh.flush()
+            bar.update(len(rows))
+    return out
+
+
+def _run(chunks: list, workers: int, backend: str) -> Iterator[list[dict]]:
+    if backend == "ray":
+        try:
+            import ray
+        except ImportError:
+            raise ValueError("backend 'ray' needs the optional extra: pip install 'uvms-gym[ray]'") from None
+        ray.init(ignore_reinit_error=True)
+        remote = ray.remote(_work)
+        pending = [remote.remote(c) for c in chunks]
+        while pending:
+            ready, pending = ray.wait(pending, num_returns=1)
+            yield ray.get(ready[0])
+        return
+    if workers <= 1:
+        for c in chunks:
+            yield _work(c)
+        return
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        for fut in as_completed([pool.submit(_work, c) for c in chunks]):
+            yield fut.result()
+
+
+def load_dataset(path: str | Path, successful_only: bool = True) -> list[dict]:
+    """Read a dataset file (sorted by task index; torn lines skipped); tasks re-validated."""
+    rows = {}
+    with Path(path).open(encoding="utf-8") as fh:
+        for line in fh:
+            try:
+                row = json.loads(line)
+            except json.JSONDecodeError:
+                continue
+            rows[int(row["index"])] = row
+    out = [rows[i] for i in sorted(rows)]
+    parse_tasks([r["task"] for r in out])
+    return [r for r in out if r["success"]] if successful_only else out
