@@ -1,0 +1,26 @@
+import numpy as np
+import pytest
+
+from uvms_gym.optim import HoverProblem
+from uvms_gym.planning import ee_path
+
+PI = np.pi
+CASE1_START = np.array([-4.3, 2.5, -1.1, 0, -PI / 8, -PI / 5])
+CASE1_GOAL = np.zeros(6)
+
+
+@pytest.fixture(scope="package")
+def problem(spec):
+    return HoverProblem(spec, w=0.9)
+
+
+@pytest.fixture(scope="package")
+def case1_path():
+    return ee_path(CASE1_START, CASE1_GOAL, 100)
+
+
+@pytest.fixture(scope="package")
+def case1_resolve(problem, case1_path):
+    from uvms_gym.planning import plan
+
+    return plan(problem, case1_path, method="resolve", w=0.9)

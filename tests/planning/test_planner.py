@@ -1,0 +1,120 @@
+"""The re-solve and sensitivity-tracker planners (thesis sec. 3.3, 3.4.2, Fig. 3.2)."""
+
+import json
+
+import numpy as np
+import pytest
+
+from uvms_gym.optim import TOLERANCE, verify_configuration
+from uvms_gym.planning import ee_path, plan
+
+from .conftest import CASE1_GOAL
+
+
+def _gap(a, b):
+    return np.abs(a.objective - b.objective) / np.maximum(np.abs(b.objective), 1e-12)
+
+
+def _reverify(problem, step):
+    return verify_configuration(
+        problem.numeric,
+        step.eta,
+        step.q,
+        step.lam,
+        step.pose,
+        thrust=step.thrust,
+        actuators=problem.actuators,
+        scene=problem.scene,
+        force_axis=problem.force_axis,
+        moment_axis=problem.moment_axis,
+        fix_roll_pitch=problem.fix_roll_pitch,
+    )
+
+
+def test_resolve_planner_on_case_study_1(problem, case1_path, case1_resolve):
+    res = case1_resolve
+    assert len(res.steps) == 100 and res.method == "resolve"
+    assert res.success and res.n_exact_solves == 100
+    assert all(s.status == "success" and s.exact_solve for s in res.steps)
+    assert res.max_violation.max() <= TOLERANCE
+    np.testing.assert_allclose(res.eta[:, 3:5], 0.0, atol=1e-12)  # roll and pitch held at 0
+    np.testing.assert_array_equal(res.poses, case1_path)
+
+
+@pytest.mark.parametrize("corrector", [True, False], ids=["corrector", "pure-predictor"])
+def test_tracker_on_case_study_1_path(problem, case1_path, case1_resolve, corrector):
+    trk = plan(problem, case1_path, method="sensitivity", w=0.9, corrector=corrector)
+    assert len(trk.steps) == 100 and trk.success
+    for step in trk.steps:  # every step independently re-verified
+        report = _reverify(problem, step)
+        assert report.ok and report.max_violation == pytest.approx(step.max_violation, abs=1e-12)
+    assert trk.max_violation.max() <= TOLERANCE
+    assert _gap(trk, case1_resolve).max() <= 5e-3  # within 0.5 % of an exact re-solve at each pose
+    tracked = [s for s in trk.steps if not s.exact_solve]
+    if corrector:
+        # Along the case-1 path the active set never changes: one exact solve, then tracking.
+        assert trk.n_exact_solves <= 5
+        assert len(tracked) >= 95
+    else:
+        # A first-order prediction misses 1e-6 feasibility wherever |dp| is not tiny: re-solves.
+        assert trk.n_exact_solves > 10
+    assert all(s.iterations == 0 for s in tracked)
+    np.testing.assert_allclose(trk.eta[-1], case1_resolve.eta[-1], atol=1e-6)
+    np.testing.assert_allclose(trk.q[-1], case1_resolve.q[-1], atol=1e-6)
+
+
+def test_tracker_leaves_on_active_set_change(problem):
+    # Between these poses the optimal active set changes (a thrust limit and a joint limit swap).
+    a = [-0.19, 0.62, 0.02, -0.67, -0.47, -0.18]
+    b = [-0.32, -0.88, 0.06, -0.72, 0.4, -0.68]
+    poses = ee_path(a, b, 30)
+    ref = plan(problem, poses, method="resolve")
+    trk = plan(problem, poses, method="sensitivity", corrector=2)
+    assert ref.success and trk.success
+    reasons = [r for _, r in trk.resolves]
+    assert any("inactive constraint" in r or "multiplier changes sign" in r for r in reasons), reasons
+    assert trk.n_exact_solves < 10
+    assert _gap(trk, ref).max() <= 5e-3
+    assert trk.max_violation.max() <= TOLERANCE
+
+
+def test_degenerate_optima_make_the_tracker_resolve(problem):
+    poses = ee_path([-0.5, 0.2, 0.1, 0, 0, 0], CASE1_GOAL, 5)
+    trk = plan(problem, poses, method="sensitivity", w=0.0)
+    assert trk.success and trk.n_exact_solves == 5  # w = 0: LICQ fails at every optimum
+    assert "degenerate" in trk.steps[0].note
+
+
+def test_start_is_passed_through(problem, case1_path):
+    first = problem.solve(case1_path[0], w=0.9)
+    res = plan(problem, case1_path[:3], method="resolve", start=first)
+    assert res.success and res.steps[0].iterations <= 5
+    res = plan(problem, case1_path[:3], method="sensitivity", start=first.x)
+    assert res.success
+
+
+def test_plan_to_dict_is_json(problem, case1_path):
+    res = plan(problem, case1_path[:4], method="sensitivity")
+    d = json.loads(json.dumps(res.to_dict()))
+    assert d["method"] == "sensitivity" and d["n_exact_solves"] == res.n_exact_solves
+    keys = {"pose", "eta", "q", "lam", "thrust", "joint_torque", "status", "exact_solve", "time_s", "objective"}
+    assert keys <= set(d["steps"][0])
+    assert len(d["steps"][0]["q"]) == 4 and len(d["steps"][0]["thrust"]) == 5
+
+
+@pytest.mark.parametrize(
+    "poses",
+    [np.zeros((3, 5)), np.zeros((0, 6)), [[0, 0, 0, 0, 0, np.nan]], "not poses", [[0, 0, 0, 0, 0, np.inf]] * 2],
+)
+def test_bad_poses_raise(problem, poses):
+    with pytest.raises(ValueError, match="poses"):
+        plan(problem, poses)
+
+
+def test_bad_arguments_raise(problem, case1_path):
+    with pytest.raises(ValueError, match="method"):
+        plan(problem, case1_path[:2], method="magic")
+    with pytest.raises(ValueError, match="w"):
+        plan(problem, case1_path[:2], w=1.5)
+    with pytest.raises(ValueError, match="corrector"):
+        plan(problem, case1_path[:2], method="sensitivity", corrector=-1)

@@ -1,0 +1,197 @@
+"""KKT sensitivities (thesis eqs. 3.79-3.82) checked three ways, and degeneracy detection.
+
+1. the thesis formula S = U^-1 V (and its vertex form, eq. 3.58);
+2. CasADi's own derivative of the nlpsol solution: ``nlpsol.forward(14)``, CasADi's parametric
+   sensitivity of IPOPT's solution, with the active set taken from the multiplier signs;
+3. central finite differences of re-solved optima.
+"""
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from uvms_gym.planning import kkt_functions, newton_correct, sensitivities
+
+from .conftest import CASE1_GOAL, CASE1_START
+
+
+def _rel(a, b):
+    return float(np.max(np.abs(a - b)) / max(1.0, np.max(np.abs(b))))
+
+
+@pytest.fixture(scope="module", params=[0, 50, 99], ids=["start", "middle", "goal"])
+def point(request, problem, case1_path):
+    pose = case1_path[request.param]
+    sol = problem.solve(pose, w=0.9)
+    assert sol.success, sol.message
+    sens = sensitivities(problem, sol, pose, w=0.9)
+    return pose, sol, sens
+
+
+def test_case_study_optima_are_regular_vertices(problem, point):
+    _, _, sens = point
+    assert not sens.degenerate, sens.reasons
+    # The l1 optimum is a vertex: as many active constraints as variables (thesis "case 1").
+    assert sens.active.size == problem.nx
+    assert sens.reduced_hessian_min_eig is None
+    assert sens.stationarity < 1e-7 and sens.constraint_residual < 1e-8
+
+
+def test_vertex_formula_eq_3_58(problem, point):
+    _, _, sens = point
+    k = kkt_functions(problem)(sens.x, sens.P, sens.lam_g)
+    act = sens.active
+    Qx = np.vstack([k["jac_g"][act.g_rows], np.eye(problem.nx)[act.x_rows]])
+    Qp = np.vstack([k["jac_g_p"][act.g_rows], np.zeros((act.x_rows.size, 14))])
+    np.testing.assert_allclose(sens.dx_dp, -np.linalg.solve(Qx, Qp), atol=1e-9)
+
+
+def test_against_casadi_nlpsol_derivatives(problem, point):
+    """CasADi differentiates the IPOPT solution itself (Nlpsol::get_forward).
+
+    CasADi infers the active set from the multiplier signs (|lam| > min_lam). At this optimum the
+    position equalities have zero multipliers (the vehicle position enters nothing else), which
+    CasADi would take for inactive rows and then face a singular KKT matrix (or, called through
+    ``ca.jacobian`` of a symbolic nlpsol call, an "Evaluation failed" error). So the forward
+    function is fed the solution with IPOPT's ~1e-10 noise on inactive rows removed and zero
+    equality multipliers nudged to 1e-9 (a change far below the tolerance checked here).
+    """
+    _, _, sens = point
+    solver = ca.nlpsol(
+        "sens_check",
+        "ipopt",
+        problem.nlp,
+        {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "min_lam": 1e-10},
+    )
+    fwd = solver.forward(14)
+    lam_g = sens.lam_g.copy()
+    eq = problem.lbg == problem.ubg
+    lam_g[eq & (np.abs(lam_g) < 1e-9)] = 1e-9
+    out = fwd(
+        x0=sens.x,
+        p=sens.P,
+        lbx=problem.lbx,
+        ubx=problem.ubx,
+        lbg=problem.lbg,
+        ubg=problem.ubg,
+        out_x=sens.x,
+        out_f=0.0,
+        out_g=sens.g,
+        out_lam_x=sens.lam_x,
+        out_lam_g=lam_g,
+        out_lam_p=np.zeros(14),
+        fwd_p=np.eye(14),
+    )
+    assert _rel(np.asarray(out["fwd_x"]), sens.dx_dp) < 1e-5
+    assert _rel(np.asarray(out["fwd_lam_g"]), sens.dlam_g_dp) < 1e-5
+    assert _rel(np.asarray(out["fwd_lam_x"]), sens.dlam_x_dp) < 1e-5
+
+
+def test_against_finite_differences_of_resolved_optima(problem, point):
+    pose, sol, sens = point
+    h = 1e-4
+    fd_x, fd_g, fd_lx = np.zeros((problem.nx, 6)), np.zeros((problem.ng, 6)), np.zeros((problem.nx, 6))
+    for j in range(6):
+        e = h * np.eye(6)[j]
+        plus, minus = problem.solve(pose + e, start=sol, w=0.9), problem.solve(pose - e, start=sol, w=0.9)
+        assert plus.success and minus.success
+        fd_x[:, j] = (plus.x - minus.x) / (2 * h)
+        fd_g[:, j] = (plus.lam_g - minus.lam_g) / (2 * h)
+        fd_lx[:, j] = (plus.lam_x - minus.lam_x) / (2 * h)
+    assert _rel(fd_x, sens.dx_dpose) < 1e-5
+    assert _rel(fd_g, sens.dlam_g_dp[:, :6]) < 1e-5
+    assert _rel(fd_lx, sens.dlam_x_dp[:, :6]) < 1e-5
+    # Objective (eq. 3.37): the NLP's f is minus the wrench norm.
+    fd_f = [
+        -(
+            problem.solve(pose + h * e, start=sol, w=0.9).objective
+            - problem.solve(pose - h * e, start=sol, w=0.9).objective
+        )
+        / (2 * h)
+        for e in np.eye(6)
+    ]
+    assert _rel(np.array(fd_f), sens.df_dp[:6]) < 1e-5
+    # The objective weight: P[6:8] = (1 - w, w); x stays put at a vertex, the multipliers move.
+    plus, minus = problem.solve(pose, start=sol, w=0.9 + h), problem.solve(pose, start=sol, w=0.9 - h)
+    d_w = sens.dlam_g_dp[:, 7] - sens.dlam_g_dp[:, 6]
+    assert _rel((plus.lam_g - minus.lam_g) / (2 * h), d_w) < 1e-5
+    assert _rel((plus.x - minus.x) / (2 * h), sens.dx_dp[:, 7] - sens.dx_dp[:, 6]) < 1e-5
+
+
+def test_prediction_and_corrector(problem, point):
+    pose, sol, sens = point
+    dp = np.array([0.02, -0.02, 0.01, 0.02, -0.01, 0.03])
+    exact = problem.solve(pose + dp, start=sol, w=0.9)
+    assert exact.success
+    pred = sens.predict(dp=dp)
+    err_pred = np.max(np.abs(pred.x - exact.x))
+    corrected, residual = newton_correct(problem, sens.active, pred)
+    err_corr = np.max(np.abs(corrected.x - exact.x))
+    assert err_pred < 1e-2  # first order: O(|dp|^2)
+    assert err_corr < 1e-2 * err_pred  # Newton: quadratic
+    assert residual > 0
+
+
+def test_degenerate_w0_is_detected(problem):
+    # w = 0: lam_mu sits at its bound, and the active gradients become dependent (LICQ fails),
+    # so the multipliers (and U) are not determined.
+    sol = problem.solve(CASE1_GOAL, w=0.0)
+    assert sol.success
+    sens = sensitivities(problem, sol, CASE1_GOAL, w=0.0)
+    assert sens.degenerate
+    assert any("LICQ" in r for r in sens.reasons)
+
+
+def test_degenerate_w1_is_detected(problem):
+    # w = 1: lam_f has no cost, so the optimum is not isolated (singular reduced Hessian).
+    sol = problem.solve(CASE1_GOAL, w=1.0)
+    assert sol.success
+    sens = sensitivities(problem, sol, CASE1_GOAL, w=1.0)
+    assert sens.degenerate
+    assert any("reduced Hessian" in r for r in sens.reasons)
+
+
+def test_weakly_active_constraint_is_reported(problem):
+    sol = problem.solve(CASE1_START, w=0.9)
+    lam_x = sol.lam_x.copy()
+    i = problem.idx["q"].start + 2  # q3 at its upper limit: zero its multiplier
+    lam_x[i] = 0.0
+    sens = sensitivities(problem, type(sol)(**{**sol.__dict__, "lam_x": lam_x}), CASE1_START, w=0.9)
+    assert sens.degenerate
+    assert any("weakly active" in r and "q[2]" in r for r in sens.reasons)
+
+
+def test_not_a_kkt_point_is_reported(problem):
+    sol = problem.solve(CASE1_START, w=0.9)
+    lam_x = sol.lam_x.copy()
+    lam_x[problem.idx["q"].start] = 1.0  # a multiplier on q1, which is not at a limit
+    sens = sensitivities(problem, type(sol)(**{**sol.__dict__, "lam_x": lam_x}), CASE1_START, w=0.9)
+    assert sens.degenerate
+    assert any("not a KKT point" in r for r in sens.reasons)
+
+
+def test_functions_are_cached_on_the_problem(problem):
+    assert kkt_functions(problem) is kkt_functions(problem)
+    assert "kkt" in problem._sensitivity_cache
+
+
+def test_estimated_multipliers_give_the_same_sensitivities(problem, point):
+    # Solvers without multipliers (SLSQP): least-squares estimates on the primal active set.
+    pose, sol, sens = point
+    bare = type(sol)(**{**sol.__dict__, "lam_x": None, "lam_g": None})
+    est = sensitivities(problem, bare, pose, w=0.9)
+    assert not est.degenerate, est.reasons
+    np.testing.assert_allclose(est.dx_dp, sens.dx_dp, atol=1e-7)
+    assert _rel(est.dlam_g_dp, sens.dlam_g_dp) < 1e-5
+
+
+def test_predict_validates_its_input(point):
+    _, _, sens = point
+    with pytest.raises(ValueError, match="exactly one"):
+        sens.predict()
+    with pytest.raises(ValueError, match="dp"):
+        sens.predict(dp=np.zeros(5))
+    with pytest.raises(ValueError, match="P_new"):
+        sens.predict(P_new=np.zeros(6))
+    same = sens.predict(dp=np.zeros(6))
+    np.testing.assert_array_equal(same.x, sens.x)

@@ -1,0 +1,393 @@
+"""The thesis's two reach-to-grasp planners: a sequence of EE poses -> optimal UVMS configurations.
+
+- ``resolve`` (thesis sec. 3.3 / 4.2, "1st approach"): solve the hovering NLP exactly at every
+  pose, warm-started from the previous optimum.
+- ``sensitivity`` (thesis sec. 3.4.2 / 4.3, "2nd approach", flowchart Fig. 3.2): one exact solve,
+  then first-order predictions from the KKT sensitivities (eqs. 3.79-3.82), leaving the tracker
+  for an exact re-solve when an inactive constraint would be violated, an active inequality
+  multiplier changes sign, the prediction fails verification or the sensitivities are degenerate.
+  Beyond the thesis, an optional corrector takes one Newton step on the active-set KKT system.
+
+Every step's status and violation come from the independent Pinocchio verification, so a
+predicted step is "success" only if it really holds (violation <= 1e-6).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..optim.problem import Solution
+from ..optim.verify import verify_configuration
+from ..statics import wrench_norm
+from .path import validate_poses
+from .sensitivity import (
+    TOL_MULT,
+    Prediction,
+    Sensitivity,
+    constraint_name,
+    kkt_functions,
+    kkt_sensitivities,
+    newton_correct,
+    sensitivities,
+)
+
+__all__ = ["METHODS", "PlanStep", "Plan", "plan"]
+
+METHODS = ("resolve", "sensitivity")
+FEAS_TOL = 1e-8  # an inactive CasADi constraint beyond its bound by more than this has been crossed
+
+
+def _arr(a) -> list[float] | None:
+    return None if a is None else [float(v) for v in np.asarray(a).ravel()]
+
+
+@dataclass
+class PlanStep:
+    """One pose of a plan and the configuration chosen for it."""
+
+    pose: np.ndarray
+    eta: np.ndarray
+    q: np.ndarray
+    lam: np.ndarray
+    thrust: np.ndarray | None
+    joint_torque: np.ndarray
+    status: str  # "success" only if the independent verification passed
+    exact_solve: bool  # False: a (corrected) sensitivity prediction
+    time_s: float
+    objective: float  # the wrench norm (thesis eq. 3.9 for l1)
+    max_violation: float
+    note: str = ""  # why an exact solve was made, or what failed
+    iterations: int = 0  # NLP solver iterations (0 for a tracked step)
+
+    @property
+    def success(self) -> bool:
+        return self.status == "success"
+
+    def to_dict(self) -> dict:
+        mv = float(self.max_violation)
+        return {
+            "pose": _arr(self.pose),
+            "eta": _arr(self.eta),
+            "q": _arr(self.q),
+            "lam": _arr(self.lam),
+            "thrust": _arr(self.thrust),
+            "joint_torque": _arr(self.joint_torque),
+            "status": self.status,
+            "exact_solve": bool(self.exact_solve),
+            "time_s": float(self.time_s),
+            "objective": float(self.objective),
+            "max_violation": mv if np.isfinite(mv) else None,
+            "note": self.note,
+            "iterations": int(self.iterations),
+        }
+
+
+@dataclass
+class Plan:
+    """A planned sequence of hovering configurations, one :class:`PlanStep` per EE pose."""
+
+    method: str
+    w: float
+    solver: str
+    corrector: int  # Newton corrector steps per prediction (0: the pure predictor)
+    steps: list[PlanStep] = field(default_factory=list)
+
+    @property
+    def n_exact_solves(self) -> int:
+        return int(sum(s.exact_solve for s in self.steps))
+
+    @property
+    def success(self) -> bool:
+        return bool(self.steps) and all(s.success for s in self.steps)
+
+    @property
+    def resolves(self) -> list[tuple[int, str]]:
+        """(step, reason) of every exact solve after the first step."""
+        return [(k, s.note) for k, s in enumerate(self.steps) if s.exact_solve and k > 0]
+
+    def _stack(self, name: str) -> np.ndarray:
+        return np.array([getattr(s, name) for s in self.steps], dtype=float)
+
+    @property
+    def poses(self) -> np.ndarray:
+        return self._stack("pose")
+
+    @property
+    def eta(self) -> np.ndarray:
+        return self._stack("eta")
+
+    @property
+    def q(self) -> np.ndarray:
+        return self._stack("q")
+
+    @property
+    def lam(self) -> np.ndarray:
+        return self._stack("lam")
+
+    @property
+    def objective(self) -> np.ndarray:
+        return self._stack("objective")
+
+    @property
+    def time_s(self) -> np.ndarray:
+        return self._stack("time_s")
+
+    @property
+    def max_violation(self) -> np.ndarray:
+        return self._stack("max_violation")
+
+    def to_dict(self) -> dict:
+        return {
+            "method": self.method,
+            "w": float(self.w),
+            "solver": self.solver,
+            "corrector": int(self.corrector),
+            "n_exact_solves": self.n_exact_solves,
+            "success": self.success,
+            "steps": [s.to_dict() for s in self.steps],
+        }
+
+
+# ---------------------------------------------------------------------------------------- helpers
+def _wrap(a: float) -> float:
+    return float((a + np.pi) % (2 * np.pi) - np.pi)
+
+
+def _step_from_solution(sol: Solution, pose, w, norm, elapsed, note) -> PlanStep:
+    return PlanStep(
+        pose=np.array(pose, float),
+        eta=np.array(sol.eta, float),
+        q=np.array(sol.q, float),
+        lam=np.array(sol.lam, float),
+        thrust=None if sol.thrust is None else np.array(sol.thrust, float),
+        joint_torque=np.array(sol.joint_torque, float),
+        status=sol.status,
+        exact_solve=True,
+        time_s=elapsed,
+        objective=wrench_norm(sol.lam, w, norm),
+        max_violation=float(sol.max_violation),
+        note=note if sol.success else (f"{note}; " if note else "") + (sol.message or "exact solve failed"),
+        iterations=int(sol.iterations),
+    )
+
+
+def _exact(problem, pose, starts, solver, w, max_iter) -> Solution:
+    """Solve at ``pose`` from each start in turn until one succeeds (the last result otherwise).
+
+    A start is "cold", an x0 array, a :class:`Solution`, or a :class:`Prediction` (primal + dual).
+    """
+    sol, iterations = None, 0
+    for st in starts:
+        if isinstance(st, Prediction):
+            sol = problem.solve(
+                pose, start=st.x, multipliers=(st.lam_x, st.lam_g), solver=solver, w=w, max_iter=max_iter
+            )
+        else:
+            sol = problem.solve(pose, start=st, solver=solver, w=w, max_iter=max_iter)
+        iterations += sol.iterations
+        if sol.success:
+            break
+    sol.iterations = iterations
+    return sol
+
+
+def _fallback_starts(prev: Solution | Prediction | np.ndarray | None) -> list:
+    """Warm (primal + dual), then primal-only, then the cold start."""
+    if prev is None:
+        return ["cold"]
+    if isinstance(prev, np.ndarray):  # the primal point of a failed solve
+        return [prev, "cold"]
+    if isinstance(prev, Solution):
+        return [prev] + ([prev.x] if prev.lam_x is not None and prev.x is not None else []) + ["cold"]
+    return [prev, prev.x, "cold"]
+
+
+def _check_w(w) -> float:
+    try:
+        w = float(w)
+    except (TypeError, ValueError):
+        raise ValueError(f"w: expected a number in [0, 1], got {w!r}") from None
+    if not 0.0 <= w <= 1.0:
+        raise ValueError(f"w: must lie in [0, 1], got {w}")
+    return w
+
+
+# ---------------------------------------------------------------------------------------- planners
+def plan(
+    problem,
+    poses,
+    method: str = "resolve",
+    start="cold",
+    w: float | None = None,
+    corrector: bool | int = True,
+    solver: str = "ipopt",
+    max_iter: int = 500,
+) -> Plan:
+    """Plan hovering configurations along a sequence of EE poses.
+
+    Args:
+        problem: a :class:`~uvms_gym.optim.HoverProblem`.
+        poses: (k, 6) EE poses [x, y, z, roll, pitch, yaw] (e.g. from :func:`ee_path`).
+        method: "resolve" (exact solve at every pose) or "sensitivity" (the tracker).
+        start: the start of the first exact solve, passed to ``problem.solve`` unchanged
+            ("cold", an x0 array, a :class:`~uvms_gym.optim.Solution`, ...).
+        w: objective weight (default: the problem's).
+        corrector: Newton steps after each prediction (True = 1, False = 0: the pure predictor).
+        solver: NLP solver of the exact solves ("ipopt", "sqp", "slsqp").
+        max_iter: iteration limit of each exact solve.
+
+    Raises:
+        ValueError: bad poses, method, w or corrector.
+    """
+    poses = validate_poses(poses)
+    if method not in METHODS:
+        raise ValueError(f"method: expected one of {METHODS}, got {method!r}")
+    w = problem.w if w is None else _check_w(w)
+    if isinstance(corrector, bool):
+        n_corr = int(corrector)
+    elif isinstance(corrector, int | np.integer) and corrector >= 0:
+        n_corr = int(corrector)
+    else:
+        raise ValueError(f"corrector: expected a bool or a non-negative int, got {corrector!r}")
+    if method == "sensitivity" and problem.norm == "linf":
+        raise ValueError("method 'sensitivity': the linf norm solves two NLPs per pose; use 'resolve'")
+    result = Plan(method=method, w=w, solver=solver, corrector=n_corr if method == "sensitivity" else 0)
+    if method == "resolve":
+        _plan_resolve(problem, poses, start, w, solver, max_iter, result)
+    else:
+        _plan_sensitivity(problem, poses, start, w, n_corr, solver, max_iter, result)
+    return result
+
+
+def _plan_resolve(problem, poses, start, w, solver, max_iter, result: Plan) -> None:
+    """Thesis approach 1: an exact solve per pose, warm-started from the previous optimum."""
+    prev: Solution | np.ndarray | None = None
+    for k, pose in enumerate(poses):
+        t0 = time.perf_counter()
+        starts = [start] if k == 0 else _fallback_starts(prev)
+        sol = _exact(problem, pose, starts, solver, w, max_iter)
+        note = "first pose" if k == 0 else ""
+        result.steps.append(_step_from_solution(sol, pose, w, problem.norm, time.perf_counter() - t0, note))
+        if sol.success:
+            prev = sol
+        elif not isinstance(prev, Solution) and sol.x is not None:
+            prev = np.array(sol.x, float)
+
+
+class _Tracker:
+    """State of the sensitivity tracker (thesis Fig. 3.2) between poses."""
+
+    def __init__(self, problem, w, n_corr):
+        self.problem, self.w, self.n_corr = problem, w, n_corr
+        self.fn = kkt_functions(problem)  # compiled once per problem, cached on it
+        self.base: Sensitivity | None = None
+        # The last accepted point: a start for re-solves.
+        self.last: Solution | Prediction | np.ndarray | None = None
+
+    def reset(self, sol: Solution, pose) -> str:
+        """Sensitivities at an exact solution; returns why they cannot be used ("" if they can)."""
+        self.base = None
+        if not sol.success:
+            return ""
+        self.last = sol
+        sens = sensitivities(self.problem, sol, pose, w=self.w)
+        if sens.degenerate:
+            return "degenerate sensitivities: " + "; ".join(sens.reasons)
+        self.base = sens
+        return ""
+
+    def track(self, pose) -> tuple[PlanStep | None, str, Prediction]:
+        """Predict (and correct) at ``pose``; a verified step, or None and the reason to re-solve."""
+        pr, base = self.problem, self.base
+        P = pr.parameters(pose, w=self.w)
+        pred = base.predict(P)
+        pt = pred
+        for _ in range(self.n_corr):
+            pt, _ = newton_correct(pr, base.active, pt)
+        act = base.active
+        # Active inequality multipliers must keep their sign (thesis Fig. 3.2).
+        mu_old, mu_new = act.multipliers(base.lam_x, base.lam_g), act.multipliers(pt.lam_x, pt.lam_g)
+        tol = TOL_MULT * max(1.0, float(np.max(np.abs(P[6:8]))))
+        flips = act.inequality_mask() & (mu_new * np.sign(mu_old) <= tol)
+        if flips.any():
+            names = [n for n, f in zip(act.names(pr), flips, strict=True) if f]
+            return None, "active multiplier changes sign: " + ", ".join(names), pred
+        if not (np.all(np.isfinite(pt.x)) and np.all(np.isfinite(pt.lam_x)) and np.all(np.isfinite(pt.lam_g))):
+            return None, "non-finite prediction", pred
+        new = kkt_sensitivities(pr, pt.x, pt.lam_x, pt.lam_g, P)
+        # Inactive constraints must not be crossed.
+        inactive_g = np.ones(pr.ng, bool)
+        inactive_g[act.g_rows] = False
+        over_g = np.where(inactive_g, np.maximum(pr.lbg - new.g, new.g - pr.ubg), 0.0)
+        inactive_x = np.ones(pr.nx, bool)
+        inactive_x[act.x_rows] = False
+        over_x = np.where(inactive_x, np.maximum(pr.lbx - pt.x, pt.x - pr.ubx), 0.0)
+        i, j = int(np.argmax(over_g)), int(np.argmax(over_x))
+        if max(over_g[i], over_x[j]) > FEAS_TOL:
+            name = f"g:{constraint_name(pr, 'g', i)}" if over_g[i] >= over_x[j] else f"x:{constraint_name(pr, 'x', j)}"
+            return None, f"inactive constraint {name} would be violated", pred
+        # Independent verification (Pinocchio): the only source of a step's status.
+        x = pt.x
+        eta, q, lam = x[pr.idx["eta"]].copy(), x[pr.idx["q"]].copy(), x[pr.idx["lam"]].copy()
+        thrust = x[pr.idx["u"]].copy() if pr.actuators == "allocation" else None
+        report = verify_configuration(
+            pr.numeric,
+            eta,
+            q,
+            lam,
+            pose,
+            thrust=thrust,
+            actuators=pr.actuators,
+            scene=pr.scene,
+            force_axis=pr.force_axis,
+            moment_axis=pr.moment_axis,
+            fix_roll_pitch=pr.fix_roll_pitch,
+        )
+        if not report.ok:
+            return None, f"prediction fails verification: {report.worst}", pred
+        if new.degenerate:
+            return None, "degenerate sensitivities at the prediction: " + "; ".join(new.reasons), pred
+        self.base, self.last = new, pt
+        eta[5] = _wrap(eta[5])
+        step = PlanStep(
+            pose=np.array(pose, float),
+            eta=eta,
+            q=q,
+            lam=lam,
+            thrust=thrust,
+            joint_torque=report.joint_torque,
+            status="success",
+            exact_solve=False,
+            time_s=0.0,
+            objective=wrench_norm(lam, self.w, pr.norm),
+            max_violation=report.max_violation,
+        )
+        return step, "", pred
+
+
+def _plan_sensitivity(problem, poses, start, w, n_corr, solver, max_iter, result: Plan) -> None:
+    """Thesis approach 2 (Fig. 3.2): track the optimum with sensitivities, re-solve when needed."""
+    tr = _Tracker(problem, w, n_corr)
+    for k, pose in enumerate(poses):
+        t0 = time.perf_counter()
+        if k == 0:
+            starts, note = [start], "first pose"
+        elif tr.base is None:
+            starts, note = _fallback_starts(tr.last), "no usable sensitivities"
+        else:
+            step, note, pred = tr.track(pose)
+            if step is not None:
+                step.time_s = time.perf_counter() - t0
+                result.steps.append(step)
+                continue
+            starts = [pred, *_fallback_starts(tr.last)]
+        sol = _exact(problem, pose, starts, solver, w, max_iter)
+        why = tr.reset(sol, pose)
+        if why:
+            note = f"{note} | here: {why}"
+        if not sol.success and not isinstance(tr.last, Solution | Prediction) and sol.x is not None:
+            tr.last = np.array(sol.x, float)
+        result.steps.append(_step_from_solution(sol, pose, w, problem.norm, time.perf_counter() - t0, note))
