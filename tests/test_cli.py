@@ -39,3 +39,12 @@ def test_errors_are_one_line(capsys, argv, match):
 def test_spec_json(capsys):
     assert main(["spec", "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["n_joints"] == 4
+
+
+def test_case_study_command(tmp_path, capsys):
+    assert main(["case-study", "4", "--out", str(tmp_path), "--steps", "8", "--no-render", "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["all_success"] and summary["exact_solves"] >= 1
+    data = json.loads((tmp_path / "case-4.json").read_text())
+    assert data["case"] == 4 and data["method"] == "sensitivity" and len(data["steps"]) == 8
+    assert main(["case-study", "7"]) == 2

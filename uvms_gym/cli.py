@@ -62,7 +62,41 @@ def _cmd_spec(args) -> int:
     return 0
 
 
+def _cmd_case_study(args) -> int:
+    from .case_studies import CASES, case_summary_text, run_case_study
+
+    if args.n not in CASES:
+        raise CLIError(f"case: expected one of {sorted(CASES)}, got {args.n}")
+    result = run_case_study(args.n, args.out, n_steps=args.steps, render=not args.no_render, spec=load_spec(args.spec))
+    if args.json:
+        print(json.dumps(result["summary"]))
+    else:
+        print(case_summary_text(result))
+        print(f"outputs in {args.out}")
+    return 0 if result["summary"]["all_success"] else 1
+
+
+def _demo_table(results: dict[int, dict]) -> str:
+    s1, s4 = results[1]["summary"], results[4]["summary"]
+
+    def viol(s):
+        return "n/a" if s["max_violation"] is None else f"{s['max_violation']:.1e}"
+
+    rows = [
+        ("", "case 1: re-solve", "case 4: tracker"),
+        ("exact solves", str(s1["exact_solves"]), str(s4["exact_solves"])),
+        ("median step time", f"{1e3 * s1['median_step_time_s']:.2f} ms", f"{1e3 * s4['median_step_time_s']:.2f} ms"),
+        ("final wrench margin", f"{s1['final_objective']:.4f}", f"{s4['final_objective']:.4f}"),
+        ("max constraint violation", viol(s1), viol(s4)),
+        ("all steps verified", str(s1["all_success"]), str(s4["all_success"])),
+    ]
+    width = [max(len(r[i]) for r in rows) for i in range(3)]
+    return "\n".join("  " + "  ".join(c.ljust(w) for c, w in zip(r, width, strict=True)) for r in rows)
+
+
 def _cmd_demo(args) -> int:
+    from .case_studies import compare_cases, run_case_study
+
     spec = load_spec(args.spec)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -70,10 +104,14 @@ def _cmd_demo(args) -> int:
     eta, q = _reach_configuration(spec)
     png = out / "uvms_valve_panel.png"
     _render_png(spec, eta, q, png)
-    print(
-        f"\nsnapshot of the UVMS at the valve panel (eta = {np.round(eta, 3).tolist()}, q = {np.round(q, 3).tolist()})"
-    )
-    print(f"  written to {png}")
+    print(f"\nsnapshot of the UVMS at the valve panel: {png}")
+
+    print("\nthesis case study 1 (re-solve every pose) and case study 4 (KKT-sensitivity tracker):")
+    results = {n: run_case_study(n, out / f"case-{n}", spec=spec) for n in (1, 4)}
+    print(_demo_table(results))
+    for line in compare_cases(results):
+        print(f"  {line}")
+    print(f"\nJSON, plots and snapshots in {out}/case-1 and {out}/case-4")
     return 0
 
 
@@ -216,7 +254,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plots", help="directory of the plots to link (relative to the README)")
     p.set_defaults(func=_cmd_report)
 
-    p = sub.add_parser("demo", help="the main job: spec summary and a rendered snapshot")
+    p = sub.add_parser("case-study", help="thesis case study N (1-4): JSON, plots, snapshots")
+    p.add_argument("n", type=int, help="case number 1..4")
+    p.add_argument("--out", default="out/case-study", help="output directory")
+    p.add_argument("--steps", type=int, default=100, help="poses along the path (default 100)")
+    p.add_argument("--no-render", action="store_true", help="skip the MuJoCo snapshots")
+    p.add_argument("--spec", default="girona500_arm5e")
+    p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    p.set_defaults(func=_cmd_case_study)
+
+    p = sub.add_parser("demo", help="the main job: spec summary, snapshot, case studies 1 and 4")
     p.add_argument("--spec", default="girona500_arm5e", help="shipped spec name or TOML path")
     p.add_argument("--out", default="out/demo", help="output directory")
     p.set_defaults(func=_cmd_demo)
