@@ -199,6 +199,41 @@ def _cmd_benchmark(args) -> int:
     return 0
 
 
+def _cmd_benchmark_paths(args) -> int:
+    from tqdm import tqdm
+
+    from .eval.paths import run_path_benchmark
+
+    with tqdm(total=args.n, desc="paths", unit="path", disable=args.quiet) as bar:
+        out = run_path_benchmark(
+            args.n,
+            seed=args.seed,
+            n_steps=args.steps,
+            spec=args.spec,
+            include_cases=not args.no_cases,
+            progress=bar.update,
+        )
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(out, indent=1) + "\n", encoding="utf-8")
+    s = out["summary"]
+
+    def ms(v):
+        return "n/a" if v is None else f"{1e3 * v:.2f} ms"
+
+    print(
+        f"{s['paths']} paths: re-solve success {100 * s['resolve_success_rate']:.0f}%, tracker success {100 * s['tracker_success_rate']:.0f}%"
+    )
+    print(
+        f"  median step: re-solve {ms(s['median_resolve_step_s'])}, tracker {ms(s['median_tracker_step_s'])} (tracked steps)"
+    )
+    print(
+        f"  speed-up at tracked steps {s['speedup_at_tracked_steps'] or 0:.1f}x; tracked fraction {100 * s['tracked_step_fraction']:.0f}%; re-solves {s['tracker_resolves_total']}"
+    )
+    print(f"  max objective gap {s['max_objective_gap']}, max violation {s['max_violation']}")
+    return 0
+
+
 def _cmd_report(args) -> int:
     from .eval.report import update_readme
 
@@ -247,6 +282,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plots", help="directory for PNG plots")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_benchmark)
+
+    p = sub.add_parser("benchmark-paths", help="re-solve vs sensitivity tracker along reach-to-grasp paths")
+    p.add_argument("--n", type=int, default=50, help="random paths (plus the case-study paths)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--steps", type=int, default=50, help="poses per random path")
+    p.add_argument("--no-cases", action="store_true", help="skip the case-study paths")
+    p.add_argument("--spec", default="girona500_arm5e")
+    p.add_argument("--json", help="output JSON")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=_cmd_benchmark_paths)
 
     p = sub.add_parser("report", help="regenerate the README's results section from a benchmark JSON")
     p.add_argument("--json", required=True)

@@ -75,3 +75,13 @@ def test_cli_and_readme_regeneration(tmp_path, capsys):
     update_readme(res, readme)
     text = readme.read_text()
     assert "\nold\n" not in text and "cold/ipopt" in text and text.endswith("tail\n")
+
+
+def test_path_benchmark_smoke(tmp_path, capsys):
+    out = tmp_path / "paths.json"
+    assert main(["benchmark-paths", "--n", "1", "--steps", "6", "--no-cases", "--quiet", "--json", str(out)]) == 0
+    data = json.loads(out.read_text())
+    row = data["paths"][0]
+    assert row["n_steps"] == 6 and {"tracker_resolves", "max_gap", "tracker_max_violation"} <= set(row)
+    if row["tracker_max_violation"] is not None:
+        assert row["tracker_max_violation"] <= 1e-6

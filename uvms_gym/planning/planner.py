@@ -38,6 +38,7 @@ __all__ = ["METHODS", "PlanStep", "Plan", "plan"]
 
 METHODS = ("resolve", "sensitivity")
 FEAS_TOL = 1e-8  # an inactive CasADi constraint beyond its bound by more than this has been crossed
+EXTRA_NEWTON = 2  # extra corrector steps allowed when one leaves the verification just above tolerance
 
 
 def _arr(a) -> list[float] | None:
@@ -235,7 +236,9 @@ def plan(
         start: the start of the first exact solve, passed to ``problem.solve`` unchanged
             ("cold", an x0 array, a :class:`~uvms_gym.optim.Solution`, ...).
         w: objective weight (default: the problem's).
-        corrector: Newton steps after each prediction (True = 1, False = 0: the pure predictor).
+        corrector: Newton steps after each prediction (True = 1, False = 0: the pure predictor). With the
+            corrector on, up to ``EXTRA_NEWTON`` more steps are taken when the corrected point just fails
+            verification, before falling back to an exact re-solve.
         solver: NLP solver of the exact solves ("ipopt", "sqp", "slsqp").
         max_iter: iteration limit of each exact solve.
 
@@ -299,14 +302,12 @@ class _Tracker:
         self.base = sens
         return ""
 
-    def track(self, pose) -> tuple[PlanStep | None, str, Prediction]:
-        """Predict (and correct) at ``pose``; a verified step, or None and the reason to re-solve."""
+    def _check(self, pt: Prediction, P: np.ndarray, pose):
+        """The thesis's exit tests and the independent verification of a (corrected) prediction.
+
+        Returns the reason to leave the tracker, or (sensitivities at pt, verification report).
+        """
         pr, base = self.problem, self.base
-        P = pr.parameters(pose, w=self.w)
-        pred = base.predict(P)
-        pt = pred
-        for _ in range(self.n_corr):
-            pt, _ = newton_correct(pr, base.active, pt)
         act = base.active
         # Active inequality multipliers must keep their sign (thesis Fig. 3.2).
         mu_old, mu_new = act.multipliers(base.lam_x, base.lam_g), act.multipliers(pt.lam_x, pt.lam_g)
@@ -314,9 +315,9 @@ class _Tracker:
         flips = act.inequality_mask() & (mu_new * np.sign(mu_old) <= tol)
         if flips.any():
             names = [n for n, f in zip(act.names(pr), flips, strict=True) if f]
-            return None, "active multiplier changes sign: " + ", ".join(names), pred
+            return "active multiplier changes sign: " + ", ".join(names)
         if not (np.all(np.isfinite(pt.x)) and np.all(np.isfinite(pt.lam_x)) and np.all(np.isfinite(pt.lam_g))):
-            return None, "non-finite prediction", pred
+            return "non-finite prediction"
         new = kkt_sensitivities(pr, pt.x, pt.lam_x, pt.lam_g, P)
         # Inactive constraints must not be crossed.
         inactive_g = np.ones(pr.ng, bool)
@@ -328,7 +329,7 @@ class _Tracker:
         i, j = int(np.argmax(over_g)), int(np.argmax(over_x))
         if max(over_g[i], over_x[j]) > FEAS_TOL:
             name = f"g:{constraint_name(pr, 'g', i)}" if over_g[i] >= over_x[j] else f"x:{constraint_name(pr, 'x', j)}"
-            return None, f"inactive constraint {name} would be violated", pred
+            return f"inactive constraint {name} would be violated"
         # Independent verification (Pinocchio): the only source of a step's status.
         x = pt.x
         eta, q, lam = x[pr.idx["eta"]].copy(), x[pr.idx["q"]].copy(), x[pr.idx["lam"]].copy()
@@ -346,11 +347,36 @@ class _Tracker:
             moment_axis=pr.moment_axis,
             fix_roll_pitch=pr.fix_roll_pitch,
         )
+        return new, report
+
+    def track(self, pose) -> tuple[PlanStep | None, str, Prediction]:
+        """Predict (and correct) at ``pose``; a verified step, or None and the reason to re-solve."""
+        pr, base = self.problem, self.base
+        P = pr.parameters(pose, w=self.w)
+        pred = base.predict(P)
+        pt = pred
+        for _ in range(self.n_corr):
+            pt, _ = newton_correct(pr, base.active, pt)
+        # With the corrector on, up to EXTRA_NEWTON more steps when one leaves the verification just
+        # above tolerance (seen on coarse paths: allocation residual ~1e-6 after one step).
+        extra = EXTRA_NEWTON if self.n_corr else 0
+        while True:
+            checked = self._check(pt, P, pose)
+            if isinstance(checked, str):
+                return None, checked, pred
+            new, report = checked
+            if report.ok or extra == 0:
+                break
+            extra -= 1
+            pt, _ = newton_correct(pr, base.active, pt)
         if not report.ok:
             return None, f"prediction fails verification: {report.worst}", pred
         if new.degenerate:
             return None, "degenerate sensitivities at the prediction: " + "; ".join(new.reasons), pred
         self.base, self.last = new, pt
+        x = pt.x
+        eta, q, lam = x[pr.idx["eta"]].copy(), x[pr.idx["q"]].copy(), x[pr.idx["lam"]].copy()
+        thrust = x[pr.idx["u"]].copy() if pr.actuators == "allocation" else None
         eta[5] = _wrap(eta[5])
         step = PlanStep(
             pose=np.array(pose, float),

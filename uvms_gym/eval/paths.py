@@ -1,0 +1,110 @@
+"""Path benchmark: warm re-solve vs the KKT-sensitivity tracker along reach-to-grasp paths.
+
+Both planners run on the same poses, one after the other, path by path, from the same first
+exact solution; per-step times include the independent verification each step gets. The
+tracker's objective gap is measured against the re-solve's exact optimum at the same pose.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from ..case_studies import CASES, first_solution
+from ..optim import HoverProblem
+from ..planning import ee_path, plan
+from ..spec import load_spec
+from ..tasks import sample_tasks
+
+__all__ = ["random_paths", "run_path_benchmark"]
+
+
+def random_paths(n: int, seed: int = 0, n_steps: int = 50) -> list[tuple[np.ndarray, float]]:
+    """``n`` reach-to-grasp paths: from 2-4 m behind a default-distribution goal pose to the goal."""
+    rng = np.random.default_rng([seed, 101])
+    paths = []
+    for task in sample_tasks(n, seed=seed):
+        start = task.pose.copy()
+        start[:3] += [-rng.uniform(2.0, 4.0), rng.uniform(-1.5, 1.5), rng.uniform(-1.0, 0.5)]
+        start[3:] += rng.uniform(-0.3, 0.3, 3)
+        paths.append((ee_path(start, task.pose, n=n_steps), task.w))
+    return paths
+
+
+def _compare(problem: HoverProblem, poses: np.ndarray, w: float, start) -> dict:
+    first = first_solution(problem, poses[0], w=w) if start is None else start
+    resolve = plan(problem, poses, method="resolve", start=first, w=w)
+    track = plan(problem, poses, method="sensitivity", start=first, w=w)
+    tracked = [k for k, s in enumerate(track.steps) if not s.exact_solve]
+    gaps = []
+    for r, t in zip(resolve.steps, track.steps, strict=True):
+        if r.success and t.success and r.objective > 1e-9:
+            gaps.append((r.objective - t.objective) / r.objective)
+    viol = [s.max_violation for s in track.steps if s.success]  # failed steps say so via success
+    return {
+        "n_steps": len(poses),
+        "w": w,
+        "resolve_success": resolve.success,
+        "tracker_success": track.success,
+        "resolve_step_time_s": [s.time_s for s in resolve.steps[1:]],
+        "tracker_step_time_s": [track.steps[k].time_s for k in tracked],
+        "resolve_step_time_at_tracked_s": [resolve.steps[k].time_s for k in tracked],
+        "tracker_resolves": track.n_exact_solves - 1,
+        "resolve_reasons": [note for _, note in track.resolves],
+        "max_gap": float(max(gaps)) if gaps else None,
+        "median_gap": float(np.median(gaps)) if gaps else None,
+        "tracker_max_violation": float(max(viol)) if viol else None,  # over verified steps
+        "tracker_failed_steps": sum(not s.success for s in track.steps),
+        "resolve_failed_steps": sum(not s.success for s in resolve.steps),
+    }
+
+
+def run_path_benchmark(
+    n: int = 50,
+    seed: int = 0,
+    n_steps: int = 50,
+    spec: str = "girona500_arm5e",
+    include_cases: bool = True,
+    progress: Callable[[int], None] | None = None,
+) -> dict:
+    """Case-study paths (1, 2; w = 0.9) and ``n`` random paths; per-path rows and a summary."""
+    problem = HoverProblem(load_spec(spec))
+    rows = []
+    if include_cases:
+        for number in (1, 2):
+            case = CASES[number]
+            poses = ee_path(case.start, case.goal, n=100)
+            rows.append({"path": f"case-{number}"} | _compare(problem, poses, case.w, None))
+    for i, (poses, w) in enumerate(random_paths(n, seed=seed, n_steps=n_steps)):
+        rows.append({"path": f"random-{i}"} | _compare(problem, poses, w, None))
+        if progress:
+            progress(1)
+    return {"paths": rows, "summary": summarize_paths(rows), "meta": {"n": n, "seed": seed, "n_steps": n_steps}}
+
+
+def summarize_paths(rows: list[dict]) -> dict:
+    def cat(key):
+        return np.concatenate([r[key] for r in rows if r[key]]) if any(r[key] for r in rows) else np.array([])
+
+    t_res, t_trk, t_res_at = (
+        cat("resolve_step_time_s"),
+        cat("tracker_step_time_s"),
+        cat("resolve_step_time_at_tracked_s"),
+    )
+    gaps = [r["max_gap"] for r in rows if r["max_gap"] is not None]
+    viol = [r["tracker_max_violation"] for r in rows if r["tracker_max_violation"] is not None]
+    med = float(np.median(t_trk)) if len(t_trk) else None
+    return {
+        "paths": len(rows),
+        "resolve_success_rate": float(np.mean([r["resolve_success"] for r in rows])),
+        "tracker_success_rate": float(np.mean([r["tracker_success"] for r in rows])),
+        "median_resolve_step_s": float(np.median(t_res)) if len(t_res) else None,
+        "median_tracker_step_s": med,
+        "speedup_at_tracked_steps": float(np.median(t_res_at) / med) if med else None,
+        "tracked_step_fraction": float(len(t_trk) / max(1, len(t_res))),
+        "tracker_resolves_total": int(sum(r["tracker_resolves"] for r in rows)),
+        "max_objective_gap": float(max(gaps)) if gaps else None,
+        "paths_within_0p5pct": float(np.mean([g <= 0.005 for g in gaps])) if gaps else None,
+        "max_violation": float(max(viol)) if viol else None,
+    }
