@@ -10,6 +10,7 @@ import os as _os
 if "MUJOCO_GL" not in _os.environ and not _os.environ.get("DISPLAY"):
     _os.environ["MUJOCO_GL"] = "osmesa"
 
+from . import envs  # noqa: E402,F401  (registers the Gymnasium envs; Gymnasium 1.x has no plugin hook)
 from .models.pinocchio_model import numeric_model  # noqa: E402
 from .spec import SpecError, UVMSSpec, load_spec  # noqa: E402
 

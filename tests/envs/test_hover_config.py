@@ -1,0 +1,263 @@
+"""HoverConfig-v0: spaces, determinism, robustness, the reward's physics and the NLP warm start."""
+
+import math
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import uvms_gym.envs  # noqa: F401  (registers the ids)
+from uvms_gym.envs.hover_config import HoverConfigEnv
+from uvms_gym.optim.verify import verify_configuration
+from uvms_gym.statics import max_wrench
+from uvms_gym.tasks import DEFAULT_BOUNDS, Task, sample_tasks
+
+from .helpers import assert_finite_info, assert_same
+
+ENV_ID = "uvms_gym/HoverConfig-v0"
+
+
+@pytest.fixture(scope="module")
+def env():
+    e = HoverConfigEnv()
+    yield e
+    e.close()
+
+
+@pytest.fixture(scope="module")
+def solved(env):
+    """A default task and its cold-start optimum (task 0 of sample_tasks(10, seed=0))."""
+    task = sample_tasks(10, seed=0)[0]
+    sol = env.problem.solve(task.pose, w=task.w)
+    assert sol.success, sol.message
+    return task, sol
+
+
+def test_spaces_are_bounded_float32(env):
+    for space in (env.observation_space, env.action_space):
+        assert space.dtype == np.float32
+        assert np.all(np.isfinite(space.low)) and np.all(np.isfinite(space.high))
+    assert env.action_space.shape == (1 + env.n,)
+    assert np.all(env.action_space.low == -1) and np.all(env.action_space.high == 1)
+    assert env.observation_space.shape == (16,)
+
+
+def test_gymnasium_and_sb3_checkers_pass_without_warnings():
+    from gymnasium.utils.env_checker import check_env
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for kwargs in ({}, {"render_mode": "rgb_array"}):
+            e = gym.make(ENV_ID, **kwargs)
+            check_env(e.unwrapped)
+            sb3_check_env(e.unwrapped)
+            e.close()
+
+
+def test_observation_encodes_the_task(env):
+    task = Task(pose=np.array([-0.5, 0.0, 0.0, 0.3, -0.2, 0.1]), w=0.5, force_axis=np.array([0.0, 0.0, 1.0]))
+    obs, _ = env.reset(options={"task": task})
+    from uvms_gym.geometry import rpy_to_matrix
+
+    R = rpy_to_matrix(task.pose[3:])
+    assert np.allclose(obs[:3], [0.0, 0.0, 0.0], atol=1e-7)  # the centre of the default box
+    assert np.allclose(obs[3:6], R[:, 0], atol=1e-6) and np.allclose(obs[6:9], R[:, 1], atol=1e-6)
+    assert obs[9] == pytest.approx(0.5)
+    assert np.allclose(obs[10:13], [0, 0, 1]) and np.allclose(obs[13:16], [1, 0, 0])
+    # a pose outside the default box is accepted, its position observation clipped
+    obs, info = env.reset(options={"pose": [-4.3, 2.5, -1.1, 0, -math.pi / 8, -math.pi / 5], "w": 0.9})
+    assert info["obs_clipped"] and obs in env.observation_space and np.allclose(obs[:3], [-1, 1, -1])
+
+
+def test_seeded_determinism():
+    def rollout(seed):
+        e = gym.make(ENV_ID)
+        e.action_space.seed(seed)
+        out = []
+        obs, info = e.reset(seed=seed)
+        for _ in range(20):
+            obs2, r, term, trunc, info2 = e.step(e.action_space.sample())
+            out.append((obs, info, obs2, r, term, trunc, info2))
+            obs, info = e.reset()
+        e.close()
+        return out
+
+    a, b = rollout(7), rollout(7)
+    for x, y in zip(a, b, strict=True):
+        for u, v in zip(x, y, strict=True):
+            assert_same(u, v)
+    c = rollout(8)
+    assert not np.array_equal(a[0][0], c[0][0])
+
+
+def _random_episodes(env, n, seed):
+    rng = np.random.default_rng(seed)
+    obs, _ = env.reset(seed=seed)
+    for _ in range(n):
+        a = rng.uniform(-1.0, 1.0, env.action_space.shape).astype(np.float32)
+        obs2, r, term, trunc, info = env.step(a)
+        assert term and not trunc
+        assert obs2 in env.observation_space and np.all(np.isfinite(obs2))
+        assert math.isfinite(r)
+        assert_finite_info(info)
+        obs, _ = env.reset()
+        assert obs in env.observation_space
+
+
+def test_ten_thousand_random_episodes_stay_finite(env):
+    # 10^4 resets + steps take ~3 s: the step is one Pinocchio pass and a closed-form LP.
+    _random_episodes(env, 10_000, seed=0)
+
+
+@pytest.mark.parametrize(
+    "action, match",
+    [
+        ([0.0] * 4, r"action: expected shape \(5,\)"),
+        ([[0.0] * 5], r"action: expected shape \(5,\)"),
+        ([0.0, np.nan, 0.0, 0.0, 0.0], "action: non-finite"),
+        ([0.0, np.inf, 0.0, 0.0, 0.0], "action: non-finite"),
+        (["a"] * 5, "action: expected 5 numbers"),
+    ],
+)
+def test_bad_actions_raise(env, action, match):
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=match):
+        env.step(action)
+
+
+@pytest.mark.parametrize(
+    "options, match",
+    [
+        ({"pose": [0, 0, 0]}, r"options\['pose'\]: expected shape \(6,\)"),
+        ({"pose": [0, 0, np.nan, 0, 0, 0]}, r"options\['pose'\]: non-finite"),
+        ({"w": 1.5}, r"options\['w'\]: expected a number in \[0, 1\]"),
+        ({"w": "x"}, r"options\['w'\]"),
+        ({"force_axis": [0, 0, 0]}, r"options\['force_axis'\]: must be non-zero"),
+        ({"pos": [0] * 6}, r"options: unknown key\(s\) \['pos'\]"),
+        ({"task": "t"}, r"options\['task'\]: expected a uvms_gym.tasks.Task"),
+    ],
+)
+def test_bad_options_raise(env, options, match):
+    with pytest.raises(ValueError, match=match):
+        env.reset(options=options)
+
+
+def test_step_before_reset_raises():
+    e = HoverConfigEnv()
+    with pytest.raises(RuntimeError, match="reset"):
+        e.step(np.zeros(5))
+
+
+def test_default_tasks_come_from_the_default_distribution(env):
+    poses, ws = [], []
+    env.reset(seed=3)
+    for _ in range(300):
+        _, info = env.reset()
+        poses.append(info["task_pose"])
+        ws.append(info["task_w"])
+    poses = np.array(poses)
+    assert np.all(poses >= DEFAULT_BOUNDS[:, 0]) and np.all(poses <= DEFAULT_BOUNDS[:, 1])
+    assert set(ws) == {0.0, 0.5, 0.9}
+
+
+def test_reward_terms_and_physics(env):
+    env.reset(seed=11)
+    rng = np.random.default_rng(5)
+    for _ in range(40):
+        _, r, _, _, info = env.step(rng.uniform(-1, 1, 5))
+        parts = [info[k] for k in ("reward_margin", "reward_orientation", "reward_actuation", "reward_clearance")]
+        assert r == pytest.approx(sum(parts))
+        eta, q, pose = info["eta"], info["q"], info["task_pose"]
+        # the EE position is matched exactly, with a level vehicle
+        p, _ = env.problem.numeric.fk(eta, q)
+        assert np.allclose(p, pose[:3], atol=1e-9) and eta[3] == 0 and eta[4] == 0
+        # the margin is the general LP's objective, the penalties are verify_configuration's numbers
+        ref = max_wrench(env.problem.numeric, eta, q, w=info["task_w"])
+        assert info["feasible"] == ref.feasible
+        assert info["margin"] == pytest.approx(ref.objective if ref.feasible else 0.0, rel=1e-7, abs=1e-7)
+        rep = verify_configuration(env.problem.numeric, eta, q, np.zeros(2), pose, thrust=np.zeros(5))
+        assert info["orientation_error"] == pytest.approx(rep.orientation_error, abs=1e-7)
+        for k in ("panel", "seabed", "arm_hull"):
+            assert info[f"{k}_violation"] == pytest.approx(rep.violations[k], abs=1e-9)
+        if not info["feasible"]:
+            assert info["actuation_infeasibility"] > 0
+        # x0 is the HoverProblem start vector of this configuration
+        assert np.array_equal(info["x0"], env.problem.pack(eta, q, info["lam"], info["thrust"]))
+
+
+def test_action_roundtrip_and_warm_start_solves(env, solved):
+    task, sol = solved
+    env.reset(options={"task": task})
+    a = env.action_from_configuration(sol.eta, sol.q)
+    eta, q = env.configuration(a)
+    assert np.allclose(eta, sol.eta, atol=1e-5) and np.allclose(q, sol.q, atol=1e-5)
+    _, r, _, _, info = env.step(a)
+    assert info["orientation_error"] < 1e-5 and info["clearance_violation"] < 1e-6
+    assert info["margin"] == pytest.approx(sol.objective, rel=1e-4)
+    # a policy-like action near the optimum seeds the exact solver
+    noisy = np.clip(a + np.random.default_rng(0).normal(0.0, 0.03, a.shape), -1, 1).astype(np.float32)
+    _, _, _, _, info = env.step(noisy)
+    warm = env.problem.solve(info["task_pose"], start=info["x0"], w=info["task_w"])
+    assert warm.success, warm.message
+    assert warm.objective == pytest.approx(sol.objective, rel=1e-5)
+
+
+def test_env_search_rescues_a_task_the_cold_start_fails(env):
+    # Task 3 of sample_tasks(10, seed=0): IPOPT from the cold start ends infeasible. The best of
+    # 1000 random env actions (~0.2 s) seeds it to success: the warm-start gap the policy closes.
+    task = sample_tasks(10, seed=0)[3]
+    assert not env.problem.solve(task.pose, w=task.w).success
+    env.reset(options={"task": task})
+    rng = np.random.default_rng(0)
+    best = max((env.evaluate(rng.uniform(-1, 1, 5)) for _ in range(1000)), key=lambda ri: ri[0])
+    warm = env.problem.solve(task.pose, start=best[1]["x0"], w=task.w)
+    assert warm.success, warm.message
+
+
+def test_dynamics_check_holds_an_optimal_configuration(solved):
+    task, sol = solved
+    e = HoverConfigEnv(dynamics_check=True)
+    e.reset(options={"task": task})
+    _, _, _, _, info = e.step(e.action_from_configuration(sol.eta, sol.q))
+    assert info["feasible"] and info["drift"] < 1e-5
+    assert np.abs(info["drift_eta"]).max() < 1e-5 and np.abs(info["drift_q"]).max() < 1e-5
+    # a configuration the LP finds infeasible (its best effort: clipped least-squares thrusts) drifts
+    e.reset(options={"task": task})
+    rng = np.random.default_rng(1)
+    for _ in range(200):
+        _, _, _, _, info = e.step(rng.uniform(-1, 1, 5))
+        if not info["feasible"]:
+            break
+    assert not info["feasible"] and info["drift"] > 1e-3
+    e.close()
+
+
+def test_rgb_array_render():
+    e = HoverConfigEnv(render_mode="rgb_array", width=160, height=120)
+    e.reset(seed=0)
+    before = e.render()
+    e.step(e.action_space.sample())
+    after = e.render()
+    assert before.shape == after.shape == (120, 160, 3) and after.dtype == np.uint8
+    assert not np.array_equal(before, after)
+    e.close()
+    e.close()  # closing twice is allowed
+
+
+def test_make_vec_and_sb3_vec_env():
+    from stable_baselines3.common.env_util import make_vec_env
+
+    for mode in ("sync", "async"):
+        v = gym.make_vec(ENV_ID, num_envs=2, vectorization_mode=mode)
+        obs, _ = v.reset(seed=0)
+        assert obs.shape == (2, 16)
+        _, r, term, _, info = v.step(v.action_space.sample())
+        assert r.shape == (2,) and term.all() and info["x0"].shape == (2, 17)
+        v.close()
+    venv = make_vec_env(ENV_ID, n_envs=2, seed=0)
+    assert venv.reset().shape == (2, 16)
+    _, r, done, _ = venv.step(np.zeros((2, 5), dtype=np.float32))
+    assert done.all() and np.all(np.isfinite(r))
+    venv.close()

@@ -1,0 +1,384 @@
+"""ValveTurn-v0: spaces, determinism, robustness, physics of the grasp and the controller, rendering."""
+
+import math
+import warnings
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+import pytest
+
+import uvms_gym.envs  # noqa: F401  (registers the ids)
+from uvms_gym.envs._valve_sim import ValveSim
+from uvms_gym.envs.valve_turn import DEFAULT_START, ValveTurnEnv
+
+from .helpers import assert_finite_info, assert_same
+
+ENV_ID = "uvms_gym/ValveTurn-v0"
+
+
+@pytest.fixture(scope="module")
+def torque_env():
+    e = ValveTurnEnv()
+    yield e
+    e.close()
+
+
+@pytest.fixture(scope="module")
+def setpoint_env():
+    e = ValveTurnEnv(control="setpoint")
+    yield e
+    e.close()
+
+
+def scripted(obs, info, env):
+    """Set-point policy: move the vehicle so the EE reaches the handle, then turn the wrist (q4)."""
+    a = np.zeros(env.action_space.shape, dtype=np.float32)
+    step = env.unwrapped._sp_step
+    if not info["grasped"]:
+        eta = env.unwrapped.sim.state()[0]
+        want = eta[:3] + obs[23:26]  # the handle-minus-EE vector
+        a[:3] = np.clip((want - info["setpoint"][:3]) / step[:3], -1, 1)
+    else:
+        a[7] = np.clip((info["target_angle"] + 0.1 - info["setpoint"][7]) / step[7], -1, 1)
+    return a
+
+
+def test_spaces(torque_env, setpoint_env):
+    for e, nact in ((torque_env, 9), (setpoint_env, 8)):
+        assert e.action_space.shape == (nact,) and e.observation_space.shape == (34,)
+        for space in (e.action_space, e.observation_space):
+            assert space.dtype == np.float32
+            assert np.all(space.low == -1) and np.all(space.high == 1)
+    assert torque_env.metadata["render_fps"] == 25 and torque_env.dt == pytest.approx(0.04)
+
+
+@pytest.mark.parametrize("control", ["torque", "setpoint"])
+def test_gymnasium_and_sb3_checkers_pass_without_warnings(control):
+    from gymnasium.utils.env_checker import check_env
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        e = gym.make(ENV_ID, control=control)
+        check_env(e.unwrapped)
+        sb3_check_env(e.unwrapped)
+        e.close()
+
+
+def test_start_state_near_the_handle(setpoint_env):
+    dists = []
+    for seed in range(20):
+        obs, info = setpoint_env.reset(seed=seed)
+        assert obs in setpoint_env.observation_space
+        dists.append(info["ee_distance"])
+        assert not info["grasped"] and info["valve_angle"] == 0.0
+        eta, q, zeta = setpoint_env.sim.state()
+        assert abs(eta[3]) < 1e-9 and abs(eta[4]) < 1e-9 and np.all(zeta == 0)
+        assert np.all(q >= setpoint_env.spec_uvms.arm.joint_lower) and np.all(
+            q <= setpoint_env.spec_uvms.arm.joint_upper
+        )
+    assert min(dists) >= 0.1 - 1e-9 and max(dists) <= 0.3 + 1e-9 and np.std(dists) > 0.02
+
+
+def test_default_start_is_the_hover_optimum(spec):
+    from uvms_gym.optim import HoverProblem
+
+    sol = HoverProblem(spec).solve(np.zeros(6), w=0.9)
+    eta, q = DEFAULT_START["girona500_arm5e"]
+    assert sol.success and np.allclose(sol.eta, eta, atol=1e-6) and np.allclose(sol.q, q, atol=1e-6)
+
+
+@pytest.mark.parametrize("control", ["torque", "setpoint"])
+def test_seeded_determinism(control):
+    def rollout(seed):
+        e = gym.make(ENV_ID, control=control)
+        e.action_space.seed(seed)
+        obs, info = e.reset(seed=seed)
+        out = [(obs, info)]
+        for _ in range(60):
+            step = e.step(0.3 * e.action_space.sample())
+            out.append(step)
+            if step[2] or step[3]:
+                out.append(e.reset())
+        e.close()
+        return out
+
+    a, b = rollout(3), rollout(3)
+    assert len(a) == len(b)
+    for x, y in zip(a, b, strict=True):
+        for u, v in zip(x, y, strict=True):
+            assert_same(u, v)
+    assert not np.array_equal(a[0][0], rollout(4)[0][0])
+
+
+def _random_steps(env, n, seed, scale=1.0):
+    rng = np.random.default_rng(seed)
+    obs, _ = env.reset(seed=seed)
+    episodes = 0
+    for k in range(n):
+        a = (scale * rng.uniform(-1.0, 1.0, env.action_space.shape)).astype(np.float32)
+        obs, r, term, trunc, info = env.step(a)
+        assert obs in env.observation_space and np.all(np.isfinite(obs)), k
+        assert math.isfinite(r), k
+        if k % 97 == 0:
+            assert_finite_info(info)
+        if term or trunc or k % 1000 == 999:  # also stand in for the TimeLimit
+            obs, _ = env.reset()
+            episodes += 1
+    return episodes
+
+
+def test_ten_thousand_random_torque_steps_stay_finite(torque_env):
+    assert _random_steps(torque_env, 10_000, seed=0) >= 10
+
+
+def test_ten_thousand_random_setpoint_steps_stay_finite(setpoint_env):
+    _random_steps(setpoint_env, 10_000, seed=1)
+
+
+@pytest.mark.parametrize(
+    "action, match",
+    [
+        ([0.0] * 8, r"action: expected shape \(9,\)"),
+        (np.zeros((1, 9)), r"action: expected shape \(9,\)"),
+        ([np.nan] + [0.0] * 8, "action: non-finite"),
+        ([0.0] * 8 + [-np.inf], "action: non-finite"),
+        (["x"] * 9, "action: expected 9 numbers"),
+    ],
+)
+def test_bad_actions_raise(torque_env, action, match):
+    torque_env.reset(seed=0)
+    with pytest.raises(ValueError, match=match):
+        torque_env.step(action)
+
+
+@pytest.mark.parametrize(
+    "options, match",
+    [
+        ({"target": 1.0}, r"options: unknown key\(s\) \['target'\]"),
+        ({"current": [0.1, 0.0]}, r"options\['current'\]: expected shape \(3,\)"),
+        ({"ee_offset": [0.1, np.nan, 0.0]}, r"options\['ee_offset'\]: non-finite"),
+        ({"target_angle": "a"}, r"options\['target_angle'\]"),
+    ],
+)
+def test_bad_options_raise(torque_env, options, match):
+    with pytest.raises(ValueError, match=match):
+        torque_env.reset(options=options)
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"control": "velocity"}, "control: expected"),
+        ({"frame_skip": 0}, "frame_skip"),
+        ({"render_mode": "ascii"}, "render_mode"),
+        ({"current_speed": (0.3, 0.1)}, "current_speed"),
+        ({"turn_weight": -1.0}, "turn_weight"),
+    ],
+)
+def test_bad_arguments_raise(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        ValveTurnEnv(**kwargs)
+
+
+def test_step_before_reset_raises():
+    with pytest.raises(RuntimeError, match="reset"):
+        ValveTurnEnv().step(np.zeros(9))
+
+
+# ------------------------------------------------------------------------------------ physics
+
+
+def test_fast_force_path_equals_mujoco_model(spec):
+    # ValveSim.advance applies hydrostatics and damping through xfrc_applied; MujocoModel through
+    # qfrc_applied. Same state, current and ctrl: the same accelerations.
+    sim = ValveSim(spec)
+    rng = np.random.default_rng(0)
+    for _ in range(10):
+        eta = np.array([*rng.uniform([-3, -1, -1], [-1, 1, 1]), *rng.uniform(-0.4, 0.4, 2), rng.uniform(-3, 3)])
+        q = rng.uniform(spec.arm.joint_lower, spec.arm.joint_upper)
+        sim.current = rng.normal(size=3) * 0.3
+        ctrl = rng.uniform(sim.ctrl_lo, sim.ctrl_hi)
+        sim.set_state(eta, q, rng.normal(size=10) * 0.5)
+        sim.data.xfrc_applied[:] = 1.0  # stale forces from advance(): MujocoModel's path must ignore them
+        sim.accelerations(ctrl)
+        reference = sim.data.qacc.copy()
+        d = sim.data
+        d.qfrc_applied[:] = 0.0
+        mujoco.mj_fwdPosition(sim.model, d)
+        mujoco.mj_fwdVelocity(sim.model, d)
+        sim._current_list = sim.current.tolist()
+        sim._apply_forces(d)
+        mujoco.mj_forward(sim.model, d)
+        assert np.allclose(d.qacc, reference, atol=1e-9)
+        g, R = sim.restoring_now()
+        eta_now, q_now, _ = sim.state()
+        assert np.allclose(g, sim.restoring(eta_now, q_now), atol=1e-9)
+
+
+def test_grasp_weld_attaches_without_a_snap(spec):
+    sim = ValveSim(spec)
+    eta, q = DEFAULT_START["girona500_arm5e"]
+    sim.set_state(eta + np.array([-0.02, 0.01, 0.0, 0.0, 0.0, 0.05]), q)
+    assert not sim.grasped
+    sim.attach()
+    mujoco.mj_forward(sim.model, sim.data)
+    rows = sim.data.efc_type == mujoco.mjtConstraint.mjCNSTR_EQUALITY
+    assert rows.sum() == 6 and np.abs(sim.data.efc_pos[rows]).max() < 1e-12
+    sim.release()
+    assert not sim.grasped
+
+
+def test_setpoint_controller_holds_against_the_current():
+    e = ValveTurnEnv(control="setpoint", current_speed=(0.2, 0.2))
+    obs, info = e.reset(seed=5)
+    eta0 = e.sim.state()[0]
+    for _ in range(100):  # 4 s
+        obs, r, term, trunc, info = e.step(np.zeros(8, dtype=np.float32))
+        assert not term
+    eta = e.sim.state()[0]
+    assert np.linalg.norm(eta[:3] - eta0[:3]) < 0.05 and abs(eta[5] - eta0[5]) < 0.05
+    assert abs(eta[3]) < 0.05 and abs(eta[4]) < 0.05
+    assert np.linalg.norm(info["current"]) > 0.1
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_scripted_reach_grasp_and_turn_succeeds(setpoint_env, seed):
+    obs, info = setpoint_env.reset(seed=seed)
+    total, grasp_rewards = 0.0, 0.0
+    for _ in range(400):
+        obs, r, term, trunc, info = setpoint_env.step(scripted(obs, info, setpoint_env))
+        total += r
+        grasp_rewards += info["reward_grasp"]
+        if term:
+            break
+    assert info["success"] and not info["collision"] and info["grasped"]
+    assert abs(info["valve_angle"] - info["target_angle"]) <= setpoint_env.angle_tolerance
+    assert grasp_rewards == setpoint_env.weights["grasp_bonus"]
+    assert info["reward_success"] == setpoint_env.weights["success_bonus"]
+
+
+def test_reward_terms_sum(setpoint_env):
+    obs, info = setpoint_env.reset(seed=1)
+    for _ in range(30):
+        obs, r, term, trunc, info = setpoint_env.step(scripted(obs, info, setpoint_env))
+        keys = [k for k in info if k.startswith("reward_")]
+        assert len(keys) == 7 and r == pytest.approx(sum(info[k] for k in keys))
+        assert info["reward_distance"] == pytest.approx(-info["ee_distance"])
+
+
+def test_effort_and_saturation(torque_env):
+    for sign in (1.0, -1.0):
+        torque_env.reset(seed=0)
+        _, _, _, _, info = torque_env.step(np.full(9, sign, dtype=np.float32))
+        assert info["effort"] == pytest.approx(1.0) and info["saturation"] == 1.0
+        assert np.allclose(info["ctrl"], torque_env.sim.ctrl_hi if sign > 0 else torque_env.sim.ctrl_lo)
+    torque_env.reset(seed=0)
+    _, _, _, _, info = torque_env.step(np.full(9, -0.5, dtype=np.float32))
+    assert info["effort"] == pytest.approx(0.25) and info["saturation"] == 0.0
+    assert info["reward_effort"] == pytest.approx(-0.25 * torque_env.weights["effort_weight"])
+
+
+def test_hull_collision_terminates(torque_env):
+    torque_env.reset(seed=0)
+    eta, q, _ = torque_env.sim.state()
+    torque_env.sim.set_state(np.array([-0.55, 0.5, 0.0, 0.0, 0.0, 0.0]), q)  # the hull's nose inside the panel
+    obs, r, term, trunc, info = torque_env.step(np.zeros(9, dtype=np.float32))
+    assert term and info["collision"] and info["reward_failure"] < 0 and obs in torque_env.observation_space
+
+
+def test_leaving_the_workspace_terminates(torque_env):
+    torque_env.reset(seed=0)
+    _, q, _ = torque_env.sim.state()
+    torque_env.sim.set_state(np.array([-3.99, 0.0, 0.0, 0.0, 0.0, 0.0]), q, np.r_[-2.0, np.zeros(9)])
+    for _ in range(10):
+        _, _, term, _, info = torque_env.step(np.zeros(9, dtype=np.float32))
+        if term:
+            break
+    assert term and info["out_of_workspace"] and not info["success"]
+
+
+def test_truncation_by_the_registration():
+    e = gym.make(ENV_ID, control="setpoint")
+    assert e.spec.max_episode_steps == 1000
+    e.reset(seed=0)
+    for _ in range(1000):
+        _, _, term, trunc, _ = e.step(np.zeros(8, dtype=np.float32))
+        assert not term
+    assert trunc
+    e.close()
+
+
+def test_options_set_target_current_and_offset(torque_env):
+    obs, info = torque_env.reset(
+        seed=0, options={"target_angle": -1.0, "current": [0.1, 0.0, 0.0], "ee_offset": [-0.2, 0, 0]}
+    )
+    assert info["target_angle"] == -1.0 and info["ee_distance"] == pytest.approx(0.2, abs=1e-9)
+    assert np.allclose(torque_env.sim.current, [0.1, 0, 0], atol=0.2)
+    assert obs[29] == pytest.approx(-1.0 / math.pi, abs=1e-6)
+
+
+# ---------------------------------------------------------------------------------- rendering
+
+
+def test_rgb_array_render():
+    e = ValveTurnEnv(render_mode="rgb_array", width=160, height=120)
+    e.reset(seed=0)
+    img = e.render()
+    assert img.shape == (120, 160, 3) and img.dtype == np.uint8 and img.std() > 5
+    e.step(np.ones(9, dtype=np.float32))
+    assert e.render().shape == (120, 160, 3)
+    e.close()
+    e.close()
+
+
+def test_human_render_without_display_raises(monkeypatch):
+    import uvms_gym.envs.valve_turn as vt
+
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    monkeypatch.setattr(vt.sys, "platform", "linux")
+    with pytest.raises(RuntimeError, match="needs a display"):
+        ValveTurnEnv(render_mode="human")
+
+
+def test_make_vec_and_sb3_vec_env():
+    from stable_baselines3.common.env_util import make_vec_env
+
+    v = gym.make_vec(ENV_ID, num_envs=2, vectorization_mode="sync", control="setpoint")
+    obs, _ = v.reset(seed=0)
+    assert obs.shape == (2, 34)
+    obs, r, term, trunc, info = v.step(np.zeros((2, 8), dtype=np.float32))
+    assert r.shape == (2,) and info["valve_angle"].shape == (2,)
+    v.close()
+    v = gym.make_vec(ENV_ID, num_envs=2, vectorization_mode="async")
+    v.reset(seed=0)
+    v.step(v.action_space.sample())
+    v.close()
+    venv = make_vec_env(ENV_ID, n_envs=2, seed=0)
+    assert venv.reset().shape == (2, 34)
+    venv.step(np.zeros((2, 9), dtype=np.float32))
+    venv.close()
+
+
+def test_registration_is_idempotent():
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        uvms_gym.envs.register_envs()
+        uvms_gym.envs.register_envs()
+    assert {"uvms_gym/HoverConfig-v0", "uvms_gym/ValveTurn-v0"} <= set(gym.registry)
+
+
+@pytest.mark.slow
+def test_ppo_trains_a_few_thousand_steps():
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.env_util import make_vec_env
+
+    venv = make_vec_env(ENV_ID, n_envs=2, seed=0, env_kwargs={"control": "setpoint"})
+    model = PPO("MlpPolicy", venv, n_steps=512, batch_size=128, seed=0, device="cpu", verbose=0)
+    model.learn(total_timesteps=2048)
+    obs = venv.reset()
+    action, _ = model.predict(obs, deterministic=True)
+    assert action.shape == (2, 8)
+    venv.close()

@@ -1,0 +1,228 @@
+"""Fast statics for the one-step configuration env: one Pinocchio pass and a two-variable LP.
+
+With the vehicle level (roll = pitch = 0) the statics of a UVMS depend on the joint angles only:
+the restoring vector g(q) and the wrench map E(q) = J^T [e_f 0; 0 e_mu] are invariant under
+the vehicle's position and yaw (gravity is vertical, and a yaw turns J and the EE axes
+together). :class:`LevelStatics` therefore evaluates everything once at eta = 0, with one
+``computeJointJacobians`` pass, and the env maps positions to {I} with a yaw rotation.
+
+:class:`WrenchLP` solves the fixed-configuration LP of :func:`uvms_gym.statics.max_wrench`
+exactly, without a general LP solver, when the thrusters have no redundancy (S_v has full
+column rank, as for the Girona500). Then the allocation S_v u = g_v + E_v lam splits into
+
+* equality rows N^T (g_v + E_v lam) = 0 (N: a basis of the left null space of S_v; for the
+  Girona500 this is the unactuated roll row), and
+* the thrusts u = S_v^+ (g_v + E_v lam), affine in lam,
+
+so the whole LP lives in the plane of lam = [lam_f, lam_mu]: half-planes from the thrust and
+joint-torque limits and lam >= 0, intersected with the equality rows (usually one line).
+Every objective norm of the library (l1, l2, linf) is convex in lam, so its maximum over the
+feasible polygon (or segment) is attained at a vertex; the vertices are enumerated in closed
+form. With redundant thrusters the class falls back to :func:`~uvms_gym.statics.max_wrench`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from ..models.pinocchio_model import PinocchioModel
+from ..statics import NORMS, max_wrench, wrench_norm
+
+__all__ = ["LevelStatics", "LevelState", "WrenchLP", "WrenchResult"]
+
+_LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+_FEAS_TOL = 1e-7  # N or N m: the feasibility tolerance of the LP rows (HiGHS' default primal tolerance)
+_LAM_MAX = 1e6  # a box that keeps the polygon bounded even for a degenerate wrench map
+
+
+@dataclass(frozen=True)
+class LevelState:
+    """Kinematics and statics of a level UVMS at joint angles q, computed at eta = 0.
+
+    Positions are in {V} (equal to {I} at eta = 0); ``g`` and ``E``-building Jacobian ``J`` are
+    in zeta coordinates and, for a level vehicle, valid at every position and yaw.
+    """
+
+    p_E: np.ndarray  # (3,) EE position in {V}
+    R_E: np.ndarray  # (3, 3) {V}_R_E
+    J: np.ndarray  # (6, 6+n) geometric Jacobian at eta = 0
+    g: np.ndarray  # (6+n,) restoring vector
+    origins: np.ndarray  # (n+1, 3) DH frame origins {0}..{n} in {V}
+
+
+class LevelStatics:
+    """One Pinocchio pass per configuration (no model construction after ``__init__``)."""
+
+    def __init__(self, model: PinocchioModel):
+        self.numeric = model
+        spec = model.spec
+        self.spec = spec
+        self._m = model.model
+        self._d = self._m.createData()  # private data: never disturbs model.data
+        n = spec.n_joints
+        self._ee = self._frame("ee")
+        self._cb = [self._frame(f"cb{k}") for k in range(n + 1)]
+        self._origins = [self._frame(f"frame{i}") for i in range(n + 1)]
+        volumes = np.array([spec.vehicle.volume, *spec.arm.link_volume])
+        self._buoy = spec.fluid.rho * spec.fluid.g * volumes  # N, upward force at each CB
+        self._qpin = np.zeros(self._m.nq)
+        self._qpin[6] = 1.0  # identity quaternion (x, y, z, w)
+
+    def _frame(self, name: str) -> int:
+        if not self._m.existFrame(name):
+            raise ValueError(f"the Pinocchio model has no frame '{name}'")
+        return self._m.getFrameId(name)
+
+    def at(self, q: np.ndarray) -> LevelState:
+        m, d = self._m, self._d
+        qpin = self._qpin.copy()
+        qpin[7:] = q
+        pin.computeJointJacobians(m, d, qpin)
+        pin.updateFramePlacements(m, d)
+        J = pin.getFrameJacobian(m, d, self._ee, _LWA)
+        # Buoyancy -rho V g_I at each CB enters the left-hand side as +J_CB^T (rho V g e_z).
+        g_buoy = sum(b * pin.getFrameJacobian(m, d, f, _LWA)[2] for b, f in zip(self._buoy, self._cb, strict=True))
+        oMe = d.oMf[self._ee]
+        p_E, R_E = oMe.translation.copy(), oMe.rotation.copy()
+        origins = np.array([d.oMf[f].translation for f in self._origins])
+        g = pin.computeGeneralizedGravity(m, d, qpin) + g_buoy
+        return LevelState(p_E=p_E, R_E=R_E, J=J, g=g, origins=origins)
+
+
+@dataclass(frozen=True)
+class WrenchResult:
+    """The fixed-configuration LP's answer, as :class:`uvms_gym.statics.FixedWrench` plus diagnostics."""
+
+    objective: float
+    lam: np.ndarray
+    thrust: np.ndarray  # (p,) the allocation at lam (least squares when infeasible)
+    joint_torque: np.ndarray  # (n,)
+    feasible: bool
+    roll_imbalance: float  # N m: least-squares residual |N^T g_v| of the allocation at lam = 0
+    thrust_excess: float  # N: sum of thrust-limit excesses of S^+ g_v (lam = 0)
+    torque_excess: float  # N m: sum of joint-torque-limit excesses of g_m (lam = 0)
+
+
+class WrenchLP:
+    """Exact maximal wrench norm at a fixed configuration (see the module docstring)."""
+
+    def __init__(self, spec, norm: str = "l1"):
+        if norm not in NORMS:
+            raise ValueError(f"norm: expected one of {NORMS}, got {norm!r}")
+        self.spec, self.norm = spec, norm
+        S = spec.thrusters.tcm
+        U, s, Vt = np.linalg.svd(S)
+        rank = int(np.sum(s > 1e-10 * max(1.0, s[0])))
+        self.redundant = rank < S.shape[1]  # thrusters with a null space: use the general LP
+        self._S_pinv = np.linalg.pinv(S)
+        self._N = U[:, rank:].T.copy()  # (6 - rank, 6): left null space rows
+        self._u_min, self._u_max = spec.thrusters.u_min, spec.thrusters.u_max
+        self._t = spec.arm.torque_limits
+        # Two-sided rows lo <= base + M lam <= hi: p thrusts, n joint torques, then lam itself.
+        p, n = S.shape[1], spec.n_joints
+        self._p, self._n = p, n
+        self._M = np.zeros((p + n + 2, 2))
+        self._M[p + n :] = np.eye(2)
+        self._base = np.zeros(p + n + 2)
+        self._lo = np.concatenate([self._u_min, -self._t, [0.0, 0.0]])
+        self._hi = np.concatenate([self._u_max, self._t, [_LAM_MAX, _LAM_MAX]])
+        self._tol = _FEAS_TOL * (1.0 + np.maximum(np.abs(self._lo), np.abs(self._hi)))
+
+    def solve(self, g: np.ndarray, E: np.ndarray, w: float, model=None, eta=None, q=None, axes=None) -> WrenchResult:
+        """Maximise wrench_norm(lam, w) subject to the allocation model at (g, E).
+
+        ``model, eta, q, axes`` (the Pinocchio model, configuration and (force_axis, moment_axis))
+        are only used by the fallback for redundant thrusters.
+        """
+        g_v, g_m = g[:6], g[6:]
+        u0 = self._S_pinv @ g_v
+        Ng = self._N @ g_v
+        roll = float(np.sqrt(Ng @ Ng))
+        thrust_excess = float(np.maximum(0.0, np.maximum(u0 - self._u_max, self._u_min - u0)).sum())
+        torque_excess = float(np.maximum(0.0, np.abs(g_m) - self._t).sum())
+        diag = (roll, thrust_excess, torque_excess)
+        if self.redundant:
+            fw = max_wrench(model, eta, q, w=w, norm=self.norm, force_axis=axes[0], moment_axis=axes[1])
+            thrust = fw.thrust if fw.thrust is not None else np.clip(u0, self._u_min, self._u_max)
+            return WrenchResult(fw.objective, fw.lam, thrust, fw.joint_torque, fw.feasible, *diag)
+
+        E_v, E_m = E[:6], E[6:]
+        Uq = self._S_pinv @ E_v  # u = u0 + Uq lam
+        # Two-sided rows lo <= base + M lam <= hi: thrusts, joint torques, 0 <= lam <= _LAM_MAX.
+        p, n = self._p, self._n
+        M, base = self._M, self._base
+        M[:p], M[p : p + n] = Uq, E_m
+        base[:p], base[p : p + n] = u0, g_m
+        vertices = self._vertices(M, base, self._N @ E_v, -Ng)
+        if vertices is None:
+            return WrenchResult(0.0, np.zeros(2), u0, g_m.copy(), False, *diag)
+        if len(vertices) == 1:
+            lam = vertices[0]
+        else:
+            values = [wrench_norm(v, w, self.norm) for v in vertices]
+            lam = vertices[values.index(max(values))]
+        lam = np.maximum(lam, 0.0)
+        return WrenchResult(wrench_norm(lam, w, self.norm), lam, u0 + Uq @ lam, g_m + E_m @ lam, True, *diag)
+
+    def _inside(self, M, base, pts) -> np.ndarray:
+        vals = pts @ M.T + base
+        return ((vals >= self._lo - self._tol) & (vals <= self._hi + self._tol)).all(axis=-1)
+
+    def _vertices(self, M, base, C, d) -> np.ndarray | None:
+        """Candidate maximisers: the vertices of {lo <= base + M lam <= hi, C lam = d} (None if empty)."""
+        k = C.shape[0]
+        if k == 1:  # one equality row (the Girona500's roll): closed form
+            c = C[0]
+            cc = float(c @ c)
+            rank = 1 if cc > 1e-24 else 0
+            if rank:
+                lam_p = c * (float(d[0]) / cc)
+                v = np.array([-c[1], c[0]]) / math.sqrt(cc)
+        elif k:
+            _, s, Vt = np.linalg.svd(C)
+            rank = int(np.sum(s > 1e-12))
+            if rank:
+                lam_p = np.linalg.lstsq(C, d, rcond=None)[0]
+                v = Vt[-1]
+        else:
+            rank = 0
+        if rank == 0:
+            if k and np.abs(d).max() > _FEAS_TOL:
+                return None
+            pts = self._polygon_vertices(M, base)
+            return pts if len(pts) else None
+        if k > 1 and np.abs(C @ lam_p - d).max() > _FEAS_TOL:
+            return None  # inconsistent equality rows
+        if rank == 2:
+            pts = lam_p[None, :]
+            return pts if self._inside(M, base, pts)[0] else None
+        # The line lam = lam_p + s v: each row lo <= x0 + slope s <= hi bounds s.
+        x0, slope = base + M @ lam_p, M @ v
+        lo, hi = self._lo - self._tol, self._hi + self._tol
+        steep = np.abs(slope) > 1e-12
+        flat = ~steep
+        if flat.any() and ((x0[flat] < lo[flat]) | (x0[flat] > hi[flat])).any():
+            return None
+        sl = slope[steep]
+        s1, s2 = (self._lo[steep] - x0[steep]) / sl, (self._hi[steep] - x0[steep]) / sl
+        s_lo, s_hi = float(np.minimum(s1, s2).max()), float(np.maximum(s1, s2).min())
+        if s_lo <= s_hi:
+            return np.array([lam_p + s_lo * v, lam_p + s_hi * v])
+        pts = (lam_p + 0.5 * (s_lo + s_hi) * v)[None, :]  # empty only within the tolerance: one point
+        return pts if self._inside(M, base, pts)[0] else None
+
+    def _polygon_vertices(self, M, base) -> np.ndarray:
+        """Vertices of the polygon {lo <= base + M lam <= hi}: feasible pairwise intersections of its edges."""
+        A = np.vstack([M, -M])
+        b = np.concatenate([self._hi - base, base - self._lo])
+        i, j = np.triu_indices(A.shape[0], k=1)
+        a1, a2 = A[i], A[j]
+        det = a1[:, 0] * a2[:, 1] - a1[:, 1] * a2[:, 0]
+        ok = np.abs(det) > 1e-12
+        a1, a2, b1, b2, det = a1[ok], a2[ok], b[i][ok], b[j][ok], det[ok]
+        pts = np.column_stack([(b1 * a2[:, 1] - b2 * a1[:, 1]) / det, (a1[:, 0] * b2 - a2[:, 0] * b1) / det])
+        return pts[self._inside(M, base, pts)]

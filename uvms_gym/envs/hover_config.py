@@ -1,0 +1,470 @@
+"""HoverConfig-v0: the one-step warm-start learning problem (pick a hovering configuration for a task)."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from ..geometry import rot_z, rpy_to_matrix
+from ..models._checks import check_vector
+from ..optim.problem import HoverProblem
+from ..spec import UVMSSpec, load_spec
+from ..tasks import DEFAULT_BOUNDS, DEFAULT_WEIGHTS, Task
+from ._statics import LevelStatics, WrenchLP
+
+__all__ = ["HoverConfigEnv"]
+
+_OPTION_KEYS = ("pose", "w", "force_axis", "moment_axis", "task")
+
+
+def _wrap(angle: float) -> float:
+    return (angle + math.pi) % (2.0 * math.pi) - math.pi
+
+
+class HoverConfigEnv(gym.Env):
+    """One-step environment: choose the UVMS configuration that lets the end effector push hardest.
+
+    ## Description
+
+    A task is a desired end-effector (EE) pose in front of the valve panel, a weight ``w`` between
+    force and moment and the wrench axes in the EE frame (DESIGN.md sec. 5, the default task
+    distribution of :mod:`uvms_gym.tasks`). The agent answers with one normalised configuration
+    of the Girona500 + ARM 5E (or any spec): the vehicle's yaw relative to the EE yaw and the joint
+    angles. The vehicle position is closed analytically so that the EE is exactly at the desired
+    position with the vehicle level (roll = pitch = 0, as in the thesis's case studies)::
+
+        eta_1 = p_d - R_z(psi_v) p_E^V(q)
+
+    The reward is the wrench margin that configuration can hold (the exact fixed-configuration LP
+    of :func:`uvms_gym.statics.max_wrench`) minus penalties for what the action cannot guarantee
+    (EE orientation, actuation, clearances). The configuration, packed as a full start vector of
+    :class:`uvms_gym.optim.HoverProblem`, is returned in ``info["x0"]``, so a policy trained here seeds
+    the exact solver directly::
+
+        obs, info = env.reset(seed=0)
+        _, _, _, _, info = env.step(policy(obs))
+        sol = env.unwrapped.problem.solve(info["task_pose"], start=info["x0"], w=info["task_w"])
+
+    The physics uses all three models of the library: the reward comes from the Pinocchio
+    statics (one kinematics pass and a closed-form two-variable LP, no model construction per
+    step); the NLP start vector is laid out by the CasADi :class:`~uvms_gym.optim.HoverProblem`; MuJoCo
+    draws the configuration (``render_mode="rgb_array"``) and, with ``dynamics_check=True``,
+    holds it statically to report the drift.
+
+    ## Action Space
+
+    ``Box(-1, 1, (1 + n,), float32)``; n = 4 joints for the default spec.
+
+    | index | meaning | mapping |
+    |---|---|---|
+    | 0 | vehicle yaw relative to the desired EE yaw | psi_v = wrap(psi_d + yaw_range * a_0), yaw_range = pi by default |
+    | 1..n | joint angles | q_i = lower_i + (a_i + 1) / 2 (upper_i - lower_i) |
+
+    Finite actions outside [-1, 1] are clipped; NaN/inf or a wrong shape raise ``ValueError``.
+    :meth:`action_from_configuration` is the inverse map (e.g. to imitate solved configurations).
+
+    ## Observation Space
+
+    ``Box(low, high, (16,), float32)``: the task, free of angle wrap-around.
+
+    | index | observation | range |
+    |---|---|---|
+    | 0-2 | desired EE position, normalised by ``DEFAULT_BOUNDS`` (x in [-1, 0], y in [-1, 1], z in [-0.5, 0.5] m map to [-1, 1]) | [-1, 1] (clipped outside the default box) |
+    | 3-5 | first column of the desired EE rotation R_d = Rz Ry Rx (the EE x axis in {I}) | [-1, 1] |
+    | 6-8 | second column of R_d (the EE y axis in {I}) | [-1, 1] |
+    | 9 | objective weight w (force 1 - w, moment w) | [0, 1] |
+    | 10-12 | force axis a_f in the EE frame (unit) | [-1, 1] |
+    | 13-15 | moment axis a_mu in the EE frame (unit) | [-1, 1] |
+
+    Poses outside the default position box are accepted through ``reset(options=...)``; their
+    position observation is clipped to the box (``info["obs_clipped"]``), the reward uses the
+    true pose.
+
+    ## Rewards
+
+    ``reward = margin_weight * margin - orientation_weight * orientation_error
+    - actuation_weight * actuation_infeasibility - clearance_weight * clearance_violation``
+
+    * ``margin``: the wrench norm (thesis eqs. 3.7-3.9, norm ``norm``, weight ``w``) of the
+      largest wrench the fixed configuration can hold with the exact allocation model
+      (S_v u = g_v + E_v lam, thrust and joint-torque limits, lam >= 0); 0 if the LP is
+      infeasible. Units N (w = 0) to N m (w = 1).
+    * ``orientation_error``: rad, the angle of R_d^T R_E (the position is matched exactly by
+      construction, the orientation only if the action is right).
+    * ``actuation_infeasibility``: 0 when the LP is feasible; otherwise how far the allocation
+      is from holding the UVMS with no wrench (lam = 0): the least-squares residual of
+      S_v u = g_v (the roll-moment imbalance, N m, since roll is unactuated) plus the sum of
+      the thrust-limit excesses of u = S_v^+ g_v (N) and of the joint-torque-limit excesses of
+      g_m (N m). ``info["roll_imbalance"]`` reports the first part always.
+    * ``clearance_violation``: m, the sum of the three clearance violations of the NLP
+      (:func:`uvms_gym.optim.verify.verify_configuration` formulas with the scene's numbers):
+      hull corners behind the panel (``panel_violation``), above the seabed
+      (``seabed_violation``), arm points outside the hull box (``arm_hull_violation``).
+      Joint limits, attitude and EE position hold by construction.
+
+    ``info`` carries every term (``margin``, ``orientation_error``, ``actuation_infeasibility``,
+    ``roll_imbalance``, ``thrust_excess``, ``torque_excess``, the three violations and
+    ``clearance_violation``), the weighted contributions ``reward_margin``,
+    ``reward_orientation``, ``reward_actuation``, ``reward_clearance`` (they sum to the reward),
+    the LP answer ``feasible``, ``lam`` (2), ``thrust`` (p; when infeasible the least-squares
+    allocation S_v^+ g_v clipped to the limits), ``joint_torque`` (n), the
+    configuration ``eta`` (6), ``q`` (n), ``x0`` (the HoverProblem start vector
+    [eta, q, lam, thrust]) and the task ``task_pose``, ``task_w``, ``task_force_axis``,
+    ``task_moment_axis``. With ``dynamics_check=True`` also ``drift`` (m, EE displacement after
+    the MuJoCo hold), ``drift_eta`` (6) and ``drift_q`` (n).
+
+    ## Starting State
+
+    ``reset`` draws a task from the default distribution with ``self.np_random`` (seed it with
+    ``reset(seed=...)``): EE position uniform in the default box, roll in [-pi/2, pi/2], pitch
+    in [-pi/6, pi/6], yaw in [-pi/4, pi/4], w uniform in {0, 0.5, 0.9}, both axes the EE x axis.
+    ``reset(options={...})`` sets the task instead; keys (all optional, missing ones are drawn
+    or defaulted): ``"pose"`` (6 finite numbers, [x y z roll pitch yaw]), ``"w"`` (in [0, 1]),
+    ``"force_axis"``, ``"moment_axis"`` (3 numbers, non-zero, normalised), or ``"task"`` (a
+    :class:`uvms_gym.tasks.Task`). A bad option raises ``ValueError`` naming the field.
+
+    ## Episode End
+
+    Every episode is one step: ``terminated=True`` after the first ``step``. Stepping again
+    re-evaluates another action for the same task (no reset needed); :meth:`evaluate` does the
+    same without the Gymnasium bookkeeping.
+
+    ## Arguments
+
+    ```python
+    gymnasium.make("uvms_gym/HoverConfig-v0", spec="girona500_arm5e", norm="l1",
+                   margin_weight=1.0, orientation_weight=100.0, actuation_weight=1.0,
+                   clearance_weight=100.0, yaw_range=math.pi, render_mode=None,
+                   width=640, height=480, camera="overview", dynamics_check=False, dynamics_steps=300)
+    ```
+
+    | argument | default | meaning |
+    |---|---|---|
+    | ``spec`` | ``"girona500_arm5e"`` | a shipped spec name, a TOML path or a :class:`UVMSSpec` |
+    | ``norm`` | ``"l1"`` | objective norm of the margin ("l1", "l2", "linf") |
+    | ``margin_weight`` | 1.0 | weight of the wrench margin |
+    | ``orientation_weight`` | 100.0 | per rad of EE orientation error |
+    | ``actuation_weight`` | 1.0 | per N (or N m) of actuation infeasibility |
+    | ``clearance_weight`` | 100.0 | per m of clearance violation |
+    | ``yaw_range`` | pi | rad, half-range of the relative vehicle yaw |
+    | ``render_mode`` | None | None or "rgb_array" (MuJoCo offscreen; MUJOCO_GL=osmesa/egl headless) |
+    | ``width``, ``height``, ``camera`` | 640, 480, "overview" | image size and MuJoCo camera ("overview", "side", "wide") |
+    | ``dynamics_check`` | False | also hold the configuration in MuJoCo (open water, LP thrusts and joint torques, EE wrench applied) |
+    | ``dynamics_steps`` | 300 | physics steps (2 ms each) of that hold |
+
+    ## Version History
+
+    * v0: initial version (allocation actuator model, level vehicle, valve-panel scene).
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 1}
+
+    def __init__(
+        self,
+        spec: str | UVMSSpec = "girona500_arm5e",
+        norm: str = "l1",
+        margin_weight: float = 1.0,
+        orientation_weight: float = 100.0,
+        actuation_weight: float = 1.0,
+        clearance_weight: float = 100.0,
+        yaw_range: float = math.pi,
+        render_mode: str | None = None,
+        width: int = 640,
+        height: int = 480,
+        camera: str = "overview",
+        dynamics_check: bool = False,
+        dynamics_steps: int = 300,
+    ):
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode: expected None or one of {self.metadata['render_modes']}, got {render_mode!r}"
+            )
+        self.spec_uvms = spec if isinstance(spec, UVMSSpec) else load_spec(spec)
+        weights = {
+            "margin_weight": margin_weight,
+            "orientation_weight": orientation_weight,
+            "actuation_weight": actuation_weight,
+            "clearance_weight": clearance_weight,
+        }
+        for name, value in weights.items():
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name}: expected a finite non-negative number, got {value!r}")
+        self.weights = {k: float(v) for k, v in weights.items()}
+        if not (isinstance(yaw_range, (int, float)) and 0 < yaw_range <= math.pi):
+            raise ValueError(f"yaw_range: expected a number in (0, pi], got {yaw_range!r}")
+        if int(dynamics_steps) != dynamics_steps or dynamics_steps < 1:
+            raise ValueError(f"dynamics_steps: expected a positive integer, got {dynamics_steps!r}")
+        self.yaw_range = float(yaw_range)
+        self.render_mode = render_mode
+        self.width, self.height, self.camera = int(width), int(height), str(camera)
+        self.dynamics_check = bool(dynamics_check)
+        self.dynamics_steps = int(dynamics_steps)
+
+        spec_u = self.spec_uvms
+        self.problem = HoverProblem(spec_u, norm=norm, actuators="allocation", scene="valve_panel")
+        self.scene = self.problem.scene
+        self._statics = LevelStatics(self.problem.numeric)
+        self._lp = WrenchLP(spec_u, norm)
+        self.n = spec_u.n_joints
+        self._q_lo, self._q_hi = spec_u.arm.joint_lower.copy(), spec_u.arm.joint_upper.copy()
+        self._u_lo, self._u_hi = spec_u.thrusters.u_min, spec_u.thrusters.u_max
+        self._corners = spec_u.vehicle.hull_corners
+        self._hull_lo, self._hull_hi = spec_u.vehicle.hull_min, spec_u.vehicle.hull_max
+        self._pos_mid = DEFAULT_BOUNDS[:3].mean(axis=1)
+        self._pos_half = 0.5 * (DEFAULT_BOUNDS[:3, 1] - DEFAULT_BOUNDS[:3, 0])
+
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(1 + self.n,), dtype=np.float32)
+        low = np.full(16, -1.0, dtype=np.float32)
+        high = np.ones(16, dtype=np.float32)
+        low[9] = 0.0
+        self.observation_space = spaces.Box(low, high, dtype=np.float32)
+
+        self._task: Task | None = None
+        self._R_d = np.eye(3)
+        self._last: tuple[np.ndarray, np.ndarray] | None = None
+        self._render_sim = None
+        self._hold_sim = None
+
+    # ------------------------------------------------------------------------------ tasks
+    @property
+    def task(self) -> Task | None:
+        """The current task (None before the first reset)."""
+        return self._task
+
+    def _sample_task(self) -> Task:
+        rng = self.np_random
+        pose = rng.uniform(DEFAULT_BOUNDS[:, 0], DEFAULT_BOUNDS[:, 1])
+        w = float(DEFAULT_WEIGHTS[int(rng.integers(len(DEFAULT_WEIGHTS)))])
+        return Task(pose=pose, w=w)
+
+    @staticmethod
+    def _axis(value, name: str) -> np.ndarray:
+        a = check_vector(value, 3, f"options['{name}']")
+        norm = float(np.linalg.norm(a))
+        if norm < 1e-9:
+            raise ValueError(f"options['{name}']: must be non-zero")
+        return a / norm
+
+    def _task_from_options(self, options: dict) -> Task:
+        if not isinstance(options, dict):
+            raise ValueError(f"options: expected a dict, got {type(options).__name__}")
+        unknown = sorted(set(options) - set(_OPTION_KEYS))
+        if unknown:
+            raise ValueError(f"options: unknown key(s) {unknown} (expected some of {list(_OPTION_KEYS)})")
+        if "task" in options:
+            task = options["task"]
+            if not isinstance(task, Task):
+                raise ValueError(f"options['task']: expected a uvms_gym.tasks.Task, got {type(task).__name__}")
+            if len(options) > 1:
+                raise ValueError("options['task']: give either a Task or the fields pose/w/force_axis/moment_axis")
+            options = task.to_dict()
+        sampled = self._sample_task()
+        pose = check_vector(options["pose"], 6, "options['pose']") if "pose" in options else sampled.pose
+        if "w" in options:
+            w = options["w"]
+            if isinstance(w, bool) or not isinstance(w, (int, float, np.floating, np.integer)):
+                raise ValueError(f"options['w']: expected a number in [0, 1], got {w!r}")
+            w = float(w)
+            if not (math.isfinite(w) and 0.0 <= w <= 1.0):
+                raise ValueError(f"options['w']: expected a number in [0, 1], got {w!r}")
+        else:
+            w = sampled.w
+        axes = [self._axis(options[k], k) if k in options else np.array([1.0, 0.0, 0.0]) for k in _OPTION_KEYS[2:4]]
+        return Task(pose=np.array(pose, dtype=float), w=w, force_axis=axes[0], moment_axis=axes[1])
+
+    def _observation(self) -> tuple[np.ndarray, bool]:
+        t = self._task
+        pos = (t.pose[:3] - self._pos_mid) / self._pos_half
+        clipped = bool(np.any(np.abs(pos) > 1.0))
+        obs = np.concatenate([pos, self._R_d[:, 0], self._R_d[:, 1], [t.w], t.force_axis, t.moment_axis])
+        obs = np.clip(obs.astype(np.float32), self.observation_space.low, self.observation_space.high)
+        return obs, clipped
+
+    def _task_info(self) -> dict[str, Any]:
+        t = self._task
+        return {
+            "task_pose": t.pose.copy(),
+            "task_w": float(t.w),
+            "task_force_axis": t.force_axis.copy(),
+            "task_moment_axis": t.moment_axis.copy(),
+        }
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        self._task = self._sample_task() if options is None else self._task_from_options(options)
+        self._R_d = rpy_to_matrix(self._task.pose[3:6])
+        self._last = None
+        obs, clipped = self._observation()
+        info = self._task_info()
+        info["obs_clipped"] = clipped
+        return obs, info
+
+    # ----------------------------------------------------------------------------- actions
+    def _check_action(self, action) -> np.ndarray:
+        a = check_vector(action, 1 + self.n, "action")
+        return np.clip(a, -1.0, 1.0)
+
+    def configuration(self, action) -> tuple[np.ndarray, np.ndarray]:
+        """The (eta, q) an action stands for, for the current task (position closed analytically)."""
+        eta, q, _ = self._configuration(self._check_action(action))
+        return eta, q
+
+    def _configuration(self, a: np.ndarray):
+        if self._task is None:
+            raise RuntimeError("call reset() before step(), evaluate() or configuration()")
+        yaw = _wrap(float(self._task.pose[5]) + self.yaw_range * float(a[0]))
+        q = self._q_lo + 0.5 * (a[1:] + 1.0) * (self._q_hi - self._q_lo)
+        st = self._statics.at(q)
+        Rz = rot_z(yaw)
+        eta = np.zeros(6)
+        eta[:3] = self._task.pose[:3] - Rz @ st.p_E
+        eta[5] = yaw
+        return eta, q, (st, Rz)
+
+    def action_from_configuration(self, eta, q) -> np.ndarray:
+        """The action whose configuration has the yaw of ``eta`` and the joint angles ``q`` (clipped to [-1, 1]).
+
+        The vehicle position and roll/pitch of ``eta`` are not part of the action (the position
+        follows from the task, roll = pitch = 0).
+        """
+        if self._task is None:
+            raise RuntimeError("call reset() before action_from_configuration()")
+        eta, q = check_vector(eta, 6, "eta"), check_vector(q, self.n, "q")
+        a0 = _wrap(float(eta[5]) - float(self._task.pose[5])) / self.yaw_range
+        aq = 2.0 * (q - self._q_lo) / (self._q_hi - self._q_lo) - 1.0
+        return np.clip(np.concatenate([[a0], aq]), -1.0, 1.0).astype(np.float32)
+
+    # ------------------------------------------------------------------------------ reward
+    def evaluate(self, action) -> tuple[float, dict[str, Any]]:
+        """Reward and info of an action for the current task, without ending the episode."""
+        a = self._check_action(action)
+        eta, q, (st, Rz) = self._configuration(a)
+        task, sc, wts = self._task, self.scene, self.weights
+
+        # Orientation error: the angle of R_d^T R_E, robust near 0 and pi.
+        M = self._R_d.T @ (Rz @ st.R_E)
+        vee = 0.5 * np.array([M[2, 1] - M[1, 2], M[0, 2] - M[2, 0], M[1, 0] - M[0, 1]])
+        orientation_error = math.atan2(math.sqrt(float(vee @ vee)), 0.5 * (M[0, 0] + M[1, 1] + M[2, 2] - 1.0))
+
+        # Statics (yaw invariant for a level vehicle): E = J^T [e_f 0; 0 e_mu], axes fixed in {E}.
+        J = st.J
+        E = np.column_stack([J[:3].T @ (st.R_E @ task.force_axis), J[3:].T @ (st.R_E @ task.moment_axis)])
+        res = self._lp.solve(
+            st.g,
+            E,
+            task.w,
+            model=self.problem.numeric,
+            eta=eta,
+            q=q,
+            axes=(task.force_axis, task.moment_axis),
+        )
+        margin = res.objective if res.feasible else 0.0
+        infeasibility = 0.0 if res.feasible else res.roll_imbalance + res.thrust_excess + res.torque_excess
+
+        # Clearances (DESIGN sec. 3.5 / verify_configuration), level vehicle.
+        corners = eta[:3] + self._corners @ Rz.T
+        panel = max(0.0, float(corners[:, 0].max()) - (sc.panel_x - sc.panel_clearance))
+        seabed = max(0.0, float(corners[:, 2].max()) - (sc.seabed_z - sc.seabed_clearance))
+        o = st.origins  # in {V}: the arm-hull distances need no transformation
+        pts = np.vstack([o[2:], 0.5 * (o[1:-1] + o[2:])])
+        gap = np.maximum(0.0, np.maximum(self._hull_lo - pts, pts - self._hull_hi))
+        arm_hull = max(0.0, sc.arm_hull_clearance - float(np.sqrt((gap * gap).sum(axis=1)).min()))
+        clearance = panel + seabed + arm_hull
+
+        terms = {
+            "reward_margin": wts["margin_weight"] * margin,
+            "reward_orientation": -wts["orientation_weight"] * orientation_error,
+            "reward_actuation": -wts["actuation_weight"] * infeasibility,
+            "reward_clearance": -wts["clearance_weight"] * clearance,
+        }
+        reward = float(sum(terms.values()))
+        thrust = np.clip(res.thrust, self._u_lo, self._u_hi)
+        info: dict[str, Any] = {
+            "margin": float(margin),
+            "feasible": bool(res.feasible),
+            "lam": res.lam.copy(),
+            "thrust": thrust,
+            "joint_torque": np.array(res.joint_torque, dtype=float),
+            "orientation_error": float(orientation_error),
+            "actuation_infeasibility": float(infeasibility),
+            "roll_imbalance": res.roll_imbalance,
+            "thrust_excess": res.thrust_excess,
+            "torque_excess": res.torque_excess,
+            "panel_violation": panel,
+            "seabed_violation": seabed,
+            "arm_hull_violation": arm_hull,
+            "clearance_violation": clearance,
+            **terms,
+            "eta": eta,
+            "q": q,
+            "x0": self.problem.pack(eta, q, res.lam, thrust),
+            **self._task_info(),
+        }
+        self._last = (eta.copy(), q.copy())
+        if self.dynamics_check:
+            info.update(self._hold(eta, q, res, st, Rz))
+        return reward, info
+
+    def step(self, action):
+        reward, info = self.evaluate(action)
+        obs, clipped = self._observation()
+        info["obs_clipped"] = clipped
+        return obs, reward, True, False, info
+
+    # ---------------------------------------------------------------------------- MuJoCo
+    def _hold(self, eta, q, res, st, Rz) -> dict[str, Any]:
+        """Hold the configuration in MuJoCo (open water) with the LP's actuation and wrench; report the drift."""
+        from ..models.mujoco_model import MujocoModel
+
+        if self._hold_sim is None:
+            self._hold_sim = MujocoModel(self.spec_uvms, scene=None)
+        sim = self._hold_sim
+        task = self._task
+        if res.feasible:
+            R_E = Rz @ st.R_E
+            h_e = np.concatenate([res.lam[0] * (R_E @ task.force_axis), res.lam[1] * (R_E @ task.moment_axis)])
+        else:
+            h_e = np.zeros(6)
+        ctrl = np.concatenate(
+            [
+                np.clip(res.thrust, self._u_lo, self._u_hi),
+                np.clip(res.joint_torque, -self.spec_uvms.arm.torque_limits, self.spec_uvms.arm.torque_limits),
+            ]
+        )
+        sim.set_state(eta, q)
+        p0, _ = sim.fk(eta, q)
+        sim.step(ctrl, ee_wrench=h_e, n_steps=self.dynamics_steps)
+        eta1, q1, _ = sim.state()
+        p1, _ = sim.fk(eta1, q1)
+        d_eta = eta1 - eta
+        d_eta[3:] = [(x + math.pi) % (2 * math.pi) - math.pi for x in d_eta[3:]]
+        return {"drift": float(np.linalg.norm(p1 - p0)), "drift_eta": d_eta, "drift_q": q1 - q}
+
+    def render(self):
+        if self.render_mode is None:
+            gym.logger.warn(
+                "You are calling render method without specifying any render mode. "
+                "Set render_mode='rgb_array' when making the environment."
+            )
+            return None
+        from ..models.mujoco_model import MujocoModel
+
+        if self._render_sim is None:
+            self._render_sim = MujocoModel(self.spec_uvms, scene="valve_panel")
+        if self._last is not None:
+            eta, q = self._last
+        elif self._task is not None:
+            eta, q, _ = self._configuration(np.zeros(1 + self.n))
+        else:
+            eta, q = np.array([-1.5, 0.0, 0.0, 0.0, 0.0, 0.0]), 0.5 * (self._q_lo + self._q_hi)
+        self._render_sim.set_state(eta, q)
+        return self._render_sim.render(self.width, self.height, self.camera)
+
+    def close(self):
+        # MujocoModel.render opens and closes its renderer per image; dropping the models frees MuJoCo memory.
+        self._render_sim = None
+        self._hold_sim = None
