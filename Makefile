@@ -7,7 +7,7 @@ STAMP := $(VENV)/.installed
 PYTHON ?= python3
 export MUJOCO_GL ?= osmesa
 
-.PHONY: demo test lint format system-deps clean
+.PHONY: demo test lint format system-deps clean train
 
 demo: $(STAMP) system-deps
 	$(VENV)/bin/uvms-gym demo --out out/demo
@@ -45,3 +45,11 @@ system-deps:
 
 clean:
 	rm -rf $(VENV) out .pytest_cache
+
+# Reproduce the shipped warm-start policy (expert data, behaviour cloning + TD3 fine-tuning on CPU),
+# then copy it into the package data. See the card (uvms_gym/data/policies/warm_start.json) for its CPU time.
+POLICY_TASKS ?= 2000
+train: $(STAMP)
+	$(VENV)/bin/uvms-gym dataset --n $(POLICY_TASKS) --seed 1 --multistart-k 8 --workers 2 --out data_build/expert_$(POLICY_TASKS).jsonl
+	$(VENV)/bin/uvms-gym train --algo td3 --bc-data data_build/expert_$(POLICY_TASKS).jsonl --out out/policy --seed 0
+	cp out/policy/warm_start.npz out/policy/warm_start.json out/policy/expert_memory.npz uvms_gym/data/policies/

@@ -211,6 +211,7 @@ def _cmd_benchmark_paths(args) -> int:
             n_steps=args.steps,
             spec=args.spec,
             include_cases=not args.no_cases,
+            with_policy=not args.no_policy,
             progress=bar.update,
         )
     if args.json:
@@ -231,6 +232,47 @@ def _cmd_benchmark_paths(args) -> int:
         f"  speed-up at tracked steps {s['speedup_at_tracked_steps'] or 0:.1f}x; tracked fraction {100 * s['tracked_step_fraction']:.0f}%; re-solves {s['tracker_resolves_total']}"
     )
     print(f"  max objective gap {s['max_objective_gap']}, max violation {s['max_violation']}")
+    return 0
+
+
+def _cmd_dataset(args) -> int:
+    from .train.dataset import build_dataset, load_dataset
+
+    path = build_dataset(
+        args.n,
+        args.seed,
+        args.out,
+        workers=args.workers,
+        multistart_k=args.multistart_k,
+        spec=args.spec,
+        backend=args.backend,
+        progress=not args.quiet,
+    )
+    rows = load_dataset(path, successful_only=False)
+    ok = sum(r["success"] for r in rows)
+    print(f"{path}: {len(rows)} tasks, {ok} with a verified optimum")
+    return 0
+
+
+def _cmd_train(args) -> int:
+    from .train.policy import train_policy
+
+    card = train_policy(
+        args.algo,
+        steps=args.steps,
+        bc_data=args.bc_data,
+        out=args.out,
+        seed=args.seed,
+        hyperparams=args.hyperparams,
+        progress=not args.quiet,
+    )
+    m = card["metrics"]
+    print(f"exported {args.out}/warm_start.npz (+ .json card); selected: {m.get('selected')}")
+    for name, v in m.get("validation", {}).items():
+        print(
+            f"  {name}: held-out solve success {100 * v['success_rate']:.1f}%, median iterations {v['median_iterations']:.0f}"
+        )
+    print(f"  CPU time {card['training']['cpu_time_s']:.0f} s, inference {1e6 * m['inference_s_median']:.1f} us")
     return 0
 
 
@@ -257,7 +299,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--norm", choices=["l1", "l2", "linf"], default="l1")
     p.add_argument("--actuators", choices=["allocation", "box"], default="allocation")
     p.add_argument("--solver", choices=["ipopt", "sqp", "slsqp"], default="ipopt")
-    p.add_argument("--start", default="cold", help="cold (default)")
+    p.add_argument(
+        "--start", choices=["cold", "policy", "nearest"], default="cold", help="cold (default), policy or nearest"
+    )
     p.add_argument("--free-attitude", action="store_true", help="let roll/pitch move within the spec's limits")
     p.add_argument("--spec", default="girona500_arm5e", help="shipped spec name or TOML path")
     p.add_argument("--json", action="store_true", help="print one JSON object")
@@ -288,10 +332,32 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--steps", type=int, default=50, help="poses per random path")
     p.add_argument("--no-cases", action="store_true", help="skip the case-study paths")
+    p.add_argument("--no-policy", action="store_true", help="skip the policy-seeded tracker")
     p.add_argument("--spec", default="girona500_arm5e")
     p.add_argument("--json", help="output JSON")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_cmd_benchmark_paths)
+
+    p = sub.add_parser("dataset", help="expert data: multistart optima of seeded tasks (resumable JSONL)")
+    p.add_argument("--n", type=int, required=True)
+    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--out", required=True)
+    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--multistart-k", type=int, default=8)
+    p.add_argument("--backend", choices=["process", "ray"], default="process")
+    p.add_argument("--spec", default="girona500_arm5e")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=_cmd_dataset)
+
+    p = sub.add_parser("train", help="train the warm-start policy (behaviour cloning + SB3 RL on CPU)")
+    p.add_argument("--algo", choices=["td3", "sac", "ppo"], default="td3")
+    p.add_argument("--steps", type=int, help="RL fine-tuning steps (default: the hyperparameter file's)")
+    p.add_argument("--bc-data", help="expert data (JSONL) for behaviour cloning and validation")
+    p.add_argument("--out", default="out/policy")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--hyperparams", help="YAML in rl-zoo3's layout (default: the package's)")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=_cmd_train)
 
     p = sub.add_parser("report", help="regenerate the README's results section from a benchmark JSON")
     p.add_argument("--json", required=True)

@@ -39,7 +39,7 @@ from ..tasks import Task
 
 __all__ = ["STARTS", "run_benchmark", "summarize"]
 
-STARTS = ("cold", "multistart")
+STARTS = ("cold", "policy", "nearest", "multistart")
 
 _PROBLEMS: dict = {}
 
@@ -72,8 +72,8 @@ def _row(index: int, start: str, solver: str, sol, elapsed: float) -> dict:
 
 def _solve_one(problem: HoverProblem, task: Task, start: str, solver: str, k: int, seed: int, index: int):
     kwargs = dict(w=task.w, force_axis=task.force_axis, moment_axis=task.moment_axis, solver=solver)
-    if start == "cold":
-        return problem.solve(task.pose, start="cold", **kwargs), 1
+    if start in ("cold", "policy", "nearest"):  # policy inference / neighbour lookup is inside solve's time
+        return problem.solve(task.pose, start=start, **kwargs), 1
     if start == "multistart":
         rng = np.random.default_rng([seed, index])
         best, iterations = None, 0

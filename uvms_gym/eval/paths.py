@@ -32,10 +32,11 @@ def random_paths(n: int, seed: int = 0, n_steps: int = 50) -> list[tuple[np.ndar
     return paths
 
 
-def _compare(problem: HoverProblem, poses: np.ndarray, w: float, start) -> dict:
+def _compare(problem: HoverProblem, poses: np.ndarray, w: float, start, with_policy: bool) -> dict:
     first = first_solution(problem, poses[0], w=w) if start is None else start
     resolve = plan(problem, poses, method="resolve", start=first, w=w)
     track = plan(problem, poses, method="sensitivity", start=first, w=w)
+    seeded = plan(problem, poses, method="sensitivity", start="policy", w=w) if with_policy else None
     tracked = [k for k, s in enumerate(track.steps) if not s.exact_solve]
     gaps = []
     for r, t in zip(resolve.steps, track.steps, strict=True):
@@ -57,6 +58,16 @@ def _compare(problem: HoverProblem, poses: np.ndarray, w: float, start) -> dict:
         "tracker_max_violation": float(max(viol)) if viol else None,  # over verified steps
         "tracker_failed_steps": sum(not s.success for s in track.steps),
         "resolve_failed_steps": sum(not s.success for s in resolve.steps),
+    } | (_seeded_row(seeded) if seeded is not None else {})
+
+
+def _seeded_row(seeded) -> dict:
+    """The policy-seeded tracker: the first solve and every re-solve start from the policy."""
+    return {
+        "policy_tracker_success": seeded.success,
+        "policy_tracker_step_time_s": [s.time_s for s in seeded.steps],
+        "policy_tracker_resolves": seeded.n_exact_solves - 1,
+        "policy_tracker_failed_steps": sum(not s.success for s in seeded.steps),
     }
 
 
@@ -66,6 +77,7 @@ def run_path_benchmark(
     n_steps: int = 50,
     spec: str = "girona500_arm5e",
     include_cases: bool = True,
+    with_policy: bool = True,
     progress: Callable[[int], None] | None = None,
 ) -> dict:
     """Case-study paths (1, 2; w = 0.9) and ``n`` random paths; per-path rows and a summary."""
@@ -75,9 +87,9 @@ def run_path_benchmark(
         for number in (1, 2):
             case = CASES[number]
             poses = ee_path(case.start, case.goal, n=100)
-            rows.append({"path": f"case-{number}"} | _compare(problem, poses, case.w, None))
+            rows.append({"path": f"case-{number}"} | _compare(problem, poses, case.w, None, with_policy))
     for i, (poses, w) in enumerate(random_paths(n, seed=seed, n_steps=n_steps)):
-        rows.append({"path": f"random-{i}"} | _compare(problem, poses, w, None))
+        rows.append({"path": f"random-{i}"} | _compare(problem, poses, w, None, with_policy))
         if progress:
             progress(1)
     return {"paths": rows, "summary": summarize_paths(rows), "meta": {"n": n, "seed": seed, "n_steps": n_steps}}
@@ -95,7 +107,16 @@ def summarize_paths(rows: list[dict]) -> dict:
     gaps = [r["max_gap"] for r in rows if r["max_gap"] is not None]
     viol = [r["tracker_max_violation"] for r in rows if r["tracker_max_violation"] is not None]
     med = float(np.median(t_trk)) if len(t_trk) else None
-    return {
+    seeded = [r for r in rows if "policy_tracker_success" in r]
+    extra = {}
+    if seeded:
+        t_pol = np.concatenate([r["policy_tracker_step_time_s"] for r in seeded])
+        extra = {
+            "policy_tracker_success_rate": float(np.mean([r["policy_tracker_success"] for r in seeded])),
+            "median_policy_tracker_step_s": float(np.median(t_pol)),
+            "policy_tracker_resolves_total": int(sum(r["policy_tracker_resolves"] for r in seeded)),
+        }
+    return extra | {
         "paths": len(rows),
         "resolve_success_rate": float(np.mean([r["resolve_success"] for r in rows])),
         "tracker_success_rate": float(np.mean([r["tracker_success"] for r in rows])),

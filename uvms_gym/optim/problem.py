@@ -125,6 +125,8 @@ class HoverProblem:
         self.numeric = PinocchioModel(spec)
         self._build()
         self._solvers: dict = {}
+        self.policy = None  # WarmStart for start="policy" (the shipped default on first use)
+        self.memory = None  # NearestNeighbourStart for start="nearest"
 
     # ------------------------------------------------------------------ construction
     @staticmethod
@@ -319,13 +321,33 @@ class HoverProblem:
             x[self.idx["u"]] = check_vector(thrust, self.spec.n_thrusters, "thrust")
         return x
 
+    def learned_start(self, kind: str, pose, w, force_axis, moment_axis) -> np.ndarray:
+        """A start vector from the warm-start policy ("policy") or the expert memory ("nearest").
+
+        The shipped defaults are loaded on first use; set ``problem.policy`` or ``problem.memory``
+        to use your own (:class:`~uvms_gym.policies.WarmStart`, :class:`~uvms_gym.policies.NearestNeighbourStart`).
+        """
+        from ..policies import NearestNeighbourStart, WarmStart
+        from ..tasks import Task
+
+        task = Task(pose=np.asarray(pose, float), w=float(w), force_axis=force_axis, moment_axis=moment_axis)
+        if kind == "policy":
+            if self.policy is None:
+                self.policy = WarmStart.load("default")
+            return self.policy.start(self, task)
+        if self.memory is None:
+            self.memory = NearestNeighbourStart.load("default")
+        return self.memory.start(self, task)
+
     def _start_vector(self, start):
         if isinstance(start, Solution):
             return start.x, (start.lam_x, start.lam_g) if start.lam_x is not None else None
         if isinstance(start, str):
             if start == "cold":
                 return self.cold_start(), None
-            raise ValueError(f"start: expected 'cold', a Solution or an x0 array of length {self.nx}, got {start!r}")
+            raise ValueError(
+                f"start: expected 'cold', 'policy', 'nearest', a Solution or an x0 array of length {self.nx}, got {start!r}"
+            )
         return check_vector(start, self.nx, "start"), None
 
     # ------------------------------------------------------------------ solving
@@ -358,7 +380,10 @@ class HoverProblem:
         w_task = self.w if w is None else self._check_w(w)
         a_f = self.force_axis if force_axis is None else self._check_axis(force_axis, "force_axis")
         a_mu = self.moment_axis if moment_axis is None else self._check_axis(moment_axis, "moment_axis")
-        x0, duals = self._start_vector(start)
+        if isinstance(start, str) and start in ("policy", "nearest"):
+            x0, duals = self.learned_start(start, pose, w_task, a_f, a_mu), None
+        else:
+            x0, duals = self._start_vector(start)
         if multipliers is not None:
             duals = (check_vector(multipliers[0], self.nx, "lam_x"), check_vector(multipliers[1], self.ng, "lam_g"))
 

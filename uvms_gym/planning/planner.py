@@ -195,15 +195,19 @@ def _exact(problem, pose, starts, solver, w, max_iter) -> Solution:
     return sol
 
 
-def _fallback_starts(prev: Solution | Prediction | np.ndarray | None) -> list:
-    """Warm (primal + dual), then primal-only, then the cold start."""
+def _fallback_starts(prev: Solution | Prediction | np.ndarray | None, learned: str | None = None) -> list:
+    """Warm (primal + dual), then primal-only, then the learned start (if any), then the cold start."""
+    last = ([learned] if learned else []) + ["cold"]
     if prev is None:
-        return ["cold"]
+        return last
     if isinstance(prev, np.ndarray):  # the primal point of a failed solve
-        return [prev, "cold"]
+        return [prev, *last]
     if isinstance(prev, Solution):
-        return [prev] + ([prev.x] if prev.lam_x is not None and prev.x is not None else []) + ["cold"]
-    return [prev, prev.x, "cold"]
+        return [prev] + ([prev.x] if prev.lam_x is not None and prev.x is not None else []) + last
+    return [prev, prev.x, *last]
+
+
+LEARNED_STARTS = ("policy", "nearest")
 
 
 def _check_w(w) -> float:
@@ -268,9 +272,10 @@ def plan(
 def _plan_resolve(problem, poses, start, w, solver, max_iter, result: Plan) -> None:
     """Thesis approach 1: an exact solve per pose, warm-started from the previous optimum."""
     prev: Solution | np.ndarray | None = None
+    learned = start if isinstance(start, str) and start in LEARNED_STARTS else None
     for k, pose in enumerate(poses):
         t0 = time.perf_counter()
-        starts = [start] if k == 0 else _fallback_starts(prev)
+        starts = [start] if k == 0 else _fallback_starts(prev, learned)
         sol = _exact(problem, pose, starts, solver, w, max_iter)
         note = "first pose" if k == 0 else ""
         result.steps.append(_step_from_solution(sol, pose, w, problem.norm, time.perf_counter() - t0, note))
@@ -397,19 +402,21 @@ class _Tracker:
 def _plan_sensitivity(problem, poses, start, w, n_corr, solver, max_iter, result: Plan) -> None:
     """Thesis approach 2 (Fig. 3.2): track the optimum with sensitivities, re-solve when needed."""
     tr = _Tracker(problem, w, n_corr)
+    # A learned start ("policy"/"nearest") seeds the first solve and every re-solve the tracker triggers.
+    learned = [start] if isinstance(start, str) and start in LEARNED_STARTS else []
     for k, pose in enumerate(poses):
         t0 = time.perf_counter()
         if k == 0:
             starts, note = [start], "first pose"
         elif tr.base is None:
-            starts, note = _fallback_starts(tr.last), "no usable sensitivities"
+            starts, note = learned + _fallback_starts(tr.last), "no usable sensitivities"
         else:
             step, note, pred = tr.track(pose)
             if step is not None:
                 step.time_s = time.perf_counter() - t0
                 result.steps.append(step)
                 continue
-            starts = [pred, *_fallback_starts(tr.last)]
+            starts = learned + [pred, *_fallback_starts(tr.last)]
         sol = _exact(problem, pose, starts, solver, w, max_iter)
         why = tr.reset(sol, pose)
         if why:

@@ -1,0 +1,98 @@
+"""The warm-start policy: numpy export equals the SB3 actor, safe loading, verified starts."""
+
+import json
+import shutil
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+import uvms_gym  # noqa: F401
+from uvms_gym.optim import HoverProblem, verify
+from uvms_gym.policies import NearestNeighbourStart, PolicyLoadError, WarmStart
+from uvms_gym.tasks import sample_tasks
+from uvms_gym.train.policy import _deterministic, _make_model, export_actor, load_hyperparams
+
+
+@pytest.fixture(scope="module")
+def env():
+    return gym.make("uvms_gym/HoverConfig-v0")
+
+
+@pytest.mark.parametrize("algo", ["td3", "sac", "ppo"])
+def test_exported_actor_matches_sb3(env, algo):
+    hp = load_hyperparams(algo)
+    model = _make_model(algo, env, hp, seed=0, log_dir=None)
+    weights, act, out = export_actor(model, algo)
+    sizes = [weights[0][0].shape[1]] + [W.shape[0] for W, _ in weights]
+    policy = WarmStart(weights, {"architecture": {"layers": sizes, "activation": act, "output": out}})
+    obs = np.random.default_rng(0).uniform(-1, 1, size=(32, env.observation_space.shape[0])).astype(np.float32)
+    with torch.no_grad():
+        expected = _deterministic(model, algo, torch.as_tensor(obs)).numpy()
+    np.testing.assert_allclose(policy.predict(obs), expected, atol=1e-5)
+
+
+def _tiny_policy(tmp_path, env):
+    model = _make_model("td3", env, load_hyperparams("td3"), seed=1, log_dir=None)
+    weights, act, out = export_actor(model, "td3")
+    sizes = [weights[0][0].shape[1]] + [W.shape[0] for W, _ in weights]
+    card = {"architecture": {"layers": sizes, "activation": act, "output": out}, "env_kwargs": {}}
+    policy = WarmStart(weights, card)
+    policy.save(tmp_path / "p")
+    return policy
+
+
+def test_roundtrip_and_bad_files(tmp_path, env):
+    policy = _tiny_policy(tmp_path, env)
+    loaded = WarmStart.load(tmp_path / "p")
+    x = np.zeros(env.observation_space.shape[0])
+    np.testing.assert_allclose(loaded.predict(x), policy.predict(x), atol=1e-6)  # float32 storage
+
+    corrupt = tmp_path / "c"
+    shutil.copy(tmp_path / "p.json", corrupt.with_suffix(".json"))
+    raw = bytearray((tmp_path / "p.npz").read_bytes())
+    raw[len(raw) // 2] ^= 0xFF
+    corrupt.with_suffix(".npz").write_bytes(bytes(raw))
+    with pytest.raises(PolicyLoadError, match="does not match the card"):
+        WarmStart.load(corrupt)
+
+    # a card whose architecture does not match the weights (hash updated to pass the first check)
+    card = json.loads((tmp_path / "p.json").read_text())
+    card["architecture"]["layers"][1] += 1
+    (tmp_path / "p.json").write_text(json.dumps(card))
+    with pytest.raises(PolicyLoadError, match="does not match the card's architecture"):
+        WarmStart.load(tmp_path / "p")
+
+    with pytest.raises(PolicyLoadError, match="missing"):
+        WarmStart.load(tmp_path / "nothing")
+
+
+def test_pickled_arrays_are_refused(tmp_path):
+    np.savez(tmp_path / "evil.npz", obs=np.array([object()], dtype=object), actions=np.zeros((1, 5)))
+    with pytest.raises(PolicyLoadError, match="unreadable"):
+        NearestNeighbourStart.load(tmp_path / "evil.npz")
+
+
+def test_a_policy_start_is_verified_like_any_other(tmp_path, env, spec):
+    # even an untrained (random) policy may only report success through verification
+    problem = HoverProblem(spec)
+    problem.policy = _tiny_policy(tmp_path, env)
+    for task in sample_tasks(6, seed=11):
+        sol = problem.solve(task.pose, start="policy", w=task.w)
+        report = verify(spec, sol, task.pose)
+        assert sol.success == (sol.status == "success")
+        if sol.success:
+            assert report.ok and sol.max_violation <= 1e-6
+        assert sol.success <= report.ok
+
+
+def test_shipped_default_policy_solves_a_task(spec):
+    problem = HoverProblem(spec)
+    task = sample_tasks(1, seed=5)[0]
+    sol = problem.solve(task.pose, start="policy", w=task.w)
+    assert sol.success and sol.max_violation <= 1e-6
+    card = problem.policy.card
+    assert card["training"]["cpu_time_s"] > 0 and "bc_data" in card["training"]
+    near = problem.solve(task.pose, start="nearest", w=task.w)
+    assert near.status in {"success", "failed", "infeasible"}

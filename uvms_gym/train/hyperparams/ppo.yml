@@ -1,0 +1,15 @@
+uvms_gym/HoverConfig-v0:
+  n_timesteps: 20000
+  policy: MlpPolicy
+  learning_rate: 0.0001
+  n_steps: 1024
+  batch_size: 256
+  n_epochs: 5
+  gamma: 0.0
+  ent_coef: 0.0
+  policy_kwargs:
+    net_arch: [256, 256]
+  bc:
+    epochs: 300
+    batch_size: 256
+    learning_rate: 0.001

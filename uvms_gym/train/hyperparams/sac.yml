@@ -1,0 +1,17 @@
+uvms_gym/HoverConfig-v0:
+  n_timesteps: 20000
+  policy: MlpPolicy
+  learning_rate: 0.0001
+  buffer_size: 100000
+  learning_starts: 500
+  batch_size: 256
+  gamma: 0.0
+  train_freq: 1
+  gradient_steps: 1
+  ent_coef: 0.001
+  policy_kwargs:
+    net_arch: [256, 256]
+  bc:
+    epochs: 300
+    batch_size: 256
+    learning_rate: 0.001

@@ -1,0 +1,332 @@
+"""Train the warm-start policy: behaviour cloning on expert optima, then SB3 RL on HoverConfig-v0.
+
+The actor is an SB3 policy (TD3, SAC or PPO) on CPU. Behaviour cloning fits its deterministic
+action to the expert optima's actions; RL fine-tuning then maximises the env's reward (the exact
+wrench margin minus penalties), starting with the expert transitions in the replay buffer so the
+critic does not lead a good actor astray. Both the cloned and the fine-tuned actors are checked by
+solving held-out tasks from their starts, and the better one is exported (numpy ``.npz`` + card).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import platform
+import subprocess
+import time
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from ..policies.nearest import NearestNeighbourStart
+from ..policies.warm_start import WarmStart
+from ..tasks import parse_tasks
+from .dataset import load_dataset
+
+__all__ = ["ALGOS", "load_hyperparams", "expert_arrays", "train_policy", "export_actor"]
+
+ALGOS = ("td3", "sac", "ppo")
+ENV_ID = "uvms_gym/HoverConfig-v0"
+
+
+def load_hyperparams(algo: str, path: str | Path | None = None) -> dict:
+    """Hyperparameters for ``algo`` from a YAML file in rl-zoo3's layout (env id -> settings)."""
+    import yaml
+
+    if algo not in ALGOS:
+        raise ValueError(f"algo: expected one of {ALGOS}, got {algo!r}")
+    text = (
+        Path(path).read_text(encoding="utf-8")
+        if path
+        else (resources.files("uvms_gym") / "train" / "hyperparams" / f"{algo}.yml").read_text(encoding="utf-8")
+    )
+    data = yaml.safe_load(text)
+    if not isinstance(data, dict) or ENV_ID not in data:
+        raise ValueError(f"hyperparameters: expected a mapping with the key '{ENV_ID}'")
+    return dict(data[ENV_ID])
+
+
+def expert_arrays(rows: list[dict], env) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(observations, actions, rewards) of the expert optima, through the env's own encoding."""
+    tasks = parse_tasks([r["task"] for r in rows])
+    obs, acts, rewards = [], [], []
+    for row, task in zip(rows, tasks, strict=True):
+        o, _ = env.reset(options={"task": task})
+        a = env.action_from_configuration(row["eta"], row["q"])
+        r, _ = env.evaluate(a)
+        obs.append(o)
+        acts.append(a)
+        rewards.append(r)
+    return np.array(obs, np.float32), np.array(acts, np.float32), np.array(rewards, np.float32)
+
+
+def _linear_layers(model, algo: str):
+    import torch.nn as nn
+
+    if algo == "td3":
+        modules, act, out = list(model.actor.mu), "relu", "tanh"
+    elif algo == "sac":
+        modules, act, out = [*model.actor.latent_pi, model.actor.mu], "relu", "tanh"
+    else:
+        modules, act, out = [*model.policy.mlp_extractor.policy_net, model.policy.action_net], "relu", "clip"
+    return [m for m in modules if isinstance(m, nn.Linear)], act, out
+
+
+def export_actor(model, algo: str) -> tuple[list[tuple[np.ndarray, np.ndarray]], str, str]:
+    """The actor's deterministic map as numpy (W, b) layers, hidden activation and output squashing."""
+    layers, act, out = _linear_layers(model, algo)
+    weights = [
+        (m.weight.detach().cpu().numpy().astype(np.float64), m.bias.detach().cpu().numpy().astype(np.float64))
+        for m in layers
+    ]
+    return weights, act, out
+
+
+def _deterministic(model, algo: str, obs_t):
+    if algo == "td3":
+        return model.actor(obs_t)
+    if algo == "sac":
+        return model.actor(obs_t, deterministic=True)
+    latent = model.policy.mlp_extractor.forward_actor(
+        model.policy.extract_features(obs_t, model.policy.pi_features_extractor)
+    )
+    return model.policy.action_net(latent).clamp(-1.0, 1.0)
+
+
+def _behaviour_clone(model, algo, obs, acts, epochs, batch_size, lr, seed) -> list[float]:
+    import torch
+
+    params = model.actor.parameters() if algo in ("td3", "sac") else model.policy.parameters()
+    opt = torch.optim.Adam(params, lr=lr)
+    gen = torch.Generator().manual_seed(seed)
+    X, Y = torch.as_tensor(obs), torch.as_tensor(acts)
+    losses = []
+    for _ in range(epochs):
+        perm = torch.randperm(len(X), generator=gen)
+        total = 0.0
+        for i in range(0, len(X), batch_size):
+            idx = perm[i : i + batch_size]
+            loss = torch.mean((_deterministic(model, algo, X[idx]) - Y[idx]) ** 2)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            total += float(loss.detach()) * len(idx)
+        losses.append(total / len(X))
+    if algo == "td3":
+        model.actor_target.load_state_dict(model.actor.state_dict())
+    return losses
+
+
+def _make_model(algo: str, env, hp: dict, seed: int, log_dir: str | None):
+    from stable_baselines3 import PPO, SAC, TD3
+    from stable_baselines3.common.noise import NormalActionNoise
+
+    kwargs = {k: v for k, v in hp.items() if k not in ("n_timesteps", "policy", "bc", "noise_type", "noise_std")}
+    if algo == "td3":
+        n = env.action_space.shape[0]
+        kwargs["action_noise"] = NormalActionNoise(np.zeros(n), hp.get("noise_std", 0.1) * np.ones(n))
+    cls = {"td3": TD3, "sac": SAC, "ppo": PPO}[algo]
+    if algo == "ppo":
+        kwargs.setdefault("policy_kwargs", {})
+        import torch.nn as nn
+
+        kwargs["policy_kwargs"] = dict(kwargs["policy_kwargs"], activation_fn=nn.ReLU)
+    return cls(
+        hp.get("policy", "MlpPolicy"), env, seed=seed, device="cpu", tensorboard_log=log_dir, verbose=0, **kwargs
+    )
+
+
+def _validate(policy: WarmStart, rows: list[dict], problem) -> dict:
+    """Solve held-out tasks from the policy's starts: verified success and iterations."""
+    tasks = parse_tasks([r["task"] for r in rows])
+    ok, its, gaps = [], [], []
+    for row, task in zip(rows, tasks, strict=True):
+        sol = problem.solve(
+            task.pose,
+            start=policy.start(problem, task),
+            w=task.w,
+            force_axis=task.force_axis,
+            moment_axis=task.moment_axis,
+        )
+        ok.append(sol.success)
+        its.append(sol.iterations)
+        if sol.success:
+            gaps.append((row["objective"] - sol.objective) / max(row["objective"], 1e-9))
+    return {
+        "tasks": len(rows),
+        "success_rate": float(np.mean(ok)),
+        "median_iterations": float(np.median(its)),
+        "within_1pct_of_expert": float(np.mean([g <= 0.01 for g in gaps]) * np.mean(ok)) if gaps else 0.0,
+    }
+
+
+def _git_commit() -> str:
+    try:
+        return subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return ""
+
+
+def train_policy(
+    algo: str = "td3",
+    steps: int | None = None,
+    bc_data: str | Path | None = None,
+    out: str | Path = "out/policy",
+    seed: int = 0,
+    hyperparams: str | Path | None = None,
+    validation_fraction: float = 0.1,
+    progress: bool = True,
+) -> dict:
+    """Train, validate, export. Returns the card of the exported policy (also written to ``out``)."""
+    import gymnasium as gym
+    import torch
+    from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback, EvalCallback
+    from stable_baselines3.common.monitor import Monitor
+
+    import uvms_gym  # noqa: F401  (registers the env)
+
+    t_cpu, t_wall = time.process_time(), time.perf_counter()
+    torch.manual_seed(seed)
+    torch.set_num_threads(1)
+    hp = load_hyperparams(algo, hyperparams)
+    steps = int(hp.get("n_timesteps", 20000) if steps is None else steps)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    env = Monitor(gym.make(ENV_ID))
+    base_env = env.unwrapped
+    try:
+        import tensorboard  # noqa: F401
+
+        log_dir = str(out / "tb")
+    except ImportError:
+        log_dir = None
+    model = _make_model(algo, env, hp, seed, log_dir)
+
+    card: dict = {
+        "env": ENV_ID,
+        "env_kwargs": {},
+        "inputs": {
+            "name": "HoverConfig-v0 observation",
+            "size": int(env.observation_space.shape[0]),
+            "layout": "EE position normalised by the default task box (3), R_d columns 1-2 (6), w (1), force axis (3), moment axis (3)",
+        },
+        "outputs": {
+            "name": "HoverConfig-v0 action",
+            "size": int(env.action_space.shape[0]),
+            "layout": "vehicle yaw - EE yaw over pi (1), joint angles scaled to their limits (n); all in [-1, 1]",
+        },
+        "normalisation": {
+            "obs_mean": [0.0] * env.observation_space.shape[0],
+            "obs_std": [1.0] * env.observation_space.shape[0],
+        },
+        "training": {"algo": algo, "rl_steps": steps, "seed": seed, "hyperparams": hp, "commit": _git_commit()},
+        "metrics": {},
+    }
+    val_rows: list[dict] = []
+    memory = None
+    if bc_data:
+        rows = load_dataset(bc_data)
+        n_val = max(1, int(validation_fraction * len(rows)))
+        train_rows, val_rows = rows[:-n_val], rows[-n_val:]
+        obs, acts, rewards = expert_arrays(train_rows, base_env)
+        bc = hp.get("bc", {})
+        losses = _behaviour_clone(
+            model,
+            algo,
+            obs,
+            acts,
+            int(bc.get("epochs", 300)),
+            int(bc.get("batch_size", 256)),
+            float(bc.get("learning_rate", 1e-3)),
+            seed,
+        )
+        vobs, vacts, _ = expert_arrays(val_rows, base_env)
+        with torch.no_grad():
+            val_mse = float(
+                torch.mean((_deterministic(model, algo, torch.as_tensor(vobs)) - torch.as_tensor(vacts)) ** 2)
+            )
+        data_path = Path(bc_data)
+        card["training"]["bc_data"] = {
+            "file": data_path.name,
+            "sha256": hashlib.sha256(data_path.read_bytes()).hexdigest(),
+            "tasks_train": len(train_rows),
+            "tasks_validation": len(val_rows),
+        }
+        card["metrics"]["bc_train_mse"] = losses[-1]
+        card["metrics"]["bc_validation_mse"] = val_mse
+        if hasattr(model, "replay_buffer"):  # expert transitions first: the critic starts from good data
+            for o, a, r in zip(obs, acts, rewards, strict=True):
+                model.replay_buffer.add(o[None], o[None], a[None], np.array([r]), np.array([True]), [{}])
+        memory = NearestNeighbourStart(obs, acts)
+
+    weights_bc, act, outfn = export_actor(model, algo)
+    candidates = {
+        "bc" if bc_data else "init": WarmStart(weights_bc, dict(card, architecture=_arch(weights_bc, act, outfn)))
+    }
+
+    if steps > 0:
+        from tqdm import tqdm
+
+        class _Bar(BaseCallback):
+            def _on_training_start(self):
+                self.bar = tqdm(total=steps, unit="step", disable=not progress, desc=f"{algo} fine-tuning")
+
+            def _on_step(self):
+                self.bar.update(1)
+                return True
+
+            def _on_training_end(self):
+                self.bar.close()
+
+        eval_env = Monitor(gym.make(ENV_ID))
+        callbacks = CallbackList(
+            [
+                _Bar(),
+                EvalCallback(
+                    eval_env, n_eval_episodes=50, eval_freq=max(1, steps // 5), log_path=str(out / "eval"), verbose=0
+                ),
+                CheckpointCallback(save_freq=max(1, steps // 2), save_path=str(out / "checkpoints"), name_prefix=algo),
+            ]
+        )
+        model.learn(total_timesteps=steps, callback=callbacks)
+        weights_rl, act, outfn = export_actor(model, algo)
+        candidates["bc+rl" if bc_data else "rl"] = WarmStart(
+            weights_rl, dict(card, architecture=_arch(weights_rl, act, outfn))
+        )
+        model.save(out / f"{algo}_sb3")
+
+    scores = {}
+    if val_rows:
+        problem = base_env.problem
+        for name, pol in candidates.items():
+            scores[name] = _validate(pol, val_rows, problem)
+        chosen = max(
+            candidates,
+            key=lambda k: (
+                scores[k]["success_rate"],
+                scores[k]["within_1pct_of_expert"],
+                -scores[k]["median_iterations"],
+            ),
+        )
+    else:
+        chosen = list(candidates)[-1]
+    policy = candidates[chosen]
+    policy.card["metrics"] |= {"validation": scores, "selected": chosen, "inference_s_median": policy.inference_time()}
+    policy.card["training"] |= {
+        "cpu_time_s": time.process_time() - t_cpu,
+        "wall_time_s": time.perf_counter() - t_wall,
+        "machine": f"{platform.machine()}, torch {torch.__version__}, torch threads 1",
+    }
+    if memory is not None:
+        memory.save(out / "expert_memory.npz")
+        policy.card["metrics"]["memory_bytes"] = {
+            "policy": int(sum(W.size + b.size for W, b in policy.weights) * 4),
+            "nearest": memory.nbytes,
+        }
+    policy.save(out / "warm_start")
+    return policy.card
+
+
+def _arch(weights, act, out) -> dict:
+    sizes = [weights[0][0].shape[1]] + [W.shape[0] for W, _ in weights]
+    return {"layers": sizes, "activation": act, "output": out}
