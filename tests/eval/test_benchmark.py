@@ -79,7 +79,7 @@ def test_cli_and_readme_regeneration(tmp_path, capsys):
 
 def test_path_benchmark_smoke(tmp_path, capsys):
     out = tmp_path / "paths.json"
-    assert main(["benchmark-paths", "--n", "1", "--steps", "6", "--no-cases", "--quiet", "--json", str(out)]) == 0
+    assert main(["benchmark-paths", "--n", "1", "--steps", "6", "--no-cases", "--no-policy", "--quiet", "--json", str(out)]) == 0
     data = json.loads(out.read_text())
     row = data["paths"][0]
     assert row["n_steps"] == 6 and {"tracker_resolves", "max_gap", "tracker_max_violation"} <= set(row)
