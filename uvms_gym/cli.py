@@ -112,7 +112,26 @@ def _cmd_demo(args) -> int:
     for line in compare_cases(results):
         print(f"  {line}")
     print(f"\nJSON, plots and snapshots in {out}/case-1 and {out}/case-4")
+    print("\nwarm start: 20 tasks of the default distribution, cold start vs the shipped policy (IPOPT):")
+    print(_warm_start_table(spec, n=20))
     return 0
+
+
+def _warm_start_table(spec: UVMSSpec, n: int) -> str:
+    from .optim import HoverProblem
+    from .tasks import sample_tasks
+
+    problem = HoverProblem(spec)
+    stats: dict[str, list] = {"cold": [], "policy": []}
+    for task in sample_tasks(n, seed=12345):
+        for start in stats:  # interleaved, so machine drift hits both alike
+            sol = problem.solve(task.pose, start=start, w=task.w)
+            stats[start].append((sol.success, sol.solve_time_s, sol.iterations, sol.objective))
+    lines = ["  start   success  median time  median iterations"]
+    for start, rows in stats.items():
+        ok, t, it, _ = (np.array(c, float) for c in zip(*rows, strict=True))
+        lines.append(f"  {start:<7} {100 * ok.mean():5.0f}%  {1e3 * np.median(t):8.1f} ms  {np.median(it):10.0f}")
+    return "\n".join(lines)
 
 
 def _render_png(spec: UVMSSpec, eta, q, path: Path, camera: str = "overview") -> None:
