@@ -86,7 +86,7 @@ def run_path_benchmark(
     if include_cases:
         for number in (1, 2):
             case = CASES[number]
-            poses = ee_path(case.start, case.goal, n=100)
+            poses = ee_path(case.start_pose, case.goal_pose, n=100)
             rows.append({"path": f"case-{number}"} | _compare(problem, poses, case.w, None, with_policy))
     for i, (poses, w) in enumerate(random_paths(n, seed=seed, n_steps=n_steps)):
         rows.append({"path": f"random-{i}"} | _compare(problem, poses, w, None, with_policy))
