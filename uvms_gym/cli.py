@@ -298,7 +298,7 @@ def _cmd_train(args) -> int:
 def _cmd_report(args) -> int:
     from .eval.report import update_readme
 
-    update_readme(args.json, args.readme, plots_dir=args.plots)
+    update_readme(args.json, args.readme, plots_dir=args.plots, block=args.block)
     print(f"updated {args.readme} from {args.json}")
     return 0
 
@@ -382,6 +382,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", required=True)
     p.add_argument("--readme", default="README.md")
     p.add_argument("--plots", help="directory of the plots to link (relative to the README)")
+    p.add_argument("--block", default="results", help="name of the generated block to replace")
     p.set_defaults(func=_cmd_report)
 
     p = sub.add_parser("case-study", help="thesis case study N (1-4): JSON, plots, snapshots")

@@ -12,12 +12,13 @@ Output schema (``run_benchmark`` and ``uvms-gym benchmark --json OUT``)::
                   "max_violation": float | null, "eta": [6], "q": [n], "lam": [2],
                   "message": str}, ...],
      "summary": {"<start>/<solver>": {"n": int, "success_rate": float,
-                 "median_iterations": float, "p90_iterations": float,
+                 "solvable_success_rate": float | null, "median_iterations": float, "p90_iterations": float,
                  "median_time_s": float, "p90_time_s": float,
                  "median_gap": float, "within_1pct": float}, ...},
      "meta": {"n_tasks": int, "starts": [...], "solvers": [...], "multistart_k": int,
               "seed": int, "workers": int, "spec": str, "machine": str}}
 
+``solvable_success_rate`` is the success rate on the tasks that some start solved.
 ``median_gap`` is the median relative objective gap to the best verified objective any start
 found for that task (successful solves only); ``within_1pct`` the fraction of tasks whose
 start/solver pair succeeded within 1% of that best.
@@ -184,9 +185,12 @@ def summarize(rows: list[dict]) -> dict:
         its = np.array([r["iterations"] for r in rs], float)
         times = np.array([r["solve_time_s"] for r in rs], float)
         gaps = np.array([(best[r["task"]] - r["objective"]) / max(abs(best[r["task"]]), 1e-9) for r in ok])
+        solvable = [r for r in rs if r["task"] in best]
         summary[key] = {
             "n": len(rs),
             "success_rate": len(ok) / len(rs),
+            # among the tasks some start solved (the others may be infeasible: nothing found them feasible)
+            "solvable_success_rate": (sum(r["success"] for r in solvable) / len(solvable)) if solvable else None,
             "median_iterations": float(np.median(its)),
             "p90_iterations": float(np.percentile(its, 90)),
             "median_time_s": float(np.median(times)),
