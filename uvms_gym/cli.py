@@ -233,6 +233,7 @@ def _cmd_benchmark_paths(args) -> int:
             with_policy=not args.no_policy,
             progress=bar.update,
         )
+    out["meta"]["command"] = "uvms-gym " + " ".join(sys.argv[1:]) if sys.argv[1:2] == ["benchmark-paths"] else ""
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(out, indent=1) + "\n", encoding="utf-8")
@@ -266,6 +267,7 @@ def _cmd_dataset(args) -> int:
         spec=args.spec,
         backend=args.backend,
         progress=not args.quiet,
+        with_policy=args.with_policy,
     )
     rows = load_dataset(path, successful_only=False)
     ok = sum(r["success"] for r in rows)
@@ -364,6 +366,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--multistart-k", type=int, default=8)
     p.add_argument("--backend", choices=["process", "ray"], default="process")
+    p.add_argument("--with-policy", action="store_true", help="also start from the shipped policy (relabelling round)")
     p.add_argument("--spec", default="girona500_arm5e")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_cmd_dataset)

@@ -92,7 +92,11 @@ def run_path_benchmark(
         rows.append({"path": f"random-{i}"} | _compare(problem, poses, w, None, with_policy))
         if progress:
             progress(1)
-    return {"paths": rows, "summary": summarize_paths(rows), "meta": {"n": n, "seed": seed, "n_steps": n_steps}}
+    import os
+    import platform
+
+    meta = {"n": n, "seed": seed, "n_steps": n_steps, "machine": f"{platform.machine()} {os.cpu_count()} cores"}
+    return {"paths": rows, "summary": summarize_paths(rows), "meta": meta}
 
 
 def summarize_paths(rows: list[dict]) -> dict:

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["benchmark_plots"]
+__all__ = ["benchmark_plots", "path_plots"]
 
 
 def benchmark_plots(out: dict, directory: str | Path) -> list[Path]:
@@ -75,3 +75,36 @@ def benchmark_plots(out: dict, directory: str | Path) -> list[Path]:
     fig.savefig(paths[-1], dpi=120)
     plt.close(fig)
     return paths
+
+
+def path_plots(out: dict, directory: str | Path) -> list[Path]:
+    """Per-step time along paths: warm re-solve, tracker (tracked steps), policy-seeded tracker."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    series = {
+        "warm re-solve": "resolve_step_time_s",
+        "tracker (tracked steps)": "tracker_step_time_s",
+        "policy-seeded tracker (all steps)": "policy_tracker_step_time_s",
+    }
+    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    for label, key in series.items():
+        t = [v for r in out["paths"] for v in r.get(key, [])]
+        if t:
+            t = np.sort(1e3 * np.asarray(t))
+            ax.step(t, np.arange(1, len(t) + 1) / len(t), where="post", label=f"{label} (n = {len(t)})")
+    ax.set_xscale("log")
+    ax.set_xlabel("time per path step [ms]")
+    ax.set_ylabel("fraction of steps")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title("Per-step time along reach-to-grasp paths")
+    fig.tight_layout()
+    path = directory / "path_step_times.png"
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return [path]

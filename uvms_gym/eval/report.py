@@ -44,22 +44,72 @@ def results_table(out: dict) -> str:
     return "\n".join(lines)
 
 
+def paths_table(out: dict) -> str:
+    """A Markdown table of a path benchmark's summary (``uvms-gym benchmark-paths``)."""
+    s = out["summary"]
+
+    def ms(v):
+        return "n/a" if v is None else f"{1e3 * v:.2f} ms"
+
+    rows = [
+        ("paths (case studies 1, 2 + random)", str(s["paths"])),
+        (
+            "all steps verified: re-solve / tracker",
+            f"{_pct(s['resolve_success_rate'])} / {_pct(s['tracker_success_rate'])} of paths",
+        ),
+        ("median step time, warm re-solve", ms(s["median_resolve_step_s"])),
+        ("median step time, tracker (steps it tracked)", ms(s["median_tracker_step_s"])),
+        (
+            "tracker speed-up at those steps",
+            f"{s['speedup_at_tracked_steps']:.1f}x" if s["speedup_at_tracked_steps"] else "n/a",
+        ),
+        ("steps tracked without a re-solve", _pct(s["tracked_step_fraction"])),
+        ("tracker re-solves (all paths)", str(s["tracker_resolves_total"])),
+        (
+            "max objective gap tracker vs re-solve",
+            "n/a" if s["max_objective_gap"] is None else f"{100 * s['max_objective_gap']:.2e} %",
+        ),
+        ("paths with gap <= 0.5 %", _pct(s["paths_within_0p5pct"])),
+        (
+            "max violation of verified tracker steps",
+            "n/a" if s["max_violation"] is None else f"{s['max_violation']:.1e}",
+        ),
+    ]
+    if "policy_tracker_success_rate" in s:
+        rows += [
+            ("policy-seeded tracker: paths all verified", _pct(s["policy_tracker_success_rate"])),
+            ("policy-seeded tracker: median step time", ms(s["median_policy_tracker_step_s"])),
+            ("policy-seeded tracker: re-solves", str(s["policy_tracker_resolves_total"])),
+        ]
+    return "\n".join(["| quantity | value |", "|---|---:|"] + [f"| {a} | {b} |" for a, b in rows])
+
+
 def update_readme(
     json_path: str | Path, readme: str | Path = "README.md", plots_dir: str | None = None, block: str = "results"
 ) -> None:
     """Replace the README's generated block ``block`` with the table of ``json_path``."""
     begin, end = markers(block)
     out = json.loads(Path(json_path).read_text(encoding="utf-8"))
+    is_paths = "paths" in out
+    if plots_dir:  # the figures are regenerated from the same JSON as the table
+        from .plots import benchmark_plots, path_plots
+
+        (path_plots if is_paths else benchmark_plots)(out, Path(readme).parent / plots_dir)
     meta = out.get("meta", {})
     lines = [begin, ""]
-    cmd = meta.get("command") or f"uvms-gym benchmark --tasks ... --json {json_path}"
+    cmd = meta.get("command") or f"uvms-gym benchmark ... --json {json_path}"
     lines.append(f"Made by `{cmd}` on {meta.get('machine', 'an unknown machine')}")
     lines.append(
         f"({meta.get('n_tasks', '?')} tasks; multistart = best of {meta.get('multistart_k', '?')} random starts)."
     )
-    lines += ["", results_table(out), ""]
+    lines += ["", paths_table(out) if is_paths else results_table(out), ""]
     if plots_dir:
-        for name, title in (("solve_time_cdf.png", "Solve-time CDF"), ("success_rate.png", "Success rate")):
+        figures = (
+            (("path_step_times.png", "Per-step time along paths"),)
+            if is_paths
+            else (("solve_time_cdf.png", "Solve-time CDF"), ("success_rate.png", "Success rate"))
+        )
+        for name, title in figures:
             lines.append(f"![{title}]({plots_dir.rstrip('/')}/{name})")
         lines.append("")
     lines.append(end)

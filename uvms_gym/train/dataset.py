@@ -37,12 +37,13 @@ def _floats(a) -> list[float] | None:
     return None if a is None else [float(v) for v in np.asarray(a).ravel()]
 
 
-def expert_solve(problem: HoverProblem, task: Task, k: int, seed: int, index: int) -> dict:
-    """Best verified optimum over the cold start and ``k`` random starts (seeded by task index)."""
+def expert_solve(problem: HoverProblem, task: Task, k: int, seed: int, index: int, with_policy: bool = False) -> dict:
+    """Best verified optimum over the cold start, ``k`` random starts (seeded by task index) and,
+    with ``with_policy``, the current policy's start (a DAgger-like relabelling round)."""
     t0 = time.perf_counter()
     rng = np.random.default_rng([seed, index, 7919])
     kwargs = dict(w=task.w, force_axis=task.force_axis, moment_axis=task.moment_axis)
-    starts = ["cold"] + [problem.random_start(task.pose, rng) for _ in range(k)]
+    starts = ["cold"] + (["policy"] if with_policy else []) + [problem.random_start(task.pose, rng) for _ in range(k)]
     best, n_success = None, 0
     for start in starts:
         sol = problem.solve(task.pose, start=start, **kwargs)
@@ -72,9 +73,9 @@ def expert_solve(problem: HoverProblem, task: Task, k: int, seed: int, index: in
 
 
 def _work(args) -> list[dict]:
-    spec_name, items, k, seed = args
+    spec_name, items, k, seed, with_policy = args
     problem = _problem(spec_name)
-    return [expert_solve(problem, task, k, seed, index) for index, task in items]
+    return [expert_solve(problem, task, k, seed, index, with_policy) for index, task in items]
 
 
 def _done_indices(path: Path) -> set[int]:
@@ -98,6 +99,7 @@ def build_dataset(
     spec: str = "girona500_arm5e",
     backend: str = "process",
     progress: bool = True,
+    with_policy: bool = False,
 ) -> Path:
     """Solve ``n`` seeded tasks with a multistart and append them to ``out`` (JSON lines), resuming."""
     if backend not in ("process", "ray"):
@@ -107,7 +109,7 @@ def build_dataset(
     out.parent.mkdir(parents=True, exist_ok=True)
     done = _done_indices(out)
     todo = [(i, t) for i, t in enumerate(sample_tasks(n, seed=seed)) if i not in done]
-    chunks = [(spec, todo[i : i + 4], multistart_k, seed) for i in range(0, len(todo), 4)]
+    chunks = [(spec, todo[i : i + 4], multistart_k, seed, with_policy) for i in range(0, len(todo), 4)]
     from tqdm import tqdm
 
     with (
