@@ -24,7 +24,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from ..models.mujoco_model import MujocoModel, _set_added_mass, build_mjspec
+from ..models.mujoco_model import MujocoModel
 from ..spec import UVMSSpec
 
 __all__ = ["ValveSim", "HULL_GEOMS"]
@@ -36,40 +36,25 @@ class ValveSim(MujocoModel):
     """Valve-panel MuJoCo model with a runtime grasp weld (see the module docstring)."""
 
     def __init__(self, spec: UVMSSpec, timestep: float = 0.002):
-        super().__init__(spec, scene="valve_panel", timestep=timestep)
-        reference = self.model
         n = spec.n_joints
-        ms = build_mjspec(spec, self.scene)
-        ms.option.timestep = timestep
-        weld = ms.add_equality(
-            type=mujoco.mjtEq.mjEQ_WELD,
-            name="grasp",
-            name1=f"link{n}",
-            name2="valve",
-            objtype=mujoco.mjtObj.mjOBJ_BODY,
-        )
-        weld.active = False
-        data = np.zeros(mujoco.mjNEQDATA)
-        data[6] = 1.0  # a non-zero relative quaternion: the pose is set at runtime, not from qpos0
-        data[10] = 1.0  # torquescale
-        weld.data = data
-        ms.add_exclude(bodyname1=f"link{n}", bodyname2="valve")
-        model = ms.compile()
-        _set_added_mass(model, spec)
-        # The parent computed its ids on an identical model without the equality: check they carry over.
-        for kind, count in (
-            ("nbody", "body"),
-            ("njnt", "jnt"),
-            ("nsite", "site"),
-            ("nu", "actuator"),
-            ("ngeom", "geom"),
-        ):
-            if getattr(model, kind) != getattr(reference, kind):
-                raise RuntimeError(f"ValveSim: the grasp model differs from MujocoModel's in {kind} ({count})")
-        self.model = model
-        self.data = mujoco.MjData(model)
-        self._scratch = mujoco.MjData(model)
-        mujoco.mj_forward(model, self.data)
+
+        def add_grasp(ms: mujoco.MjSpec) -> None:
+            weld = ms.add_equality(
+                type=mujoco.mjtEq.mjEQ_WELD,
+                name="grasp",
+                name1=f"link{n}",
+                name2="valve",
+                objtype=mujoco.mjtObj.mjOBJ_BODY,
+            )
+            weld.active = False
+            data = np.zeros(mujoco.mjNEQDATA)
+            data[6] = 1.0  # a non-zero relative quaternion: the pose is set at runtime, not from qpos0
+            data[10] = 1.0  # torquescale
+            weld.data = data
+            ms.add_exclude(bodyname1=f"link{n}", bodyname2="valve")
+
+        super().__init__(spec, scene="valve_panel", timestep=timestep, customize=add_grasp)
+        model = self.model
         self._views = (
             self.data.xmat[self._vehicle],
             self.data.qvel[self._vd : self._vd + 6],

@@ -22,7 +22,7 @@ current state before every physics step.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import mujoco
 import numpy as np
@@ -440,10 +440,20 @@ def _set_added_mass(model: mujoco.MjModel, spec: UVMSSpec) -> None:
     model.dof_armature[adr + 3 : adr + 6] = 0.0
 
 
-def build_model(spec: UVMSSpec, scene: str | Scene | None = "valve_panel", timestep: float = 0.002) -> mujoco.MjModel:
-    """Compile :func:`build_mjspec` and add the added mass (which MjSpec cannot express per dof)."""
+def build_model(
+    spec: UVMSSpec,
+    scene: str | Scene | None = "valve_panel",
+    timestep: float = 0.002,
+    customize: Callable[[mujoco.MjSpec], None] | None = None,
+) -> mujoco.MjModel:
+    """Compile :func:`build_mjspec` and add the added mass (which MjSpec cannot express per dof).
+
+    ``customize`` may edit the MjSpec before it is compiled (e.g. add an equality constraint).
+    """
     ms = build_mjspec(spec, scene)
     ms.option.timestep = timestep
+    if customize is not None:
+        customize(ms)
     model = ms.compile()
     _set_added_mass(model, spec)
     return model
@@ -465,12 +475,18 @@ class MujocoModel:
         current: water current velocity in {I}, m/s (settable, default zero).
     """
 
-    def __init__(self, spec: UVMSSpec, scene: str | Scene | None = "valve_panel", timestep: float = 0.002):
+    def __init__(
+        self,
+        spec: UVMSSpec,
+        scene: str | Scene | None = "valve_panel",
+        timestep: float = 0.002,
+        customize: Callable[[mujoco.MjSpec], None] | None = None,
+    ):
         if not (np.isfinite(timestep) and timestep > 0):
             raise ValueError(f"timestep: must be a positive number, got {timestep!r}")
         self.spec = spec
         self.scene = get_scene(scene)
-        self.model = build_model(spec, self.scene, timestep)
+        self.model = build_model(spec, self.scene, timestep, customize)
         self.data = mujoco.MjData(self.model)
         self._scratch = mujoco.MjData(self.model)
         self._current = np.zeros(3)
