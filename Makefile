@@ -46,10 +46,18 @@ system-deps:
 clean:
 	rm -rf $(VENV) out .pytest_cache
 
-# Reproduce the shipped warm-start policy (expert data, behaviour cloning + TD3 fine-tuning on CPU),
-# then copy it into the package data. See the card (uvms_gym/data/policies/warm_start.json) for its CPU time.
+# Reproduce the shipped warm-start policy on CPU, then copy it into the package data (its card,
+# uvms_gym/data/policies/warm_start.json, records the data hash, commit and CPU time):
+#   round 0: expert data from 8-start multistarts, behaviour cloning + TD3 fine-tuning;
+#   round 1: relabel the same tasks with 24 random starts plus the round-0 policy's start, keep the
+#            best label per task, train again. About 25 minutes on 2 cores.
 POLICY_TASKS ?= 2000
+DATA := data_build/expert_$(POLICY_TASKS)
 train: $(STAMP)
-	$(VENV)/bin/uvms-gym dataset --n $(POLICY_TASKS) --seed 1 --multistart-k 8 --workers 2 --out data_build/expert_$(POLICY_TASKS).jsonl
-	$(VENV)/bin/uvms-gym train --algo td3 --bc-data data_build/expert_$(POLICY_TASKS).jsonl --out out/policy --seed 0
+	$(VENV)/bin/uvms-gym dataset --n $(POLICY_TASKS) --seed 1 --multistart-k 8 --workers 2 --out $(DATA).jsonl
+	$(VENV)/bin/uvms-gym train --algo td3 --bc-data $(DATA).jsonl --out out/policy-round0 --seed 0
+	cp out/policy-round0/warm_start.npz out/policy-round0/warm_start.json out/policy-round0/expert_memory.npz uvms_gym/data/policies/
+	$(VENV)/bin/uvms-gym dataset --n $(POLICY_TASKS) --seed 1 --multistart-k 24 --with-policy --workers 2 --out $(DATA)_k24p.jsonl
+	$(VENV)/bin/uvms-gym dataset-merge $(DATA).jsonl $(DATA)_k24p.jsonl --out $(DATA)_merged.jsonl
+	$(VENV)/bin/uvms-gym train --algo td3 --bc-data $(DATA)_merged.jsonl --out out/policy --seed 0
 	cp out/policy/warm_start.npz out/policy/warm_start.json out/policy/expert_memory.npz uvms_gym/data/policies/

@@ -275,6 +275,14 @@ def _cmd_dataset(args) -> int:
     return 0
 
 
+def _cmd_dataset_merge(args) -> int:
+    from .train.dataset import merge_datasets
+
+    n, improved = merge_datasets(args.inputs, args.out)
+    print(f"{args.out}: {n} tasks, {improved} labels improved by more than 1 %")
+    return 0
+
+
 def _cmd_train(args) -> int:
     from .train.policy import train_policy
 
@@ -370,6 +378,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--spec", default="girona500_arm5e")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_cmd_dataset)
+
+    p = sub.add_parser("dataset-merge", help="best label per task over datasets of the same tasks")
+    p.add_argument("inputs", nargs="+")
+    p.add_argument("--out", required=True)
+    p.set_defaults(func=_cmd_dataset_merge)
 
     p = sub.add_parser("train", help="train the warm-start policy (behaviour cloning + SB3 RL on CPU)")
     p.add_argument("--algo", choices=["td3", "sac", "ppo"], default="td3")

@@ -22,7 +22,7 @@ from ..optim import HoverProblem
 from ..spec import load_spec
 from ..tasks import Task, parse_tasks, sample_tasks
 
-__all__ = ["expert_solve", "build_dataset", "load_dataset"]
+__all__ = ["expert_solve", "build_dataset", "load_dataset", "merge_datasets"]
 
 _PROBLEM: dict = {}
 
@@ -159,3 +159,35 @@ def load_dataset(path: str | Path, successful_only: bool = True) -> list[dict]:
     out = [rows[i] for i in sorted(rows)]
     parse_tasks([r["task"] for r in out])
     return [r for r in out if r["success"]] if successful_only else out
+
+
+def merge_datasets(paths: list[str | Path], out: str | Path) -> tuple[int, int]:
+    """Keep, per task index, the best verified optimum over several datasets of the same tasks.
+
+    Used for relabelling rounds: a second multistart (with the policy's start among its starts)
+    can only improve a label. Returns (tasks, tasks whose label improved by more than 1 %).
+    """
+    sets = [{int(r["index"]): r for r in load_dataset(p, successful_only=False)} for p in paths]
+    first = sets[0]
+    for other in sets[1:]:
+        for i, r in other.items():
+            if i in first and first[i]["task"] != r["task"]:
+                raise ValueError(f"task {i} differs between the datasets: merge only datasets of the same tasks")
+    merged, improved = [], 0
+    for i in sorted(set().union(*sets)):
+        rows = [s[i] for s in sets if i in s]
+        ok = [r for r in rows if r["success"]]
+        best = ok[0] if ok else rows[0]
+        for r in ok[1:]:  # a later dataset replaces a label only when strictly better (ties keep the first)
+            if r["objective"] > best["objective"] + 1e-9:
+                best = r
+        best = dict(best)
+        best["n_starts"] = sum(r["n_starts"] for r in rows)
+        best["n_success"] = sum(r["n_success"] for r in rows)
+        if ok and rows[0]["success"] and best["objective"] > 1.01 * rows[0]["objective"]:
+            improved += 1
+        merged.append(best)
+    with Path(out).open("w", encoding="utf-8") as fh:
+        for r in merged:
+            fh.write(json.dumps(r) + "\n")
+    return len(merged), improved
