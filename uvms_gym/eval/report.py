@@ -99,9 +99,10 @@ def update_readme(
     lines = [begin, ""]
     cmd = meta.get("command") or f"uvms-gym benchmark ... --json {json_path}"
     lines.append(f"Made by `{cmd}` on {meta.get('machine', 'an unknown machine')}")
-    lines.append(
-        f"({meta.get('n_tasks', '?')} tasks; multistart = best of {meta.get('multistart_k', '?')} random starts)."
-    )
+    if not is_paths:
+        lines.append(
+            f"({meta.get('n_tasks', '?')} tasks; multistart = best of {meta.get('multistart_k', '?')} random starts)."
+        )
     lines += ["", paths_table(out) if is_paths else results_table(out), ""]
     if plots_dir:
         figures = (

@@ -413,19 +413,7 @@ class HoverProblem:
         x[5] = (x[5] + np.pi) % (2 * np.pi) - np.pi  # yaw in [-pi, pi)
         eta, q, lam = x[self.idx["eta"]], x[self.idx["q"]], x[self.idx["lam"]]
         thrust = x[self.idx["u"]].copy() if self.actuators == "allocation" else None
-        report = verify_configuration(
-            self.numeric,
-            eta,
-            q,
-            lam,
-            pose,
-            thrust=thrust,
-            actuators=self.actuators,
-            scene=self.scene,
-            force_axis=a_f,
-            moment_axis=a_mu,
-            fix_roll_pitch=self.fix_roll_pitch,
-        )
+        report = self.verify_point(eta, q, lam, pose, thrust, a_f, a_mu)
         if out.converged and report.ok:
             status = "success"
         elif out.infeasible:
@@ -491,13 +479,25 @@ class HoverProblem:
 
     def verify(self, solution: Solution, pose, w=None, force_axis=None, moment_axis=None) -> VerificationReport:
         """Independently re-check a solution with the Pinocchio model."""
-        return verify_configuration(
-            self.numeric,
+        return self.verify_point(
             solution.eta,
             solution.q,
             solution.lam,
             check_vector(pose, 6, "pose"),
-            thrust=solution.thrust,
+            solution.thrust,
+            force_axis,
+            moment_axis,
+        )
+
+    def verify_point(self, eta, q, lam, pose, thrust=None, force_axis=None, moment_axis=None) -> VerificationReport:
+        """Independently check a configuration against this problem's constraints (Pinocchio model)."""
+        return verify_configuration(
+            self.numeric,
+            eta,
+            q,
+            lam,
+            pose,
+            thrust=thrust,
             actuators=self.actuators,
             scene=self.scene,
             force_axis=self.force_axis if force_axis is None else force_axis,

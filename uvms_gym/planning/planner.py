@@ -20,7 +20,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..optim.problem import Solution
-from ..optim.verify import verify_configuration
 from ..statics import wrench_norm
 from .path import validate_poses
 from .sensitivity import (
@@ -339,19 +338,7 @@ class _Tracker:
         x = pt.x
         eta, q, lam = x[pr.idx["eta"]].copy(), x[pr.idx["q"]].copy(), x[pr.idx["lam"]].copy()
         thrust = x[pr.idx["u"]].copy() if pr.actuators == "allocation" else None
-        report = verify_configuration(
-            pr.numeric,
-            eta,
-            q,
-            lam,
-            pose,
-            thrust=thrust,
-            actuators=pr.actuators,
-            scene=pr.scene,
-            force_axis=pr.force_axis,
-            moment_axis=pr.moment_axis,
-            fix_roll_pitch=pr.fix_roll_pitch,
-        )
+        report = pr.verify_point(eta, q, lam, pose, thrust)
         return new, report
 
     def track(self, pose) -> tuple[PlanStep | None, str, Prediction]:
