@@ -108,6 +108,9 @@ def build_dataset(
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     done = _done_indices(out)
+    if out.exists() and out.stat().st_size and not out.read_bytes().endswith(b"\n"):
+        with out.open("a", encoding="utf-8") as fh:  # a torn last line from a crash: end it
+            fh.write("\n")
     todo = [(i, t) for i, t in enumerate(sample_tasks(n, seed=seed)) if i not in done]
     chunks = [(spec, todo[i : i + 4], multistart_k, seed, with_policy) for i in range(0, len(todo), 4)]
     from tqdm import tqdm

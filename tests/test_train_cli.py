@@ -1,0 +1,87 @@
+"""Expert data and training commands end to end on a tiny problem (seconds, not minutes)."""
+
+import json
+
+from uvms_gym.cli import main
+from uvms_gym.policies import WarmStart
+from uvms_gym.train.dataset import load_dataset
+
+
+def test_dataset_resumes_and_train_exports(tmp_path, capsys, monkeypatch):
+    data = tmp_path / "expert.jsonl"
+    assert (
+        main(
+            [
+                "dataset",
+                "--n",
+                "3",
+                "--seed",
+                "4",
+                "--multistart-k",
+                "1",
+                "--workers",
+                "1",
+                "--out",
+                str(data),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
+    rows = load_dataset(data, successful_only=False)
+    assert [r["index"] for r in rows] == [0, 1, 2]
+    # a torn last line (a crash mid-write) is skipped and that task is redone on resume
+    text = data.read_text().splitlines()
+    data.write_text("\n".join(text[:2]) + "\n" + text[2][:40])
+    assert (
+        main(
+            [
+                "dataset",
+                "--n",
+                "4",
+                "--seed",
+                "4",
+                "--multistart-k",
+                "1",
+                "--workers",
+                "1",
+                "--out",
+                str(data),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
+    assert [r["index"] for r in load_dataset(data, successful_only=False)] == [0, 1, 2, 3]
+
+    hp = tmp_path / "hp.yml"
+    hp.write_text(
+        "uvms_gym/HoverConfig-v0:\n  n_timesteps: 0\n  policy: MlpPolicy\n  learning_rate: 0.001\n"
+        "  learning_starts: 10\n  batch_size: 8\n  gamma: 0.0\n  policy_kwargs:\n    net_arch: [16, 16]\n"
+        "  bc:\n    epochs: 5\n    batch_size: 8\n    learning_rate: 0.001\n"
+    )
+    out = tmp_path / "policy"
+    argv = [
+        "train",
+        "--algo",
+        "td3",
+        "--steps",
+        "0",
+        "--bc-data",
+        str(data),
+        "--out",
+        str(out),
+        "--hyperparams",
+        str(hp),
+        "--quiet",
+    ]
+    assert main(argv) == 0
+    card = json.loads((out / "warm_start.json").read_text())
+    assert card["training"]["bc_data"]["tasks_validation"] >= 1 and card["architecture"]["layers"][1] == 16
+    assert WarmStart.load(out / "warm_start").predict([0.0] * 16).shape == (5,)
+
+
+def test_solve_with_the_policy_start(capsys):
+    assert main(["solve", "--pose", "-0.3", "0.2", "0.1", "0.3", "0.1", "-0.2", "--start", "policy", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["success"] and out["max_violation"] <= 1e-6
