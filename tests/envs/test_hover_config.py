@@ -261,3 +261,16 @@ def test_make_vec_and_sb3_vec_env():
     _, r, done, _ = venv.step(np.zeros((2, 5), dtype=np.float32))
     assert done.all() and np.all(np.isfinite(r))
     venv.close()
+
+
+def test_lean_decode_equals_evaluate():
+    env = HoverConfigEnv()
+    rng = np.random.default_rng(3)
+    for task in sample_tasks(5, seed=21):
+        obs_reset, _ = env.reset(options={"task": task})
+        obs = env.observe(task)
+        np.testing.assert_array_equal(obs, obs_reset)
+        a = rng.uniform(-1, 1, env.action_space.shape)
+        eta, q, lam, thrust = env.decode(a)
+        _, info = env.evaluate(a)
+        np.testing.assert_allclose(env.problem.pack(eta, q, lam, thrust), info["x0"], atol=1e-12)

@@ -100,3 +100,16 @@ def test_mujoco_holds_the_nlp_optimum_with_its_wrench(spec):
         # without the wrench the same actuation does not balance: the check has teeth
         acc_free = sim.accelerations(np.concatenate([sol.thrust, sol.joint_torque]))
         assert np.abs(acc_free).max() > 1e-2
+
+
+def test_one_pass_statics_equal_the_separate_queries(spec, models):
+    pin_ = models[1]
+    names = ("frame0", "frame2", "ee")
+    for eta, q in random_configurations(spec, 10, seed=9):
+        st = pin_.statics(eta, q, names)
+        p, R = pin_.fk(eta, q)
+        np.testing.assert_allclose(st["p"], p, atol=1e-12)
+        np.testing.assert_allclose(st["R"], R, atol=1e-12)
+        np.testing.assert_allclose(st["J"], pin_.jacobian(eta, q), atol=1e-12)
+        np.testing.assert_allclose(st["g"], pin_.restoring(eta, q), atol=1e-9)
+        np.testing.assert_allclose(st["frames"], pin_.frame_positions(eta, q, list(names)), atol=1e-12)

@@ -338,6 +338,29 @@ class HoverConfigEnv(gym.Env):
         aq = 2.0 * (q - self._q_lo) / (self._q_hi - self._q_lo) - 1.0
         return np.clip(np.concatenate([[a0], aq]), -1.0, 1.0).astype(np.float32)
 
+    # --------------------------------------------------------------------- warm-start helpers
+    def observe(self, task: Task) -> np.ndarray:
+        """Make ``task`` current (no episode bookkeeping) and return its observation.
+
+        The lean path the warm-start policy and the nearest-neighbour memory use per solve.
+        """
+        self._task = task
+        self._R_d = rpy_to_matrix(task.pose[3:6])
+        self._last = None
+        return self._observation()[0]
+
+    def decode(self, action) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(eta, q, lam, thrust) of an action for the current task: the configuration and the
+        exact fixed-configuration LP's wrench and thrusts, without the reward terms."""
+        eta, q, (st, _) = self._configuration(self._check_action(action))
+        task = self._task
+        J = st.J
+        E = np.column_stack([J[:3].T @ (st.R_E @ task.force_axis), J[3:].T @ (st.R_E @ task.moment_axis)])
+        res = self._lp.solve(
+            st.g, E, task.w, model=self.problem.numeric, eta=eta, q=q, axes=(task.force_axis, task.moment_axis)
+        )
+        return eta, q, res.lam.copy(), np.clip(res.thrust, self._u_lo, self._u_hi)
+
     # ------------------------------------------------------------------------------ reward
     def evaluate(self, action) -> tuple[float, dict[str, Any]]:
         """Reward and info of an action for the current task, without ending the episode."""

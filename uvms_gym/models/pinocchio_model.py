@@ -136,6 +136,29 @@ class PinocchioModel:
         buoyancy = sum(J.T @ (rho * V * self._g_vec) for J, V in zip(jacobians, self._volumes, strict=True))
         return gravity + buoyancy
 
+    def statics(self, eta, q, frames: tuple[str, ...] = ()) -> dict[str, np.ndarray]:
+        """EE pose, geometric Jacobian, restoring vector and named frame positions in one pass.
+
+        The same quantities as :meth:`fk`, :meth:`jacobian`, :meth:`restoring` and
+        :meth:`frame_positions`, from two Pinocchio sweeps instead of five (verification calls
+        this for every solve and every tracked step).
+        """
+        qpin = self.configuration(eta, q)
+        m, d = self.model, self.data
+        pin.computeJointJacobians(m, d, qpin)  # includes the forward kinematics
+        pin.updateFramePlacements(m, d)
+        oMe = d.oMf[self._ee]
+        J = pin.getFrameJacobian(m, d, self._ee, _LWA).copy()
+        rho = self.spec.fluid.rho
+        buoyancy = sum(
+            pin.getFrameJacobian(m, d, f, _LWA)[:3].T @ (rho * V * self._g_vec)
+            for f, V in zip(self._cb_frames, self._volumes, strict=True)
+        )
+        positions = np.array([d.oMf[m.getFrameId(n)].translation for n in frames]).reshape(len(frames), 3)
+        p_E, R_E = oMe.translation.copy(), oMe.rotation.copy()
+        g = pin.computeGeneralizedGravity(m, d, qpin).copy() + buoyancy
+        return {"p": p_E, "R": R_E, "J": J, "g": g, "frames": positions}
+
     def potential(self, eta, q) -> float:
         """Hydrostatic potential U = sum_k (-m_k g_I . r_CGk + rho V_k g_I . r_CBk) (thesis eq. 2.70)."""
         self._update(eta, q)

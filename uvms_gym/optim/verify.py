@@ -88,7 +88,9 @@ def verify_configuration(
     eta, q = check_vector(eta, 6, "eta"), check_vector(q, n, "q")
     lam, pose = check_vector(lam, 2, "lam"), check_vector(pose, 6, "pose")
     scene = get_scene(scene)
-    p_E, R_E = model.fk(eta, q)
+    frames = tuple(f"frame{i}" for i in range(n + 1)) if scene is not None else ()
+    st = model.statics(eta, q, frames)
+    p_E, R_E = st["p"], st["R"]
     R_d = pin.rpy.rpyToMatrix(pose[3:6])
     v: dict[str, float] = {}
     v["position"] = float(np.max(np.abs(p_E - pose[:3])))
@@ -106,13 +108,13 @@ def verify_configuration(
         corners = eta[:3] + veh.hull_corners @ R_V.T
         v["panel"] = float(np.max(np.maximum(0.0, corners[:, 0] - (scene.panel_x - scene.panel_clearance))))
         v["seabed"] = float(np.max(np.maximum(0.0, corners[:, 2] - (scene.seabed_z - scene.seabed_clearance))))
-        origins = model.frame_positions(eta, q, [f"frame{i}" for i in range(n + 1)])
+        origins = st["frames"]
         pts = list(origins[2:]) + [0.5 * (origins[i] + origins[i + 1]) for i in range(1, n)]
         dists = [_box_distance(R_V.T @ (pt - eta[:3]), veh.hull_min, veh.hull_max) for pt in pts]
         v["arm_hull"] = float(max(0.0, scene.arm_hull_clearance - min(dists)))
 
-    g = model.restoring(eta, q)
-    E = wrench_map(model.jacobian(eta, q), R_E, _unit(force_axis), _unit(moment_axis))
+    g = st["g"]
+    E = wrench_map(st["J"], R_E, _unit(force_axis), _unit(moment_axis))
     tau = g + E @ lam  # thesis eq. 3.2 with h_e = [lam_f e_f; lam_mu e_mu]
     t = spec.arm.torque_limits
     v["joint_torque"] = _excess(tau[6:], -t, t)

@@ -60,7 +60,5 @@ class NearestNeighbourStart:
 
     def start(self, problem, task: Task) -> np.ndarray:
         env = self._decoder()
-        obs, _ = env.reset(options={"task": task})
-        _, info = env.evaluate(self.action(obs))
-        thrust = info["thrust"] if problem.actuators == "allocation" else None
-        return problem.pack(info["eta"], info["q"], info["lam"], thrust)
+        eta, q, lam, thrust = env.decode(self.action(env.observe(task)))
+        return problem.pack(eta, q, lam, thrust if problem.actuators == "allocation" else None)

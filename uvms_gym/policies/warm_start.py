@@ -142,18 +142,15 @@ class WarmStart:
             self._env = HoverConfigEnv(**self.card.get("env_kwargs", {}))
         return self._env
 
-    def configuration(self, task: Task) -> tuple[np.ndarray, np.ndarray, dict]:
-        """(eta, q, env info) predicted for a task."""
+    def configuration(self, task: Task) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(eta, q, lam, thrust) predicted for a task (lam and thrusts from the exact LP)."""
         env = self._decoder()
-        obs, _ = env.reset(options={"task": task})
-        _, info = env.evaluate(self.predict(obs))
-        return info["eta"], info["q"], info
+        return env.decode(self.predict(env.observe(task)))
 
     def start(self, problem, task: Task) -> np.ndarray:
         """A full start vector for ``problem`` (its own layout) at ``task``."""
-        eta, q, info = self.configuration(task)
-        thrust = info["thrust"] if problem.actuators == "allocation" else None
-        return problem.pack(eta, q, info["lam"], thrust)
+        eta, q, lam, thrust = self.configuration(task)
+        return problem.pack(eta, q, lam, thrust if problem.actuators == "allocation" else None)
 
     def inference_time(self, n: int = 2000) -> float:
         """Median seconds per single-observation forward pass (measured)."""
