@@ -48,3 +48,14 @@ def test_case_study_command(tmp_path, capsys):
     data = json.loads((tmp_path / "case-4.json").read_text())
     assert data["case"] == 4 and data["method"] == "sensitivity" and len(data["steps"]) == 8
     assert main(["case-study", "7"]) == 2
+
+
+def test_public_interface_names():
+    # DESIGN.md sec. 8: the names others script against
+    import uvms_gym
+
+    for name in ("load_spec", "numeric_model", "HoverProblem", "verify", "plan", "ee_path"):
+        assert callable(getattr(uvms_gym, name))
+    import gymnasium as gym
+
+    assert {"uvms_gym/HoverConfig-v0", "uvms_gym/ValveTurn-v0"} <= set(gym.registry)

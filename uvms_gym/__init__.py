@@ -12,7 +12,20 @@ if "MUJOCO_GL" not in _os.environ and not _os.environ.get("DISPLAY"):
 
 from . import envs  # noqa: E402,F401  (registers the Gymnasium envs; Gymnasium 1.x has no plugin hook)
 from .models.pinocchio_model import numeric_model  # noqa: E402
+from .optim import HoverProblem, Solution, verify  # noqa: E402
+from .planning import Plan, ee_path, plan  # noqa: E402
 from .spec import SpecError, UVMSSpec, load_spec  # noqa: E402
 
-__all__ = ["SpecError", "UVMSSpec", "load_spec", "numeric_model"]
+__all__ = [
+    "HoverProblem",
+    "Plan",
+    "Solution",
+    "SpecError",
+    "UVMSSpec",
+    "ee_path",
+    "load_spec",
+    "numeric_model",
+    "plan",
+    "verify",
+]
 __version__ = "0.1.0"
