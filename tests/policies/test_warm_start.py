@@ -96,3 +96,20 @@ def test_shipped_default_policy_solves_a_task(spec):
     assert card["training"]["cpu_time_s"] > 0 and "bc_data" in card["training"]
     near = problem.solve(task.pose, start="nearest", w=task.w)
     assert near.status in {"success", "failed", "infeasible"}
+
+
+def test_inference_does_not_import_torch():
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, uvms_gym\n"
+        "from uvms_gym.tasks import sample_tasks\n"
+        "p = uvms_gym.HoverProblem(uvms_gym.load_spec())\n"
+        "t = sample_tasks(1, seed=3)[0]\n"
+        "s = p.solve(t.pose, start='policy', w=t.w)\n"
+        "assert 'torch' not in sys.modules and 'stable_baselines3' not in sys.modules, 'torch imported'\n"
+        "print(s.status)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
