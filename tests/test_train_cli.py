@@ -7,51 +7,20 @@ from uvms_gym.policies import WarmStart
 from uvms_gym.train.dataset import load_dataset
 
 
-def test_dataset_resumes_and_train_exports(tmp_path, capsys, monkeypatch):
+def test_dataset_resumes_and_train_exports(tmp_path):
     data = tmp_path / "expert.jsonl"
-    assert (
-        main(
-            [
-                "dataset",
-                "--n",
-                "3",
-                "--seed",
-                "4",
-                "--multistart-k",
-                "1",
-                "--workers",
-                "1",
-                "--out",
-                str(data),
-                "--quiet",
-            ]
-        )
-        == 0
-    )
+
+    def dataset(n):
+        argv = ["dataset", "--n", str(n), "--seed", "4", "--multistart-k", "1", "--workers", "1", "--out", str(data)]
+        assert main([*argv, "--quiet"]) == 0
+
+    dataset(3)
     rows = load_dataset(data, successful_only=False)
     assert [r["index"] for r in rows] == [0, 1, 2]
     # a torn last line (a crash mid-write) is skipped and that task is redone on resume
     text = data.read_text().splitlines()
     data.write_text("\n".join(text[:2]) + "\n" + text[2][:40])
-    assert (
-        main(
-            [
-                "dataset",
-                "--n",
-                "4",
-                "--seed",
-                "4",
-                "--multistart-k",
-                "1",
-                "--workers",
-                "1",
-                "--out",
-                str(data),
-                "--quiet",
-            ]
-        )
-        == 0
-    )
+    dataset(4)
     assert [r["index"] for r in load_dataset(data, successful_only=False)] == [0, 1, 2, 3]
 
     hp = tmp_path / "hp.yml"
