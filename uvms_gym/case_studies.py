@@ -1,4 +1,4 @@
-"""The thesis's reach-to-grasp case studies (thesis sec. 4.2-4.3, DESIGN.md sec. 5).
+"""The thesis's reach-to-grasp case studies (thesis sec. 4.2-4.3).
 
 Each case plans hovering configurations along a 100-pose EE path from a start pose ~4-5 m from
 the valve panel to the valve head, writes the sequence as JSON, the thesis's plots (vehicle pose,
@@ -270,7 +270,7 @@ def run_case_study(
     """Run thesis case study ``n`` (1-4) and write ``out_dir/case-N.json``, plots and snapshots.
 
     Args:
-        n: case number (DESIGN.md sec. 5 table).
+        n: case number (see ``CASES``).
         out_dir: output directory (created if missing).
         n_steps: poses on the EE path (the thesis uses 100).
         render: also write the PNG plots and MuJoCo snapshots (steps 0, 20, 40, 60, 80, last).

@@ -2,7 +2,7 @@
 
 The valve head is the origin of {I}. The panel is the plane x = ``panel_x`` facing -x (the
 UVMS works on the x < panel_x side); the seabed is the plane z = ``seabed_z`` (z down).
-Clearances are hull-to-plane distances the optimiser must keep (DESIGN.md sec. 5).
+Clearances are hull-to-plane distances the optimiser must keep.
 """
 
 from __future__ import annotations

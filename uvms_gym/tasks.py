@@ -1,6 +1,6 @@
 """Tasks: a desired EE pose plus objective weight and wrench axes, and the default distribution.
 
-The default distribution (DESIGN.md sec. 5) puts the EE in front of the valve panel:
+The default distribution puts the EE in front of the valve panel:
 x in [-1, 0], y in [-1, 1], z in [-0.5, 0.5] m; roll in [-pi/2, pi/2], pitch in [-pi/6, pi/6],
 yaw in [-pi/4, pi/4]; w in {0, 0.5, 0.9}; wrench axes along the EE x-axis.
 """

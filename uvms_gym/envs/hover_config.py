@@ -31,7 +31,7 @@ class HoverConfigEnv(gym.Env):
     ## Description
 
     A task is a desired end-effector (EE) pose in front of the valve panel, a weight ``w`` between
-    force and moment and the wrench axes in the EE frame (DESIGN.md sec. 5, the default task
+    force and moment and the wrench axes in the EE frame (the default task
     distribution of :mod:`uvms_gym.tasks`). The agent answers with one normalised configuration
     of the Girona500 + ARM 5E (or any spec): the vehicle's yaw relative to the EE yaw and the joint
     angles. The vehicle position is closed analytically so that the EE is exactly at the desired
@@ -388,7 +388,7 @@ class HoverConfigEnv(gym.Env):
         margin = res.objective if res.feasible else 0.0
         infeasibility = 0.0 if res.feasible else res.roll_imbalance + res.thrust_excess + res.torque_excess
 
-        # Clearances (DESIGN sec. 3.5 / verify_configuration), level vehicle.
+        # Clearances (as in verify_configuration), level vehicle.
         corners = eta[:3] + self._corners @ Rz.T
         panel = max(0.0, float(corners[:, 0].max()) - (sc.panel_x - sc.panel_clearance))
         seabed = max(0.0, float(corners[:, 2].max()) - (sc.seabed_z - sc.seabed_clearance))

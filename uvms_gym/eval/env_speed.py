@@ -1,4 +1,4 @@
-"""Speed of the Gymnasium environments, measured side by side in one run (DESIGN.md sec. 9).
+"""Speed of the Gymnasium environments, measured side by side in one run.
 
 * :func:`hover_config_speed`: the ratio of one exact cold :meth:`HoverProblem.solve` to one
   ``HoverConfig-v0`` step, medians over tasks of the default distribution, interleaved task by

@@ -75,7 +75,7 @@ class CasadiModel:
         T_E = T @ ca.DM(ee_transform(spec))
         p_E, R_E = T_E[:3, 3], T_E[:3, :3]
 
-        # Geometric Jacobian (thesis eq. 2.24 with the angular rows in {I}, DESIGN sec. 3.1).
+        # Geometric Jacobian (thesis eq. 2.24, with geometric angular rows in {I}).
         p1 = R.T @ (p_E - eta[:3])  # EE position in {V}
         J_arm_lin = ca.horzcat(*[ca.cross(z_axes[j], p_E - origins[j]) for j in range(n)])
         J_arm_ang = ca.horzcat(*z_axes[:n])

@@ -3,7 +3,7 @@
 The model is built in memory with :class:`mujoco.MjSpec` (no XML with numbers in it), so the
 MuJoCo, CasADi and Pinocchio models can never disagree about the vehicle.
 
-Frames and coordinates (DESIGN.md sec. 2):
+Frames and coordinates (as in the README):
 
 * The MuJoCo world frame is {I} (NED, z down); gravity is ``[0, 0, +g]``. No other frame
   conversion takes place.

@@ -2,7 +2,7 @@
 
 Pinocchio's free-flyer velocity is [linear, angular] in the body frame, which is exactly the
 library's zeta = [v1, v2, qdot], and ``LOCAL_WORLD_ALIGNED`` frame Jacobians map zeta to
-world-frame velocities: the geometric Jacobian of DESIGN.md sec. 3.1 comes out directly.
+world-frame velocities: the geometric Jacobian of the wrench map comes out directly.
 """
 
 from __future__ import annotations

@@ -5,7 +5,7 @@ Decision vector x = [eta (6), q (n), lam_f, lam_mu, u (p, allocation model only)
 desired EE pose, the objective weights and the wrench axes in the EE frame, so one compiled
 solver serves every task.
 
-Corrections to the thesis (DESIGN.md sec. 3): the wrench map uses the geometric Jacobian;
+Corrections to the thesis (README, "Where we depart from the thesis"): the wrench map uses the geometric Jacobian;
 the orientation equality is vee(skew(R_d^T R_E)) = 0 with trace(R_d^T R_E) >= 1 instead of
 Euler differences; lam >= 0 along the given axes (flip an axis for the opposite sense), which
 makes |lam| smooth; the default actuator model is the exact thrust allocation.
@@ -33,7 +33,7 @@ __all__ = ["HoverProblem", "Solution"]
 
 @dataclass
 class Solution:
-    """The result of one hovering-configuration solve (DESIGN.md sec. 8)."""
+    """The result of one hovering-configuration solve."""
 
     status: str  # "success", "infeasible" or "failed"
     success: bool  # solver converged AND independent verification passed

@@ -1,4 +1,4 @@
-"""End-effector paths for the reach-to-grasp phase (DESIGN.md sec. 5).
+"""End-effector paths for the reach-to-grasp phase.
 
 The thesis's image-based controller (sec. 4.2) is not available; a smooth SE(3) path stands in:
 linear position, slerp orientation and quintic time scaling, so the EE starts and stops at rest.
