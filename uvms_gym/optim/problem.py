@@ -115,7 +115,7 @@ class HoverProblem:
         if actuators not in ACTUATORS:
             raise ValueError(f"actuators: expected one of {ACTUATORS}, got {actuators!r}")
         self.spec = spec
-        self.w = self._check_w(w)
+        self.w = self.check_w(w)
         self.norm, self.actuators = norm, actuators
         self.force_axis = self._check_axis(force_axis, "force_axis")
         self.moment_axis = self._check_axis(moment_axis, "moment_axis")
@@ -130,7 +130,8 @@ class HoverProblem:
 
     # ------------------------------------------------------------------ construction
     @staticmethod
-    def _check_w(w) -> float:
+    def check_w(w) -> float:
+        """``w`` as a float in [0, 1], or a ValueError naming it."""
         w = float(check_vector([w], 1, "w")[0])
         if not 0.0 <= w <= 1.0:
             raise ValueError(f"w: must lie in [0, 1], got {w}")
@@ -284,7 +285,7 @@ class HoverProblem:
     def parameters(self, pose, w=None, force_axis=None, moment_axis=None, weights=None) -> np.ndarray:
         """The NLP parameter vector P for a task."""
         pose = check_vector(pose, 6, "pose")
-        w = self.w if w is None else self._check_w(w)
+        w = self.w if w is None else self.check_w(w)
         a_f = self.force_axis if force_axis is None else self._check_axis(force_axis, "force_axis")
         a_mu = self.moment_axis if moment_axis is None else self._check_axis(moment_axis, "moment_axis")
         c = np.array([1 - w, w]) if weights is None else np.asarray(weights, float)
@@ -377,7 +378,7 @@ class HoverProblem:
             raise ValueError(f"solver: expected one of {SOLVERS}, got {solver!r}")
         t0 = time.perf_counter()
         pose = check_vector(pose, 6, "pose")
-        w_task = self.w if w is None else self._check_w(w)
+        w_task = self.w if w is None else self.check_w(w)
         a_f = self.force_axis if force_axis is None else self._check_axis(force_axis, "force_axis")
         a_mu = self.moment_axis if moment_axis is None else self._check_axis(moment_axis, "moment_axis")
         if isinstance(start, str) and start in ("policy", "nearest"):

@@ -209,16 +209,6 @@ def _fallback_starts(prev: Solution | Prediction | np.ndarray | None, learned: s
 LEARNED_STARTS = ("policy", "nearest")
 
 
-def _check_w(w) -> float:
-    try:
-        w = float(w)
-    except (TypeError, ValueError):
-        raise ValueError(f"w: expected a number in [0, 1], got {w!r}") from None
-    if not 0.0 <= w <= 1.0:
-        raise ValueError(f"w: must lie in [0, 1], got {w}")
-    return w
-
-
 # ---------------------------------------------------------------------------------------- planners
 def plan(
     problem,
@@ -251,7 +241,7 @@ def plan(
     poses = validate_poses(poses)
     if method not in METHODS:
         raise ValueError(f"method: expected one of {METHODS}, got {method!r}")
-    w = problem.w if w is None else _check_w(w)
+    w = problem.w if w is None else problem.check_w(w)
     if isinstance(corrector, bool):
         n_corr = int(corrector)
     elif isinstance(corrector, int | np.integer) and corrector >= 0:
