@@ -78,11 +78,17 @@ def test_tracker_leaves_on_active_set_change(problem):
     assert trk.max_violation.max() <= TOLERANCE
 
 
-def test_degenerate_optima_make_the_tracker_resolve(problem):
-    poses = ee_path([-0.5, 0.2, 0.1, 0, 0, 0], CASE1_GOAL, 5)
+def test_degenerate_optima_are_tracked(problem):
+    # w = 0: LICQ fails at every optimum (reported by ``sensitivities``); the tracker keeps an
+    # independent subset of the active rows and still follows the exact optimum.
+    poses = ee_path([-0.5, 0.2, 0.1, 0, 0, 0], CASE1_GOAL, 12)
+    ref = plan(problem, poses, method="resolve", w=0.0)
     trk = plan(problem, poses, method="sensitivity", w=0.0)
-    assert trk.success and trk.n_exact_solves == 5  # w = 0: LICQ fails at every optimum
-    assert "degenerate" in trk.steps[0].note
+    assert ref.success and trk.success
+    assert trk.n_exact_solves <= 3
+    assert _gap(trk, ref).max() <= 5e-3
+    for step in trk.steps:
+        assert _reverify(problem, step).ok
 
 
 def test_start_is_passed_through(problem, case1_path):

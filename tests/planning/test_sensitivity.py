@@ -10,7 +10,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from uvms_gym.planning import kkt_functions, newton_correct, sensitivities
+from uvms_gym.planning import kkt_functions, linearize, newton_correct, sensitivities
 
 from .conftest import CASE1_GOAL, CASE1_START
 
@@ -195,3 +195,47 @@ def test_predict_validates_its_input(point):
         sens.predict(P_new=np.zeros(6))
     same = sens.predict(dp=np.zeros(6))
     np.testing.assert_array_equal(same.x, sens.x)
+
+
+# ---------------------------------------------------------------------------------------- the tracker's linearization
+def test_linearization_matches_the_sensitivities_at_regular_points(problem, point):
+    pose, sol, sens = point
+    lin = linearize(problem, sol.x, sol.lam_x, sol.lam_g, sens.P)
+    assert not isinstance(lin, str), lin
+    assert lin.dropped == () and lin.flat == 0
+    np.testing.assert_array_equal(lin.active.g_rows, sens.active.g_rows)
+    np.testing.assert_array_equal(lin.active.x_rows, sens.active.x_rows)
+    assert _rel(lin.S[: problem.nx], sens.dx_dp) < 1e-6
+    # Its residual vanishes at the optimum (to IPOPT's tolerance) and its Newton step fixes a nudge.
+    r, _ = lin.residual(lin.z, sens.P)
+    assert np.max(np.abs(r)) < 1e-6
+    nudged = lin.z + 1e-4 * np.sin(np.arange(lin.z.size))
+    r1, _ = lin.residual(nudged, sens.P)
+    r2, _ = lin.residual(nudged + lin.newton_step(r1), sens.P)
+    assert np.max(np.abs(r2)) < 1e-3 * np.max(np.abs(r1))
+
+
+def test_linearization_keeps_an_independent_subset_where_licq_fails(problem):
+    sol = problem.solve(CASE1_GOAL, w=0.0)
+    P = problem.parameters(CASE1_GOAL, w=0.0)
+    assert any("LICQ" in r for r in sensitivities(problem, sol, CASE1_GOAL, w=0.0).reasons)
+    lin = linearize(problem, sol.x, sol.lam_x, sol.lam_g, P)
+    assert not isinstance(lin, str), lin
+    assert lin.dropped or lin.flat  # what was left out or pinned is on record
+    A = np.vstack(
+        [np.asarray(ca.densify(problem.jac_g_fun(sol.x, P)))[lin.active.g_rows], np.eye(problem.nx)[lin.active.x_rows]]
+    )
+    assert np.linalg.svd(A / np.linalg.norm(A, axis=1, keepdims=True), compute_uv=False)[-1] > 1e-6  # LICQ holds
+    # The re-fitted multipliers make the point stationary and push the right way.
+    r, _ = lin.residual(lin.z, P)
+    assert np.max(np.abs(r[: problem.nx])) < 1e-6
+    assert np.all(lin.mu * lin.sign >= -1e-6)
+
+
+def test_linearization_refuses_a_non_kkt_point(problem):
+    sol = problem.solve(CASE1_START, w=0.9)
+    lam_x = sol.lam_x.copy()
+    lam_x[problem.idx["q"].start] = 1.0  # a multiplier on q1, which is not at a limit
+    P = problem.parameters(CASE1_START, w=0.9)
+    why = linearize(problem, sol.x, lam_x, sol.lam_g, P)
+    assert isinstance(why, str) and "not a KKT point" in why and "q[0]" in why

@@ -24,20 +24,21 @@ from ..statics import wrench_norm
 from .path import validate_poses
 from .sensitivity import (
     TOL_MULT,
+    Linearization,
     Prediction,
-    Sensitivity,
     constraint_name,
     kkt_functions,
-    kkt_sensitivities,
-    newton_correct,
-    sensitivities,
+    linearize,
 )
 
 __all__ = ["METHODS", "PlanStep", "Plan", "plan"]
 
 METHODS = ("resolve", "sensitivity")
 FEAS_TOL = 1e-8  # an inactive CasADi constraint beyond its bound by more than this has been crossed
-EXTRA_NEWTON = 2  # extra corrector steps allowed when one leaves the verification just above tolerance
+EXTRA_NEWTON = 3  # chord steps allowed beyond ``corrector`` before the KKT matrix is refactorised
+REFRESH_AFTER = 2  # chord steps beyond ``corrector`` after which the KKT matrix is refactorised
+TOL_PRIMAL = 1e-8  # active constraint residual (SI units) at which the corrector stops
+TOL_DUAL = 1e-7  # stationarity residual at which the corrector stops
 
 
 def _arr(a) -> list[float] | None:
@@ -229,9 +230,10 @@ def plan(
         start: the start of the first exact solve, passed to ``problem.solve`` unchanged
             ("cold", an x0 array, a :class:`~uvms_gym.optim.Solution`, ...).
         w: objective weight (default: the problem's).
-        corrector: Newton steps after each prediction (True = 1, False = 0: the pure predictor). With the
-            corrector on, up to ``EXTRA_NEWTON`` more steps are taken when the corrected point just fails
-            verification, before falling back to an exact re-solve.
+        corrector: (chord-)Newton steps after each prediction (True = 1, False = 0: the pure predictor).
+            With the corrector on, steps continue until the KKT residual is below ``TOL_PRIMAL`` /
+            ``TOL_DUAL``: up to ``EXTRA_NEWTON`` more with the factorised matrix, then as many again
+            after refactorising at the current point, before falling back to an exact re-solve.
         solver: NLP solver of the exact solves ("ipopt", "sqp", "slsqp").
         max_iter: iteration limit of each exact solve.
 
@@ -275,97 +277,111 @@ def _plan_resolve(problem, poses, start, w, solver, max_iter, result: Plan) -> N
 
 
 class _Tracker:
-    """State of the sensitivity tracker (thesis Fig. 3.2) between poses."""
+    """State of the sensitivity tracker (thesis Fig. 3.2) between poses.
+
+    The active-set KKT system is linearised and factorised at an exact solution; each pose then
+    costs a predictor (z += S dP, eq. 3.53), chord-Newton corrector steps with that factorisation
+    (one residual evaluation each, no Hessian), the exit tests and the verification. The
+    linearisation is refreshed at the current point when the chord steps stop converging fast.
+    """
 
     def __init__(self, problem, w, n_corr):
         self.problem, self.w, self.n_corr = problem, w, n_corr
         self.fn = kkt_functions(problem)  # compiled once per problem, cached on it
-        self.base: Sensitivity | None = None
+        self.lin: Linearization | None = None
+        self.z = self.P = None  # the last accepted [x; mu] and its parameters
         # The last accepted point: a start for re-solves.
         self.last: Solution | Prediction | np.ndarray | None = None
 
     def reset(self, sol: Solution, pose) -> str:
-        """Sensitivities at an exact solution; returns why they cannot be used ("" if they can)."""
-        self.base = None
+        """Linearise at an exact solution; returns why the tracker cannot use it ("" if it can)."""
+        self.lin = None
         if not sol.success:
             return ""
         self.last = sol
-        sens = sensitivities(self.problem, sol, pose, w=self.w)
-        if sens.degenerate:
-            return "degenerate sensitivities: " + "; ".join(sens.reasons)
-        self.base = sens
+        P = self.problem.parameters(pose, w=self.w)
+        lin = linearize(self.problem, sol.x, sol.lam_x, sol.lam_g, P)
+        if isinstance(lin, str):
+            return "degenerate sensitivities: " + lin
+        self.lin, self.z, self.P = lin, lin.z, P
+        nx = self.problem.nx
+        self._tol = np.concatenate([np.full(nx, TOL_DUAL), np.full(lin.mu.size, TOL_PRIMAL)])
         return ""
 
-    def _check(self, pt: Prediction, P: np.ndarray, pose):
-        """The thesis's exit tests and the independent verification of a (corrected) prediction.
+    def _refresh(self, z, P) -> Linearization | str:
+        lin = self.lin
+        lam_x, lam_g = lin.multipliers(z)
+        return linearize(self.problem, z[: self.problem.nx], lam_x, lam_g, P, active=lin.active, sign=lin.sign)
 
-        Returns the reason to leave the tracker, or (sensitivities at pt, verification report).
-        """
-        pr, base = self.problem, self.base
-        act = base.active
-        # Active inequality multipliers must keep their sign (thesis Fig. 3.2).
-        mu_old, mu_new = act.multipliers(base.lam_x, base.lam_g), act.multipliers(pt.lam_x, pt.lam_g)
-        tol = TOL_MULT * max(1.0, float(np.max(np.abs(P[6:8]))))
-        flips = act.inequality_mask() & (mu_new * np.sign(mu_old) <= tol)
-        if flips.any():
-            names = [n for n, f in zip(act.names(pr), flips, strict=True) if f]
-            return "active multiplier changes sign: " + ", ".join(names)
-        if not (np.all(np.isfinite(pt.x)) and np.all(np.isfinite(pt.lam_x)) and np.all(np.isfinite(pt.lam_g))):
-            return "non-finite prediction"
-        new = kkt_sensitivities(pr, pt.x, pt.lam_x, pt.lam_g, P)
-        # Inactive constraints must not be crossed.
-        inactive_g = np.ones(pr.ng, bool)
-        inactive_g[act.g_rows] = False
-        over_g = np.where(inactive_g, np.maximum(pr.lbg - new.g, new.g - pr.ubg), 0.0)
-        inactive_x = np.ones(pr.nx, bool)
-        inactive_x[act.x_rows] = False
-        over_x = np.where(inactive_x, np.maximum(pr.lbx - pt.x, pt.x - pr.ubx), 0.0)
-        i, j = int(np.argmax(over_g)), int(np.argmax(over_x))
-        if max(over_g[i], over_x[j]) > FEAS_TOL:
-            name = f"g:{constraint_name(pr, 'g', i)}" if over_g[i] >= over_x[j] else f"x:{constraint_name(pr, 'x', j)}"
-            return f"inactive constraint {name} would be violated"
-        # Independent verification (Pinocchio): the only source of a step's status.
-        x = pt.x
-        eta, q, lam = x[pr.idx["eta"]].copy(), x[pr.idx["q"]].copy(), x[pr.idx["lam"]].copy()
-        thrust = x[pr.idx["u"]].copy() if pr.actuators == "allocation" else None
-        report = pr.verify_point(eta, q, lam, pose, thrust)
-        return new, report
+    def _correct(self, z, P):
+        """Corrector: chord-Newton steps on the active-set KKT system; (z, g, steps) or a reason."""
+        lin, steps, refreshed = self.lin, 0, False
+        while True:
+            r, g = lin.residual(z, P)
+            if self.n_corr == 0 or (steps >= self.n_corr and np.all(np.abs(r) <= self._tol)):
+                return z, g.copy(), steps
+            if not np.all(np.isfinite(r)):
+                return "non-finite prediction"
+            if steps >= self.n_corr + EXTRA_NEWTON:
+                if refreshed:
+                    return f"corrector does not converge (KKT residual {np.max(np.abs(r)):.2e})"
+                # Chord steps converge slowly far from the factorised point: Newton from here.
+                new = self._refresh(z, P)
+                if isinstance(new, str):
+                    return f"corrector: {new}"
+                self.lin = lin = new
+                refreshed, steps = True, self.n_corr
+            z = z + lin.newton_step(r)
+            steps += 1
 
     def track(self, pose) -> tuple[PlanStep | None, str, Prediction]:
         """Predict (and correct) at ``pose``; a verified step, or None and the reason to re-solve."""
-        pr, base = self.problem, self.base
+        pr, lin = self.problem, self.lin
+        nx, act = pr.nx, lin.active
         P = pr.parameters(pose, w=self.w)
-        pred = base.predict(P)
-        pt = pred
-        for _ in range(self.n_corr):
-            pt, _ = newton_correct(pr, base.active, pt)
-        # With the corrector on, up to EXTRA_NEWTON more steps when one leaves the verification just
-        # above tolerance (seen on coarse paths: allocation residual ~1e-6 after one step).
-        extra = EXTRA_NEWTON if self.n_corr else 0
-        while True:
-            checked = self._check(pt, P, pose)
-            if isinstance(checked, str):
-                return None, checked, pred
-            new, report = checked
-            if report.ok or extra == 0:
-                break
-            extra -= 1
-            pt, _ = newton_correct(pr, base.active, pt)
+        z = self.z + lin.S @ (P - self.P)  # first-order step from the last accepted point (eq. 3.53)
+        pred = Prediction(z[:nx], *lin.multipliers(z), P=P)
+        out = self._correct(z, P)
+        if isinstance(out, str):
+            return None, out, pred
+        z, g, steps = out
+        x, mu = z[:nx], z[nx:]
+        # Active inequality multipliers must keep their sign (thesis Fig. 3.2); a weakly active row
+        # kept at its bound may hover at zero, so only a sign change beyond the tolerance counts.
+        flips = mu * lin.sign < -TOL_MULT * max(1.0, abs(P[6]), abs(P[7]))
+        if flips.any():
+            names = [n for n, f in zip(act.names(pr), flips, strict=True) if f]
+            return None, "active multiplier changes sign: " + ", ".join(names), pred
+        # Inactive constraints must not be crossed (active rows sit at their bounds: not counted).
+        over_g = np.maximum(pr.lbg - g, g - pr.ubg)
+        over_g[act.g_rows] = 0.0
+        over_x = np.maximum(pr.lbx - x, x - pr.ubx)
+        over_x[act.x_rows] = 0.0
+        i, j = int(np.argmax(over_g)), int(np.argmax(over_x))
+        if over_g[i] > FEAS_TOL or over_x[j] > FEAS_TOL:
+            name = f"g:{constraint_name(pr, 'g', i)}" if over_g[i] >= over_x[j] else f"x:{constraint_name(pr, 'x', j)}"
+            return None, f"inactive constraint {name} would be violated", pred
+        # Independent verification (Pinocchio): the only source of a step's status.
+        idx = pr.idx
+        eta, q, lam = x[idx["eta"]], x[idx["q"]], x[idx["lam"]]
+        thrust = x[idx["u"]] if pr.actuators == "allocation" else None
+        report = pr.verify_point(eta, q, lam, pose, thrust)
         if not report.ok:
             return None, f"prediction fails verification: {report.worst}", pred
-        if new.degenerate:
-            return None, "degenerate sensitivities at the prediction: " + "; ".join(new.reasons), pred
-        self.base, self.last = new, pt
-        x = pt.x
-        eta, q, lam = x[pr.idx["eta"]].copy(), x[pr.idx["q"]].copy(), x[pr.idx["lam"]].copy()
-        thrust = x[pr.idx["u"]].copy() if pr.actuators == "allocation" else None
+        self.z, self.P = z, P
+        self.last = Prediction(x, *self.lin.multipliers(z), P=P)
+        if steps > self.n_corr + REFRESH_AFTER:  # slow chord convergence: refactorise here for the next pose
+            new = self._refresh(z, P)
+            if not isinstance(new, str):
+                self.lin = new
+        eta = eta.copy()
         eta[5] = _wrap(eta[5])
         step = PlanStep(
             pose=np.array(pose, float),
             eta=eta,
-            q=q,
-            lam=lam,
-            thrust=thrust,
+            q=q.copy(),
+            lam=lam.copy(),
+            thrust=None if thrust is None else thrust.copy(),
             joint_torque=report.joint_torque,
             status="success",
             exact_solve=False,
@@ -385,7 +401,7 @@ def _plan_sensitivity(problem, poses, start, w, n_corr, solver, max_iter, result
         t0 = time.perf_counter()
         if k == 0:
             starts, note = [start], "first pose"
-        elif tr.base is None:
+        elif tr.lin is None:
             starts, note = learned + _fallback_starts(tr.last), "no usable sensitivities"
         else:
             step, note, pred = tr.track(pose)

@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
+from ..codegen import compiled
 from ..models._checks import check_vector
 
 __all__ = [
@@ -33,6 +34,8 @@ __all__ = [
     "kkt_functions",
     "active_set",
     "kkt_sensitivities",
+    "linearize",
+    "Linearization",
     "sensitivities",
     "predict",
     "newton_correct",
@@ -65,6 +68,10 @@ class _Buffered:
         self._eval()
         return self.out.copy()
 
+    def evaluate(self) -> None:
+        """Evaluate on whatever ``args`` hold now; the result is in ``out`` (overwritten next time)."""
+        self._eval()
+
 
 class _KKTFunctions:
     """Compiled once per problem: one call returns every matrix of eqs. 3.79-3.81 at (x, P, lam_g).
@@ -93,10 +100,18 @@ class _KKTFunctions:
         self.shapes = [e.shape for e in exprs]
         packed = ca.vertcat(*[ca.vec(ca.densify(e)) for e in exprs])
         self.kkt = ca.Function("uvms_kkt", [x, P, lam_g], [packed], ["x", "p", "lam_g"], ["kkt"], {"cse": True})
-        self._kkt = _Buffered(self.kkt)
+        self._kkt = _Buffered(compiled(self.kkt))
         # Constraint values and objective gradient alone (no Hessian) for identifying the active set.
         self.primal = ca.Function("uvms_kkt_primal", [x, P], [ca.densify(ca.vertcat(g, ca.gradient(f, x)))])
         self._primal = _Buffered(self.primal)
+        # [grad L; g; x] with all multipliers as one input lam = [lam_g; lam_x] (~1/10 of the Hessian's
+        # cost): the residual of the tracker's corrector, evaluated at every tracked step.
+        lam = ca.SX.sym("lam", g.shape[0] + x.shape[0])
+        lag = f + ca.dot(lam[: g.shape[0]], g) + ca.dot(lam[g.shape[0] :], x)
+        self.residual_fun = ca.Function(
+            "uvms_kkt_residual", [x, P, lam], [ca.densify(ca.vertcat(ca.gradient(lag, x), g, x))], {"cse": True}
+        )
+        self.residual = _Buffered(compiled(self.residual_fun))
         self.ng = g.shape[0]
 
     def __call__(self, x, P, lam_g) -> dict[str, np.ndarray]:
@@ -292,11 +307,10 @@ class Sensitivity:
 
 def _equilibrate(M: np.ndarray, iters: int = 4) -> np.ndarray:
     """Symmetric Ruiz scaling d so that diag(d) M diag(d) has rows of max-norm ~1."""
-    d = np.ones(M.shape[0])
+    absM, d = np.abs(M), np.ones(M.shape[0])
     for _ in range(iters):
-        r = np.max(np.abs(M * d[:, None] * d[None, :]), axis=1)
-        r[r == 0] = 1.0
-        d /= np.sqrt(r)
+        r = (absM * d).max(axis=1) * d  # row max-norms of the scaled matrix
+        d /= np.sqrt(np.where(r > 0, r, 1.0))
     return d
 
 
@@ -509,3 +523,249 @@ def newton_correct(problem, active: ActiveSet, pred: Prediction) -> tuple[Predic
     x[active.x_rows] = active.x_values  # linear rows: exact after one step
     lam_x, lam_g = active.full_multipliers(mu + step[nx:], nx, ng)
     return Prediction(x=x, lam_x=lam_x, lam_g=lam_g, P=pred.P), float(np.max(np.abs(r)))
+
+
+# ---------------------------------------------------------------------------------------- tracking
+TOL_COMPLEMENTARITY = 1e-7  # |multiplier| * slack below this is an interior-point residue, not a push
+TOL_INDEPENDENT = 1e-8  # a normalised active row closer than this to the span of the others is dependent
+FLAT_TOL = 1e-8  # reduced-Hessian eigenvalues within this (relative) of zero are flat directions
+FLAT_PROXIMAL = 1e-3  # relative weight of the proximal term on flat directions
+
+
+@dataclass
+class Linearization:
+    """The active-set KKT system at a KKT point, factorised once: a tracker's predictor and corrector.
+
+    Where :func:`kkt_sensitivities` reports every degeneracy, this keeps what a tracker can still
+    use: LICQ-dependent active rows are left out (``dropped``; the kept rows determine the same
+    tangent space), weakly active constraints and interior-point residue multipliers count as
+    inactive (``inactive_at_bound``), the multipliers are re-fitted on the kept rows, and
+    zero-curvature directions of the reduced Hessian (a continuum of optima) are pinned by a
+    proximal term, so predictions follow the optimum nearest the last point. Each
+    tracked step is checked against all constraints and verified independently afterwards, so
+    nothing here can make an unverified step count.
+
+    Attributes:
+        active: the kept active set J.
+        x, mu, P: the point, the multipliers of J and the parameters.
+        S: d[x; mu]/dP, shape (nx + |J|, 14) (thesis eq. 3.82: S = -U^-1 V).
+        sign: +1/-1 for an inequality held at its upper/lower bound, 0 for an equality row.
+        dropped, inactive_at_bound: names of the rows left out of J, for the record.
+    """
+
+    active: ActiveSet
+    x: np.ndarray
+    mu: np.ndarray
+    P: np.ndarray
+    S: np.ndarray
+    sign: np.ndarray
+    dropped: tuple[str, ...]
+    inactive_at_bound: tuple[str, ...]
+    flat: int  # zero-curvature directions pinned by a proximal term
+    _U_inv: np.ndarray = field(repr=False)
+    _fn: _KKTFunctions = field(repr=False)
+
+    def __post_init__(self):
+        nx, kg = self.x.size, self.active.g_rows.size
+        ng = self._fn.ng
+        # z = [x; mu] -> the residual's multiplier input [lam_g; lam_x], and its output [grad L; g; x]
+        # -> r = [grad L; g_J - b_g; x_J - b_x] (the active-set KKT system, eq. 3.79).
+        self._mu_pos = np.concatenate([self.active.g_rows, ng + self.active.x_rows])
+        self._sel = np.concatenate([np.arange(nx), nx + self.active.g_rows, nx + ng + self.active.x_rows])
+        self._b = np.concatenate([np.zeros(nx), self.active.g_values, self.active.x_values])
+        self._nx, self._ng, self._kg = nx, ng, kg
+
+    @property
+    def z(self) -> np.ndarray:
+        return np.concatenate([self.x, self.mu])
+
+    def newton_step(self, r: np.ndarray) -> np.ndarray:
+        """dz = -U^-1 r with U factorised at this linearization's point (a chord step elsewhere)."""
+        return -(self._U_inv @ r)
+
+    def residual(self, z: np.ndarray, P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The active-set KKT residual r(z, P) and all constraint values g (a view, valid until the next call)."""
+        fun, nx = self._fn.residual, self._nx
+        x_in, p_in, lam_in = fun.args
+        x_in[:] = z[:nx]
+        p_in[:] = P
+        lam_in[:] = 0.0
+        lam_in[self._mu_pos] = z[nx:]
+        fun.evaluate()
+        out = fun.out
+        return out[self._sel] - self._b, out[nx : nx + self._ng]
+
+    def multipliers(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(lam_x, lam_g) of z = [x; mu] in CasADi's layout (zeros off the active set)."""
+        return self.active.full_multipliers(z[self._nx :], self._nx, self._ng)
+
+
+def _tracking_rows(values, lo, hi, mult, tol_active: float, tol_mult: float):
+    """Split rows of one kind into equalities, active inequalities, inactive ones and KKT failures.
+
+    Returns (rows, held values, sign, weak rows, bad rows): sign is 0 for an equality and +1/-1 for
+    an inequality pushed at its upper/lower bound.
+    """
+    values, mult = np.asarray(values, float), np.asarray(mult, float)
+    eq = lo == hi
+    pushed = np.where(mult > 0, hi, lo)
+    finite = np.isfinite(pushed)
+    slack = np.where(finite, np.abs(values - np.where(finite, pushed, 0.0)), np.inf)
+    near = finite & (slack <= tol_active * (1 + np.abs(np.where(finite, pushed, 0.0))))
+    big = np.abs(mult) > tol_mult
+    active = ~eq & big & near
+    residue = ~eq & big & ~near & (np.abs(mult) * np.where(finite, slack, 0.0) <= TOL_COMPLEMENTARITY) & finite
+    bad = ~eq & big & ~near & ~residue
+    at_bound = (np.isfinite(lo) & (np.abs(values - lo) <= tol_active * (1 + np.abs(lo)))) | (
+        np.isfinite(hi) & (np.abs(values - hi) <= tol_active * (1 + np.abs(hi)))
+    )
+    weak = ~eq & ~active & at_bound
+    rows = np.flatnonzero(eq | active)
+    held = np.where(eq, lo, pushed)[rows]
+    sign = np.where(eq, 0.0, np.sign(mult))[rows]
+    return rows, held, sign, np.flatnonzero(weak), np.flatnonzero(bad)
+
+
+def _independent(A: np.ndarray, order: np.ndarray) -> np.ndarray:
+    """Rows of A kept by greedy Gram-Schmidt in ``order`` (a maximal linearly independent subset)."""
+    basis: list[np.ndarray] = []
+    keep = []
+    for i in order:
+        a = A[i] / max(np.linalg.norm(A[i]), 1e-300)
+        for b in basis:
+            a = a - (b @ a) * b
+        n = np.linalg.norm(a)
+        if n > TOL_INDEPENDENT:
+            basis.append(a / n)
+            keep.append(i)
+    return np.sort(np.array(keep, dtype=int))
+
+
+def _candidates(problem, k, x, lam_x, lam_g, tol_active, tol_mult):
+    """Independent active subsets to try, as (active, sign, dropped names); or a KKT failure string.
+
+    Dependent rows are dropped greedily: first keeping equalities and then inequalities by
+    decreasing |multiplier|; if that leaves a flat direction, keeping the inequalities first.
+    """
+    nx = problem.nx
+    tm = _mult_tol(k["grad_f"], tol_mult)
+    gr, gv, gs, gweak, gbad = _tracking_rows(k["g"], problem.lbg, problem.ubg, lam_g, tol_active, tm)
+    xr, xv, xs, xweak, xbad = _tracking_rows(x, problem.lbx, problem.ubx, lam_x, tol_active, tm)
+    if gbad.size or xbad.size:
+        bad = [f"g:{constraint_name(problem, 'g', i)}" for i in gbad]
+        return "not a KKT point: " + ", ".join(bad + [f"x:{constraint_name(problem, 'x', i)}" for i in xbad])
+    weak = tuple(f"g:{constraint_name(problem, 'g', i)}" for i in gweak) + tuple(
+        f"x:{constraint_name(problem, 'x', i)}" for i in xweak
+    )
+    A = np.vstack([k["jac_g"][gr], np.eye(nx)[xr]])
+    sign_all = np.concatenate([gs, xs])
+    size = np.abs(np.concatenate([np.asarray(lam_g, float)[gr], np.asarray(lam_x, float)[xr]]))
+    kg, out, seen = gr.size, [], set()
+    for order in (np.lexsort((-size, sign_all != 0)), np.lexsort((-size, sign_all == 0))):
+        keep = _independent(A, order) if A.shape[0] else np.zeros(0, int)
+        if tuple(keep) in seen:
+            continue
+        seen.add(tuple(keep))
+        g_keep, x_keep = keep[keep < kg], keep[keep >= kg] - kg
+        active = ActiveSet(gr[g_keep], gv[g_keep], gs[g_keep] != 0, xr[x_keep], xv[x_keep], xs[x_keep] != 0, weak, ())
+        dropped = [i for i in range(A.shape[0]) if i not in set(keep)]
+        names = tuple(
+            f"g:{constraint_name(problem, 'g', gr[i])}" if i < kg else f"x:{constraint_name(problem, 'x', xr[i - kg])}"
+            for i in dropped
+        )
+        out.append((active, sign_all[keep], names))
+    return out
+
+
+def linearize(
+    problem,
+    x,
+    lam_x,
+    lam_g,
+    P,
+    active: ActiveSet | None = None,
+    sign: np.ndarray | None = None,
+    tol_active: float = TOL_ACTIVE,
+    tol_mult: float = TOL_MULT,
+    cond_max: float = COND_MAX,
+) -> Linearization | str:
+    """The tracker's linearization at a KKT point, or the reason it cannot be formed.
+
+    With ``active`` (and its ``sign``) given, that active set is kept and ``lam_x``/``lam_g``
+    are taken as they are (a re-linearization along a tracked path).
+    """
+    nx, ng = problem.nx, problem.ng
+    x, P = np.asarray(x, float).copy(), np.asarray(P, float)
+    lam_x, lam_g = np.asarray(lam_x, float), np.asarray(lam_g, float)
+    fn = kkt_functions(problem)
+    k = fn(x, P, lam_g)
+    if active is not None:  # a refresh along a tracked path: the active set was checked at its start
+        return _factorise(problem, k, x, active.multipliers(lam_x, lam_g), P, active, sign, (), None)
+    found = _candidates(problem, k, x, lam_x, lam_g, tol_active, tol_mult)
+    if isinstance(found, str):
+        return found
+    reasons = []
+    for active, sign, dropped in found:
+        A = np.vstack([k["jac_g"][active.g_rows], np.eye(nx)[active.x_rows]])
+        # Multipliers re-fitted on the kept rows (grad f + A^T mu = 0): unique once LICQ holds.
+        mu = np.linalg.lstsq(A.T, -k["grad_f"], rcond=None)[0] if A.shape[0] else np.zeros(0)
+        wrong = (sign != 0) & (mu * sign < -_mult_tol(k["grad_f"], tol_mult))
+        if wrong.any():
+            names = [n for n, f in zip(active.names(problem), wrong, strict=True) if f]
+            reasons.append("no sign-consistent multipliers on an independent active subset: " + ", ".join(names))
+            continue
+        k_mu = fn(x, P, active.full_multipliers(mu, nx, ng)[1])
+        lin = _factorise(problem, k_mu, x, mu, P, active, sign, dropped, cond_max)
+        if not isinstance(lin, str):
+            return lin
+        reasons.append(lin)
+    return reasons[0]
+
+
+def _factorise(problem, k, x, mu, P, active, sign, dropped, cond_max: float | None) -> Linearization | str:
+    """Second-order and conditioning checks, then U^-1 and S = -U^-1 V (eqs. 3.80-3.82).
+
+    ``cond_max=None`` skips the condition estimate (an SVD, the costliest part).
+    """
+    nx = problem.nx
+    A, U = _kkt_matrix(k, active, nx)
+    m, flat = A.shape[0], 0
+    if m > nx:
+        return f"LICQ fails: {m} independent active rows for {nx} variables"
+    if m < nx:  # second-order sufficiency on the null space of A
+        Z = np.linalg.svd(A)[2][m:].T if m else np.eye(nx)
+        scale = max(1.0, float(np.max(np.abs(k["hess"]))))
+        ev, W = np.linalg.eigh(0.5 * (Z.T @ k["hess"] @ Z + (Z.T @ k["hess"] @ Z).T))
+        if ev[0] < -FLAT_TOL * scale:
+            return f"reduced Hessian not positive semidefinite (min eig {ev[0]:.2e}): not a strict local optimum"
+        # Zero-curvature directions: the optima form a continuum there. A proximal term pins them, so
+        # the tracker follows the optimum nearest to its last point.
+        Zf = Z @ W[:, ev <= FLAT_TOL * scale]
+        flat = Zf.shape[1]
+        U[:nx, :nx] += FLAT_PROXIMAL * scale * (Zf @ Zf.T)
+    d = _equilibrate(U)
+    Us = U * d[:, None] * d[None, :]
+    if cond_max is not None:
+        condition = float(np.linalg.cond(Us))
+        if not np.isfinite(condition) or condition > cond_max:
+            return f"U singular or ill-conditioned (cond {condition:.2e})"
+    # An explicit inverse of the equilibrated U: a corrector step is then one small matrix product.
+    try:
+        U_inv = d[:, None] * np.linalg.inv(Us) * d[None, :]
+    except np.linalg.LinAlgError:
+        return "U singular"
+    Ap = np.vstack([k["jac_g_p"][active.g_rows], np.zeros((active.x_rows.size, P.size))])
+    S = -U_inv @ np.vstack([k["hess_p"], Ap])
+    return Linearization(
+        active=active,
+        x=x,
+        mu=np.asarray(mu, float).copy(),
+        P=P.copy(),
+        S=S,
+        sign=np.asarray(sign, float),
+        dropped=tuple(dropped),
+        inactive_at_bound=active.weak,
+        flat=flat,
+        _U_inv=U_inv,
+        _fn=kkt_functions(problem),
+    )

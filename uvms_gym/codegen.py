@@ -1,0 +1,68 @@
+"""CasADi functions compiled to C with the system's C compiler, cached on disk.
+
+CasADi's virtual machine evaluates the tracker's KKT functions in ~15-150 us; the same
+functions as generated C take ~4-12 us. :func:`compiled` generates C, compiles it once into a
+shared library (kept in ``$UVMS_GYM_CACHE`` or ``~/.cache/uvms_gym/codegen``, keyed by a hash of
+the source, so a changed model never loads a stale library) and loads it with
+``casadi.external``. Without a C compiler, or with ``UVMS_GYM_CODEGEN=0``, the function is
+returned unchanged: results are identical either way, only slower.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import os
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+
+import casadi as ca
+
+__all__ = ["compiled", "cache_dir", "compiler"]
+
+_log = logging.getLogger(__name__)
+FLAGS = ("-O1", "-fPIC", "-shared")  # -O1: ~2x faster code than -O0 at a fraction of -O2's compile time
+
+
+def cache_dir() -> Path:
+    return Path(os.environ.get("UVMS_GYM_CACHE", Path.home() / ".cache" / "uvms_gym")) / "codegen"
+
+
+def compiler() -> str | None:
+    """The C compiler to use ($CC, else cc/gcc/clang on PATH), or None when code generation is off."""
+    if os.environ.get("UVMS_GYM_CODEGEN", "1").strip().lower() in ("0", "false", "no", "off"):
+        return None
+    for name in (os.environ.get("CC"), "cc", "gcc", "clang"):
+        if name and shutil.which(name):
+            return name
+    return None
+
+
+def compiled(fun: ca.Function) -> ca.Function:
+    """``fun`` as compiled C (same name, inputs and outputs), or ``fun`` itself if that fails."""
+    cc = compiler()
+    if cc is None:
+        return fun
+    with tempfile.TemporaryDirectory(prefix="uvms_gym_cg_") as tmp:
+        src = Path(tmp) / f"{fun.name()}.c"
+        cg = ca.CodeGenerator(src.name, {"with_header": False})
+        cg.add(fun)
+        cg.generate(tmp + os.sep)
+        digest = hashlib.sha256(src.read_bytes() + " ".join(FLAGS).encode()).hexdigest()[:16]
+        lib = cache_dir() / f"{fun.name()}_{digest}.so"
+        if not lib.exists():
+            try:
+                lib.parent.mkdir(parents=True, exist_ok=True)
+                out = lib.with_name(f"{lib.stem}.{os.getpid()}.tmp")
+                subprocess.run([cc, *FLAGS, str(src), "-o", str(out)], check=True, capture_output=True, timeout=300)
+                os.replace(out, lib)  # atomic: parallel workers never load a half-written library
+            except (OSError, subprocess.SubprocessError) as exc:
+                _log.warning("codegen of %s failed (%s); using CasADi's virtual machine", fun.name(), exc)
+                return fun
+    try:
+        return ca.external(fun.name(), str(lib))
+    except RuntimeError as exc:
+        _log.warning("loading %s failed (%s); using CasADi's virtual machine", lib, exc)
+        return fun
