@@ -35,10 +35,10 @@ __all__ = ["METHODS", "PlanStep", "Plan", "plan"]
 
 METHODS = ("resolve", "sensitivity")
 FEAS_TOL = 1e-8  # an inactive CasADi constraint beyond its bound by more than this has been crossed
-EXTRA_NEWTON = 3  # chord steps allowed beyond ``corrector`` before the KKT matrix is refactorised
-REFRESH_AFTER = 2  # chord steps beyond ``corrector`` after which the KKT matrix is refactorised
-TOL_PRIMAL = 1e-8  # active constraint residual (SI units) at which the corrector stops
-TOL_DUAL = 1e-7  # stationarity residual at which the corrector stops
+EXTRA_NEWTON = 4  # chord steps allowed beyond ``corrector`` before the KKT matrix is refactorised
+REFRESH_AFTER = 3  # chord steps beyond ``corrector`` after which the KKT matrix is refactorised
+TOL_PRIMAL = 1e-7  # active constraint residual (SI units; verification allows 1e-6) at which the corrector stops
+TOL_DUAL = 1e-6  # stationarity residual at which the corrector stops
 
 
 def _arr(a) -> list[float] | None:
@@ -290,8 +290,22 @@ class _Tracker:
         self.fn = kkt_functions(problem)  # compiled once per problem, cached on it
         self.lin: Linearization | None = None
         self.z = self.P = None  # the last accepted [x; mu] and its parameters
-        # The last accepted point: a start for re-solves.
-        self.last: Solution | Prediction | np.ndarray | None = None
+        self._last: Solution | Prediction | np.ndarray | None = None
+        self._tracked = None  # (z, P, lin) of the last tracked step, turned into a Prediction on demand
+        tail = problem.parameters(np.zeros(6), w=w)[6:]
+        self._P_tail = tail  # the weights and wrench axes: fixed along a plan
+
+    @property
+    def last(self) -> Solution | Prediction | np.ndarray | None:
+        """The last accepted point: a start for re-solves."""
+        if self._tracked is not None:
+            z, P, lin = self._tracked
+            self._last, self._tracked = Prediction(z[: self.problem.nx], *lin.multipliers(z), P=P), None
+        return self._last
+
+    @last.setter
+    def last(self, value) -> None:
+        self._last, self._tracked = value, None
 
     def reset(self, sol: Solution, pose) -> str:
         """Linearise at an exact solution; returns why the tracker cannot use it ("" if it can)."""
@@ -311,7 +325,8 @@ class _Tracker:
     def _refresh(self, z, P) -> Linearization | str:
         lin = self.lin
         lam_x, lam_g = lin.multipliers(z)
-        return linearize(self.problem, z[: self.problem.nx], lam_x, lam_g, P, active=lin.active, sign=lin.sign)
+        nx = self.problem.nx
+        return linearize(self.problem, z[:nx], lam_x, lam_g, P, active=lin.active, sign=lin.sign, scaling=lin.scaling)
 
     def _correct(self, z, P):
         """Corrector: chord-Newton steps on the active-set KKT system; (z, g, steps) or a reason."""
@@ -319,10 +334,10 @@ class _Tracker:
         while True:
             r, g = lin.residual(z, P)
             if self.n_corr == 0 or (steps >= self.n_corr and np.all(np.abs(r) <= self._tol)):
-                return z, g.copy(), steps
-            if not np.all(np.isfinite(r)):
-                return "non-finite prediction"
+                return z, g.copy(), steps  # (a NaN residual never passes: it ends below)
             if steps >= self.n_corr + EXTRA_NEWTON:
+                if not np.all(np.isfinite(r)):
+                    return "non-finite prediction"
                 if refreshed:
                     return f"corrector does not converge (KKT residual {np.max(np.abs(r)):.2e})"
                 # Chord steps converge slowly far from the factorised point: Newton from here.
@@ -334,16 +349,19 @@ class _Tracker:
             z = z + lin.newton_step(r)
             steps += 1
 
-    def track(self, pose) -> tuple[PlanStep | None, str, Prediction]:
+    def track(self, pose) -> tuple[PlanStep | None, str, Prediction | None]:
         """Predict (and correct) at ``pose``; a verified step, or None and the reason to re-solve."""
         pr, lin = self.problem, self.lin
         nx, act = pr.nx, lin.active
-        P = pr.parameters(pose, w=self.w)
-        z = self.z + lin.S @ (P - self.P)  # first-order step from the last accepted point (eq. 3.53)
-        pred = Prediction(z[:nx], *lin.multipliers(z), P=P)
-        out = self._correct(z, P)
+        P = np.concatenate([pose, self._P_tail])  # poses were validated by plan()
+        z0 = self.z + lin.S @ (P - self.P)  # first-order step from the last accepted point (eq. 3.53)
+
+        def leave(reason: str):  # the prediction seeds the re-solve
+            return None, reason, Prediction(z0[:nx], *lin.multipliers(z0), P=P)
+
+        out = self._correct(z0, P)
         if isinstance(out, str):
-            return None, out, pred
+            return leave(out)
         z, g, steps = out
         x, mu = z[:nx], z[nx:]
         # Active inequality multipliers must keep their sign (thesis Fig. 3.2); a weakly active row
@@ -351,7 +369,7 @@ class _Tracker:
         flips = mu * lin.sign < -TOL_MULT * max(1.0, abs(P[6]), abs(P[7]))
         if flips.any():
             names = [n for n, f in zip(act.names(pr), flips, strict=True) if f]
-            return None, "active multiplier changes sign: " + ", ".join(names), pred
+            return leave("active multiplier changes sign: " + ", ".join(names))
         # Inactive constraints must not be crossed (active rows sit at their bounds: not counted).
         over_g = np.maximum(pr.lbg - g, g - pr.ubg)
         over_g[act.g_rows] = 0.0
@@ -360,16 +378,16 @@ class _Tracker:
         i, j = int(np.argmax(over_g)), int(np.argmax(over_x))
         if over_g[i] > FEAS_TOL or over_x[j] > FEAS_TOL:
             name = f"g:{constraint_name(pr, 'g', i)}" if over_g[i] >= over_x[j] else f"x:{constraint_name(pr, 'x', j)}"
-            return None, f"inactive constraint {name} would be violated", pred
+            return leave(f"inactive constraint {name} would be violated")
         # Independent verification (Pinocchio): the only source of a step's status.
         idx = pr.idx
         eta, q, lam = x[idx["eta"]], x[idx["q"]], x[idx["lam"]]
         thrust = x[idx["u"]] if pr.actuators == "allocation" else None
         report = pr.verify_point(eta, q, lam, pose, thrust)
         if not report.ok:
-            return None, f"prediction fails verification: {report.worst}", pred
+            return leave(f"prediction fails verification: {report.worst}")
         self.z, self.P = z, P
-        self.last = Prediction(x, *self.lin.multipliers(z), P=P)
+        self._tracked = (z, P, self.lin)
         if steps > self.n_corr + REFRESH_AFTER:  # slow chord convergence: refactorise here for the next pose
             new = self._refresh(z, P)
             if not isinstance(new, str):
@@ -389,7 +407,7 @@ class _Tracker:
             objective=wrench_norm(lam, self.w, pr.norm),
             max_violation=report.max_violation,
         )
-        return step, "", pred
+        return step, "", None
 
 
 def _plan_sensitivity(problem, poses, start, w, n_corr, solver, max_iter, result: Plan) -> None:

@@ -562,6 +562,7 @@ class Linearization:
     dropped: tuple[str, ...]
     inactive_at_bound: tuple[str, ...]
     flat: int  # zero-curvature directions pinned by a proximal term
+    scaling: np.ndarray = field(repr=False)  # the symmetric equilibration of U
     _U_inv: np.ndarray = field(repr=False)
     _fn: _KKTFunctions = field(repr=False)
 
@@ -688,11 +689,13 @@ def linearize(
     tol_active: float = TOL_ACTIVE,
     tol_mult: float = TOL_MULT,
     cond_max: float = COND_MAX,
+    scaling: np.ndarray | None = None,
 ) -> Linearization | str:
     """The tracker's linearization at a KKT point, or the reason it cannot be formed.
 
-    With ``active`` (and its ``sign``) given, that active set is kept and ``lam_x``/``lam_g``
-    are taken as they are (a re-linearization along a tracked path).
+    With ``active`` (and its ``sign``, optionally the ``scaling`` of an earlier linearization)
+    given, that active set is kept and ``lam_x``/``lam_g`` are taken as they are: a cheaper
+    re-linearization along a tracked path, without the conditioning check.
     """
     nx, ng = problem.nx, problem.ng
     x, P = np.asarray(x, float).copy(), np.asarray(P, float)
@@ -700,7 +703,7 @@ def linearize(
     fn = kkt_functions(problem)
     k = fn(x, P, lam_g)
     if active is not None:  # a refresh along a tracked path: the active set was checked at its start
-        return _factorise(problem, k, x, active.multipliers(lam_x, lam_g), P, active, sign, (), None)
+        return _factorise(problem, k, x, active.multipliers(lam_x, lam_g), P, active, sign, (), None, scaling)
     found = _candidates(problem, k, x, lam_x, lam_g, tol_active, tol_mult)
     if isinstance(found, str):
         return found
@@ -722,10 +725,13 @@ def linearize(
     return reasons[0]
 
 
-def _factorise(problem, k, x, mu, P, active, sign, dropped, cond_max: float | None) -> Linearization | str:
+def _factorise(
+    problem, k, x, mu, P, active, sign, dropped, cond_max: float | None, scaling: np.ndarray | None = None
+) -> Linearization | str:
     """Second-order and conditioning checks, then U^-1 and S = -U^-1 V (eqs. 3.80-3.82).
 
-    ``cond_max=None`` skips the condition estimate (an SVD, the costliest part).
+    ``cond_max=None`` skips the condition estimate (an SVD, the costliest part); ``scaling``
+    reuses an equilibration computed for the same active set.
     """
     nx = problem.nx
     A, U = _kkt_matrix(k, active, nx)
@@ -743,7 +749,7 @@ def _factorise(problem, k, x, mu, P, active, sign, dropped, cond_max: float | No
         Zf = Z @ W[:, ev <= FLAT_TOL * scale]
         flat = Zf.shape[1]
         U[:nx, :nx] += FLAT_PROXIMAL * scale * (Zf @ Zf.T)
-    d = _equilibrate(U)
+    d = _equilibrate(U) if scaling is None else scaling
     Us = U * d[:, None] * d[None, :]
     if cond_max is not None:
         condition = float(np.linalg.cond(Us))
@@ -766,6 +772,7 @@ def _factorise(problem, k, x, mu, P, active, sign, dropped, cond_max: float | No
         dropped=tuple(dropped),
         inactive_at_bound=active.weak,
         flat=flat,
+        scaling=d,
         _U_inv=U_inv,
         _fn=kkt_functions(problem),
     )
