@@ -110,6 +110,37 @@ def test_one_pass_statics_equal_the_separate_queries(spec, models):
         p, R = pin_.fk(eta, q)
         np.testing.assert_allclose(st["p"], p, atol=1e-12)
         np.testing.assert_allclose(st["R"], R, atol=1e-12)
-        np.testing.assert_allclose(st["J"], pin_.jacobian(eta, q), atol=1e-12)
-        np.testing.assert_allclose(st["g"], pin_.restoring(eta, q), atol=1e-9)
+        np.testing.assert_array_equal(st["J"], pin_.jacobian(eta, q))
+        # buoyancy from the reversed-gravity model vs the sum of CB Jacobians: equal to rounding
+        np.testing.assert_allclose(st["g"], pin_.restoring(eta, q), rtol=1e-13, atol=1e-12)
         np.testing.assert_allclose(st["frames"], pin_.frame_positions(eta, q, list(names)), atol=1e-12)
+        np.testing.assert_array_equal(pin_.statics(eta, q, list(names))["frames"], st["frames"])
+    assert pin_.statics(eta, q)["frames"].shape == (0, 3)
+    for query in (pin_.statics, pin_.frame_positions):
+        with pytest.raises(ValueError, match="frames: unknown frame 'frame9'"):
+            query(eta, q, ("frame0", "frame9"))
+
+
+def test_statics_results_are_not_overwritten_by_the_next_call(spec, models):
+    pin_ = models[1]
+    (eta, q), (eta2, q2) = random_configurations(spec, 2, seed=12)
+    st = pin_.statics(eta, q, ("frame1",))
+    kept = {k: v.copy() for k, v in st.items()}
+    pin_.statics(eta2, q2, ("frame1",))
+    pin_.restoring(eta2, q2)
+    for k, v in kept.items():
+        np.testing.assert_array_equal(st[k], v)
+
+
+def test_statics_buoyancy_with_neutral_and_dry_links(spec):
+    # A neutrally buoyant link (m = rho V, zero net mass) and a volume-less one (zero buoyant mass).
+    import dataclasses
+
+    from uvms_gym.models.pinocchio_model import PinocchioModel
+
+    volume = spec.arm.link_volume.copy()
+    volume[0] = spec.arm.link_mass[0] / spec.fluid.rho
+    volume[2] = 0.0
+    odd = PinocchioModel(dataclasses.replace(spec, arm=dataclasses.replace(spec.arm, link_volume=volume)))
+    for eta, q in random_configurations(spec, 10, seed=13):
+        np.testing.assert_allclose(odd.statics(eta, q)["g"], odd.restoring(eta, q), rtol=1e-13, atol=1e-12)

@@ -2,11 +2,21 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 
 def check_vector(value, length: int, name: str) -> np.ndarray:
-    """``value`` as a finite float vector of ``length``, or a ValueError naming ``name``."""
+    """``value`` as a finite float vector of ``length``, or a ValueError naming ``name``.
+
+    What the solvers pass (a float64 array of the right shape) takes a fast path returning the
+    array itself, as ``np.asarray`` would: a float sum is finite only if every term is, so NaN and
+    infinity never pass it (an overflowing sum just takes the full check).
+    """
+    if type(value) is np.ndarray and value.dtype == np.float64 and value.shape == (length,):
+        if math.isfinite(sum(value.tolist())):
+            return value
     try:
         arr = np.asarray(value, dtype=float)
     except (TypeError, ValueError):

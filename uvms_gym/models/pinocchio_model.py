@@ -11,7 +11,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..spec import UVMSSpec
-from ._checks import check_configuration
+from ._checks import check_vector
 
 __all__ = ["PinocchioModel", "numeric_model"]
 
@@ -57,6 +57,7 @@ class PinocchioModel:
         self._cb_frames = [m.addFrame(pin.Frame("cb0", root, _se3(np.eye(3), veh.cb), pin.FrameType.OP_FRAME))]
         self._masses = [veh.mass]
         self._volumes = [veh.volume]
+        cb_points = [(root, veh.cb)]  # (joint, CB in its frame) of each body, for the buoyancy model
 
         mount = _se3(pin.rpy.rpyToMatrix(arm.mount_rpy), arm.mount_translation)
         parent, placement = root, mount
@@ -80,6 +81,7 @@ class PinocchioModel:
             )
             self._masses.append(arm.link_mass[i])
             self._volumes.append(arm.link_volume[i])
+            cb_points.append((jid, cb))
             parent, placement = jid, _dh_constant(d, a, alpha)
         m.addFrame(pin.Frame(f"frame{n}", parent, placement, pin.FrameType.OP_FRAME))
         ee = placement * _se3(pin.rpy.rpyToMatrix(arm.ee_rpy), arm.ee_translation)
@@ -88,6 +90,41 @@ class PinocchioModel:
         self.data = m.createData()
         self.tcm = spec.thrusters.tcm.copy()
         self._g_vec = np.array([0.0, 0.0, spec.fluid.g])
+        self._buoyancy_model = self._make_buoyancy_model(cb_points)
+        self._buoyancy_data = self._buoyancy_model.createData()
+        self._frame_id_cache: dict[tuple[str, ...], tuple[int, ...]] = {}
+
+    def _make_buoyancy_model(self, cb_points: list[tuple[int, np.ndarray]]) -> pin.Model:
+        """The same kinematic tree with point masses rho V_k at the CBs and gravity reversed.
+
+        Its generalized gravity -sum_k J_CBk^T (rho V_k) (-g_I) is the buoyancy term
+        +sum_k J_CBk^T (rho V_k g_I) of :meth:`restoring` (equal to rounding), in one recursive
+        pass instead of one frame Jacobian per body. Gravity and buoyancy stay two models: one
+        with net masses m_k - rho V_k could not hold a neutrally buoyant link's pure moment.
+        """
+        b = pin.Model(self.model)
+        b.gravity.linear = -self._g_vec
+        rho = self.spec.fluid.rho
+        for (jid, cb), V in zip(cb_points, self._volumes, strict=True):
+            b.inertias[jid] = pin.Inertia(rho * V, np.asarray(cb, dtype=float), np.zeros((3, 3)))
+        return b
+
+    def _frame_ids(self, names) -> tuple[int, ...]:
+        """Pinocchio ids of named frames, cached per tuple of names (the lookup is by string).
+
+        Raises:
+            ValueError: an unknown name (Pinocchio would return an id past the end, which
+                ``updateFramePlacement`` does not bounds-check).
+        """
+        key = tuple(names)
+        ids = self._frame_id_cache.get(key)
+        if ids is None:
+            ids = tuple(self.model.getFrameId(n) for n in key)
+            for name, i in zip(key, ids, strict=True):
+                if i >= self.model.nframes:
+                    raise ValueError(f"frames: unknown frame {name!r}")
+            self._frame_id_cache[key] = ids
+        return ids
 
     @property
     def nv(self) -> int:
@@ -95,7 +132,7 @@ class PinocchioModel:
 
     def configuration(self, eta, q) -> np.ndarray:
         """Pinocchio configuration [x, y, z, quaternion (x, y, z, w), q] from (eta, q)."""
-        eta, q = check_configuration(eta, q, self.spec.n_joints)
+        eta, q = check_vector(eta, 6, "eta"), check_vector(q, self.spec.n_joints, "q")
         quat = pin.Quaternion(pin.rpy.rpyToMatrix(eta[3:6])).coeffs()
         return np.concatenate([eta[:3], quat, q])
 
@@ -140,24 +177,32 @@ class PinocchioModel:
         """EE pose, geometric Jacobian, restoring vector and named frame positions in one pass.
 
         The same quantities as :meth:`fk`, :meth:`jacobian`, :meth:`restoring` and
-        :meth:`frame_positions`, from two Pinocchio sweeps instead of five (verification calls
-        this for every solve and every tracked step).
+        :meth:`frame_positions` (equal to rounding: buoyancy comes from the buoyancy model's
+        generalized gravity), from a few Pinocchio sweeps (verification calls this for every solve
+        and every tracked step). Of ``data.oMf`` only the EE and the named frames are updated.
+
+        Raises:
+            ValueError: a bad ``eta`` or ``q``, or an unknown frame name.
         """
         qpin = self.configuration(eta, q)
         m, d = self.model, self.data
-        pin.computeJointJacobians(m, d, qpin)  # includes the forward kinematics
-        pin.updateFramePlacements(m, d)
-        oMe = d.oMf[self._ee]
-        J = pin.getFrameJacobian(m, d, self._ee, _LWA).copy()
-        rho = self.spec.fluid.rho
-        buoyancy = sum(
-            pin.getFrameJacobian(m, d, f, _LWA)[:3].T @ (rho * V * self._g_vec)
-            for f, V in zip(self._cb_frames, self._volumes, strict=True)
-        )
-        positions = np.array([d.oMf[m.getFrameId(n)].translation for n in frames]).reshape(len(frames), 3)
-        p_E, R_E = oMe.translation.copy(), oMe.rotation.copy()
-        g = pin.computeGeneralizedGravity(m, d, qpin).copy() + buoyancy
-        return {"p": p_E, "R": R_E, "J": J, "g": g, "frames": positions}
+        # The EE Jacobian as jacobian() computes it, with the forward kinematics.
+        J = pin.computeFrameJacobian(m, d, qpin, self._ee, _LWA)  # a new array
+        # Only the frames asked for: one updateFramePlacement call each is also cheaper than
+        # indexing data.oMf.
+        oMe = pin.updateFramePlacement(m, d, self._ee)
+        ids = self._frame_ids(frames)
+        positions = np.array([pin.updateFramePlacement(m, d, i).translation for i in ids]).reshape(len(ids), 3)
+        g = pin.computeGeneralizedGravity(m, d, qpin) + pin.computeGeneralizedGravity(
+            self._buoyancy_model, self._buoyancy_data, qpin
+        )  # a new array (computeGeneralizedGravity returns copies of data.g)
+        return {
+            "p": oMe.translation.copy(),
+            "R": oMe.rotation.copy(),
+            "J": J,
+            "g": g,
+            "frames": positions,
+        }
 
     def potential(self, eta, q) -> float:
         """Hydrostatic potential U = sum_k (-m_k g_I . r_CGk + rho V_k g_I . r_CBk) (thesis eq. 2.70)."""
@@ -172,7 +217,7 @@ class PinocchioModel:
     def frame_positions(self, eta, q, names: list[str]) -> np.ndarray:
         """World positions of named frames (e.g. "ee", "cg2"), shape (len(names), 3)."""
         self._update(eta, q)
-        return np.array([self.data.oMf[self.model.getFrameId(n)].translation for n in names])
+        return np.array([self.data.oMf[i].translation for i in self._frame_ids(names)])
 
 
 def numeric_model(spec: UVMSSpec) -> PinocchioModel:

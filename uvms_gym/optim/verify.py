@@ -7,17 +7,18 @@ configuration really holds the wrench (violation <= 1e-6, absolute SI units).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
+from operator import sub
 
 import numpy as np
 import pinocchio as pin
 
-from ..geometry import so3_log
 from ..models._checks import check_vector
 from ..models.pinocchio_model import PinocchioModel
 from ..scene import Scene, get_scene
 from ..spec import UVMSSpec
-from ..statics import box_limits, wrench_map
+from ..statics import box_limits
 
 __all__ = ["VerificationReport", "verify", "verify_configuration", "hull_reach_bound", "TOLERANCE"]
 
@@ -59,13 +60,93 @@ class VerificationReport:
         return bool(np.isfinite(self.max_violation) and self.max_violation <= self.tolerance)
 
 
-def _excess(value, lo, hi) -> float:
-    value = np.atleast_1d(value)
-    return float(np.max(np.maximum(0.0, np.maximum(lo - value, value - hi)), initial=0.0))
+@dataclass(frozen=True)
+class _Limits:
+    """The spec's numbers the checks use, built once per model (bounds as float lists: see :func:`_excess`)."""
+
+    spec: UVMSSpec
+    frames: tuple[str, ...]  # DH frames {1}..{n}
+    arm_points: np.ndarray  # (2n - 1, n): frame origins -> the points kept off the hull (see of())
+    hull_min: np.ndarray  # hull box in {V}
+    hull_max: np.ndarray
+    hull_min_l: list[float]
+    hull_max_l: list[float]
+    attitude_lo: list[float]  # [roll, pitch] limits
+    attitude_hi: list[float]
+    q_lo: list[float]
+    q_hi: list[float]
+    torque_lo: list[float]
+    torque_hi: list[float]
+    tcm: np.ndarray
+    u_lo: list[float]
+    u_hi: list[float]
+    wrench_lo: list[float]  # vehicle rows of box_limits
+    wrench_hi: list[float]
+
+    @classmethod
+    def of(cls, spec: UVMSSpec) -> _Limits:
+        veh, arm, thr = spec.vehicle, spec.arm, spec.thrusters
+        lo, hi = box_limits(spec)
+        # Origins of frames {2}..{n} and midpoints of the links between frames {1}..{n}, as one
+        # matrix product (0.5 is a power of two: 0.5 a + 0.5 b rounds exactly as 0.5 (a + b)).
+        n = spec.n_joints
+        eye = np.eye(n)
+        arm_points = np.vstack([eye[1:], 0.5 * (eye[:-1] + eye[1:])])
+        return cls(
+            spec=spec,
+            frames=tuple(f"frame{i}" for i in range(1, n + 1)),
+            arm_points=arm_points,
+            hull_min=np.array(veh.hull_min, dtype=float),
+            hull_max=np.array(veh.hull_max, dtype=float),
+            hull_min_l=np.asarray(veh.hull_min, float).tolist(),
+            hull_max_l=np.asarray(veh.hull_max, float).tolist(),
+            attitude_lo=[float(veh.roll_limits[0]), float(veh.pitch_limits[0])],
+            attitude_hi=[float(veh.roll_limits[1]), float(veh.pitch_limits[1])],
+            q_lo=np.asarray(arm.joint_lower, float).tolist(),
+            q_hi=np.asarray(arm.joint_upper, float).tolist(),
+            torque_lo=(-np.asarray(arm.torque_limits, float)).tolist(),
+            torque_hi=np.asarray(arm.torque_limits, float).tolist(),
+            tcm=np.array(thr.tcm, dtype=float),
+            u_lo=np.asarray(thr.u_min, float).tolist(),
+            u_hi=np.asarray(thr.u_max, float).tolist(),
+            wrench_lo=lo[:6].tolist(),
+            wrench_hi=hi[:6].tolist(),
+        )
 
 
-def _box_distance(p, lo, hi) -> float:
-    return float(np.linalg.norm(np.maximum(0.0, np.maximum(lo - p, p - hi))))
+def _limits(model: PinocchioModel) -> _Limits:
+    """The model's :class:`_Limits`, cached on the model itself (a dict lookup per call)."""
+    lim = getattr(model, "_verify_limits", None)
+    if lim is None or lim.spec is not model.spec:
+        lim = model._verify_limits = _Limits.of(model.spec)
+    return lim
+
+
+def _nanmax(values: list[float]) -> float:
+    """max() that is NaN when any value is, like np.max (Python's max may skip a NaN)."""
+    return math.nan if any(map(math.isnan, values)) else max(values)
+
+
+def _excess(values: list[float], lo: list[float], hi: list[float]) -> float:
+    """Worst bound violation max(0, lo - v, v - hi) over the entries, NaN if an entry is NaN (as np.max).
+
+    Plain float math on lists: numpy's per-call overhead dominates on these few-element vectors.
+    """
+    worst = max(0.0, *map(sub, lo, values), *map(sub, values, hi))
+    if math.isnan(sum(values)) and any(map(math.isnan, values)):  # max() may have skipped it
+        return math.nan
+    return worst
+
+
+def _rotation_angle(R: np.ndarray) -> float:
+    """|so3_log(R)| (:func:`uvms_gym.geometry.so3_log`'s formula) in float math, ~5x faster than numpy on a 3x3."""
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R.tolist()
+    th = math.acos(min(max((r00 + r11 + r22 - 1) / 2, -1.0), 1.0))
+    w = [(r21 - r12) / 2, (r02 - r20) / 2, (r10 - r01) / 2]
+    if th >= 1e-12:
+        s = math.sin(th)
+        w = [wi * th / s for wi in w]
+    return math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
 
 
 def verify_configuration(
@@ -84,51 +165,57 @@ def verify_configuration(
 ) -> VerificationReport:
     """Recompute every constraint of the hovering NLP at (eta, q, lam[, thrust])."""
     spec = model.spec
-    n = spec.n_joints
-    eta, q = check_vector(eta, 6, "eta"), check_vector(q, n, "q")
+    lim = _limits(model)
+    eta, q = check_vector(eta, 6, "eta"), check_vector(q, spec.n_joints, "q")
     lam, pose = check_vector(lam, 2, "lam"), check_vector(pose, 6, "pose")
     scene = get_scene(scene)
-    frames = tuple(f"frame{i}" for i in range(n + 1)) if scene is not None else ()
-    st = model.statics(eta, q, frames)
-    p_E, R_E = st["p"], st["R"]
-    R_d = pin.rpy.rpyToMatrix(pose[3:6])
+    st = model.statics(eta, q, lim.frames if scene is not None else ())
+    R_E = st["R"]
+    eta_l, lam_l, pose_l = eta.tolist(), lam.tolist(), pose.tolist()
+    # Small vectors as Python floats: numpy's per-call overhead dominates at this size.
+    dx, dy, dz = map(sub, st["p"].tolist(), pose_l[:3])
     v: dict[str, float] = {}
-    v["position"] = float(np.max(np.abs(p_E - pose[:3])))
-    v["orientation"] = float(np.linalg.norm(so3_log(R_d.T @ R_E)))
-    veh = spec.vehicle
+    v["position"] = _nanmax([abs(dx), abs(dy), abs(dz)])
+    v["orientation"] = _rotation_angle(pin.rpy.rpyToMatrix(pose[3:6]).T @ R_E)
     if fix_roll_pitch:
-        v["attitude"] = float(np.max(np.abs(eta[3:5])))
+        v["attitude"] = max(abs(eta_l[3]), abs(eta_l[4]))
     else:
-        v["attitude"] = max(_excess(eta[3], *veh.roll_limits), _excess(eta[4], *veh.pitch_limits))
-    v["joint_limits"] = _excess(q, spec.arm.joint_lower, spec.arm.joint_upper)
-    v["lam_sign"] = float(np.max(np.maximum(0.0, -lam)))
+        v["attitude"] = _excess(eta_l[3:5], lim.attitude_lo, lim.attitude_hi)
+    v["joint_limits"] = _excess(q.tolist(), lim.q_lo, lim.q_hi)
+    v["lam_sign"] = max(0.0, -lam_l[0], -lam_l[1])
 
     if scene is not None:
         R_V = pin.rpy.rpyToMatrix(eta[3:6])
-        corners = eta[:3] + veh.hull_corners @ R_V.T
-        v["panel"] = float(np.max(np.maximum(0.0, corners[:, 0] - (scene.panel_x - scene.panel_clearance))))
-        v["seabed"] = float(np.max(np.maximum(0.0, corners[:, 2] - (scene.seabed_z - scene.seabed_clearance))))
-        origins = st["frames"]
-        pts = list(origins[2:]) + [0.5 * (origins[i] + origins[i + 1]) for i in range(1, n)]
-        dists = [_box_distance(R_V.T @ (pt - eta[:3]), veh.hull_min, veh.hull_max) for pt in pts]
-        v["arm_hull"] = float(max(0.0, scene.arm_hull_clearance - min(dists)))
+        # Highest hull corner along the panel normal x and the depth z: a linear function peaks
+        # over a box at the corner taking, axis by axis, the end with the larger term.
+        (a0, a1, a2), _, (c0, c1, c2) = R_V.tolist()
+        (l0, l1, l2), (h0, h1, h2) = lim.hull_min_l, lim.hull_max_l
+        top_x = max(a0 * l0, a0 * h0) + max(a1 * l1, a1 * h1) + max(a2 * l2, a2 * h2)
+        top_z = max(c0 * l0, c0 * h0) + max(c1 * l1, c1 * h1) + max(c2 * l2, c2 * h2)
+        v["panel"] = max(0.0, eta_l[0] + top_x - (scene.panel_x - scene.panel_clearance))
+        v["seabed"] = max(0.0, eta_l[2] + top_z - (scene.seabed_z - scene.seabed_clearance))
+        # Arm points (joint/EE origins, link midpoints) in {V}: rows R_V^T (p - eta_1).
+        local = (lim.arm_points @ st["frames"] - eta[:3]) @ R_V
+        # Offset from the nearest box point: local - hi above, local - lo = -(lo - local) below, 0 inside.
+        gap = local - np.minimum(np.maximum(local, lim.hull_min), lim.hull_max)
+        closest = math.sqrt(min(x * x + y * y + z * z for x, y, z in gap.tolist()))  # sqrt is monotone
+        v["arm_hull"] = max(0.0, scene.arm_hull_clearance - closest)
 
-    g = st["g"]
-    E = wrench_map(st["J"], R_E, _unit(force_axis), _unit(moment_axis))
-    tau = g + E @ lam  # thesis eq. 3.2 with h_e = [lam_f e_f; lam_mu e_mu]
-    t = spec.arm.torque_limits
-    v["joint_torque"] = _excess(tau[6:], -t, t)
+    # tau = g + J^T h_e with h_e = [lam_f e_f; lam_mu e_mu], e = R_E a (thesis eqs. 3.2, 3.22).
+    h_e = (np.array([_unit(force_axis, lam_l[0]), _unit(moment_axis, lam_l[1])]) @ R_E.T).ravel()
+    tau = st["g"] + st["J"].T @ h_e
+    tau_l = tau.tolist()
+    v["joint_torque"] = _excess(tau_l[6:], lim.torque_lo, lim.torque_hi)
     if actuators == "allocation":
         if thrust is None:
             raise ValueError("thrust: the allocation model needs the thrusts to verify")
         u = check_vector(thrust, spec.n_thrusters, "thrust")
-        v["allocation"] = float(np.max(np.abs(spec.thrusters.tcm @ u - tau[:6])))
-        v["thrust_limits"] = _excess(u, spec.thrusters.u_min, spec.thrusters.u_max)
+        v["allocation"] = _nanmax(list(map(abs, map(sub, (lim.tcm @ u).tolist(), tau_l[:6]))))
+        v["thrust_limits"] = _excess(u.tolist(), lim.u_lo, lim.u_hi)
     else:
-        lo, hi = box_limits(spec)
-        v["wrench_box"] = _excess(tau[:6], lo[:6], hi[:6])
+        v["wrench_box"] = _excess(tau_l[:6], lim.wrench_lo, lim.wrench_hi)
     return VerificationReport(
-        position_error=float(np.linalg.norm(p_E - pose[:3])),
+        position_error=math.sqrt(dx * dx + dy * dy + dz * dz),
         orientation_error=v["orientation"],
         violations=v,
         tau=tau,
@@ -137,9 +224,15 @@ def verify_configuration(
     )
 
 
-def _unit(axis) -> np.ndarray:
+def _unit(axis, scale: float) -> list[float]:
+    """``scale`` times the unit vector along ``axis``."""
     a = check_vector(axis, 3, "axis")
-    return a / np.linalg.norm(a)
+    x, y, z = a.tolist()
+    norm = math.sqrt(x * x + y * y + z * z)
+    if norm == 0.0:  # NaNs, as numpy's 0 / 0 (with its warning)
+        return (a / norm * scale).tolist()
+    s = scale / norm
+    return [x * s, y * s, z * s]
 
 
 def verify(
