@@ -14,7 +14,7 @@ uvms_gym/HoverConfig-v0:
   noise_type: normal
   noise_std: 0.05
   policy_kwargs:
-    net_arch: [256, 256]
+    net_arch: [64, 64]
   bc:
     epochs: 300
     batch_size: 256
