@@ -91,6 +91,31 @@ def test_degenerate_optima_are_tracked(problem):
         assert _reverify(problem, step).ok
 
 
+def test_linf_tracker_follows_the_better_branch(spec):
+    # linf = max(lam_f, lam_mu): the tracker follows both linear optima and reports the better one.
+    from uvms_gym.optim import HoverProblem
+
+    linf = HoverProblem(spec, norm="linf")
+    poses = ee_path([-0.5, 0.2, 0.1, 0, 0, 0], CASE1_GOAL, 12)
+    ref = plan(linf, poses, method="resolve")
+    trk = plan(linf, poses, method="sensitivity")
+    assert ref.success and trk.success
+    assert trk.n_exact_solves < len(poses)
+    assert _gap(trk, ref).max() <= 5e-3
+    for step in trk.steps:
+        assert step.objective == pytest.approx(max(step.lam), rel=1e-12)
+        assert _reverify(linf, step).ok
+
+
+def test_problem_variant_keeps_the_settings(problem):
+    other = problem.variant(norm="linf")
+    assert other.norm == "linf" and problem.norm == "l1"
+    assert (other.w, other.actuators, other.fix_roll_pitch) == (problem.w, problem.actuators, problem.fix_roll_pitch)
+    np.testing.assert_array_equal(other.moment_axis, problem.moment_axis)
+    with pytest.raises(ValueError, match="unknown"):
+        problem.variant(colour="red")
+
+
 def test_start_is_passed_through(problem, case1_path):
     first = problem.solve(case1_path[0], w=0.9)
     res = plan(problem, case1_path[:3], method="resolve", start=first)

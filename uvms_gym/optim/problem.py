@@ -128,6 +128,24 @@ class HoverProblem:
         self.policy = None  # WarmStart for start="policy" (the shipped default on first use)
         self.memory = None  # NearestNeighbourStart for start="nearest"
 
+    def variant(self, **changes) -> HoverProblem:
+        """The same problem with some constructor arguments changed (e.g. ``norm="l1"``)."""
+        args = {
+            "w": self.w,
+            "norm": self.norm,
+            "actuators": self.actuators,
+            "force_axis": self.force_axis,
+            "moment_axis": self.moment_axis,
+            "fix_roll_pitch": self.fix_roll_pitch,
+            "scene": self.scene,
+        }
+        unknown = set(changes) - set(args)
+        if unknown:
+            raise ValueError(f"variant: unknown argument(s) {sorted(unknown)}")
+        other = HoverProblem(self.spec, **(args | changes))
+        other.policy, other.memory = self.policy, self.memory
+        return other
+
     # ------------------------------------------------------------------ construction
     @staticmethod
     def check_w(w) -> float:

@@ -226,7 +226,9 @@ def plan(
     Args:
         problem: a :class:`~uvms_gym.optim.HoverProblem`.
         poses: (k, 6) EE poses [x, y, z, roll, pitch, yaw] (e.g. from :func:`ee_path`).
-        method: "resolve" (exact solve at every pose) or "sensitivity" (the tracker).
+        method: "resolve" (exact solve at every pose) or "sensitivity" (the tracker; with the linf
+            norm it tracks the largest-force and the largest-moment optima and reports the better,
+            and a pose counts as an exact solve when either branch re-solved).
         start: the start of the first exact solve, passed to ``problem.solve`` unchanged
             ("cold", an x0 array, a :class:`~uvms_gym.optim.Solution`, ...).
         w: objective weight (default: the problem's).
@@ -250,11 +252,11 @@ def plan(
         n_corr = int(corrector)
     else:
         raise ValueError(f"corrector: expected a bool or a non-negative int, got {corrector!r}")
-    if method == "sensitivity" and problem.norm == "linf":
-        raise ValueError("method 'sensitivity': the linf norm solves two NLPs per pose; use 'resolve'")
     result = Plan(method=method, w=w, solver=solver, corrector=n_corr if method == "sensitivity" else 0)
     if method == "resolve":
         _plan_resolve(problem, poses, start, w, solver, max_iter, result)
+    elif problem.norm == "linf":
+        _plan_linf_sensitivity(problem, poses, start, n_corr, solver, max_iter, result)
     else:
         _plan_sensitivity(problem, poses, start, w, n_corr, solver, max_iter, result)
     return result
@@ -435,3 +437,39 @@ def _plan_sensitivity(problem, poses, start, w, n_corr, solver, max_iter, result
         if not sol.success and not isinstance(tr.last, Solution | Prediction) and sol.x is not None:
             tr.last = np.array(sol.x, float)
         result.steps.append(_step_from_solution(sol, pose, w, problem.norm, time.perf_counter() - t0, note))
+
+
+def _plan_linf_sensitivity(problem, poses, start, n_corr, solver, max_iter, result: Plan) -> None:
+    """linf (thesis eq. 3.7): max(lam_f, lam_mu) is best at the better of two linear optima, the
+    largest lam_f (c = e_1, the l1 problem at w = 0) and the largest lam_mu (c = e_2, w = 1). Both
+    are tracked along the path; each pose reports the better verified one, and costs both."""
+    branch = getattr(problem, "_linf_branch", None)
+    if branch is None:
+        branch = problem._linf_branch = problem.variant(norm="l1")
+    plans = [
+        plan(branch, poses, "sensitivity", start=start, w=w_b, corrector=n_corr, solver=solver, max_iter=max_iter)
+        for w_b in (0.0, 1.0)
+    ]
+    for pose, a, b in zip(poses, plans[0].steps, plans[1].steps, strict=True):
+        for s in (a, b):
+            s.objective = wrench_norm(s.lam, result.w, "linf")
+        ok = [s for s in (a, b) if s.success]
+        best = max(ok, key=lambda s: s.objective) if ok else min((a, b), key=lambda s: s.max_violation)
+        notes = [f"{name}: {s.note}" for name, s in (("max lam_f", a), ("max lam_mu", b)) if s.note]
+        result.steps.append(
+            PlanStep(
+                pose=np.array(pose, float),
+                eta=best.eta,
+                q=best.q,
+                lam=best.lam,
+                thrust=best.thrust,
+                joint_torque=best.joint_torque,
+                status=best.status,
+                exact_solve=a.exact_solve or b.exact_solve,
+                time_s=a.time_s + b.time_s,
+                objective=best.objective,
+                max_violation=best.max_violation,
+                note="; ".join(notes),
+                iterations=a.iterations + b.iterations,
+            )
+        )
