@@ -190,9 +190,24 @@ def test_step_before_reset_raises():
 # ------------------------------------------------------------------------------------ physics
 
 
-def test_fast_force_path_equals_mujoco_model(spec):
-    # ValveSim.advance applies hydrostatics and damping through xfrc_applied; MujocoModel through
-    # qfrc_applied. Same state, current and ctrl: the same accelerations.
+def _reference_qfrc(sim, d):
+    """Hydrostatics and damping written out with mj_applyFT at the CBs and the {V} origin (a reference)."""
+    m, spec = sim.model, sim.spec
+    qfrc = np.zeros(m.nv)
+    rho_g = spec.fluid.rho * spec.fluid.g
+    for body, vol, site in sim._buoyant:
+        mujoco.mj_applyFT(m, d, np.array([0, 0, -rho_g * vol]), np.zeros(3), d.site_xpos[site].copy(), body, qfrc)
+    vs, veh, vd = spec.vehicle, sim._vehicle, sim._vd
+    R = d.xmat[veh].reshape(3, 3)
+    nu_r = np.concatenate([R.T @ (d.qvel[vd : vd + 3] - sim.current), d.qvel[vd + 3 : vd + 6]])
+    tau = -(vs.linear_damping + vs.quadratic_damping * np.abs(nu_r)) * nu_r
+    mujoco.mj_applyFT(m, d, R @ tau[:3], R @ tau[3:], d.xpos[veh].copy(), veh, qfrc)
+    return qfrc
+
+
+def test_applied_forces_equal_a_plain_reference(spec):
+    # MujocoModel applies hydrostatics and damping through xfrc_applied at each CoM with constant
+    # parts precomputed; the same forces as generalized forces at the CBs and the {V} origin.
     sim = ValveSim(spec)
     rng = np.random.default_rng(0)
     for _ in range(10):
@@ -201,20 +216,32 @@ def test_fast_force_path_equals_mujoco_model(spec):
         sim.current = rng.normal(size=3) * 0.3
         ctrl = rng.uniform(sim.ctrl_lo, sim.ctrl_hi)
         sim.set_state(eta, q, rng.normal(size=10) * 0.5)
-        sim.data.xfrc_applied[:] = 1.0  # stale forces from advance(): MujocoModel's path must ignore them
         sim.accelerations(ctrl)
-        reference = sim.data.qacc.copy()
+        fast = sim.data.qacc.copy()
         d = sim.data
-        d.qfrc_applied[:] = 0.0
         mujoco.mj_fwdPosition(sim.model, d)
-        mujoco.mj_fwdVelocity(sim.model, d)
-        sim._current_list = sim.current.tolist()
-        sim._apply_forces(d)
+        d.xfrc_applied[:] = 0.0
+        d.qfrc_applied[:] = _reference_qfrc(sim, d)
         mujoco.mj_forward(sim.model, d)
-        assert np.allclose(d.qacc, reference, atol=1e-9)
+        assert np.allclose(d.qacc, fast, atol=1e-9)
         g, R = sim.restoring_now()
         eta_now, q_now, _ = sim.state()
         assert np.allclose(g, sim.restoring(eta_now, q_now), atol=1e-9)
+
+
+def test_step_and_advance_agree(spec):
+    a, b = ValveSim(spec), ValveSim(spec)
+    eta, q = DEFAULT_START["girona500_arm5e"]
+    for sim in (a, b):
+        sim.current = [0.1, -0.2, 0.05]
+        sim.set_state(eta, q, np.full(10, 0.1))
+    ctrl = np.linspace(-20, 20, a.nu)
+    a.step(ctrl, n_steps=30)
+    b.advance(ctrl, 30)
+    np.testing.assert_array_equal(a.data.qpos, b.data.qpos)
+    a.step(ctrl, ee_wrench=np.zeros(6), n_steps=5)  # the EE-wrench path, at zero wrench: the same physics
+    b.advance(ctrl, 5)
+    np.testing.assert_allclose(a.data.qpos, b.data.qpos, atol=1e-12)
 
 
 def test_grasp_weld_attaches_without_a_snap(spec):

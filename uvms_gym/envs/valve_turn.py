@@ -532,7 +532,7 @@ class ValveTurnEnv(gym.Env):
         ex, ey, ez = d.site_xpos[sim.site_ee].tolist()
         hx, hy, hz = self._handle_list
         angle, rate = qpos[sim.valve_qadr], qvel[sim.valve_dadr]
-        cx, cy, cz = sim._current_list_now()
+        cx, cy, cz = sim.current.tolist()
         vals = [
             (x - mx) / sx,
             (y - my) / sy,

@@ -490,6 +490,7 @@ class MujocoModel:
         self.data = mujoco.MjData(self.model)
         self._scratch = mujoco.MjData(self.model)
         self._current = np.zeros(3)
+        self._current_list = [0.0, 0.0, 0.0]
         m, n, p = self.model, spec.n_joints, spec.n_thrusters
         self.n, self.p = n, p
 
@@ -515,7 +516,35 @@ class MujocoModel:
         ]
         valve = _id(mujoco.mjtObj.mjOBJ_JOINT, "valve")
         self._valve_q = int(m.jnt_qposadr[valve]) if valve >= 0 else None
+        self._init_applied_forces()
         mujoco.mj_forward(m, self.data)
+
+    def _init_applied_forces(self) -> None:
+        """Constant parts of the hydrostatic and damping forces, applied as ``xfrc_applied`` at each CoM."""
+        m, spec = self.model, self.spec
+        rho_g = spec.fluid.rho * spec.fluid.g
+        self._xfrc_const = np.zeros((m.nbody, 6))
+        self._offset_links: list[tuple[int, np.ndarray, float]] = []  # (body, CB - CoM in the body frame, B)
+        for body, volume, site in self._buoyant:
+            lever = m.site_pos[site] - m.body_ipos[body]  # CB relative to the CoM, body frame
+            if body != self._vehicle:
+                self._xfrc_const[body, 2] = -rho_g * volume  # upward in NED; the vehicle row is per step
+                if np.abs(lever).max() > 1e-12:
+                    self._offset_links.append((body, lever.copy(), rho_g * volume))
+        v = spec.vehicle
+        self._d_lin_list, self._d_quad_list = v.linear_damping.tolist(), v.quadratic_damping.tolist()
+        cg = m.body_ipos[self._vehicle]
+        self._cg_list, self._cg_offset = cg.tolist(), bool(np.abs(cg).max() > 1e-12)
+        self._cb_lever = (m.site_pos[self._buoyant[0][2]] - cg).tolist()  # vehicle CB relative to its CoM, {V}
+        self._buoyancy_vehicle = rho_g * spec.vehicle.volume
+        # Views into self.data (MjData keeps its buffers for life): no per-step array creation.
+        self._views = (
+            self.data.xmat[self._vehicle],
+            self.data.qvel[self._vd : self._vd + 6],
+            self.data.xfrc_applied[self._vehicle],
+        )
+        self._g_data = mujoco.MjData(m)  # zero-velocity scratch of restoring_now
+        self._g_bias = np.zeros(m.nv)
 
     # ----------------------------------------------------------------------------- properties
     @property
@@ -597,22 +626,67 @@ class MujocoModel:
             mujoco.mj_applyFT(self.model, d, force, np.zeros(3), d.site_xpos[site].copy(), body, qfrc)
         return qfrc
 
-    def _external_qfrc(self, d: mujoco.MjData, ee_wrench: np.ndarray | None) -> np.ndarray:
-        """Buoyancy + vehicle damping (relative to the current) + EE wrench at d's state, MuJoCo dofs."""
-        qfrc = self._buoyancy_qfrc(d)
-        vs = self.spec.vehicle
-        R = d.xmat[self._vehicle].reshape(3, 3)
-        qvel = d.qvel[self._vd : self._vd + 6]
-        nu_r = np.concatenate([R.T @ qvel[:3] - R.T @ self._current, qvel[3:6]])
-        tau_d = -(vs.linear_damping + vs.quadratic_damping * np.abs(nu_r)) * nu_r  # in {V}, at the {V} origin
-        origin = d.xpos[self._vehicle].copy()
-        mujoco.mj_applyFT(self.model, d, R @ tau_d[:3], R @ tau_d[3:], origin, self._vehicle, qfrc)
+    def _apply_offset_links(self, d: mujoco.MjData) -> None:
+        """Buoyancy torques of the arm links whose CB is not at their CoM (none for the default spec)."""
+        for body, lever, buoyancy in self._offset_links:
+            r = d.xmat[body].reshape(3, 3) @ lever  # CB - CoM in {I}; torque r x [0, 0, -B]
+            d.xfrc_applied[body, 3] = -buoyancy * r[1]
+            d.xfrc_applied[body, 4] = buoyancy * r[0]
+
+    def _vehicle_wrench(self, xmat: list[float], qvel: list[float]) -> tuple[float, ...]:
+        """The vehicle's xfrc_applied row (force, torque at its CoM, {I}): buoyancy at the CB plus damping.
+
+        Damping acts on the velocity relative to the current (thesis eq. 2.27 with nu_r). Python
+        floats: for 3-vectors several times faster than numpy calls, and this runs every physics step.
+        """
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = xmat
+        vx, vy, vz, wx, wy, wz = qvel
+        cx, cy, cz = self._current_list
+        vx, vy, vz = vx - cx, vy - cy, vz - cz
+        # Body-frame relative velocity nu = [R^T (v - current); w] and damping -(D_l + D_q |nu|) nu.
+        u = r00 * vx + r10 * vy + r20 * vz
+        v = r01 * vx + r11 * vy + r21 * vz
+        w = r02 * vx + r12 * vy + r22 * vz
+        (l0, l1, l2, l3, l4, l5), (k0, k1, k2, k3, k4, k5) = self._d_lin_list, self._d_quad_list
+        fu, fv, fw = -(l0 + k0 * abs(u)) * u, -(l1 + k1 * abs(v)) * v, -(l2 + k2 * abs(w)) * w
+        tu, tv, tw = -(l3 + k3 * abs(wx)) * wx, -(l4 + k4 * abs(wy)) * wy, -(l5 + k5 * abs(wz)) * wz
+        fx = r00 * fu + r01 * fv + r02 * fw
+        fy = r10 * fu + r11 * fv + r12 * fw
+        fz = r20 * fu + r21 * fv + r22 * fw
+        mx = r00 * tu + r01 * tv + r02 * tw
+        my = r10 * tu + r11 * tv + r12 * tw
+        mz = r20 * tu + r21 * tv + r22 * tw
+        # Buoyancy at the CB: torque (R c) x [0, 0, -B] about the CoM, c = CB - CoM in {V}.
+        c0, c1, c2 = self._cb_lever
+        B = self._buoyancy_vehicle
+        mx -= B * (r10 * c0 + r11 * c1 + r12 * c2)
+        my += B * (r00 * c0 + r01 * c1 + r02 * c2)
+        if self._cg_offset:  # the damping acts at the {V} origin: lever -R cg to the CoM
+            g0, g1, g2 = self._cg_list
+            ax = -(r00 * g0 + r01 * g1 + r02 * g2)
+            ay = -(r10 * g0 + r11 * g1 + r12 * g2)
+            az = -(r20 * g0 + r21 * g1 + r22 * g2)
+            mx += ay * fz - az * fy
+            my += az * fx - ax * fz
+            mz += ax * fy - ay * fx
+        return (fx, fy, fz - B, mx, my, mz)
+
+    def _apply_forces(self, d: mujoco.MjData, ee_wrench: np.ndarray | None) -> None:
+        """Hydrostatics, vehicle damping and the EE wrench at d's kinematics and velocities.
+
+        Hydrostatics and damping go to ``xfrc_applied`` (the links' buoyancy rows are constant);
+        h_e is the wrench the EE exerts ON the environment (statics: tau = g + J^T h_e), so the
+        environment pushes back on the EE with -h_e at the EE point, through ``qfrc_applied``.
+        """
+        d.xfrc_applied[:] = self._xfrc_const
+        if self._offset_links:
+            self._apply_offset_links(d)
+        veh, vd = self._vehicle, self._vd
+        d.xfrc_applied[veh] = self._vehicle_wrench(d.xmat[veh].tolist(), d.qvel[vd : vd + 6].tolist())
+        d.qfrc_applied[:] = 0.0
         if ee_wrench is not None:
-            # h_e is the wrench the EE exerts ON the environment (statics: tau = g + J^T h_e); the
-            # environment pushes back on the EE with -h_e, applied at the EE point.
             point = d.site_xpos[self._ee].copy()
-            mujoco.mj_applyFT(self.model, d, -ee_wrench[:3], -ee_wrench[3:], point, self._links[-1], qfrc)
-        return qfrc
+            mujoco.mj_applyFT(self.model, d, -ee_wrench[:3], -ee_wrench[3:], point, self._links[-1], d.qfrc_applied)
 
     def _forward(self, ctrl, ee_wrench) -> None:
         """Set ctrl, apply the external forces at the current state and run mj_forward on ``data``."""
@@ -620,9 +694,9 @@ class MujocoModel:
         if ctrl is not None:
             self.data.ctrl[:] = self._check_ctrl(ctrl)
         m, d = self.model, self.data
+        self._current_list = self._current.tolist()
         mujoco.mj_fwdPosition(m, d)
-        mujoco.mj_fwdVelocity(m, d)
-        d.qfrc_applied[:] = self._external_qfrc(d, ee)
+        self._apply_forces(d, ee)
         mujoco.mj_forward(m, d)
 
     # ------------------------------------------------------------------------------ public API
@@ -705,12 +779,54 @@ class MujocoModel:
         ee = self._check_wrench(ee_wrench)
         if int(n_steps) != n_steps or n_steps < 0:
             raise ValueError(f"n_steps: expected a non-negative integer, got {n_steps!r}")
+        if ee is None:
+            self.advance(ctrl, int(n_steps))
+            return
         m, d = self.model, self.data
         d.ctrl[:] = ctrl
+        self._current_list = self._current.tolist()
         for _ in range(int(n_steps)):
             mujoco.mj_step1(m, d)  # kinematics and velocities of the current state
-            d.qfrc_applied[:] = self._external_qfrc(d, ee)
+            self._apply_forces(d, ee)
             mujoco.mj_step2(m, d)
+
+    def advance(self, ctrl: np.ndarray, n_steps: int) -> None:
+        """``n_steps`` physics steps under ``ctrl`` (already validated) without an EE wrench: the fast path.
+
+        Per step only the vehicle's force row (and offset link CBs) is rewritten; everything else
+        MuJoCo keeps between steps.
+        """
+        m, d = self.model, self.data
+        d.ctrl[:] = ctrl
+        d.qfrc_applied[:] = 0.0
+        d.xfrc_applied[:] = self._xfrc_const
+        self._current_list = self._current.tolist()
+        xmat, qvel, row = self._views
+        step1, step2, wrench = mujoco.mj_step1, mujoco.mj_step2, self._vehicle_wrench
+        others = self._apply_offset_links if self._offset_links else None
+        for _ in range(n_steps):
+            step1(m, d)
+            if others is not None:
+                others(d)
+            row[:] = wrench(xmat.tolist(), qvel.tolist())
+            step2(m, d)
+
+    def set_current_unchecked(self, value: np.ndarray) -> None:
+        """Set the water current (3,) m/s in {I} without validation (an env's per-step update)."""
+        self._current = value
+
+    def restoring_now(self) -> tuple[np.ndarray, np.ndarray]:
+        """(g, R_IV): :meth:`restoring` at the simulation's current configuration, and the vehicle rotation.
+
+        Computed on a private zero-velocity scratch ``MjData`` without converting to (eta, q) and back.
+        """
+        m, s = self.model, self._g_data
+        s.qpos[:] = self.data.qpos
+        mujoco.mj_kinematics(m, s)
+        mujoco.mj_comPos(m, s)
+        mujoco.mj_rne(m, s, 0, self._g_bias)  # qvel = 0 in this scratch: gravity only
+        R = s.xmat[self._vehicle].reshape(3, 3).copy()
+        return self._to_zeta(self._g_bias - self._buoyancy_qfrc(s), R), R
 
     def render(self, width: int = 640, height: int = 480, camera: str = "overview") -> np.ndarray:
         """An RGB image (height, width, 3) uint8 of the current state from a named camera.
