@@ -13,8 +13,10 @@ a negative one on a lower bound. The l1 objective is linear in lam, so many opti
 the active constraints alone and H only enters the multiplier sensitivities (eq. 3.59).
 
 Degenerate points (weakly active constraints, LICQ failure, a singular reduced Hessian or an
-ill-conditioned U) are detected and reported, never silently used: the thesis's formulas
-assume a regular non-degenerate point (sec. 3.4.1, footnote 6).
+ill-conditioned U) are detected and reported by :func:`kkt_sensitivities`, never silently used:
+the thesis's formulas assume a regular non-degenerate point (sec. 3.4.1, footnote 6). The
+tracker's :func:`linearize` goes on where it safely can (an independent subset of the active
+rows, flat directions pinned) and says what it left out; its steps are verified independently.
 """
 
 from __future__ import annotations
@@ -45,6 +47,7 @@ __all__ = [
 
 TOL_ACTIVE = 1e-6  # a constraint within this (relative to 1 + |bound|) of a bound is at it
 TOL_MULT = 1e-6  # a multiplier above this (relative to max(1, |grad f|)) is nonzero
+TOL_COMPLEMENTARITY = 1e-7  # |multiplier| * slack below this is an interior-point residue, not a push
 COND_MAX = 1e12  # condition number of the equilibrated U beyond which it counts as singular
 RANK_TOL = 1e-9  # smallest singular value of the row-normalised active Jacobian (LICQ)
 
@@ -194,29 +197,33 @@ class ActiveSet:
         ]
 
 
-def _classify(values, lo, hi, mult, kind, problem, tol_active, tol_mult):
-    """Active rows, held values, inequality flags, weak and inconsistent names for one kind (g or x)."""
-    rows, held, ineq, weak, bad = [], [], [], [], []
-    for i in range(values.size):
-        v, a, b, m = values[i], lo[i], hi[i], mult[i]
-        if a == b:  # equality or fixed variable: always active
-            rows.append(i)
-            held.append(a)
-            ineq.append(False)
-            continue
-        at_lo = np.isfinite(a) and abs(v - a) <= tol_active * (1 + abs(a))
-        at_hi = np.isfinite(b) and abs(v - b) <= tol_active * (1 + abs(b))
-        if abs(m) > tol_mult:
-            side_ok = at_hi if m > 0 else at_lo
-            if not side_ok:
-                bad.append(f"{kind}:{constraint_name(problem, kind, i)} (multiplier {m:.3g}, value {v:.6g})")
-                continue
-            rows.append(i)
-            held.append(b if m > 0 else a)
-            ineq.append(True)
-        elif at_lo or at_hi:
-            weak.append(f"{kind}:{constraint_name(problem, kind, i)} (multiplier {m:.3g})")
-    return (np.array(rows, dtype=int), np.array(held, dtype=float), np.array(ineq, dtype=bool), weak, bad)
+def _active_rows(values, lo, hi, mult, tol_active: float, tol_mult: float):
+    """Split rows of one kind (g or x) into the active set, weakly active rows and KKT failures.
+
+    Active: equalities, and inequalities whose multiplier pushes on the bound they sit at. A
+    multiplier on a row away from its bound is an interior-point residue (inactive) when
+    |multiplier| * slack is below TOL_COMPLEMENTARITY, and a KKT failure otherwise. Weak: at a
+    bound with a ~zero multiplier. Returns (rows, held values, sign, weak rows, bad rows); sign is
+    0 for an equality and +1/-1 for an inequality held at its upper/lower bound.
+    """
+    values, mult = np.asarray(values, float), np.asarray(mult, float)
+    eq = lo == hi
+    pushed = np.where(mult > 0, hi, lo)
+    finite = np.isfinite(pushed)
+    slack = np.where(finite, np.abs(values - np.where(finite, pushed, 0.0)), np.inf)
+    near = finite & (slack <= tol_active * (1 + np.abs(np.where(finite, pushed, 0.0))))
+    big = np.abs(mult) > tol_mult
+    active = ~eq & big & near
+    residue = ~eq & big & ~near & (np.abs(mult) * np.where(finite, slack, 0.0) <= TOL_COMPLEMENTARITY) & finite
+    bad = ~eq & big & ~near & ~residue
+    at_bound = (np.isfinite(lo) & (np.abs(values - lo) <= tol_active * (1 + np.abs(lo)))) | (
+        np.isfinite(hi) & (np.abs(values - hi) <= tol_active * (1 + np.abs(hi)))
+    )
+    weak = ~eq & ~active & ~bad & at_bound
+    rows = np.flatnonzero(eq | active)
+    held = np.where(eq, lo, pushed)[rows]
+    sign = np.where(eq, 0.0, np.sign(mult))[rows]
+    return rows, held, sign, np.flatnonzero(weak), np.flatnonzero(bad)
 
 
 def _mult_tol(grad_f: np.ndarray, tol_mult: float) -> float:
@@ -228,13 +235,20 @@ def active_set(
 ) -> ActiveSet:
     """Identify J: equalities, and inequalities/bounds with nonzero multipliers (thesis eq. 3.40)."""
     tm = tol_mult if grad_f is None else _mult_tol(grad_f, tol_mult)
-    gr, gv, gi, gw, gb = _classify(
-        np.asarray(g, float), problem.lbg, problem.ubg, np.asarray(lam_g, float), "g", problem, tol_active, tm
-    )
-    xr, xv, xi, xw, xb = _classify(
-        np.asarray(x, float), problem.lbx, problem.ubx, np.asarray(lam_x, float), "x", problem, tol_active, tm
-    )
-    return ActiveSet(gr, gv, gi, xr, xv, xi, tuple(gw + xw), tuple(gb + xb))
+    weak, bad, parts = [], [], []
+    for kind, values, lo, hi, mult in (
+        ("g", np.asarray(g, float), problem.lbg, problem.ubg, np.asarray(lam_g, float)),
+        ("x", np.asarray(x, float), problem.lbx, problem.ubx, np.asarray(lam_x, float)),
+    ):
+        rows, held, sign, w_rows, b_rows = _active_rows(values, lo, hi, mult, tol_active, tm)
+        parts.append((rows, held, sign != 0))
+        weak += [f"{kind}:{constraint_name(problem, kind, i)} (multiplier {mult[i]:.3g})" for i in w_rows]
+        bad += [
+            f"{kind}:{constraint_name(problem, kind, i)} (multiplier {mult[i]:.3g}, value {values[i]:.6g})"
+            for i in b_rows
+        ]
+    (gr, gv, gi), (xr, xv, xi) = parts
+    return ActiveSet(gr, gv, gi, xr, xv, xi, tuple(weak), tuple(bad))
 
 
 def estimate_multipliers(problem, x, P, tol_active: float = TOL_ACTIVE) -> tuple[np.ndarray, np.ndarray]:
@@ -526,7 +540,6 @@ def newton_correct(problem, active: ActiveSet, pred: Prediction) -> tuple[Predic
 
 
 # ---------------------------------------------------------------------------------------- tracking
-TOL_COMPLEMENTARITY = 1e-7  # |multiplier| * slack below this is an interior-point residue, not a push
 TOL_INDEPENDENT = 1e-8  # a normalised active row closer than this to the span of the others is dependent
 FLAT_TOL = 1e-8  # reduced-Hessian eigenvalues within this (relative) of zero are flat directions
 FLAT_PROXIMAL = 1e-3  # relative weight of the proximal term on flat directions
@@ -601,32 +614,6 @@ class Linearization:
         return self.active.full_multipliers(z[self._nx :], self._nx, self._ng)
 
 
-def _tracking_rows(values, lo, hi, mult, tol_active: float, tol_mult: float):
-    """Split rows of one kind into equalities, active inequalities, inactive ones and KKT failures.
-
-    Returns (rows, held values, sign, weak rows, bad rows): sign is 0 for an equality and +1/-1 for
-    an inequality pushed at its upper/lower bound.
-    """
-    values, mult = np.asarray(values, float), np.asarray(mult, float)
-    eq = lo == hi
-    pushed = np.where(mult > 0, hi, lo)
-    finite = np.isfinite(pushed)
-    slack = np.where(finite, np.abs(values - np.where(finite, pushed, 0.0)), np.inf)
-    near = finite & (slack <= tol_active * (1 + np.abs(np.where(finite, pushed, 0.0))))
-    big = np.abs(mult) > tol_mult
-    active = ~eq & big & near
-    residue = ~eq & big & ~near & (np.abs(mult) * np.where(finite, slack, 0.0) <= TOL_COMPLEMENTARITY) & finite
-    bad = ~eq & big & ~near & ~residue
-    at_bound = (np.isfinite(lo) & (np.abs(values - lo) <= tol_active * (1 + np.abs(lo)))) | (
-        np.isfinite(hi) & (np.abs(values - hi) <= tol_active * (1 + np.abs(hi)))
-    )
-    weak = ~eq & ~active & at_bound
-    rows = np.flatnonzero(eq | active)
-    held = np.where(eq, lo, pushed)[rows]
-    sign = np.where(eq, 0.0, np.sign(mult))[rows]
-    return rows, held, sign, np.flatnonzero(weak), np.flatnonzero(bad)
-
-
 def _independent(A: np.ndarray, order: np.ndarray) -> np.ndarray:
     """Rows of A kept by greedy Gram-Schmidt in ``order`` (a maximal linearly independent subset)."""
     basis: list[np.ndarray] = []
@@ -650,8 +637,8 @@ def _candidates(problem, k, x, lam_x, lam_g, tol_active, tol_mult):
     """
     nx = problem.nx
     tm = _mult_tol(k["grad_f"], tol_mult)
-    gr, gv, gs, gweak, gbad = _tracking_rows(k["g"], problem.lbg, problem.ubg, lam_g, tol_active, tm)
-    xr, xv, xs, xweak, xbad = _tracking_rows(x, problem.lbx, problem.ubx, lam_x, tol_active, tm)
+    gr, gv, gs, gweak, gbad = _active_rows(k["g"], problem.lbg, problem.ubg, lam_g, tol_active, tm)
+    xr, xv, xs, xweak, xbad = _active_rows(x, problem.lbx, problem.ubx, lam_x, tol_active, tm)
     if gbad.size or xbad.size:
         bad = [f"g:{constraint_name(problem, 'g', i)}" for i in gbad]
         return "not a KKT point: " + ", ".join(bad + [f"x:{constraint_name(problem, 'x', i)}" for i in xbad])
