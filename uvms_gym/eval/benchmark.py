@@ -68,6 +68,7 @@ def _row(index: int, start: str, solver: str, sol, elapsed: float) -> dict:
         "q": d["q"],
         "lam": d["lam"],
         "message": d["message"],
+        "proven_infeasible": d["proven_infeasible"],
     }
 
 
@@ -186,11 +187,15 @@ def summarize(rows: list[dict]) -> dict:
         times = np.array([r["solve_time_s"] for r in rs], float)
         gaps = np.array([(best[r["task"]] - r["objective"]) / max(abs(best[r["task"]]), 1e-9) for r in ok])
         solvable = [r for r in rs if r["task"] in best]
+        feasible = [r for r in rs if not r.get("proven_infeasible")]
         summary[key] = {
             "n": len(rs),
             "success_rate": len(ok) / len(rs),
             # among the tasks some start solved (the others may be infeasible: nothing found them feasible)
             "solvable_success_rate": (sum(r["success"] for r in solvable) / len(solvable)) if solvable else None,
+            # proven infeasible before solving (uvms_gym.optim.reach, seabed depth): no start can solve them
+            "proven_infeasible": len(rs) - len(feasible),
+            "feasible_success_rate": (sum(r["success"] for r in feasible) / len(feasible)) if feasible else None,
             "median_iterations": float(np.median(its)),
             "p90_iterations": float(np.percentile(its, 90)),
             "median_time_s": float(np.median(times)),

@@ -31,13 +31,14 @@ def _pct(v) -> str:
 def results_table(out: dict) -> str:
     """A Markdown table of a benchmark's summary."""
     lines = [
-        "| start / solver | tasks | success | on solvable | median it. | p90 it. | median time | p90 time | within 1% of best |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "| start / solver | tasks | success | not proven infeasible | on solvable | median it. | p90 it. "
+        "| median time | p90 time | within 1% of best |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for key, s in out["summary"].items():
         lines.append(
-            f"| {key} | {s['n']} | {100 * s['success_rate']:.1f}% | {_pct(s.get('solvable_success_rate'))} "
-            f"| {_fmt(s['median_iterations'], '.0f')} "
+            f"| {key} | {s['n']} | {100 * s['success_rate']:.1f}% | {_pct(s.get('feasible_success_rate'))} "
+            f"| {_pct(s.get('solvable_success_rate'))} | {_fmt(s['median_iterations'], '.0f')} "
             f"| {_fmt(s['p90_iterations'], '.0f')} | {1e3 * s['median_time_s']:.1f} ms | {1e3 * s['p90_time_s']:.1f} ms "
             f"| {100 * s['within_1pct']:.1f}% |"
         )

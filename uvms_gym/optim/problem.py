@@ -19,12 +19,14 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
+from ..geometry import rpy_to_matrix
 from ..models._checks import check_vector
 from ..models.casadi_model import CasadiModel, rpy_to_matrix_sx
 from ..models.pinocchio_model import PinocchioModel
 from ..scene import Scene, get_scene
 from ..spec import UVMSSpec
 from ..statics import ACTUATORS, NORMS, box_limits, wrench_norm
+from .reach import cached_tilt_range, tilt_violation
 from .solvers import SOLVERS, SolverOutput, run_solver
 from .verify import VerificationReport, hull_reach_bound, verify_configuration
 
@@ -52,6 +54,9 @@ class Solution:
     lam_x: np.ndarray | None = field(default=None, repr=False)
     lam_g: np.ndarray | None = field(default=None, repr=False)
     report: VerificationReport | None = field(default=None, repr=False)
+    # Infeasibility proven before solving (seabed depth, or an EE tilt out of reach); an IPOPT
+    # "infeasible" status is only a local verdict.
+    proven_infeasible: bool = False
 
     def to_dict(self) -> dict:
         def arr(a):
@@ -71,6 +76,7 @@ class Solution:
             "max_violation": float(self.max_violation) if np.isfinite(self.max_violation) else None,
             "solver": self.solver,
             "message": self.message,
+            "proven_infeasible": bool(self.proven_infeasible),
         }
 
 
@@ -125,6 +131,7 @@ class HoverProblem:
         self.numeric = PinocchioModel(spec)
         self._build()
         self._solvers: dict = {}
+        self._tilt = None  # certified range of R_E[2, :] (uvms_gym.optim.reach), on first use
         self.policy = None  # WarmStart for start="policy" (the shipped default on first use)
         self.memory = None  # NearestNeighbourStart for start="nearest"
 
@@ -406,8 +413,9 @@ class HoverProblem:
         if multipliers is not None:
             duals = (check_vector(multipliers[0], self.nx, "lam_x"), check_vector(multipliers[1], self.ng, "lam_g"))
 
-        if not self._reachable(pose):
-            return self._unreachable(pose, w_task, solver, time.perf_counter() - t0)
+        reason = self._unreachable_reason(pose)
+        if reason:
+            return self._unreachable(pose, w_task, solver, time.perf_counter() - t0, reason)
 
         weight_sets = [np.array([1 - w_task, w_task])]
         if self.norm == "linf":
@@ -462,21 +470,34 @@ class HoverProblem:
             report=report,
         )
 
-    def _reachable(self, pose) -> bool:
-        """Cheap necessary condition: the EE cannot be deeper than the deepest hull allows."""
-        sc = self.scene
-        if sc is None:
-            return True
-        spec = self.spec
-        z_max = sc.seabed_z - sc.seabed_clearance - hull_reach_bound(spec, self.fix_roll_pitch)
-        reach = (
-            np.linalg.norm(spec.arm.mount_translation)
-            + sum(np.hypot(a, d) for d, _, a, _ in spec.arm.dh)
-            + np.linalg.norm(spec.arm.ee_translation)
-        )
-        return pose[2] <= z_max + reach
+    def _unreachable_reason(self, pose) -> str:
+        """Cheap proofs of infeasibility ("" if none applies): too deep for the seabed clearance, or an
+        EE tilt no joint configuration within the limits (and vehicle attitude) can take."""
+        spec, sc = self.spec, self.scene
+        if sc is not None:
+            z_max = sc.seabed_z - sc.seabed_clearance - hull_reach_bound(spec, self.fix_roll_pitch)
+            reach = (
+                np.linalg.norm(spec.arm.mount_translation)
+                + sum(np.hypot(a, d) for d, _, a, _ in spec.arm.dh)
+                + np.linalg.norm(spec.arm.ee_translation)
+            )
+            if pose[2] > z_max + reach:
+                return f"EE depth z = {pose[2]:g} m is out of reach above the seabed clearance"
+        if self._tilt is None:
+            veh = spec.vehicle
+            limits = ((0.0, 0.0), (0.0, 0.0)) if self.fix_roll_pitch else (veh.roll_limits, veh.pitch_limits)
+            self._tilt = cached_tilt_range(spec, *limits)
+        bad = tilt_violation(rpy_to_matrix(pose[3:6]), self._tilt)
+        if bad is not None:
+            j, v = bad
+            lo, hi = self._tilt[j]
+            return (
+                f"EE orientation out of reach: R_d[2, {j}] = {v:.6g} is outside [{lo:.6g}, {hi:.6g}], "
+                "its range over the joint limits and vehicle attitude"
+            )
+        return ""
 
-    def _unreachable(self, pose, w, solver, elapsed) -> Solution:
+    def _unreachable(self, pose, w, solver, elapsed, reason: str) -> Solution:
         x = self.cold_start()
         n = self.spec.n_joints
         return Solution(
@@ -492,8 +513,9 @@ class HoverProblem:
             solve_time_s=elapsed,
             max_violation=float("inf"),
             solver=solver,
-            message=f"EE depth z = {pose[2]:g} m is out of reach above the seabed clearance",
+            message=reason,
             x=x,
+            proven_infeasible=True,
         )
 
     def verify(self, solution: Solution, pose, w=None, force_axis=None, moment_axis=None) -> VerificationReport:

@@ -1,0 +1,68 @@
+"""Certified orientation reach (uvms_gym.optim.reach): rigorous bounds, and unreachable tilts refused."""
+
+import numpy as np
+import pytest
+from scipy.optimize import minimize
+
+from uvms_gym.models.pinocchio_model import PinocchioModel
+from uvms_gym.optim import HoverProblem
+from uvms_gym.optim.reach import _lipschitz, _z_rows, cached_tilt_range, tilt_range
+
+
+def _variables(spec, rng, n, level):
+    att = np.zeros((n, 2)) if level else rng.uniform([-0.5, -0.5], [0.5, 0.5], (n, 2))
+    return np.column_stack([att, rng.uniform(spec.arm.joint_lower, spec.arm.joint_upper, (n, spec.n_joints))])
+
+
+def test_z_rows_match_pinocchio(spec):
+    numeric = PinocchioModel(spec)
+    rng = np.random.default_rng(0)
+    v = _variables(spec, rng, 30, level=False)
+    rows = _z_rows(spec, v)
+    for k in range(len(v)):
+        eta = np.array([0.3, -0.2, 0.1, v[k, 0], v[k, 1], rng.uniform(-3, 3)])  # position and yaw: no effect
+        np.testing.assert_allclose(rows[k], numeric.fk(eta, v[k, 2:])[1][2], atol=1e-12)
+
+
+@pytest.mark.parametrize("level", [True, False], ids=["level", "free-attitude"])
+def test_lipschitz_bounds_hold(spec, level):
+    # |d R_E[2, j] / d v_k| <= L[k, j], and L = 0 marks entries a variable cannot change (on a
+    # level vehicle roll and pitch are held at 0, so their bound does not matter).
+    rng = np.random.default_rng(1)
+    L = _lipschitz(spec, level)
+    v = _variables(spec, rng, 50, level)
+    h = 1e-6
+    for k in range(2 if level else 0, v.shape[1]):
+        dv = np.zeros(v.shape[1])
+        dv[k] = h
+        deriv = (_z_rows(spec, v + dv) - _z_rows(spec, v - dv)) / (2 * h)
+        assert np.all(np.abs(deriv) <= L[k] + 1e-6), (k, np.abs(deriv).max(axis=0), L[k])
+
+
+def test_bounds_enclose_and_are_tight(spec):
+    bounds = tilt_range(spec, (0.0, 0.0), (0.0, 0.0))
+    rng = np.random.default_rng(2)
+    rows = _z_rows(spec, _variables(spec, rng, 5000, level=True))
+    assert np.all(rows >= bounds[:, 0] - 1e-12) and np.all(rows <= bounds[:, 1] + 1e-12)
+    # The EE pitch limit of a level vehicle: a local optimiser gets within the search tolerance.
+    lo, hi = spec.arm.joint_lower, spec.arm.joint_upper
+
+    def r20(q):
+        return _z_rows(spec, np.concatenate([[0.0, 0.0], q])[None, :])[0, 0]
+
+    found = min(minimize(r20, rng.uniform(lo, hi), bounds=list(zip(lo, hi, strict=True))).fun for _ in range(10))
+    assert bounds[0, 0] <= found <= bounds[0, 0] + 1e-4
+
+
+def test_unreachable_pitch_is_proven_infeasible(spec):
+    problem = HoverProblem(spec)
+    max_pitch = float(np.arcsin(-cached_tilt_range(spec, (0.0, 0.0), (0.0, 0.0))[0, 0]))
+    assert 0.4 < max_pitch < 0.5  # the ARM 5E on a level vehicle
+    sol = problem.solve([-0.5, 0.0, 0.0, 0.0, max_pitch + 0.01, 0.0])
+    assert sol.status == "infeasible" and sol.proven_infeasible and not sol.success
+    assert sol.iterations == 0 and "orientation out of reach" in sol.message
+    # With roll and pitch free the vehicle can tilt the arm: not refused by the tilt test.
+    free = HoverProblem(spec, fix_roll_pitch=False)
+    assert "orientation" not in free._unreachable_reason(np.array([-0.5, 0.0, 0.0, 0.0, max_pitch + 0.01, 0.0]))
+    # Just inside the limit the tilt test says nothing.
+    assert problem._unreachable_reason(np.array([-0.5, 0.0, 0.0, 0.0, max_pitch - 0.01, 0.0])) == ""

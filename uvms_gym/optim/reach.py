@@ -1,0 +1,130 @@
+"""Certified orientation reach: the EE tilts the UVMS can take at all, as an infeasibility proof.
+
+The EE's world-frame z-row R_E[2, :] does not depend on the vehicle's position or yaw, only on
+its roll, pitch and the joints: R_E = Rz(yaw) Ry(pitch) Rx(roll) R_mount prod_i Rz(theta_i + q_i)
+Rx(alpha_i) R_ee. A desired pose whose R_d[2, j] lies outside the range of R_E[2, j] over the
+joint and attitude limits cannot be reached by any configuration (the pose rows of the NLP are
+equalities), so the problem is infeasible; e.g. the ARM 5E cannot pitch the EE beyond 0.473 rad
+on a level vehicle.
+
+Each entry of a product of rotations changes by at most |dq| per joint angle (|d/dq e_z^T R e_j|
+= |a . (w x b)| <= 1 for unit vectors a, w, b), so a branch-and-bound over the limit box with
+that Lipschitz bound gives rigorous outer bounds of each range. Joints that structurally cannot
+change an entry (a vertical first joint on a level vehicle, a last joint about the column's own
+axis) get bound 0, which keeps the search low-dimensional.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..geometry import rpy_to_matrix
+from ..spec import UVMSSpec
+
+__all__ = ["tilt_range", "cached_tilt_range", "tilt_violation"]
+
+
+def _rot(axis: str, a: np.ndarray) -> np.ndarray:
+    """Batched elementary rotations, shape (N, 3, 3)."""
+    c, s = np.cos(a), np.sin(a)
+    R = np.zeros((a.size, 3, 3))
+    i, j, k = {"x": (0, 1, 2), "y": (1, 2, 0), "z": (2, 0, 1)}[axis]
+    R[:, i, i] = 1.0
+    R[:, j, j], R[:, j, k], R[:, k, j], R[:, k, k] = c, -s, s, c
+    return R
+
+
+def _z_rows(spec: UVMSSpec, v: np.ndarray) -> np.ndarray:
+    """e_z^T R_E at variables v = [roll, pitch, q_1..q_n] (N, 2 + n), shape (N, 3)."""
+    row = np.tile([0.0, 0.0, 1.0], (v.shape[0], 1))
+    mats = [_rot("y", v[:, 1]), _rot("x", v[:, 0])]
+    for M in mats:
+        row = np.einsum("ni,nij->nj", row, M)
+    row = row @ rpy_to_matrix(spec.arm.mount_rpy)
+    for i, (_, theta0, _, alpha) in enumerate(spec.arm.dh):
+        row = np.einsum("ni,nij->nj", row, _rot("z", theta0 + v[:, 2 + i]))
+        row = row @ _rot("x", np.array([alpha]))[0]
+    return row @ rpy_to_matrix(spec.arm.ee_rpy)
+
+
+def _lipschitz(spec: UVMSSpec, level: bool) -> np.ndarray:
+    """(2 + n, 3) bounds on |d R_E[2, j] / d v_k|: 1, or 0 where the chain's structure rules a change out."""
+    n = spec.n_joints
+    L = np.ones((2 + n, 3))
+    z = np.array([0.0, 0.0, 1.0])
+    if level:
+        L[:2] = 0.0
+        # A first joint about the vertical leaves every z-component alone (level vehicle only).
+        if np.linalg.norm(np.cross(rpy_to_matrix(spec.arm.mount_rpy) @ z, z)) < 1e-12:
+            L[2] = 0.0
+    # The last joint turns the EE about its own axis: a column along that axis does not move.
+    alpha = spec.arm.dh[-1][3]
+    after = np.array([[1, 0, 0], [0, np.cos(alpha), -np.sin(alpha)], [0, np.sin(alpha), np.cos(alpha)]])
+    cols = after @ rpy_to_matrix(spec.arm.ee_rpy)
+    for j in range(3):
+        if np.linalg.norm(np.cross(cols[:, j], z)) < 1e-12:
+            L[1 + n, j] = 0.0
+    return L
+
+
+def _minimum(spec, lo, hi, L, j, sign, tol, max_boxes) -> float:
+    """A rigorous lower bound of min over the box of sign * R_E[2, j] (within ``tol`` if the search ends)."""
+    centre, half = 0.5 * (lo + hi)[None, :], 0.5 * (hi - lo)[None, :]
+    best = np.inf
+    for _ in range(200):
+        f = sign * _z_rows(spec, centre)[:, j]
+        best = min(best, float(f.min()))
+        if best <= -1.0 + tol:  # rotation entries never go below -1: nothing left to prove
+            return -1.0
+        lower = f - half @ L[:, j]
+        keep = lower <= best  # boxes that may still hold the minimum
+        centre, half, lower = centre[keep], half[keep], lower[keep]
+        floor = float(lower.min())
+        if best - floor <= tol or centre.shape[0] * 2 > max_boxes:
+            return floor
+        # Split every remaining box along its widest Lipschitz-weighted side.
+        k = np.argmax(half * L[:, j], axis=1)
+        step = np.zeros_like(half)
+        step[np.arange(k.size), k] = 0.5 * half[np.arange(k.size), k]
+        half = half - step
+        centre = np.vstack([centre - step, centre + step])
+        half = np.vstack([half, half])
+    return floor
+
+
+def tilt_range(spec: UVMSSpec, roll_limits, pitch_limits, tol: float = 1e-5, max_boxes: int = 100_000) -> np.ndarray:
+    """(3, 2) outer bounds [min, max] of R_E[2, j] over the joint limits and vehicle roll/pitch limits."""
+    lo = np.concatenate([[roll_limits[0], pitch_limits[0]], spec.arm.joint_lower]).astype(float)
+    hi = np.concatenate([[roll_limits[1], pitch_limits[1]], spec.arm.joint_upper]).astype(float)
+    level = roll_limits[0] == roll_limits[1] == pitch_limits[0] == pitch_limits[1] == 0.0
+    L = _lipschitz(spec, level)
+    out = np.zeros((3, 2))
+    for j in range(3):
+        out[j, 0] = _minimum(spec, lo, hi, L, j, 1.0, tol, max_boxes)
+        out[j, 1] = -_minimum(spec, lo, hi, L, j, -1.0, tol, max_boxes)
+    return np.clip(out, -1.0, 1.0)
+
+
+def tilt_violation(R_d: np.ndarray, bounds: np.ndarray) -> tuple[int, float] | None:
+    """(column, value) of the first entry of R_d[2, :] outside ``bounds`` (by more than 1e-9), else None."""
+    for j in range(3):
+        v = float(R_d[2, j])
+        if v < bounds[j, 0] - 1e-9 or v > bounds[j, 1] + 1e-9:
+            return j, v
+    return None
+
+
+_CACHE: dict[tuple, np.ndarray] = {}
+
+
+def cached_tilt_range(spec: UVMSSpec, roll_limits, pitch_limits) -> np.ndarray:
+    """:func:`tilt_range`, computed once per arm geometry and attitude limits in a process (~0.5 s)."""
+    arm = spec.arm
+    key = tuple(
+        np.concatenate(
+            [np.ravel(arm.dh), arm.mount_rpy, arm.ee_rpy, arm.joint_lower, arm.joint_upper, roll_limits, pitch_limits]
+        ).tolist()
+    )
+    if key not in _CACHE:
+        _CACHE[key] = tilt_range(spec, roll_limits, pitch_limits)
+    return _CACHE[key].copy()
