@@ -38,9 +38,15 @@ def test_schema_and_verified_success(out):
         if r["success"]:
             assert r["status"] == "success" and r["max_violation"] <= 1e-6
     unreachable = [r for r in out["results"] if r["task"] == 3]
-    assert all(r["status"] == "infeasible" and not r["success"] for r in unreachable)
+    assert all(r["status"] == "infeasible" and r["proven_infeasible"] and not r["success"] for r in unreachable)
     for s in out["summary"].values():
         assert 0 <= s["success_rate"] <= 1 and s["n"] == 4
+    # proven-infeasible tasks (the deep one, and any EE tilt out of reach) are left out of the feasible rate
+    proven = {r["task"] for r in out["results"] if r["proven_infeasible"]}
+    assert 3 in proven
+    for s in out["summary"].values():
+        assert s["proven_infeasible"] == len(proven)
+        assert s["feasible_success_rate"] == pytest.approx(s["success_rate"] * 4 / (4 - len(proven)))
 
 
 def test_a_crashing_solve_is_recorded_and_the_run_goes_on(monkeypatch):
