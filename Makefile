@@ -7,7 +7,7 @@ STAMP := $(VENV)/.installed
 PYTHON ?= python3
 export MUJOCO_GL ?= osmesa
 
-.PHONY: demo test lint format system-deps clean train
+.PHONY: demo test lint format system-deps clean train results
 
 demo: $(STAMP) system-deps
 	$(VENV)/bin/uvms-gym demo --out out/demo
@@ -61,3 +61,14 @@ train: $(STAMP)
 	$(VENV)/bin/uvms-gym dataset-merge $(DATA).jsonl $(DATA)_k24p.jsonl --out $(DATA)_merged.jsonl
 	$(VENV)/bin/uvms-gym train --algo td3 --bc-data $(DATA)_merged.jsonl --out out/policy --seed 0
 	cp out/policy/warm_start.npz out/policy/warm_start.json out/policy/expert_memory.npz uvms_gym/data/policies/
+
+# Regenerate the README's warm-start, path and environment-speed results (about 10 minutes on 2
+# cores; run it on an otherwise idle machine, the tables report wall-clock medians).
+UG := $(VENV)/bin/uvms-gym
+results: $(STAMP)
+	$(UG) benchmark --tasks docs/results/tasks_200.json --starts cold,policy,nearest,multistart --solvers ipopt \
+		--multistart-k 48 --workers 1 --json docs/results/warm_200.json --quiet
+	$(UG) benchmark-paths --n 50 --seed 0 --steps 50 --json docs/results/paths_50.json --quiet
+	$(PY) -m uvms_gym.eval.env_speed --tasks 20 --json docs/results/env_speed.json
+	$(UG) report --json docs/results/warm_200.json --readme README.md --plots docs/figures/warm --block warm
+	$(UG) report --json docs/results/paths_50.json --readme README.md --plots docs/figures/paths --block paths
