@@ -27,7 +27,6 @@ from .sensitivity import (
     Linearization,
     Prediction,
     constraint_name,
-    kkt_functions,
     linearize,
 )
 
@@ -289,13 +288,11 @@ class _Tracker:
 
     def __init__(self, problem, w, n_corr):
         self.problem, self.w, self.n_corr = problem, w, n_corr
-        self.fn = kkt_functions(problem)  # compiled once per problem, cached on it
         self.lin: Linearization | None = None
         self.z = self.P = None  # the last accepted [x; mu] and its parameters
         self._last: Solution | Prediction | np.ndarray | None = None
         self._tracked = None  # (z, P, lin) of the last tracked step, turned into a Prediction on demand
-        tail = problem.parameters(np.zeros(6), w=w)[6:]
-        self._P_tail = tail  # the weights and wrench axes: fixed along a plan
+        self._P_tail = problem.parameters(np.zeros(6), w=w)[6:]  # weights and wrench axes: fixed along a plan
 
     @property
     def last(self) -> Solution | Prediction | np.ndarray | None:
