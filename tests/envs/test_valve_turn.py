@@ -349,6 +349,19 @@ def test_options_set_target_current_and_offset(torque_env):
 # ---------------------------------------------------------------------------------- rendering
 
 
+def test_the_current_can_be_left_out_of_the_observation():
+    e = ValveTurnEnv(observe_current=False)
+    assert e.observation_space.shape == (31,)
+    a, _ = e.reset(seed=3, options={"current": [0.2, 0.0, 0.0]})
+    b, _ = e.reset(seed=3, options={"current": [0.0, -0.3, 0.0]})
+    np.testing.assert_array_equal(a, b)  # same state, different currents: the agent cannot tell
+    full = ValveTurnEnv()
+    c, _ = full.reset(seed=3, options={"current": [0.2, 0.0, 0.0]})
+    np.testing.assert_array_equal(c[:31], a)
+    obs, *_ = e.step(e.action_space.sample())
+    assert e.observation_space.contains(obs)
+
+
 def test_rgb_array_render():
     e = ValveTurnEnv(render_mode="rgb_array", width=160, height=120)
     e.reset(seed=0)

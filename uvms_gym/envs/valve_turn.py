@@ -113,7 +113,7 @@ class ValveTurnEnv(gym.Env):
 
     ## Observation Space
 
-    ``Box(-1, 1, (34,), float32)``; every entry is a documented quantity divided by a scale
+    ``Box(-1, 1, (34,), float32)`` (31 with ``observe_current=False``); every entry is a documented quantity divided by a scale
     and clipped to [-1, 1]:
 
     | index | observation | scale |
@@ -129,7 +129,7 @@ class ValveTurnEnv(gym.Env):
     | 28 | valve angular velocity | 2 rad/s |
     | 29 | target angle minus valve angle | pi rad |
     | 30 | grasp flag (1 when the weld is active) | 1 |
-    | 31-33 | water current in {V} (an ideal current estimate) | 0.5 m/s |
+    | 31-33 | water current in {V} (an ideal current estimate; left out with ``observe_current=False``) | 0.5 m/s |
 
     ## Rewards
 
@@ -178,7 +178,7 @@ class ValveTurnEnv(gym.Env):
     gymnasium.make("uvms_gym/ValveTurn-v0", spec="girona500_arm5e", control="torque",
                    frame_skip=20, target_angle=math.pi / 2, angle_tolerance=0.05,
                    grasp_tolerance=0.03, current_speed=(0.0, 0.2), current_sigma=0.03,
-                   current_tau=10.0, render_mode=None, width=640, height=480, camera="overview")
+                   current_tau=10.0, observe_current=True, render_mode=None, width=640, height=480, camera="overview")
     ```
 
     | argument | default | meaning |
@@ -189,6 +189,7 @@ class ValveTurnEnv(gym.Env):
     | ``target_angle``, ``angle_tolerance`` | pi/2, 0.05 | rad |
     | ``grasp_tolerance`` | 0.03 | m, EE-to-handle distance that triggers the grasp |
     | ``current_speed``, ``current_sigma``, ``current_tau`` | (0, 0.2), 0.03, 10 | m/s range of the constant part; OU std (m/s) and correlation time (s) |
+    | ``observe_current`` | True | include the true current in the observation (False: the agent must cope unseen) |
     | ``setpoint_step`` | (0.02, 0.04, 0.08) | max set-point change per step: m (x, y, z), rad (yaw), rad (joints) |
     | reward weights | see Rewards | ``turn_weight``, ``distance_weight``, ``effort_weight``, ``saturation_weight``, ``grasp_bonus``, ``success_bonus``, ``failure_penalty`` |
     | ``render_mode`` | None | ``"rgb_array"`` (offscreen; headless needs MUJOCO_GL=osmesa or egl) or ``"human"`` (passive viewer, needs a display) |
@@ -223,6 +224,7 @@ class ValveTurnEnv(gym.Env):
         current_speed: tuple[float, float] = (0.0, 0.2),
         current_sigma: float = 0.03,
         current_tau: float = 10.0,
+        observe_current: bool = True,
         setpoint_step: tuple[float, float, float] = (0.02, 0.04, 0.08),
         turn_weight: float = 10.0,
         distance_weight: float = 1.0,
@@ -303,7 +305,9 @@ class ValveTurnEnv(gym.Env):
 
         nu = self.p + n
         self.action_space = spaces.Box(-1.0, 1.0, shape=(nu if control == "torque" else 4 + n,), dtype=np.float32)
-        self.observation_space = spaces.Box(-1.0, 1.0, shape=(34 + 2 * (n - 4),), dtype=np.float32)
+        self.observe_current = bool(observe_current)
+        size = 34 + 2 * (n - 4) - (0 if self.observe_current else 3)
+        self.observation_space = spaces.Box(-1.0, 1.0, shape=(size,), dtype=np.float32)
         self._ws_mid, self._ws_half = box.mean(axis=1), 0.5 * (box[:, 1] - box[:, 0])
         self._ws_list = box.tolist()
         self._q_mid, self._q_half = 0.5 * (self._q_hi + self._q_lo), 0.5 * (self._q_hi - self._q_lo)
@@ -563,10 +567,13 @@ class ValveTurnEnv(gym.Env):
             0.5 * rate,
             (self._target - angle) / math.pi,
             1.0 if sim.grasped else 0.0,
-            2.0 * (r00 * cx + r10 * cy + r20 * cz),  # current in {V} / 0.5 m/s
-            2.0 * (r01 * cx + r11 * cy + r21 * cz),
-            2.0 * (r02 * cx + r12 * cy + r22 * cz),
         ]
+        if self.observe_current:
+            vals += [
+                2.0 * (r00 * cx + r10 * cy + r20 * cz),  # current in {V} / 0.5 m/s
+                2.0 * (r01 * cx + r11 * cy + r21 * cz),
+                2.0 * (r02 * cx + r12 * cy + r22 * cz),
+            ]
         return np.array([-1.0 if v < -1.0 else (1.0 if v > 1.0 else v) for v in vals], dtype=np.float32)
 
     def _info(self, ctrl: np.ndarray) -> dict[str, Any]:
