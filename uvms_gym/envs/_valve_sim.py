@@ -1,4 +1,4 @@
-"""The MuJoCo model behind ValveTurn-v0: the valve-panel scene plus a grasp weld and a fast force path.
+"""The MuJoCo model behind ValveTurn-v0: the valve-panel scene plus a grasp weld.
 
 :class:`ValveSim` is a :class:`~uvms_gym.models.mujoco_model.MujocoModel` (same bodies, joints,
 actuators, hydrostatics, damping and current; all its queries work) compiled from

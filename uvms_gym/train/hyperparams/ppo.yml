@@ -8,7 +8,7 @@ uvms_gym/HoverConfig-v0:
   gamma: 0.0
   ent_coef: 0.0
   policy_kwargs:
-    net_arch: [256, 256]
+    net_arch: [64, 64]
   bc:
     epochs: 300
     batch_size: 256

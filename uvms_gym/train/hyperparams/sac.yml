@@ -10,7 +10,7 @@ uvms_gym/HoverConfig-v0:
   gradient_steps: 1
   ent_coef: 0.001
   policy_kwargs:
-    net_arch: [256, 256]
+    net_arch: [64, 64]
   bc:
     epochs: 300
     batch_size: 256
