@@ -42,3 +42,27 @@ def test_a_failing_compiler_falls_back(cache, monkeypatch):
     fun = _function("uvms_test_fallback")
     assert codegen.compiled(fun) is fun
     assert not list((cache / "codegen").glob("*.so"))
+
+
+@pytest.mark.skipif(codegen.compiler() is None, reason="no C compiler")
+def test_compiled_nlp_gives_the_same_iterates(spec):
+    from uvms_gym.optim import HoverProblem
+    from uvms_gym.tasks import sample_tasks
+
+    plain, fast = HoverProblem(spec), HoverProblem(spec, compiled=True)
+    assert isinstance(fast.nlp_source(), str) and isinstance(plain.nlp_source(), dict)
+    for task in sample_tasks(3, seed=4):
+        a = plain.solve(task.pose, w=task.w)
+        b = fast.solve(task.pose, w=task.w)
+        assert (a.status, a.iterations) == (b.status, b.iterations)
+        np.testing.assert_allclose(a.x, b.x, atol=1e-10)
+    assert fast.solve(np.zeros(6), solver="sqp").status in {"success", "failed"}  # SQP keeps the symbolic NLP
+
+
+def test_compiled_problem_without_a_compiler_stays_symbolic(spec, cache, monkeypatch):
+    from uvms_gym.optim import HoverProblem
+
+    monkeypatch.setenv("UVMS_GYM_CODEGEN", "0")
+    problem = HoverProblem(spec, compiled=True)
+    assert isinstance(problem.nlp_source(), dict)
+    assert problem.solve(np.zeros(6)).success

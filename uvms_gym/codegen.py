@@ -20,7 +20,7 @@ from pathlib import Path
 
 import casadi as ca
 
-__all__ = ["compiled", "cache_dir", "compiler"]
+__all__ = ["compiled", "compiled_nlp", "cache_dir", "compiler"]
 
 _log = logging.getLogger(__name__)
 FLAGS = ("-O1", "-fPIC", "-shared")  # -O1: ~2x faster code than -O0 at a fraction of -O2's compile time
@@ -40,29 +40,60 @@ def compiler() -> str | None:
     return None
 
 
-def compiled(fun: ca.Function) -> ca.Function:
-    """``fun`` as compiled C (same name, inputs and outputs), or ``fun`` itself if that fails."""
+def _library(name: str, write_source) -> Path | None:
+    """A cached shared library from the C file ``write_source(dir) -> path`` writes, or None."""
     cc = compiler()
     if cc is None:
-        return fun
+        return None
     with tempfile.TemporaryDirectory(prefix="uvms_gym_cg_") as tmp:
-        src = Path(tmp) / f"{fun.name()}.c"
-        cg = ca.CodeGenerator(src.name, {"with_header": False})
-        cg.add(fun)
-        cg.generate(tmp + os.sep)
+        src = Path(write_source(tmp))
         digest = hashlib.sha256(src.read_bytes() + " ".join(FLAGS).encode()).hexdigest()[:16]
-        lib = cache_dir() / f"{fun.name()}_{digest}.so"
+        lib = cache_dir() / f"{name}_{digest}.so"
         if not lib.exists():
             try:
                 lib.parent.mkdir(parents=True, exist_ok=True)
                 out = lib.with_name(f"{lib.stem}.{os.getpid()}.tmp")
-                subprocess.run([cc, *FLAGS, str(src), "-o", str(out)], check=True, capture_output=True, timeout=300)
+                subprocess.run([cc, *FLAGS, str(src), "-o", str(out)], check=True, capture_output=True, timeout=600)
                 os.replace(out, lib)  # atomic: parallel workers never load a half-written library
             except (OSError, subprocess.SubprocessError) as exc:
-                _log.warning("codegen of %s failed (%s); using CasADi's virtual machine", fun.name(), exc)
-                return fun
+                _log.warning("codegen of %s failed (%s); using CasADi's virtual machine", name, exc)
+                return None
+    return lib
+
+
+def compiled(fun: ca.Function) -> ca.Function:
+    """``fun`` as compiled C (same name, inputs and outputs), or ``fun`` itself if that fails."""
+
+    def write(tmp: str) -> Path:
+        cg = ca.CodeGenerator(f"{fun.name()}.c", {"with_header": False})
+        cg.add(fun)
+        cg.generate(tmp + os.sep)
+        return Path(tmp) / f"{fun.name()}.c"
+
+    lib = _library(fun.name(), write)
+    if lib is None:
+        return fun
     try:
         return ca.external(fun.name(), str(lib))
     except RuntimeError as exc:
         _log.warning("loading %s failed (%s); using CasADi's virtual machine", lib, exc)
         return fun
+
+
+def compiled_nlp(name: str, nlp: dict, probe_opts: dict | None = None) -> str | None:
+    """Path of a compiled library of ``nlp``'s functions (f, g, their derivatives, the Lagrangian
+    Hessian) for ``casadi.nlpsol(name, plugin, path, opts)``, or None (then pass ``nlp`` itself)."""
+
+    def write(tmp: str) -> Path:
+        probe = ca.nlpsol(name, "ipopt", nlp, probe_opts or {"ipopt.print_level": 0, "print_time": False})
+        path = Path(tmp) / f"{name}.c"
+        cwd = os.getcwd()
+        try:  # generate_dependencies writes into the working directory
+            os.chdir(tmp)
+            probe.generate_dependencies(path.name)
+        finally:
+            os.chdir(cwd)
+        return path
+
+    lib = _library(name, write)
+    return None if lib is None else str(lib)

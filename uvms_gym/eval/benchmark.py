@@ -90,8 +90,8 @@ def _solve_one(problem: HoverProblem, task: Task, start: str, solver: str, k: in
 
 
 def _run_chunk(args) -> list[dict]:
-    spec_name, indexed_tasks, starts, solvers, k, seed = args
-    problem = _problem(spec_name, ())
+    spec_name, indexed_tasks, starts, solvers, k, seed, compiled = args
+    problem = _problem(spec_name, (("compiled", compiled),))
     rows = []
     for index, task in indexed_tasks:
         for start in starts:
@@ -130,8 +130,12 @@ def run_benchmark(
     multistart_k: int = 8,
     seed: int = 0,
     progress: Callable[[int], None] | None = None,
+    compiled: bool = False,
 ) -> dict:
-    """Solve every task from every start with every solver; see the module docstring for the schema."""
+    """Solve every task from every start with every solver; see the module docstring for the schema.
+
+    ``compiled``: IPOPT on the compiled NLP (``HoverProblem(compiled=True)``).
+    """
     for s in starts:
         if s not in STARTS:
             raise ValueError(f"starts: unknown start {s!r} (expected some of {STARTS})")
@@ -139,7 +143,7 @@ def run_benchmark(
     indexed = list(enumerate(tasks))
     chunk = max(1, min(8, len(indexed) // max(1, 4 * workers) or 1))
     jobs = [
-        (spec, indexed[i : i + chunk], tuple(starts), tuple(solvers), multistart_k, seed)
+        (spec, indexed[i : i + chunk], tuple(starts), tuple(solvers), multistart_k, seed, bool(compiled))
         for i in range(0, len(indexed), chunk)
     ]
     rows: list[dict] = []
@@ -166,6 +170,7 @@ def run_benchmark(
             "seed": seed,
             "workers": workers,
             "spec": spec,
+            "compiled": bool(compiled),
             "machine": f"{platform.machine()} {os.cpu_count()} cores, {platform.python_implementation()} {platform.python_version()}",
         },
     }

@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
+from ..codegen import compiled_nlp
 from ..geometry import rpy_to_matrix
 from ..models._checks import check_vector
 from ..models.casadi_model import CasadiModel, rpy_to_matrix_sx
@@ -103,6 +104,10 @@ class HoverProblem:
         fix_roll_pitch: hold the vehicle's roll and pitch at 0 (as in the case studies);
             otherwise they are bounded by the spec's roll/pitch limits.
         scene: "valve_panel", a :class:`Scene`, or None (no panel or seabed clearance).
+        compiled: IPOPT evaluates the NLP's functions as compiled C (:mod:`uvms_gym.codegen`;
+            ~1.7x faster solves, ~5 s to compile once per problem structure, cached on disk).
+            Without a C compiler it quietly stays on CasADi's virtual machine; the iterates are
+            the same. SQP and SLSQP are not affected.
     """
 
     def __init__(
@@ -115,6 +120,7 @@ class HoverProblem:
         moment_axis=(1.0, 0.0, 0.0),
         fix_roll_pitch: bool = True,
         scene: str | Scene | None = "valve_panel",
+        compiled: bool = False,
     ):
         if norm not in NORMS:
             raise ValueError(f"norm: expected one of {NORMS}, got {norm!r}")
@@ -131,6 +137,8 @@ class HoverProblem:
         self.numeric = PinocchioModel(spec)
         self._build()
         self._solvers: dict = {}
+        self.compiled = bool(compiled)
+        self._nlp_library: str | None = None
         self._tilt = None  # certified range of R_E[2, :] (uvms_gym.optim.reach), on first use
         self.policy = None  # WarmStart for start="policy" (the shipped default on first use)
         self.memory = None  # NearestNeighbourStart for start="nearest"
@@ -145,6 +153,7 @@ class HoverProblem:
             "moment_axis": self.moment_axis,
             "fix_roll_pitch": self.fix_roll_pitch,
             "scene": self.scene,
+            "compiled": self.compiled,
         }
         unknown = set(changes) - set(args)
         if unknown:
@@ -152,6 +161,14 @@ class HoverProblem:
         other = HoverProblem(self.spec, **(args | changes))
         other.policy, other.memory = self.policy, self.memory
         return other
+
+    def nlp_source(self) -> dict | str:
+        """What IPOPT's ``casadi.nlpsol`` gets: the symbolic NLP, or (``compiled``) its compiled library."""
+        if not self.compiled:
+            return self.nlp
+        if self._nlp_library is None:
+            self._nlp_library = compiled_nlp("uvms_hover_nlp", self.nlp) or ""
+        return self._nlp_library or self.nlp
 
     # ------------------------------------------------------------------ construction
     @staticmethod

@@ -82,7 +82,7 @@ def _casadi_solver(problem, solver: str, warm: str, max_iter: int):
         if solver == "ipopt":
             opts = dict(_IPOPT_BASE, **{"ipopt.max_iter": max_iter})
             opts.update({"cold": {}, "primal": _IPOPT_PRIMAL, "dual": _IPOPT_WARM}[warm])
-            problem._solvers[key] = ca.nlpsol("hover_ipopt", "ipopt", problem.nlp, opts)
+            problem._solvers[key] = ca.nlpsol("hover_ipopt", "ipopt", problem.nlp_source(), opts)
         else:
             opts = {
                 "qpsol": "qpoases",
@@ -100,7 +100,7 @@ def _casadi_solver(problem, solver: str, warm: str, max_iter: int):
                 "error_on_fail": False,
             }
             with _quiet_stdout():
-                return ca.nlpsol("hover_sqp", "sqpmethod", problem.nlp, opts)
+                return ca.nlpsol("hover_sqp", "sqpmethod", problem.nlp, opts)  # the library holds IPOPT's functions
     return problem._solvers[key]
 
 
