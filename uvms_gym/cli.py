@@ -233,6 +233,7 @@ def _cmd_benchmark_paths(args) -> int:
             include_cases=not args.no_cases,
             with_policy=not args.no_policy,
             progress=bar.update,
+            compiled=args.compiled,
         )
     out["meta"]["command"] = "uvms-gym " + " ".join(sys.argv[1:]) if sys.argv[1:2] == ["benchmark-paths"] else ""
     if args.json:
@@ -364,6 +365,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--steps", type=int, default=50, help="poses per random path")
     p.add_argument("--no-cases", action="store_true", help="skip the case-study paths")
     p.add_argument("--no-policy", action="store_true", help="skip the policy-seeded tracker")
+    p.add_argument("--compiled", action="store_true", help="exact solves on the NLP compiled to C")
     p.add_argument("--spec", default="girona500_arm5e")
     p.add_argument("--json", help="output JSON")
     p.add_argument("--quiet", action="store_true")

@@ -79,9 +79,13 @@ def run_path_benchmark(
     include_cases: bool = True,
     with_policy: bool = True,
     progress: Callable[[int], None] | None = None,
+    compiled: bool = False,
 ) -> dict:
-    """Case-study paths (1, 2; w = 0.9) and ``n`` random paths; per-path rows and a summary."""
-    problem = HoverProblem(load_spec(spec))
+    """Case-study paths (1, 2; w = 0.9) and ``n`` random paths; per-path rows and a summary.
+
+    ``compiled``: the exact (re-)solves run IPOPT on the compiled NLP.
+    """
+    problem = HoverProblem(load_spec(spec), compiled=compiled)
     rows = []
     if include_cases:
         for number in (1, 2):
@@ -95,7 +99,13 @@ def run_path_benchmark(
     import os
     import platform
 
-    meta = {"n": n, "seed": seed, "n_steps": n_steps, "machine": f"{platform.machine()} {os.cpu_count()} cores"}
+    meta = {
+        "n": n,
+        "seed": seed,
+        "n_steps": n_steps,
+        "compiled": bool(compiled),
+        "machine": f"{platform.machine()} {os.cpu_count()} cores",
+    }
     return {"paths": rows, "summary": summarize_paths(rows), "meta": meta}
 
 

@@ -101,9 +101,9 @@ def update_readme(
     cmd = meta.get("command") or f"uvms-gym benchmark ... --json {json_path}"
     lines.append(f"Made by `{cmd}` on {meta.get('machine', 'an unknown machine')}")
     if not is_paths:
-        lines.append(
-            f"({meta.get('n_tasks', '?')} tasks; multistart = best of {meta.get('multistart_k', '?')} random starts)."
-        )
+        multistart = "multistart" in meta.get("starts", ["multistart"])
+        tail = f"; multistart = best of {meta.get('multistart_k', '?')} random starts" if multistart else ""
+        lines.append(f"({meta.get('n_tasks', '?')} tasks{tail}).")
     lines += ["", paths_table(out) if is_paths else results_table(out), ""]
     if plots_dir:
         figures = (
