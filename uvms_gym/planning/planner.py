@@ -15,7 +15,7 @@ predicted step is "success" only if it really holds (violation <= 1e-6).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -447,25 +447,17 @@ def _plan_linf_sensitivity(problem, poses, start, n_corr, solver, max_iter, resu
         plan(branch, poses, "sensitivity", start=start, w=w_b, corrector=n_corr, solver=solver, max_iter=max_iter)
         for w_b in (0.0, 1.0)
     ]
-    for pose, a, b in zip(poses, plans[0].steps, plans[1].steps, strict=True):
+    for a, b in zip(plans[0].steps, plans[1].steps, strict=True):
         for s in (a, b):
             s.objective = wrench_norm(s.lam, result.w, "linf")
         ok = [s for s in (a, b) if s.success]
         best = max(ok, key=lambda s: s.objective) if ok else min((a, b), key=lambda s: s.max_violation)
         notes = [f"{name}: {s.note}" for name, s in (("max lam_f", a), ("max lam_mu", b)) if s.note]
         result.steps.append(
-            PlanStep(
-                pose=np.array(pose, float),
-                eta=best.eta,
-                q=best.q,
-                lam=best.lam,
-                thrust=best.thrust,
-                joint_torque=best.joint_torque,
-                status=best.status,
+            replace(
+                best,
                 exact_solve=a.exact_solve or b.exact_solve,
                 time_s=a.time_s + b.time_s,
-                objective=best.objective,
-                max_violation=best.max_violation,
                 note="; ".join(notes),
                 iterations=a.iterations + b.iterations,
             )
