@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .eval.plots import save_figure
 from .geometry import rot_z
 from .optim import HoverProblem, Solution
 from .planning import Plan, ee_path, plan
@@ -206,10 +207,8 @@ def _plots(spec: UVMSSpec, case: CaseStudy, result: Plan, out_dir: Path) -> list
     a2.set_xlabel("step")
     a2.legend(loc="best")
     fig.suptitle(f"Case {case.number}: vehicle pose ({result.method})")
-    fig.tight_layout()
     files.append(f"{tag}-vehicle.png")
-    fig.savefig(out_dir / files[-1], dpi=100)
-    plt.close(fig)
+    save_figure(fig, out_dir / files[-1], dpi=100)
 
     n = spec.n_joints
     fig, axes = plt.subplots(n, 1, figsize=(7, 1.8 * n + 1), sharex=True)
@@ -220,10 +219,8 @@ def _plots(spec: UVMSSpec, case: CaseStudy, result: Plan, out_dir: Path) -> list
         ax.set_ylabel(f"q{i + 1} [rad]")
     np.atleast_1d(axes)[-1].set_xlabel("step")
     fig.suptitle(f"Case {case.number}: joint angles (dashed: limits)")
-    fig.tight_layout()
     files.append(f"{tag}-joints.png")
-    fig.savefig(out_dir / files[-1], dpi=100)
-    plt.close(fig)
+    save_figure(fig, out_dir / files[-1], dpi=100)
 
     fig, ax = plt.subplots(figsize=(7, 3.5))
     ax.plot(k, result.lam[:, 0], label="lam_f [N]")
@@ -234,10 +231,8 @@ def _plots(spec: UVMSSpec, case: CaseStudy, result: Plan, out_dir: Path) -> list
     ax.set_ylabel("wrench magnitude")
     ax.legend(loc="best")
     fig.suptitle(f"Case {case.number}: lambda (w = {result.w:g})")
-    fig.tight_layout()
     files.append(f"{tag}-lambda.png")
-    fig.savefig(out_dir / files[-1], dpi=100)
-    plt.close(fig)
+    save_figure(fig, out_dir / files[-1], dpi=100)
     return files
 
 

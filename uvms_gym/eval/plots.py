@@ -6,7 +6,17 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["benchmark_plots", "path_plots"]
+__all__ = ["save_figure", "benchmark_plots", "path_plots"]
+
+
+def save_figure(fig, path: str | Path, dpi: int = 120) -> Path:
+    """Lay out, write and close a matplotlib figure; returns its path."""
+    fig.tight_layout()
+    fig.savefig(path, dpi=dpi)
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)
+    return Path(path)
 
 
 def benchmark_plots(out: dict, directory: str | Path) -> list[Path]:
@@ -34,10 +44,7 @@ def benchmark_plots(out: dict, directory: str | Path) -> list[Path]:
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
     ax.set_title("Solve-time CDF (verified successes)")
-    fig.tight_layout()
-    paths.append(directory / "solve_time_cdf.png")
-    fig.savefig(paths[-1], dpi=120)
-    plt.close(fig)
+    paths.append(save_figure(fig, directory / "solve_time_cdf.png"))
 
     fig, ax = plt.subplots(figsize=(6.4, 3.6))
     keys = list(groups)
@@ -49,10 +56,7 @@ def benchmark_plots(out: dict, directory: str | Path) -> list[Path]:
     for i, v in enumerate(rates):
         ax.text(i, v + 1, f"{v:.0f}%", ha="center", fontsize=8)
     ax.set_title("Success rate per start / solver")
-    fig.tight_layout()
-    paths.append(directory / "success_rate.png")
-    fig.savefig(paths[-1], dpi=120)
-    plt.close(fig)
+    paths.append(save_figure(fig, directory / "success_rate.png"))
 
     best: dict[int, float] = {}
     for r in out["results"]:
@@ -70,10 +74,7 @@ def benchmark_plots(out: dict, directory: str | Path) -> list[Path]:
     ax.set_ylabel("objective reached")
     ax.legend(fontsize=8)
     ax.set_title("Objective vs best found")
-    fig.tight_layout()
-    paths.append(directory / "objective_scatter.png")
-    fig.savefig(paths[-1], dpi=120)
-    plt.close(fig)
+    paths.append(save_figure(fig, directory / "objective_scatter.png"))
     return paths
 
 
@@ -103,8 +104,4 @@ def path_plots(out: dict, directory: str | Path) -> list[Path]:
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
     ax.set_title("Per-step time along reach-to-grasp paths")
-    fig.tight_layout()
-    path = directory / "path_step_times.png"
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return [path]
+    return [save_figure(fig, directory / "path_step_times.png")]

@@ -18,14 +18,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..geometry import rpy_to_matrix
+from ..geometry import rot_x, rpy_to_matrix
 from ..spec import UVMSSpec
 
 __all__ = ["tilt_range", "cached_tilt_range", "tilt_violation"]
 
 
 def _rot(axis: str, a: np.ndarray) -> np.ndarray:
-    """Batched elementary rotations, shape (N, 3, 3)."""
+    """Batched elementary rotations (N, 3, 3): :func:`~uvms_gym.geometry.rot_x` etc. for N angles at once."""
     c, s = np.cos(a), np.sin(a)
     R = np.zeros((a.size, 3, 3))
     i, j, k = {"x": (0, 1, 2), "y": (1, 2, 0), "z": (2, 0, 1)}[axis]
@@ -43,7 +43,7 @@ def _z_rows(spec: UVMSSpec, v: np.ndarray) -> np.ndarray:
     row = row @ rpy_to_matrix(spec.arm.mount_rpy)
     for i, (_, theta0, _, alpha) in enumerate(spec.arm.dh):
         row = np.einsum("ni,nij->nj", row, _rot("z", theta0 + v[:, 2 + i]))
-        row = row @ _rot("x", np.array([alpha]))[0]
+        row = row @ rot_x(alpha)
     return row @ rpy_to_matrix(spec.arm.ee_rpy)
 
 
@@ -58,9 +58,7 @@ def _lipschitz(spec: UVMSSpec, level: bool) -> np.ndarray:
         if np.linalg.norm(np.cross(rpy_to_matrix(spec.arm.mount_rpy) @ z, z)) < 1e-12:
             L[2] = 0.0
     # The last joint turns the EE about its own axis: a column along that axis does not move.
-    alpha = spec.arm.dh[-1][3]
-    after = np.array([[1, 0, 0], [0, np.cos(alpha), -np.sin(alpha)], [0, np.sin(alpha), np.cos(alpha)]])
-    cols = after @ rpy_to_matrix(spec.arm.ee_rpy)
+    cols = rot_x(spec.arm.dh[-1][3]) @ rpy_to_matrix(spec.arm.ee_rpy)
     for j in range(3):
         if np.linalg.norm(np.cross(cols[:, j], z)) < 1e-12:
             L[1 + n, j] = 0.0
