@@ -121,3 +121,25 @@ def test_redundant_thrusters_fall_back_to_the_general_lp(spec):
     res = lp.solve(st.g, wrench_map(st.J, st.R_E, *axes), 0.9, model=pm, eta=eta, q=q, axes=axes)
     ref = max_wrench(pm, eta, q, w=0.9)
     assert res.feasible == ref.feasible and res.objective == pytest.approx(ref.objective)
+
+
+def test_banded_lp_relaxes_only_the_unactuated_rows(spec):
+    # slack > 0: a relaxation (objective never below the exact LP's), thrust and torque limits
+    # still hold, and the unactuated rows stay within the band
+    pm = PinocchioModel(spec)
+    ls, lp = LevelStatics(pm), WrenchLP(spec, "l1")
+    rng = np.random.default_rng(4)
+    S, band = spec.thrusters.tcm, 2.0
+    for k in range(40):
+        q = _random_q(spec, rng, roll_balanced=k % 3 == 0)
+        st = ls.at(q)
+        E = wrench_map(st.J, st.R_E, [1.0, 0.0, 0.0], [1.0, 0.0, 0.0])
+        exact, relaxed = lp.solve(st.g, E, 0.5), lp.solve(st.g, E, 0.5, slack=band)
+        if exact.feasible:
+            assert relaxed.objective >= exact.objective - 1e-9
+        if relaxed.objective > 0.0:
+            u, tau = relaxed.thrust, st.g + E @ relaxed.lam
+            assert np.all(u <= spec.thrusters.u_max + 1e-6) and np.all(u >= spec.thrusters.u_min - 1e-6)
+            assert np.all(np.abs(tau[6:]) <= spec.arm.torque_limits + 1e-6)
+            assert np.abs(lp._N @ (tau[:6] - S @ u)).max() <= band + 1e-6
+            assert np.allclose(lp._S_pinv @ tau[:6], u, atol=1e-9)

@@ -113,3 +113,23 @@ def test_inference_does_not_import_torch():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
+
+
+def test_decoding_an_optimum_recovers_its_wrench(spec, env):
+    # At an exact optimum the force's roll lever is ~0, where the exact LP pins lam_f to noise;
+    # the start's banded decode must contain the optimum's wrench (so IPOPT starts near it).
+    from uvms_gym.policies.warm_start import START_SLACK
+
+    problem = HoverProblem(spec)
+    hover = env.unwrapped
+    checked = 0
+    for task in sample_tasks(8, seed=13):
+        sol = problem.solve(task.pose, start="policy", w=task.w)
+        if not sol.success:
+            continue
+        hover.observe(task)
+        _, _, lam, _ = hover.decode(hover.action_from_configuration(sol.eta, sol.q), slack=START_SLACK)
+        c = np.array([1 - task.w, task.w])
+        assert c @ lam >= sol.objective * (1 - 1e-6)
+        checked += 1
+    assert checked >= 4

@@ -132,11 +132,18 @@ class WrenchLP:
         self._hi = np.concatenate([self._u_max, self._t, [_LAM_MAX, _LAM_MAX]])
         self._tol = _FEAS_TOL * (1.0 + np.maximum(np.abs(self._lo), np.abs(self._hi)))
 
-    def solve(self, g: np.ndarray, E: np.ndarray, w: float, model=None, eta=None, q=None, axes=None) -> WrenchResult:
+    def solve(
+        self, g: np.ndarray, E: np.ndarray, w: float, model=None, eta=None, q=None, axes=None, slack: float = 0.0
+    ) -> WrenchResult:
         """Maximise wrench_norm(lam, w) subject to the allocation model at (g, E).
 
         ``model, eta, q, axes`` (the Pinocchio model, configuration and (force_axis, moment_axis))
         are only used by the fallback for redundant thrusters.
+
+        ``slack`` > 0 relaxes the unactuated rows to |N^T (g_v + E_v lam)| <= slack (N or N m):
+        not the exact LP, but a start for the NLP. Near an optimum the force's roll lever is
+        almost zero, so the exact row pins lam_f to noise / noise (usually to infeasibility)
+        while the NLP's optimum has lam_f at the thrust limits; the band recovers that lam_f.
         """
         g_v, g_m = g[:6], g[6:]
         u0 = self._S_pinv @ g_v
@@ -157,7 +164,15 @@ class WrenchLP:
         M, base = self._M, self._base
         M[:p], M[p : p + n] = Uq, E_m
         base[:p], base[p : p + n] = u0, g_m
-        vertices = self._vertices(M, base, self._N @ E_v, -Ng)
+        if slack > 0.0 and len(Ng):
+            k = len(Ng)
+            band = np.full(k, float(slack))
+            rows = (np.vstack([M, self._N @ E_v]), np.concatenate([base, Ng]))
+            limits = (np.concatenate([self._lo, -band]), np.concatenate([self._hi, band]))
+            pts = self._polygon_vertices(*rows, *limits)
+            vertices = pts if len(pts) else None
+        else:
+            vertices = self._vertices(M, base, self._N @ E_v, -Ng)
         if vertices is None:
             return WrenchResult(0.0, np.zeros(2), u0, g_m.copy(), False, *diag)
         if len(vertices) == 1:
@@ -166,11 +181,17 @@ class WrenchLP:
             values = [wrench_norm(v, w, self.norm) for v in vertices]
             lam = vertices[values.index(max(values))]
         lam = np.maximum(lam, 0.0)
-        return WrenchResult(wrench_norm(lam, w, self.norm), lam, u0 + Uq @ lam, g_m + E_m @ lam, True, *diag)
+        # Within the band only: the exact rows may still be off (a start, not an LP answer).
+        feasible = slack <= 0.0 or bool(np.all(np.abs(Ng + self._N @ E_v @ lam) <= _FEAS_TOL * (1.0 + np.abs(Ng))))
+        return WrenchResult(wrench_norm(lam, w, self.norm), lam, u0 + Uq @ lam, g_m + E_m @ lam, feasible, *diag)
 
-    def _inside(self, M, base, pts) -> np.ndarray:
+    def _inside(self, M, base, pts, lo=None, hi=None) -> np.ndarray:
+        if lo is None:
+            lo, hi, tol = self._lo, self._hi, self._tol
+        else:
+            tol = _FEAS_TOL * (1.0 + np.maximum(np.abs(lo), np.abs(hi)))
         vals = pts @ M.T + base
-        return ((vals >= self._lo - self._tol) & (vals <= self._hi + self._tol)).all(axis=-1)
+        return ((vals >= lo - tol) & (vals <= hi + tol)).all(axis=-1)
 
     def _vertices(self, M, base, C, d) -> np.ndarray | None:
         """Candidate maximisers: the vertices of {lo <= base + M lam <= hi, C lam = d} (None if empty)."""
@@ -215,14 +236,16 @@ class WrenchLP:
         pts = (lam_p + 0.5 * (s_lo + s_hi) * v)[None, :]  # empty only within the tolerance: one point
         return pts if self._inside(M, base, pts)[0] else None
 
-    def _polygon_vertices(self, M, base) -> np.ndarray:
-        """Vertices of the polygon {lo <= base + M lam <= hi}: feasible pairwise intersections of its edges."""
+    def _polygon_vertices(self, M, base, lo=None, hi=None) -> np.ndarray:
+        """Vertices of the polygon {lo <= base + M lam <= hi} (default: the LP's own rows): feasible
+        pairwise intersections of its edges."""
+        lo, hi = (self._lo, self._hi) if lo is None else (lo, hi)
         A = np.vstack([M, -M])
-        b = np.concatenate([self._hi - base, base - self._lo])
+        b = np.concatenate([hi - base, base - lo])
         i, j = np.triu_indices(A.shape[0], k=1)
         a1, a2 = A[i], A[j]
         det = a1[:, 0] * a2[:, 1] - a1[:, 1] * a2[:, 0]
         ok = np.abs(det) > 1e-12
         a1, a2, b1, b2, det = a1[ok], a2[ok], b[i][ok], b[j][ok], det[ok]
         pts = np.column_stack([(b1 * a2[:, 1] - b2 * a1[:, 1]) / det, (a1[:, 0] * b2 - a2[:, 0] * b1) / det])
-        return pts[self._inside(M, base, pts)]
+        return pts[self._inside(M, base, pts, lo, hi)]

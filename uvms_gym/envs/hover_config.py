@@ -349,15 +349,26 @@ class HoverConfigEnv(gym.Env):
         self._last = None
         return self._observation()[0]
 
-    def decode(self, action) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def decode(self, action, slack: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(eta, q, lam, thrust) of an action for the current task: the configuration and the
-        exact fixed-configuration LP's wrench and thrusts, without the reward terms."""
+        exact fixed-configuration LP's wrench and thrusts, without the reward terms.
+
+        ``slack`` > 0 lets the unactuated allocation rows be off by up to ``slack`` (N or N m;
+        :meth:`WrenchLP.solve <uvms_gym.envs._statics.WrenchLP.solve>`): what NLP starts use.
+        """
         eta, q, (st, _) = self._configuration(self._check_action(action))
         task = self._task
         J = st.J
         E = np.column_stack([J[:3].T @ (st.R_E @ task.force_axis), J[3:].T @ (st.R_E @ task.moment_axis)])
         res = self._lp.solve(
-            st.g, E, task.w, model=self.problem.numeric, eta=eta, q=q, axes=(task.force_axis, task.moment_axis)
+            st.g,
+            E,
+            task.w,
+            model=self.problem.numeric,
+            eta=eta,
+            q=q,
+            axes=(task.force_axis, task.moment_axis),
+            slack=slack,
         )
         return eta, q, res.lam.copy(), np.clip(res.thrust, self._u_lo, self._u_hi)
 

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from ..tasks import Task
-from .warm_start import PolicyLoadError
+from .warm_start import START_SLACK, PolicyLoadError
 
 __all__ = ["NearestNeighbourStart"]
 
@@ -60,5 +60,5 @@ class NearestNeighbourStart:
 
     def start(self, problem, task: Task) -> np.ndarray:
         env = self._decoder()
-        eta, q, lam, thrust = env.decode(self.action(env.observe(task)))
+        eta, q, lam, thrust = env.decode(self.action(env.observe(task)), slack=START_SLACK)
         return problem.pack(eta, q, lam, thrust if problem.actuators == "allocation" else None)

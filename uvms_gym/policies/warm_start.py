@@ -23,9 +23,15 @@ import numpy as np
 
 from ..tasks import Task
 
-__all__ = ["PolicyLoadError", "WarmStart", "FORMAT", "mlp_forward"]
+__all__ = ["PolicyLoadError", "WarmStart", "FORMAT", "START_SLACK", "mlp_forward"]
 
 FORMAT = "uvms_gym.warm_start/1"
+# N m: the band the unactuated (roll) allocation row may be off by when a predicted configuration
+# is decoded into a start. The exact LP at a near-optimal configuration mostly reports lam = 0 (the
+# force's roll lever is ~0 there, so the row fixes lam_f to noise); with the band, lam_f lands at
+# the thrust limits as in the NLP's optimum. Measured on 95 suite tasks: IPOPT's median iterations
+# from the policy start 14 -> 11 (0.5 N m: 12; 5 N m: 11).
+START_SLACK = 2.0
 _ACTIVATIONS = {"relu": lambda x: np.maximum(x, 0.0), "tanh": np.tanh}
 _OUTPUTS = {"tanh": np.tanh, "clip": lambda x: np.clip(x, -1.0, 1.0)}
 
@@ -143,9 +149,10 @@ class WarmStart:
         return self._env
 
     def configuration(self, task: Task) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """(eta, q, lam, thrust) predicted for a task (lam and thrusts from the exact LP)."""
+        """(eta, q, lam, thrust) predicted for a task (lam and thrusts from the fixed-configuration
+        LP, its roll row relaxed by :data:`START_SLACK`)."""
         env = self._decoder()
-        return env.decode(self.predict(env.observe(task)))
+        return env.decode(self.predict(env.observe(task)), slack=START_SLACK)
 
     def start(self, problem, task: Task) -> np.ndarray:
         """A full start vector for ``problem`` (its own layout) at ``task``."""
