@@ -54,3 +54,40 @@ def test_solve_with_the_policy_start(capsys):
     assert main(["solve", "--pose", "-0.3", "0.2", "0.1", "0.3", "0.1", "-0.2", "--start", "policy", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["success"] and out["max_violation"] <= 1e-6
+
+
+def test_relabel_keeps_verified_labels_within_the_tolerance(tmp_path, capsys):
+    import numpy as np
+
+    from uvms_gym import HoverProblem, load_spec
+    from uvms_gym.tasks import parse_tasks
+
+    data, relabelled = tmp_path / "expert.jsonl", tmp_path / "relabelled.jsonl"
+    argv = ["dataset", "--n", "5", "--seed", "6", "--multistart-k", "2", "--workers", "1", "--out", str(data)]
+    assert main([*argv, "--quiet"]) == 0
+    assert main(["dataset-relabel", str(data), "--out", str(relabelled), "--tol", "0.01", "--quiet"]) == 0
+    before, after = load_dataset(data, successful_only=False), load_dataset(relabelled, successful_only=False)
+    assert [r["index"] for r in before] == [r["index"] for r in after]
+    problem = HoverProblem(load_spec())
+    changed = 0
+    for old, new, task in zip(before, after, parse_tasks([r["task"] for r in after]), strict=True):
+        assert new["success"] == old["success"]
+        if not new["success"] or "best_objective" not in new:
+            continue
+        changed += 1
+        assert new["best_objective"] >= old["objective"] - 1e-9
+        assert new["objective"] >= 0.99 * new["best_objective"]
+        # the new label is a verified optimum of its own task
+        report = problem.verify_point(
+            np.array(new["eta"]),
+            np.array(new["q"]),
+            np.array(new["lam"]),
+            task.pose,
+            np.array(new["thrust"]),
+            task.force_axis,
+            task.moment_axis,
+        )
+        assert report.ok
+    assert changed >= 1
+    assert main(["dataset-relabel", str(data), "--out", str(relabelled), "--tol", "1.5"]) != 0
+    assert "tol" in capsys.readouterr().err

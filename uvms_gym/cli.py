@@ -277,6 +277,16 @@ def _cmd_dataset(args) -> int:
     return 0
 
 
+def _cmd_dataset_relabel(args) -> int:
+    from .train.dataset import relabel_dataset
+
+    n, k = relabel_dataset(
+        args.input, args.out, policy=args.policy, tol=args.tol, spec=args.spec, progress=not args.quiet
+    )
+    print(f"{args.out}: {k} of {n} tasks relabelled with the policy's optimum (within {args.tol:g} of the best)")
+    return 0
+
+
 def _cmd_dataset_merge(args) -> int:
     from .train.dataset import merge_datasets
 
@@ -382,6 +392,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--spec", default="girona500_arm5e")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_cmd_dataset)
+
+    p = sub.add_parser(
+        "dataset-relabel", help="prefer, per task, the optimum the policy's start reaches when it is nearly as good"
+    )
+    p.add_argument("input")
+    p.add_argument("--out", required=True)
+    p.add_argument("--policy", default="default", help="policy path (stem, .npz or .json) or 'default'")
+    p.add_argument("--tol", type=float, default=0.003, help="relative margin a relabelled task may lose")
+    p.add_argument("--spec", default="girona500_arm5e")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=_cmd_dataset_relabel)
 
     p = sub.add_parser("dataset-merge", help="best label per task over datasets of the same tasks")
     p.add_argument("inputs", nargs="+")

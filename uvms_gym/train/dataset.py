@@ -22,7 +22,7 @@ from ..optim import HoverProblem
 from ..spec import load_spec
 from ..tasks import Task, parse_tasks, sample_tasks
 
-__all__ = ["expert_solve", "build_dataset", "load_dataset", "merge_datasets"]
+__all__ = ["expert_solve", "build_dataset", "load_dataset", "merge_datasets", "relabel_dataset"]
 
 _PROBLEM: dict = {}
 
@@ -194,3 +194,56 @@ def merge_datasets(paths: list[str | Path], out: str | Path) -> tuple[int, int]:
         for r in merged:
             fh.write(json.dumps(r) + "\n")
     return len(merged), improved
+
+
+def relabel_dataset(
+    path: str | Path,
+    out: str | Path,
+    policy="default",
+    tol: float = 0.003,
+    spec: str = "girona500_arm5e",
+    progress: bool = True,
+) -> tuple[int, int]:
+    """Prefer labels the policy reaches: re-solve every task from ``policy``'s start and, where the
+    verified optimum is within ``tol`` (relative) of the task's label, make it the label.
+
+    The optimal set is not a point (the force can be carried by several arm postures with the
+    same wrench margin), so a multistart labels neighbouring tasks with optima from different
+    branches, and behaviour cloning then averages between them. Labels from the policy's own
+    basin make the target map smooth while costing at most ``tol`` of margin; ``best_objective``
+    keeps the best known objective for validation. Returns (tasks, tasks relabelled).
+    """
+    from tqdm import tqdm
+
+    from ..policies import WarmStart
+
+    if not 0.0 <= tol < 1.0:
+        raise ValueError(f"tol: expected a relative tolerance in [0, 1), got {tol!r}")
+    problem = HoverProblem(load_spec(spec))
+    problem.policy = policy if isinstance(policy, WarmStart) else WarmStart.load(policy)
+    rows = load_dataset(path, successful_only=False)
+    tasks = parse_tasks([r["task"] for r in rows])
+    relabelled = 0
+    with Path(out).open("w", encoding="utf-8") as fh:
+        for row, task in zip(tqdm(rows, disable=not progress, unit="task"), tasks, strict=True):
+            row = dict(row)
+            if row["success"]:
+                best = row.get("best_objective", row["objective"])
+                sol = problem.solve(
+                    task.pose, start="policy", w=task.w, force_axis=task.force_axis, moment_axis=task.moment_axis
+                )
+                if sol.success and sol.objective >= (1.0 - tol) * best:
+                    row |= {
+                        "objective": sol.objective,
+                        "best_objective": max(best, sol.objective),
+                        "x": _floats(sol.x),
+                        "lam_x": _floats(sol.lam_x),
+                        "lam_g": _floats(sol.lam_g),
+                        "eta": _floats(sol.eta),
+                        "q": _floats(sol.q),
+                        "lam": _floats(sol.lam),
+                        "thrust": _floats(sol.thrust),
+                    }
+                    relabelled += 1
+            fh.write(json.dumps(row) + "\n")
+    return len(rows), relabelled

@@ -151,7 +151,8 @@ def _validate(policy: WarmStart, rows: list[dict], problem) -> dict:
         ok.append(sol.success)
         its.append(sol.iterations)
         if sol.success:
-            gaps.append((row["objective"] - sol.objective) / max(row["objective"], 1e-9))
+            best = row.get("best_objective", row["objective"])  # relabelled rows keep the best known
+            gaps.append((best - sol.objective) / max(best, 1e-9))
     return {
         "tasks": len(rows),
         "success_rate": float(np.mean(ok)),
