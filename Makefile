@@ -50,7 +50,10 @@ clean:
 # uvms_gym/data/policies/warm_start.json, records the data hash, commit and CPU time):
 #   round 0: expert data from 8-start multistarts, behaviour cloning + TD3 fine-tuning;
 #   round 1: relabel the same tasks with 24 random starts plus the round-0 policy's start, keep the
-#            best label per task, train again. About 25 minutes on 2 cores.
+#            best label per task, train again;
+#   rounds 2-3: where the current policy's start reaches an optimum within 0.3 % of a task's best
+#            label, make that the label (smooth targets on a flat optimal set), train again.
+#   About 32 minutes on 2 cores.
 POLICY_TASKS ?= 2000
 DATA := data_build/expert_$(POLICY_TASKS)
 train: $(STAMP)
@@ -59,7 +62,11 @@ train: $(STAMP)
 	cp out/policy-round0/warm_start.npz out/policy-round0/warm_start.json out/policy-round0/expert_memory.npz uvms_gym/data/policies/
 	$(VENV)/bin/uvms-gym dataset --n $(POLICY_TASKS) --seed 1 --multistart-k 24 --with-policy --workers 2 --out $(DATA)_k24p.jsonl
 	$(VENV)/bin/uvms-gym dataset-merge $(DATA).jsonl $(DATA)_k24p.jsonl --out $(DATA)_merged.jsonl
-	$(VENV)/bin/uvms-gym train --algo td3 --bc-data $(DATA)_merged.jsonl --out out/policy --seed 0
+	$(VENV)/bin/uvms-gym train --algo td3 --bc-data $(DATA)_merged.jsonl --out out/policy-round1 --seed 0
+	$(VENV)/bin/uvms-gym dataset-relabel $(DATA)_merged.jsonl --out $(DATA)_relabel1.jsonl --policy out/policy-round1/warm_start
+	$(VENV)/bin/uvms-gym train --algo td3 --bc-data $(DATA)_relabel1.jsonl --out out/policy-round2 --seed 0
+	$(VENV)/bin/uvms-gym dataset-relabel $(DATA)_merged.jsonl --out $(DATA)_relabel2.jsonl --policy out/policy-round2/warm_start
+	$(VENV)/bin/uvms-gym train --algo td3 --bc-data $(DATA)_relabel2.jsonl --out out/policy --seed 0
 	cp out/policy/warm_start.npz out/policy/warm_start.json out/policy/expert_memory.npz uvms_gym/data/policies/
 
 # Regenerate the README's warm-start, path and environment-speed results (about 10 minutes on 2

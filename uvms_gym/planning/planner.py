@@ -61,6 +61,7 @@ class PlanStep:
     max_violation: float
     note: str = ""  # why an exact solve was made, or what failed
     iterations: int = 0  # NLP solver iterations (0 for a tracked step)
+    newton_steps: int = 0  # corrector steps of a tracked step (residual evaluations minus one)
 
     @property
     def success(self) -> bool:
@@ -82,6 +83,7 @@ class PlanStep:
             "max_violation": mv if np.isfinite(mv) else None,
             "note": self.note,
             "iterations": int(self.iterations),
+            "newton_steps": int(self.newton_steps),
         }
 
 
@@ -405,6 +407,7 @@ class _Tracker:
             time_s=0.0,
             objective=wrench_norm(lam, self.w, pr.norm),
             max_violation=report.max_violation,
+            newton_steps=steps,
         )
         return step, "", None
 
