@@ -6,6 +6,8 @@ own; the three models are cross-checked in the tests, so a slip here cannot hide
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .spec import UVMSSpec
@@ -15,6 +17,7 @@ __all__ = [
     "rot_y",
     "rot_z",
     "rpy_to_matrix",
+    "rpy_to_quaternion",
     "matrix_to_rpy",
     "skew",
     "transform",
@@ -48,6 +51,20 @@ def rpy_to_matrix(rpy) -> np.ndarray:
     """R = Rz(yaw) Ry(pitch) Rx(roll) (thesis eq. 2.2)."""
     r, p, y = rpy
     return rot_z(y) @ rot_y(p) @ rot_x(r)
+
+
+def rpy_to_quaternion(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
+    """Unit quaternion (x, y, z, w) of :func:`rpy_to_matrix` (Pinocchio's coefficient order), w >= 0
+    for |angles| <= pi; float math, as it sits on the verification's per-step path."""
+    cr, sr = math.cos(0.5 * roll), math.sin(0.5 * roll)
+    cp, sp = math.cos(0.5 * pitch), math.sin(0.5 * pitch)
+    cy, sy = math.cos(0.5 * yaw), math.sin(0.5 * yaw)
+    return (
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+        cr * cp * cy + sr * sp * sy,
+    )
 
 
 def matrix_to_rpy(R: np.ndarray) -> np.ndarray:

@@ -144,3 +144,17 @@ def test_statics_buoyancy_with_neutral_and_dry_links(spec):
     odd = PinocchioModel(dataclasses.replace(spec, arm=dataclasses.replace(spec.arm, link_volume=volume)))
     for eta, q in random_configurations(spec, 10, seed=13):
         np.testing.assert_allclose(odd.statics(eta, q)["g"], odd.restoring(eta, q), rtol=1e-13, atol=1e-12)
+
+
+def test_pinocchio_configuration_quaternion_is_pinocchios_own(spec, models):
+    # the numeric model builds its quaternion in float math: it must be Pinocchio's rpy convention
+    import pinocchio as pin
+
+    rng = np.random.default_rng(8)
+    for _ in range(50):
+        rpy = rng.uniform(-np.pi, np.pi, 3)
+        ref = pin.Quaternion(pin.rpy.rpyToMatrix(rpy)).coeffs()
+        qpin = models[1].configuration(np.r_[0.1, -0.2, 0.3, rpy], np.zeros(spec.n_joints))
+        quat = qpin[3:7]
+        assert abs(np.linalg.norm(quat) - 1.0) < 1e-12
+        assert min(np.abs(quat - ref).max(), np.abs(quat + ref).max()) < 1e-12  # q and -q: one rotation

@@ -173,3 +173,13 @@ def test_vector_fast_path_returns_the_same_array_and_still_checks():
     with pytest.raises(ValueError, match=r"x: expected shape \(2,\)"):
         check_vector(a, 2, "x")
     assert check_vector([1, 2], 2, "x").dtype == np.float64
+
+
+def test_a_nan_check_is_never_ok():
+    from uvms_gym.optim.verify import VerificationReport
+
+    for order in ([0.0, float("nan")], [float("nan"), 0.0]):
+        report = VerificationReport(
+            0.0, 0.0, dict(zip("ab", order, strict=True)), tau=np.zeros(1), joint_torque=np.zeros(1)
+        )
+        assert not report.ok and np.isnan(report.max_violation)

@@ -239,3 +239,35 @@ def test_linearization_refuses_a_non_kkt_point(problem):
     P = problem.parameters(CASE1_START, w=0.9)
     why = linearize(problem, sol.x, lam_x, sol.lam_g, P)
     assert isinstance(why, str) and "not a KKT point" in why and "q[0]" in why
+
+
+def test_compiled_chord_loop_equals_the_numpy_loop(problem, point, monkeypatch):
+    pose, sol, sens = point
+    lin = linearize(problem, sol.x, sol.lam_x, sol.lam_g, sens.P)
+    fn = kkt_functions(problem)
+    if fn.chord is None:
+        pytest.skip("no C compiler: the tracker runs the numpy loop only")
+    tol = np.concatenate([np.full(problem.nx, 1e-6), np.full(lin.mu.size, 1e-7)])
+    cases = []
+    for move in ([0.01, -0.005, 0.004], [0.15, 0.1, -0.08]):  # the next pose, and a far one
+        P = sens.P.copy()
+        P[:3] += move
+        z0 = lin.z + lin.S @ (P - sens.P)
+        for kmin, kmax in ((1, 5), (0, 1), (3, 3), (0, 8)):
+            cases.append((z0, P, kmin, kmax))
+    compiled = [lin.chord(z0.copy(), P, tol, kmin, kmax) for z0, P, kmin, kmax in cases]
+    bad = cases[0][0].copy()
+    bad[0] = np.nan
+    assert lin.chord(bad, cases[0][1], tol, 1, 5)[0] == -2
+    monkeypatch.setattr(fn, "chord", None)
+    for (z0, P, kmin, kmax), (kc, zc, gc, rmaxc) in zip(cases, compiled, strict=True):
+        k, z, g, rmax = lin.chord(z0.copy(), P, tol, kmin, kmax)
+        assert k == kc and (k == -1 or kmin <= k <= kmax)
+        np.testing.assert_allclose(zc, z, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(gc, g, rtol=1e-12, atol=1e-12)
+        assert rmaxc == pytest.approx(rmax, rel=1e-6, abs=1e-14)
+        if k >= 0:
+            r, _ = lin.residual(z, P)
+            assert np.all(np.abs(r) <= tol)
+    assert {c[0] for c in compiled} & {1, 2, 3, 4, 5}  # some runs needed chord steps
+    assert lin.chord(bad, cases[0][1], tol, 1, 5)[0] == -2

@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
+from ..geometry import rpy_to_quaternion
 from ..spec import UVMSSpec
 from ._checks import check_vector
 
@@ -133,8 +134,8 @@ class PinocchioModel:
     def configuration(self, eta, q) -> np.ndarray:
         """Pinocchio configuration [x, y, z, quaternion (x, y, z, w), q] from (eta, q)."""
         eta, q = check_vector(eta, 6, "eta"), check_vector(q, self.spec.n_joints, "q")
-        quat = pin.Quaternion(pin.rpy.rpyToMatrix(eta[3:6])).coeffs()
-        return np.concatenate([eta[:3], quat, q])
+        x, y, z, roll, pitch, yaw = eta.tolist()
+        return np.array([x, y, z, *rpy_to_quaternion(roll, pitch, yaw), *q.tolist()])
 
     def _update(self, eta, q) -> np.ndarray:
         qpin = self.configuration(eta, q)

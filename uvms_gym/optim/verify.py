@@ -48,7 +48,7 @@ class VerificationReport:
 
     @property
     def max_violation(self) -> float:
-        return max(self.violations.values())
+        return _nanmax(list(self.violations.values()))  # NaN if any check is (max() may skip one)
 
     @property
     def worst(self) -> str:
@@ -57,7 +57,8 @@ class VerificationReport:
 
     @property
     def ok(self) -> bool:
-        return bool(np.isfinite(self.max_violation) and self.max_violation <= self.tolerance)
+        worst = self.max_violation
+        return math.isfinite(worst) and worst <= self.tolerance
 
 
 @dataclass(frozen=True)

@@ -319,8 +319,13 @@ class _Tracker:
         if isinstance(lin, str):
             return "degenerate sensitivities: " + lin
         self.lin, self.z, self.P = lin, lin.z, P
-        nx = self.problem.nx
-        self._tol = np.concatenate([np.full(nx, TOL_DUAL), np.full(lin.mu.size, TOL_PRIMAL)])
+        pr = self.problem
+        self._tol = np.concatenate([np.full(pr.nx, TOL_DUAL), np.full(lin.mu.size, TOL_PRIMAL)])
+        # Bounds of [g; x] with the active rows opened: one pass finds a crossed inactive row.
+        lo, hi = np.concatenate([pr.lbg, pr.lbx]), np.concatenate([pr.ubg, pr.ubx])
+        rows = np.concatenate([lin.active.g_rows, pr.ng + lin.active.x_rows])
+        lo[rows], hi[rows] = -np.inf, np.inf
+        self._inactive_bounds = (lo, hi)
         return ""
 
     def _refresh(self, z, P) -> Linearization | str:
@@ -331,24 +336,24 @@ class _Tracker:
 
     def _correct(self, z, P):
         """Corrector: chord-Newton steps on the active-set KKT system; (z, g, steps) or a reason."""
-        lin, steps, refreshed = self.lin, 0, False
+        if self.n_corr == 0:  # the thesis's pure predictor
+            _, g = self.lin.residual(z, P)
+            return z, g.copy(), 0
+        lin, done, refreshed = self.lin, 0, False
         while True:
-            r, g = lin.residual(z, P)
-            if self.n_corr == 0 or (steps >= self.n_corr and np.all(np.abs(r) <= self._tol)):
-                return z, g.copy(), steps  # (a NaN residual never passes: it ends below)
-            if steps >= self.n_corr + EXTRA_NEWTON:
-                if not np.all(np.isfinite(r)):
-                    return "non-finite prediction"
-                if refreshed:
-                    return f"corrector does not converge (KKT residual {np.max(np.abs(r)):.2e})"
-                # Chord steps converge slowly far from the factorised point: Newton from here.
-                new = self._refresh(z, P)
-                if isinstance(new, str):
-                    return f"corrector: {new}"
-                self.lin = lin = new
-                refreshed, steps = True, self.n_corr
-            z = z + lin.newton_step(r)
-            steps += 1
+            k, z, g, rmax = lin.chord(z, P, self._tol, max(0, self.n_corr - done), self.n_corr + EXTRA_NEWTON - done)
+            if k >= 0:
+                return z, g, done + k
+            if k == -2:
+                return "non-finite prediction"
+            if refreshed:
+                return f"corrector does not converge (KKT residual {rmax:.2e})"
+            # Chord steps converge slowly far from the factorised point: Newton from here.
+            new = self._refresh(z, P)
+            if isinstance(new, str):
+                return f"corrector: {new}"
+            self.lin = lin = new
+            refreshed, done = True, self.n_corr
 
     def track(self, pose) -> tuple[PlanStep | None, str, Prediction | None]:
         """Predict (and correct) at ``pose``; a verified step, or None and the reason to re-solve."""
@@ -372,16 +377,16 @@ class _Tracker:
             names = [n for n, f in zip(act.names(pr), flips, strict=True) if f]
             return leave("active multiplier changes sign: " + ", ".join(names))
         # Inactive constraints must not be crossed (active rows sit at their bounds: not counted).
-        over_g = np.maximum(pr.lbg - g, g - pr.ubg)
-        over_g[act.g_rows] = 0.0
-        over_x = np.maximum(pr.lbx - x, x - pr.ubx)
-        over_x[act.x_rows] = 0.0
-        i, j = int(np.argmax(over_g)), int(np.argmax(over_x))
-        if over_g[i] > FEAS_TOL or over_x[j] > FEAS_TOL:
-            name = f"g:{constraint_name(pr, 'g', i)}" if over_g[i] >= over_x[j] else f"x:{constraint_name(pr, 'x', j)}"
+        lo, hi = self._inactive_bounds
+        v = np.concatenate([g, x])
+        over = np.maximum(lo - v, v - hi)
+        k = int(over.argmax())
+        if not over[k] <= FEAS_TOL:
+            name = f"g:{constraint_name(pr, 'g', k)}" if k < pr.ng else f"x:{constraint_name(pr, 'x', k - pr.ng)}"
             return leave(f"inactive constraint {name} would be violated")
         # Independent verification (Pinocchio): the only source of a step's status.
         idx = pr.idx
+        x = x.copy()  # the step's arrays are views of this private copy
         eta, q, lam = x[idx["eta"]], x[idx["q"]], x[idx["lam"]]
         thrust = x[idx["u"]] if pr.actuators == "allocation" else None
         report = pr.verify_point(eta, q, lam, pose, thrust)
@@ -393,14 +398,13 @@ class _Tracker:
             new = self._refresh(z, P)
             if not isinstance(new, str):
                 self.lin = new
-        eta = eta.copy()
         eta[5] = _wrap(eta[5])
         step = PlanStep(
             pose=np.array(pose, float),
             eta=eta,
-            q=q.copy(),
-            lam=lam.copy(),
-            thrust=None if thrust is None else thrust.copy(),
+            q=q,
+            lam=lam,
+            thrust=thrust,
             joint_torque=report.joint_torque,
             status="success",
             exact_solve=False,

@@ -28,6 +28,7 @@ import numpy as np
 
 from ..codegen import compiled
 from ..models._checks import check_vector
+from ._chord import chord_library
 
 __all__ = [
     "ActiveSet",
@@ -114,7 +115,9 @@ class _KKTFunctions:
         self.residual_fun = ca.Function(
             "uvms_kkt_residual", [x, P, lam], [ca.densify(ca.vertcat(ca.gradient(lag, x), g, x))], {"cse": True}
         )
-        self.residual = _Buffered(compiled(self.residual_fun))
+        # One library holds the compiled residual and the C corrector loop (planning/_chord.py).
+        self.chord = chord_library(self.residual_fun)
+        self.residual = _Buffered(self.chord.residual() if self.chord else compiled(self.residual_fun))
         self.ng = g.shape[0]
 
     def __call__(self, x, P, lam_g) -> dict[str, np.ndarray]:
@@ -596,6 +599,36 @@ class Linearization:
     def newton_step(self, r: np.ndarray) -> np.ndarray:
         """dz = -U^-1 r with U factorised at this linearization's point (a chord step elsewhere)."""
         return -(self._U_inv @ r)
+
+    def chord(self, z: np.ndarray, P: np.ndarray, tol: np.ndarray, kmin: int, kmax: int):
+        """Chord-Newton steps from z: (k, z_k, g(z_k), max |r(z_k)|).
+
+        k >= kmin is the number of steps after which every |r_i| <= tol_i held; -1 if that had
+        not happened after kmax steps, -2 on a non-finite residual. In compiled C when a compiler
+        is available (one call per pose), else the same loop in numpy.
+        """
+        lib = self._fn.chord
+        if lib is not None:
+            ctx = self.__dict__.get("_chord_ctx")
+            if ctx is None or ctx[0] is not tol:
+                ctx = self._chord_ctx = (tol, lib.context(self._mu_pos, self._sel, self._b, tol, self._U_inv))
+            c = ctx[1]
+            k = c.run(z, P, kmin, kmax)
+            if k == -3:
+                raise RuntimeError("the compiled KKT residual failed")
+            rmax = float(np.max(np.abs(c.r))) if c.r.size else 0.0
+            return k, c.z.copy(), c.out[self._nx : self._nx + self._ng].copy(), rmax
+        k = 0
+        while True:
+            r, g = self.residual(z, P)
+            if k >= kmin and np.all(np.abs(r) <= tol):
+                return k, z, g.copy(), float(np.max(np.abs(r)))
+            if not np.all(np.isfinite(r)):
+                return -2, z, g.copy(), float("inf")
+            if k >= kmax:
+                return -1, z, g.copy(), float(np.max(np.abs(r)))
+            z = z + self.newton_step(r)
+            k += 1
 
     def residual(self, z: np.ndarray, P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The active-set KKT residual r(z, P) and all constraint values g (a view, valid until the next call)."""
