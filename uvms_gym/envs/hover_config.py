@@ -357,45 +357,30 @@ class HoverConfigEnv(gym.Env):
         :meth:`WrenchLP.solve <uvms_gym.envs._statics.WrenchLP.solve>`): what NLP starts use.
         """
         eta, q, (st, _) = self._configuration(self._check_action(action))
-        task = self._task
-        J = st.J
-        E = np.column_stack([J[:3].T @ (st.R_E @ task.force_axis), J[3:].T @ (st.R_E @ task.moment_axis)])
-        res = self._lp.solve(
-            st.g,
-            E,
-            task.w,
-            model=self.problem.numeric,
-            eta=eta,
-            q=q,
-            axes=(task.force_axis, task.moment_axis),
-            slack=slack,
-        )
+        res = self._wrench(eta, q, st, slack)
         return eta, q, res.lam.copy(), np.clip(res.thrust, self._u_lo, self._u_hi)
+
+    def _wrench(self, eta, q, st, slack: float = 0.0):
+        """The fixed-configuration LP at a configuration of the current task."""
+        task, J = self._task, st.J
+        # Statics (yaw invariant for a level vehicle): E = J^T [e_f 0; 0 e_mu], axes fixed in {E}.
+        E = np.column_stack([J[:3].T @ (st.R_E @ task.force_axis), J[3:].T @ (st.R_E @ task.moment_axis)])
+        axes = (task.force_axis, task.moment_axis)
+        return self._lp.solve(st.g, E, task.w, model=self.problem.numeric, eta=eta, q=q, axes=axes, slack=slack)
 
     # ------------------------------------------------------------------------------ reward
     def evaluate(self, action) -> tuple[float, dict[str, Any]]:
         """Reward and info of an action for the current task, without ending the episode."""
         a = self._check_action(action)
         eta, q, (st, Rz) = self._configuration(a)
-        task, sc, wts = self._task, self.scene, self.weights
+        sc, wts = self.scene, self.weights
 
         # Orientation error: the angle of R_d^T R_E, robust near 0 and pi.
         M = self._R_d.T @ (Rz @ st.R_E)
         vee = 0.5 * np.array([M[2, 1] - M[1, 2], M[0, 2] - M[2, 0], M[1, 0] - M[0, 1]])
         orientation_error = math.atan2(math.sqrt(float(vee @ vee)), 0.5 * (M[0, 0] + M[1, 1] + M[2, 2] - 1.0))
 
-        # Statics (yaw invariant for a level vehicle): E = J^T [e_f 0; 0 e_mu], axes fixed in {E}.
-        J = st.J
-        E = np.column_stack([J[:3].T @ (st.R_E @ task.force_axis), J[3:].T @ (st.R_E @ task.moment_axis)])
-        res = self._lp.solve(
-            st.g,
-            E,
-            task.w,
-            model=self.problem.numeric,
-            eta=eta,
-            q=q,
-            axes=(task.force_axis, task.moment_axis),
-        )
+        res = self._wrench(eta, q, st)
         margin = res.objective if res.feasible else 0.0
         infeasibility = 0.0 if res.feasible else res.roll_imbalance + res.thrust_excess + res.torque_excess
 
