@@ -31,6 +31,8 @@ $(STAMP): pyproject.toml | $(PY)
 	$(PY) -m pip install --upgrade pip
 	$(PY) -m pip install torch==2.13.0
 	$(PY) -m pip install -e ".[dev]"
+	@# The C++ verification (~75 s to compile once; optional: without a C++ compiler the Python checks stand in).
+	$(VENV)/bin/uvms-gym build || echo "warning: uvms-gym build failed; verification stays in Python"
 	touch $(STAMP)
 
 # Offscreen rendering on CPU needs OSMesa (MUJOCO_GL=osmesa).

@@ -59,3 +59,13 @@ def test_public_interface_names():
     import gymnasium as gym
 
     assert {"uvms_gym/HoverConfig-v0", "uvms_gym/ValveTurn-v0"} <= set(gym.registry)
+
+
+def test_build_reports_what_it_compiled(capsys):
+    from uvms_gym.optim import _fastverify
+
+    if not _fastverify.available():
+        pytest.skip("the C++ verification is not built here; `uvms-gym build` would take a minute")
+    assert main(["build"]) == 0  # cached: seconds
+    out = capsys.readouterr().out
+    assert "C++ verification:" in out and ".so" in out and "NLP and tracker functions" in out

@@ -62,6 +62,30 @@ def _cmd_spec(args) -> int:
     return 0
 
 
+def _cmd_build(args) -> int:
+    """Compile the optional native pieces now instead of at first use."""
+    import time
+
+    from .optim import HoverProblem, _fastverify
+    from .planning import kkt_functions
+
+    t0 = time.perf_counter()
+    status = 0
+    try:
+        path = _fastverify.build()
+        print(f"C++ verification: {path} ({time.perf_counter() - t0:.0f} s)")
+    except RuntimeError as exc:  # optional: the Python checks stand in
+        print(f"C++ verification not built: {exc}", file=sys.stderr)
+        status = 1
+    t1 = time.perf_counter()
+    problem = HoverProblem(load_spec(args.spec), compiled=True)
+    problem.nlp_source()
+    kkt = kkt_functions(problem)
+    native = "compiled C" if kkt.chord is not None else "CasADi's virtual machine (no C compiler)"
+    print(f"NLP and tracker functions of {problem.spec.name}: {native} ({time.perf_counter() - t1:.0f} s)")
+    return status
+
+
 def _cmd_case_study(args) -> int:
     from .case_studies import CASES, case_summary_text, run_case_study
 
@@ -434,6 +458,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--spec", default="girona500_arm5e")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     p.set_defaults(func=_cmd_case_study)
+
+    p = sub.add_parser("build", help="compile the C++ verification and the default problem's C code now")
+    p.add_argument("--spec", default="girona500_arm5e")
+    p.set_defaults(func=_cmd_build)
 
     p = sub.add_parser("demo", help="the main job: spec summary, snapshot, case studies 1 and 4")
     p.add_argument("--spec", default="girona500_arm5e", help="shipped spec name or TOML path")

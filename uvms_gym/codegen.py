@@ -20,7 +20,7 @@ from pathlib import Path
 
 import casadi as ca
 
-__all__ = ["compiled", "compiled_nlp", "cache_dir", "compiler"]
+__all__ = ["compiled", "compiled_nlp", "cache_dir", "compiler", "build_library", "library_path"]
 
 _log = logging.getLogger(__name__)
 FLAGS = ("-O1", "-fPIC", "-shared")  # -O1: ~2x faster code than -O0 at a fraction of -O2's compile time
@@ -40,25 +40,39 @@ def compiler() -> str | None:
     return None
 
 
+def library_path(name: str, source: bytes, command: tuple[str, ...]) -> Path:
+    """Where the library built from ``source`` with ``command`` (flags and libraries) is cached."""
+    digest = hashlib.sha256(source + " ".join(command).encode()).hexdigest()[:16]
+    return cache_dir() / f"{name}_{digest}.so"
+
+
+def build_library(name: str, src: Path, cc: str, flags: tuple[str, ...], libs: tuple[str, ...] = ()) -> Path:
+    """Compile ``src`` into the cache (once; atomically, so parallel workers never load a half-written
+    library) and return the library. Raises OSError or subprocess.SubprocessError on failure."""
+    lib = library_path(name, src.read_bytes(), (*flags, *libs))
+    if not lib.exists():
+        lib.parent.mkdir(parents=True, exist_ok=True)
+        out = lib.with_name(f"{lib.stem}.{os.getpid()}.tmp")
+        try:
+            subprocess.run([cc, *flags, str(src), "-o", str(out), *libs], check=True, capture_output=True, timeout=900)
+        except subprocess.CalledProcessError as exc:
+            tail = exc.stderr.decode(errors="replace").strip().splitlines()[-3:]
+            raise subprocess.SubprocessError(f"{cc} failed on {src.name}: " + " | ".join(tail)) from None
+        os.replace(out, lib)
+    return lib
+
+
 def _library(name: str, write_source) -> Path | None:
     """A cached shared library from the C file ``write_source(dir) -> path`` writes, or None."""
     cc = compiler()
     if cc is None:
         return None
     with tempfile.TemporaryDirectory(prefix="uvms_gym_cg_") as tmp:
-        src = Path(write_source(tmp))
-        digest = hashlib.sha256(src.read_bytes() + " ".join(FLAGS).encode()).hexdigest()[:16]
-        lib = cache_dir() / f"{name}_{digest}.so"
-        if not lib.exists():
-            try:
-                lib.parent.mkdir(parents=True, exist_ok=True)
-                out = lib.with_name(f"{lib.stem}.{os.getpid()}.tmp")
-                subprocess.run([cc, *FLAGS, str(src), "-o", str(out)], check=True, capture_output=True, timeout=600)
-                os.replace(out, lib)  # atomic: parallel workers never load a half-written library
-            except (OSError, subprocess.SubprocessError) as exc:
-                _log.warning("codegen of %s failed (%s); using CasADi's virtual machine", name, exc)
-                return None
-    return lib
+        try:
+            return build_library(name, Path(write_source(tmp)), cc, FLAGS)
+        except (OSError, subprocess.SubprocessError) as exc:
+            _log.warning("codegen of %s failed (%s); using CasADi's virtual machine", name, exc)
+            return None
 
 
 def compiled(fun: ca.Function) -> ca.Function:

@@ -67,6 +67,21 @@ def model(spec):
     return PinocchioModel(spec)
 
 
+@pytest.fixture(params=["python", "cpp"])
+def backend(request, model):
+    """Run a test on the Python checks and on the C++ kernel (optim/_verify_ext.cpp, if built)."""
+    from uvms_gym.optim import _fastverify
+    from uvms_gym.optim.verify import _limits
+
+    lim = _limits(model)
+    fast = _fastverify.fast_verifier(model, lim)
+    if request.param == "cpp" and fast is None:
+        pytest.skip("the C++ verification is not built (uvms-gym build)")
+    model._fast_verifier = (lim, fast if request.param == "cpp" else None)
+    yield request.param
+    model._fast_verifier = (lim, fast)
+
+
 @pytest.fixture(scope="module")
 def solved(spec):
     """A few (eta, q, lam, pose, thrust) optima, and the same points perturbed off feasibility."""
@@ -90,7 +105,7 @@ OPTIONS = [
 
 
 @pytest.mark.parametrize("options", OPTIONS)
-def test_matches_the_reference_implementation(spec, model, solved, options):
+def test_matches_the_reference_implementation(spec, model, solved, options, backend):
     rng = np.random.default_rng(7)
     points = list(solved)
     for eta, q in random_configurations(spec, 6, seed=11):  # far from hovering, clearances violated
@@ -111,7 +126,7 @@ def test_matches_the_reference_implementation(spec, model, solved, options):
         assert report.orientation_error == report.violations["orientation"]
 
 
-def test_solutions_verify_and_perturbations_do_not(model, solved):
+def test_solutions_verify_and_perturbations_do_not(model, solved, backend):
     for k, (eta, q, lam, pose, u) in enumerate(solved):
         assert verify_configuration(model, eta, q, lam, pose, u).ok == (k % 3 == 0)
 
@@ -124,7 +139,7 @@ def test_lists_and_arrays_give_the_same_report(model, solved):
     np.testing.assert_array_equal(a.tau, b.tau)
 
 
-def test_an_overflowing_wrench_is_never_ok(model, solved):
+def test_an_overflowing_wrench_is_never_ok(model, solved, backend):
     eta, q, _, pose, u = solved[0]
     for lam in ([1e308, 1e308], [1.7e308, -1.7e308]):  # the second overflows tau to inf
         report = verify_configuration(model, eta, q, lam, pose, u, actuators="box")

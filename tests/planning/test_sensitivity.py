@@ -265,7 +265,7 @@ def test_compiled_chord_loop_equals_the_numpy_loop(problem, point, monkeypatch):
         assert k == kc and (k == -1 or kmin <= k <= kmax)
         np.testing.assert_allclose(zc, z, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(gc, g, rtol=1e-12, atol=1e-12)
-        assert rmaxc == pytest.approx(rmax, rel=1e-6, abs=1e-14)
+        assert rmaxc == pytest.approx(rmax, rel=1e-6, abs=1e-14) and (rmax > 0) == (k == -1)
         if k >= 0:
             r, _ = lin.residual(z, P)
             assert np.all(np.abs(r) <= tol)

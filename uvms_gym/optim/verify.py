@@ -19,6 +19,7 @@ from ..models.pinocchio_model import PinocchioModel
 from ..scene import Scene, get_scene
 from ..spec import UVMSSpec
 from ..statics import box_limits
+from ._fastverify import N_OUT, fast_verifier
 
 __all__ = ["VerificationReport", "verify", "verify_configuration", "hull_reach_bound", "TOLERANCE"]
 
@@ -170,6 +171,32 @@ def verify_configuration(
     eta, q = check_vector(eta, 6, "eta"), check_vector(q, spec.n_joints, "q")
     lam, pose = check_vector(lam, 2, "lam"), check_vector(pose, 6, "pose")
     scene = get_scene(scene)
+    if actuators == "allocation":
+        if thrust is None:
+            raise ValueError("thrust: the allocation model needs the thrusts to verify")
+        thrust = check_vector(thrust, spec.n_thrusters, "thrust")
+    fast = fast_verifier(model, lim)
+    if fast is not None:  # the same checks on Pinocchio's C++ library (optim/_verify_ext.cpp)
+        a_f, a_mu = check_vector(force_axis, 3, "force_axis"), check_vector(moment_axis, 3, "moment_axis")
+        limits = None
+        if scene is not None:
+            limits = (
+                scene.panel_x - scene.panel_clearance,
+                scene.seabed_z - scene.seabed_clearance,
+                scene.arm_hull_clearance,
+            )
+        out = fast.run(eta, q, lam, pose, thrust, a_f, a_mu, limits, actuators == "allocation", fix_roll_pitch)
+        r = out[:N_OUT].tolist()
+        v = {"position": r[0], "orientation": r[1], "attitude": r[2], "joint_limits": r[3], "lam_sign": r[4]}
+        if scene is not None:
+            v |= {"panel": r[5], "seabed": r[6], "arm_hull": r[7]}
+        v["joint_torque"] = r[8]
+        if actuators == "allocation":
+            v |= {"allocation": r[9], "thrust_limits": r[10]}
+        else:
+            v["wrench_box"] = r[11]
+        tau = out[N_OUT:].copy()
+        return VerificationReport(r[12], r[1], v, tau=tau, joint_torque=tau[6:].copy(), tolerance=tolerance)
     st = model.statics(eta, q, lim.frames if scene is not None else ())
     R_E = st["R"]
     eta_l, lam_l, pose_l = eta.tolist(), lam.tolist(), pose.tolist()
@@ -208,9 +235,7 @@ def verify_configuration(
     tau_l = tau.tolist()
     v["joint_torque"] = _excess(tau_l[6:], lim.torque_lo, lim.torque_hi)
     if actuators == "allocation":
-        if thrust is None:
-            raise ValueError("thrust: the allocation model needs the thrusts to verify")
-        u = check_vector(thrust, spec.n_thrusters, "thrust")
+        u = thrust
         v["allocation"] = _nanmax(list(map(abs, map(sub, (lim.tcm @ u).tolist(), tau_l[:6]))))
         v["thrust_limits"] = _excess(u.tolist(), lim.u_lo, lim.u_hi)
     else:

@@ -326,6 +326,7 @@ class _Tracker:
         rows = np.concatenate([lin.active.g_rows, pr.ng + lin.active.x_rows])
         lo[rows], hi[rows] = -np.inf, np.inf
         self._inactive_bounds = (lo, hi)
+        self._flip_tol = TOL_MULT * max(1.0, abs(P[6]), abs(P[7]))  # the weights: fixed along a plan
         return ""
 
     def _refresh(self, z, P) -> Linearization | str:
@@ -372,9 +373,9 @@ class _Tracker:
         x, mu = z[:nx], z[nx:]
         # Active inequality multipliers must keep their sign (thesis Fig. 3.2); a weakly active row
         # kept at its bound may hover at zero, so only a sign change beyond the tolerance counts.
-        flips = mu * lin.sign < -TOL_MULT * max(1.0, abs(P[6]), abs(P[7]))
-        if flips.any():
-            names = [n for n, f in zip(act.names(pr), flips, strict=True) if f]
+        signed = mu * lin.sign
+        if signed.size and signed.min() < -self._flip_tol:
+            names = [n for n, s in zip(act.names(pr), signed, strict=True) if s < -self._flip_tol]
             return leave("active multiplier changes sign: " + ", ".join(names))
         # Inactive constraints must not be crossed (active rows sit at their bounds: not counted).
         lo, hi = self._inactive_bounds
@@ -390,7 +391,8 @@ class _Tracker:
         eta, q, lam = x[idx["eta"]], x[idx["q"]], x[idx["lam"]]
         thrust = x[idx["u"]] if pr.actuators == "allocation" else None
         report = pr.verify_point(eta, q, lam, pose, thrust)
-        if not report.ok:
+        violation = report.max_violation
+        if not (violation <= report.tolerance):  # NaN fails too
             return leave(f"prediction fails verification: {report.worst}")
         self.z, self.P = z, P
         self._tracked = (z, P, self.lin)
@@ -410,7 +412,7 @@ class _Tracker:
             exact_solve=False,
             time_s=0.0,
             objective=wrench_norm(lam, self.w, pr.norm),
-            max_violation=report.max_violation,
+            max_violation=violation,
             newton_steps=steps,
         )
         return step, "", None

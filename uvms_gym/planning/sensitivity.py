@@ -601,7 +601,7 @@ class Linearization:
         return -(self._U_inv @ r)
 
     def chord(self, z: np.ndarray, P: np.ndarray, tol: np.ndarray, kmin: int, kmax: int):
-        """Chord-Newton steps from z: (k, z_k, g(z_k), max |r(z_k)|).
+        """Chord-Newton steps from z: (k, z_k, g(z_k), max |r(z_k)| when k == -1, else 0).
 
         k >= kmin is the number of steps after which every |r_i| <= tol_i held; -1 if that had
         not happened after kmax steps, -2 on a non-finite residual. In compiled C when a compiler
@@ -616,13 +616,13 @@ class Linearization:
             k = c.run(z, P, kmin, kmax)
             if k == -3:
                 raise RuntimeError("the compiled KKT residual failed")
-            rmax = float(np.max(np.abs(c.r))) if c.r.size else 0.0
+            rmax = float(np.max(np.abs(c.r))) if k == -1 else 0.0  # only a failure reports it
             return k, c.z.copy(), c.out[self._nx : self._nx + self._ng].copy(), rmax
         k = 0
         while True:
             r, g = self.residual(z, P)
             if k >= kmin and np.all(np.abs(r) <= tol):
-                return k, z, g.copy(), float(np.max(np.abs(r)))
+                return k, z, g.copy(), 0.0
             if not np.all(np.isfinite(r)):
                 return -2, z, g.copy(), float("inf")
             if k >= kmax:
