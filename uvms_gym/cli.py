@@ -229,6 +229,7 @@ def _cmd_benchmark(args) -> int:
             seed=args.seed,
             progress=bar.update,
             compiled=args.compiled,
+            repeat=args.repeat,
         )
     out["meta"]["command"] = "uvms-gym " + " ".join(sys.argv[1:]) if sys.argv[1:2] == ["benchmark"] else ""
     Path(args.json).parent.mkdir(parents=True, exist_ok=True)
@@ -390,6 +391,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", required=True, help="output JSON")
     p.add_argument("--plots", help="directory for PNG plots")
     p.add_argument("--compiled", action="store_true", help="IPOPT on the NLP compiled to C (needs a C compiler)")
+    p.add_argument("--repeat", type=int, default=1, help="runs per single solve; the fastest is timed")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_benchmark)
 

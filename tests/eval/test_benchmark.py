@@ -111,3 +111,32 @@ def test_path_report_block(tmp_path):
     update_readme(out, readme, plots_dir="fig", block="paths")
     text = readme.read_text()
     assert "median step time, warm re-solve" in text and (tmp_path / "fig" / "path_step_times.png").exists()
+
+
+def test_repeated_solves_agree_and_keep_the_fastest(monkeypatch):
+    import itertools
+    import types
+
+    import uvms_gym.eval.benchmark as bench
+
+    # A clock under which the three runs of every solve take 5, 1 and 3 ticks.
+    steps = itertools.cycle([5.0, 0.0, 1.0, 0.0, 3.0, 0.0])
+    now = [0.0]
+
+    def perf_counter():
+        value = now[0]
+        now[0] += next(steps)
+        return value
+
+    monkeypatch.setattr(bench, "time", types.SimpleNamespace(perf_counter=perf_counter))
+    tasks = sample_tasks(2, seed=4)
+    out = run_benchmark(tasks, starts=("cold", "policy"), solvers=("ipopt",), repeat=3)
+    assert out["meta"]["repeat"] == 3
+    for r in out["results"]:
+        assert r["repeat_consistent"] is True  # the solves are deterministic
+        assert r["solve_time_s"] == 1.0  # the fastest run
+    single = run_benchmark(tasks, starts=("cold",), solvers=("ipopt",))
+    for a, b in zip(single["results"], out["results"][::2], strict=True):
+        assert (a["status"], a["iterations"], a["objective"]) == (b["status"], b["iterations"], b["objective"])
+    with pytest.raises(ValueError, match="repeat"):
+        run_benchmark(tasks, repeat=0)

@@ -2,8 +2,11 @@
 
 Every task is solved from every start with every solver, interleaved task by task, so that
 machine drift hits all starts alike. Times are wall-clock per solve and include whatever the
-start needs (a multistart's time is the sum of its solves). A solve that raises is recorded as
-status ``error`` and the run goes on.
+start needs (a multistart's time is the sum of its solves). With ``repeat`` > 1 each single
+solve (not a multistart) is run that many times and its time is the fastest run, as ``timeit``
+reports: the solves are deterministic (the row says ``repeat_consistent``: every run gave the
+same status, iterations and objective), so the spread is the machine's, not the method's. A
+solve that raises is recorded as status ``error`` and the run goes on.
 
 Output schema (``run_benchmark`` and ``uvms-gym benchmark --json OUT``)::
 
@@ -16,7 +19,7 @@ Output schema (``run_benchmark`` and ``uvms-gym benchmark --json OUT``)::
                  "median_time_s": float, "p90_time_s": float,
                  "median_gap": float, "within_1pct": float}, ...},
      "meta": {"n_tasks": int, "starts": [...], "solvers": [...], "multistart_k": int,
-              "seed": int, "workers": int, "spec": str, "machine": str}}
+              "seed": int, "workers": int, "repeat": int, "spec": str, "machine": str}}
 
 ``solvable_success_rate`` is the success rate on the tasks that some start solved.
 ``median_gap`` is the median relative objective gap to the best verified objective any start
@@ -90,7 +93,7 @@ def _solve_one(problem: HoverProblem, task: Task, start: str, solver: str, k: in
 
 
 def _run_chunk(args) -> list[dict]:
-    spec_name, indexed_tasks, starts, solvers, k, seed, compiled = args
+    spec_name, indexed_tasks, starts, solvers, k, seed, compiled, repeat = args
     problem = _problem(spec_name, (("compiled", compiled),))
     rows = []
     for index, task in indexed_tasks:
@@ -99,7 +102,17 @@ def _run_chunk(args) -> list[dict]:
                 t0 = time.perf_counter()
                 try:
                     sol, _ = _solve_one(problem, task, start, solver, k, seed, index)
-                    rows.append(_row(index, start, solver, sol, time.perf_counter() - t0))
+                    elapsed, same = time.perf_counter() - t0, True
+                    for _ in range(repeat - 1 if start != "multistart" else 0):
+                        t0 = time.perf_counter()
+                        again, _ = _solve_one(problem, task, start, solver, k, seed, index)
+                        elapsed = min(elapsed, time.perf_counter() - t0)
+                        same &= (again.status, again.iterations, again.objective) == (
+                            sol.status,
+                            sol.iterations,
+                            sol.objective,
+                        )
+                    rows.append(_row(index, start, solver, sol, elapsed) | {"repeat_consistent": same})
                 except Exception as exc:  # recorded, the run goes on
                     rows.append(
                         {
@@ -131,11 +144,15 @@ def run_benchmark(
     seed: int = 0,
     progress: Callable[[int], None] | None = None,
     compiled: bool = False,
+    repeat: int = 1,
 ) -> dict:
     """Solve every task from every start with every solver; see the module docstring for the schema.
 
-    ``compiled``: IPOPT on the compiled NLP (``HoverProblem(compiled=True)``).
+    ``compiled``: IPOPT on the compiled NLP (``HoverProblem(compiled=True)``). ``repeat``: runs per
+    single solve, the fastest timed (module docstring).
     """
+    if not (isinstance(repeat, int | np.integer) and repeat >= 1):
+        raise ValueError(f"repeat: expected a positive integer, got {repeat!r}")
     for s in starts:
         if s not in STARTS:
             raise ValueError(f"starts: unknown start {s!r} (expected some of {STARTS})")
@@ -143,7 +160,7 @@ def run_benchmark(
     indexed = list(enumerate(tasks))
     chunk = max(1, min(8, len(indexed) // max(1, 4 * workers) or 1))
     jobs = [
-        (spec, indexed[i : i + chunk], tuple(starts), tuple(solvers), multistart_k, seed, bool(compiled))
+        (spec, indexed[i : i + chunk], tuple(starts), tuple(solvers), multistart_k, seed, bool(compiled), int(repeat))
         for i in range(0, len(indexed), chunk)
     ]
     rows: list[dict] = []
@@ -169,6 +186,7 @@ def run_benchmark(
             "multistart_k": multistart_k,
             "seed": seed,
             "workers": workers,
+            "repeat": int(repeat),
             "spec": spec,
             "compiled": bool(compiled),
             "machine": f"{platform.machine()} {os.cpu_count()} cores, {platform.python_implementation()} {platform.python_version()}",
