@@ -3,6 +3,10 @@
 Nothing here uses the CasADi expressions the solver saw: pose error, attitude, limits,
 clearances and actuator use are recomputed from Pinocchio, so a reported ``success`` means the
 configuration really holds the wrench (violation <= 1e-6, absolute SI units).
+
+Once ``uvms-gym build`` has compiled it, the same checks run on Pinocchio's C++ library
+(:mod:`uvms_gym.optim._fastverify`), ~3x faster; the Python checks below are the reference the
+tests hold it to, and what runs without it.
 """
 
 from __future__ import annotations
