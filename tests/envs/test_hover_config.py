@@ -274,3 +274,23 @@ def test_lean_decode_equals_evaluate():
         eta, q, lam, thrust = env.decode(a)
         _, info = env.evaluate(a)
         np.testing.assert_allclose(env.problem.pack(eta, q, lam, thrust), info["x0"], atol=1e-12)
+
+
+def test_the_reward_at_an_exact_optimum_is_its_wrench_margin():
+    # At an optimum the force's roll lever is ~0: the LP must still find the optimum's wrench
+    # (the roll row holds to the verification tolerance), not report it infeasible.
+    from uvms_gym.optim import HoverProblem
+
+    env = HoverConfigEnv()
+    problem = HoverProblem(env.problem.spec)
+    checked = 0
+    for task in sample_tasks(8, seed=17):
+        sol = problem.solve(task.pose, start="policy", w=task.w)
+        if not sol.success:
+            continue
+        env.reset(options={"task": task})
+        _, info = env.evaluate(env.action_from_configuration(sol.eta, sol.q))
+        assert info["feasible"]
+        assert info["margin"] == pytest.approx(sol.objective, rel=1e-5)
+        checked += 1
+    assert checked >= 5

@@ -136,7 +136,7 @@ def test_banded_lp_relaxes_only_the_unactuated_rows(spec):
         E = wrench_map(st.J, st.R_E, [1.0, 0.0, 0.0], [1.0, 0.0, 0.0])
         exact, relaxed = lp.solve(st.g, E, 0.5), lp.solve(st.g, E, 0.5, slack=band)
         if exact.feasible:
-            assert relaxed.objective >= exact.objective - 1e-9
+            assert relaxed.objective >= exact.objective * (1 - 1e-7) - 1e-9  # both within the LP tolerance
         if relaxed.objective > 0.0:
             u, tau = relaxed.thrust, st.g + E @ relaxed.lam
             assert np.all(u <= spec.thrusters.u_max + 1e-6) and np.all(u >= spec.thrusters.u_min - 1e-6)

@@ -15,7 +15,10 @@ column rank, as for the Girona500). Then the allocation S_v u = g_v + E_v lam sp
 * the thrusts u = S_v^+ (g_v + E_v lam), affine in lam,
 
 so the whole LP lives in the plane of lam = [lam_f, lam_mu]: half-planes from the thrust and
-joint-torque limits and lam >= 0, intersected with the equality rows (usually one line).
+joint-torque limits and lam >= 0, intersected with the equality rows (usually one line). The
+equality holds to the verification's tolerance; where a bounded row is nearly parallel to the
+line (at almost every optimum the force's roll lever vanishes and the line runs along
+lam_mu ~ 0), the line is replaced by that strip.
 Every objective norm of the library (l1, l2, linf) is convex in lam, so its maximum over the
 feasible polygon (or segment) is attained at a vertex; the vertices are enumerated in closed
 form. With redundant thrusters the class falls back to :func:`~uvms_gym.statics.max_wrench`.
@@ -30,6 +33,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..models.pinocchio_model import PinocchioModel
+from ..optim.verify import TOLERANCE
 from ..statics import NORMS, max_wrench, wrench_norm
 
 __all__ = ["LevelStatics", "LevelState", "WrenchLP", "WrenchResult"]
@@ -37,6 +41,8 @@ __all__ = ["LevelStatics", "LevelState", "WrenchLP", "WrenchResult"]
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 _FEAS_TOL = 1e-7  # N or N m: the feasibility tolerance of the LP rows (HiGHS' default primal tolerance)
 _LAM_MAX = 1e6  # a box that keeps the polygon bounded even for a degenerate wrench map
+_EQ_TOL = TOLERANCE  # N m: the unactuated rows hold as the verification checks them
+_S_TOL = 1e-3  # N or N m along the equality line: a bound on it more uncertain than this is noise
 
 
 @dataclass(frozen=True)
@@ -223,6 +229,17 @@ class WrenchLP:
             return pts if self._inside(M, base, pts)[0] else None
         # The line lam = lam_p + s v: each row lo <= x0 + slope s <= hi bounds s.
         x0, slope = base + M @ lam_p, M @ v
+        if k == 1:
+            # The equality holds to _EQ_TOL, so lam lives in a strip of half-width w around the
+            # line. A row nearly parallel to the line (the lam_mu >= 0 row when the force's lever
+            # about the unactuated axis vanishes, as at almost every optimum) then bounds s by
+            # noise over noise: solve the strip itself instead.
+            w = _EQ_TOL / math.sqrt(cc)
+            if np.any(np.abs(slope) * _S_TOL < np.abs(M @ (c / math.sqrt(cc))) * w):
+                band = np.array([_EQ_TOL])
+                rows = (np.vstack([M, c[None, :]]), np.concatenate([base, -d]))
+                pts = self._polygon_vertices(*rows, np.concatenate([self._lo, -band]), np.concatenate([self._hi, band]))
+                return pts if len(pts) else None
         lo, hi = self._lo - self._tol, self._hi + self._tol
         steep = np.abs(slope) > 1e-12
         flat = ~steep
