@@ -116,8 +116,8 @@ def test_inference_does_not_import_torch():
 
 
 def test_decoding_an_optimum_recovers_its_wrench(spec, env):
-    # At an exact optimum the force's roll lever is ~0, where the exact LP pins lam_f to noise;
-    # the start's banded decode must contain the optimum's wrench (so IPOPT starts near it).
+    # At an exact optimum the force's roll lever is ~0: the start's banded decode must still
+    # contain the optimum's wrench (so IPOPT starts near it).
     from uvms_gym.policies.warm_start import START_SLACK
 
     problem = HoverProblem(spec)

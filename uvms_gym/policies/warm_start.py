@@ -27,10 +27,11 @@ __all__ = ["PolicyLoadError", "WarmStart", "FORMAT", "START_SLACK", "mlp_forward
 
 FORMAT = "uvms_gym.warm_start/1"
 # N m: the band the unactuated (roll) allocation row may be off by when a predicted configuration
-# is decoded into a start. The exact LP at a near-optimal configuration mostly reports lam = 0 (the
-# force's roll lever is ~0 there, so the row fixes lam_f to noise); with the band, lam_f lands at
-# the thrust limits as in the NLP's optimum. Measured on 95 suite tasks: IPOPT's median iterations
-# from the policy start 14 -> 11 (0.5 N m: 12; 5 N m: 11).
+# is decoded into a start. A prediction is near an optimum, not at it: its leftover roll lever
+# caps lam_f well below the thrust limits the optimum reaches, and the band lets the start carry
+# about the optimum's wrench. Measured on 110 suite tasks with the shipped policy: IPOPT's median
+# iterations 10 (exact LP) -> 9, mean 11.1 -> 10.0. (Before the LP held its roll row to a
+# tolerance, the exact decode even gave lam = 0 at most optima: 14 -> 11 then.)
 START_SLACK = 2.0
 _ACTIVATIONS = {"relu": lambda x: np.maximum(x, 0.0), "tanh": np.tanh}
 _OUTPUTS = {"tanh": np.tanh, "clip": lambda x: np.clip(x, -1.0, 1.0)}
