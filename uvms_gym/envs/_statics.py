@@ -147,9 +147,9 @@ class WrenchLP:
         are only used by the fallback for redundant thrusters.
 
         ``slack`` > 0 relaxes the unactuated rows to |N^T (g_v + E_v lam)| <= slack (N or N m):
-        not the exact LP, but a start for the NLP. Near an optimum the force's roll lever is
-        almost zero, so the exact row pins lam_f to noise / noise (usually to infeasibility)
-        while the NLP's optimum has lam_f at the thrust limits; the band recovers that lam_f.
+        not the exact LP, but a start for the NLP. At a configuration near an optimum the
+        leftover roll lever caps lam_f below the thrust limits the optimum reaches; the band
+        lets the start carry about the optimum's wrench.
         """
         g_v, g_m = g[:6], g[6:]
         u0 = self._S_pinv @ g_v
@@ -170,15 +170,11 @@ class WrenchLP:
         M, base = self._M, self._base
         M[:p], M[p : p + n] = Uq, E_m
         base[:p], base[p : p + n] = u0, g_m
+        C = self._N @ E_v  # the unactuated rows: C lam = -N^T g_v
         if slack > 0.0 and len(Ng):
-            k = len(Ng)
-            band = np.full(k, float(slack))
-            rows = (np.vstack([M, self._N @ E_v]), np.concatenate([base, Ng]))
-            limits = (np.concatenate([self._lo, -band]), np.concatenate([self._hi, band]))
-            pts = self._polygon_vertices(*rows, *limits)
-            vertices = pts if len(pts) else None
+            vertices = self._strip_vertices(M, base, C, -Ng, np.full(len(Ng), float(slack)))
         else:
-            vertices = self._vertices(M, base, self._N @ E_v, -Ng)
+            vertices = self._vertices(M, base, C, -Ng)
         if vertices is None:
             return WrenchResult(0.0, np.zeros(2), u0, g_m.copy(), False, *diag)
         if len(vertices) == 1:
@@ -188,7 +184,7 @@ class WrenchLP:
             lam = vertices[values.index(max(values))]
         lam = np.maximum(lam, 0.0)
         # Within the band only: the exact rows may still be off (a start, not an LP answer).
-        feasible = slack <= 0.0 or bool(np.all(np.abs(Ng + self._N @ E_v @ lam) <= _FEAS_TOL * (1.0 + np.abs(Ng))))
+        feasible = slack <= 0.0 or bool(np.all(np.abs(Ng + C @ lam) <= _FEAS_TOL * (1.0 + np.abs(Ng))))
         return WrenchResult(wrench_norm(lam, w, self.norm), lam, u0 + Uq @ lam, g_m + E_m @ lam, feasible, *diag)
 
     def _inside(self, M, base, pts, lo=None, hi=None) -> np.ndarray:
@@ -236,10 +232,7 @@ class WrenchLP:
             # noise over noise: solve the strip itself instead.
             w = _EQ_TOL / math.sqrt(cc)
             if np.any(np.abs(slope) * _S_TOL < np.abs(M @ (c / math.sqrt(cc))) * w):
-                band = np.array([_EQ_TOL])
-                rows = (np.vstack([M, c[None, :]]), np.concatenate([base, -d]))
-                pts = self._polygon_vertices(*rows, np.concatenate([self._lo, -band]), np.concatenate([self._hi, band]))
-                return pts if len(pts) else None
+                return self._strip_vertices(M, base, C, d, np.array([_EQ_TOL]))
         lo, hi = self._lo - self._tol, self._hi + self._tol
         steep = np.abs(slope) > 1e-12
         flat = ~steep
@@ -252,6 +245,12 @@ class WrenchLP:
             return np.array([lam_p + s_lo * v, lam_p + s_hi * v])
         pts = (lam_p + 0.5 * (s_lo + s_hi) * v)[None, :]  # empty only within the tolerance: one point
         return pts if self._inside(M, base, pts)[0] else None
+
+    def _strip_vertices(self, M, base, C, d, band) -> np.ndarray | None:
+        """Vertices of {lo <= base + M lam <= hi, |C lam - d| <= band} (None if empty)."""
+        rows = (np.vstack([M, C]), np.concatenate([base, -d]))
+        pts = self._polygon_vertices(*rows, np.concatenate([self._lo, -band]), np.concatenate([self._hi, band]))
+        return pts if len(pts) else None
 
     def _polygon_vertices(self, M, base, lo=None, hi=None) -> np.ndarray:
         """Vertices of the polygon {lo <= base + M lam <= hi} (default: the LP's own rows): feasible
