@@ -581,6 +581,7 @@ class Linearization:
     scaling: np.ndarray = field(repr=False)  # the symmetric equilibration of U
     _U_inv: np.ndarray = field(repr=False)
     _fn: _KKTFunctions = field(repr=False)
+    _chord_ctx: tuple | None = field(default=None, init=False, repr=False)  # (tol, compiled buffers)
 
     def __post_init__(self):
         nx, kg = self.x.size, self.active.g_rows.size
@@ -609,7 +610,7 @@ class Linearization:
         """
         lib = self._fn.chord
         if lib is not None:
-            ctx = self.__dict__.get("_chord_ctx")
+            ctx = self._chord_ctx
             if ctx is None or ctx[0] is not tol:
                 ctx = self._chord_ctx = (tol, lib.context(self._mu_pos, self._sel, self._b, tol, self._U_inv))
             c = ctx[1]
