@@ -194,9 +194,22 @@ class FastVerifier:
             self._lib.uvms_verifier_free(handle)
 
     def run(
-        self, eta, q, lam, pose, u, a_f, a_mu, scene: tuple[float, float, float] | None, allocation, fix_roll_pitch
+        self,
+        eta,
+        q,
+        lam,
+        pose,
+        u,
+        a_f,
+        a_mu,
+        scene_limits: tuple[float, float, float] | None,
+        allocation,
+        fix_roll_pitch,
     ):
-        """The kernel's outputs (a view: copy what you keep); inputs validated by the caller."""
+        """The kernel's outputs (a view: copy what you keep); inputs validated by the caller.
+
+        ``scene_limits``: (panel limit x, seabed limit z, arm-hull clearance), None without a scene.
+        """
         parts = (
             eta,
             q,
@@ -205,10 +218,10 @@ class FastVerifier:
             self._no_u if u is None else u,
             a_f,
             a_mu,
-            self._no_scene if scene is None else scene,
+            self._no_scene if scene_limits is None else scene_limits,
         )
         np.concatenate(parts, out=self._in)
-        flags = (scene is not None) | (bool(allocation) << 1) | (bool(fix_roll_pitch) << 2)
+        flags = (scene_limits is not None) | (bool(allocation) << 1) | (bool(fix_roll_pitch) << 2)
         self._lib.uvms_verify(self._handle, self._in_addr, flags, self._out_addr)
         return self._out
 
