@@ -92,6 +92,11 @@ def _solve_one(problem: HoverProblem, task: Task, start: str, solver: str, k: in
     raise ValueError(f"start: expected one of {STARTS}, got {start!r}")
 
 
+def _outcome(sol) -> tuple:
+    """What a repeated solve must reproduce."""
+    return sol.status, sol.iterations, sol.objective
+
+
 def _run_chunk(args) -> list[dict]:
     spec_name, indexed_tasks, starts, solvers, k, seed, compiled, repeat = args
     problem = _problem(spec_name, (("compiled", compiled),))
@@ -107,11 +112,7 @@ def _run_chunk(args) -> list[dict]:
                         t0 = time.perf_counter()
                         again, _ = _solve_one(problem, task, start, solver, k, seed, index)
                         elapsed = min(elapsed, time.perf_counter() - t0)
-                        same &= (again.status, again.iterations, again.objective) == (
-                            sol.status,
-                            sol.iterations,
-                            sol.objective,
-                        )
+                        same &= _outcome(again) == _outcome(sol)
                     rows.append(_row(index, start, solver, sol, elapsed) | {"repeat_consistent": same})
                 except Exception as exc:  # recorded, the run goes on
                     rows.append(
