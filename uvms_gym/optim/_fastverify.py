@@ -35,7 +35,7 @@ _DEFINES = (
     "-DBOOST_MPL_LIMIT_LIST_SIZE=30",
     "-DBOOST_MPL_LIMIT_VECTOR_SIZE=30",
 )
-N_OUT = 13  # checks before tau in the kernel's output (see _verify_ext.cpp)
+N_OUT = 14  # checks before tau in the kernel's output (see _verify_ext.cpp)
 
 
 def _enabled() -> bool:
@@ -186,7 +186,7 @@ class FastVerifier:
         self._in = np.zeros(6 + n + 2 + 6 + p + 3 + 3 + 3)
         self._out = np.zeros(N_OUT + 6 + n)
         self._in_addr, self._out_addr = self._in.ctypes.data, self._out.ctypes.data
-        self._no_u, self._no_scene = np.zeros(p), np.zeros(3)
+        self._no_u, self._no_scene = np.zeros(p), np.zeros(4)
 
     def __del__(self):
         handle = getattr(self, "_handle", None)
@@ -202,13 +202,14 @@ class FastVerifier:
         u,
         a_f,
         a_mu,
-        scene_limits: tuple[float, float, float] | None,
+        scene_limits: tuple[float, float, float, float] | None,
         allocation,
         fix_roll_pitch,
     ):
         """The kernel's outputs (a view: copy what you keep); inputs validated by the caller.
 
-        ``scene_limits``: (panel limit x, seabed limit z, arm-hull clearance), None without a scene.
+        ``scene_limits``: (panel limit x, seabed limit z, arm-hull clearance, panel plane x), None without
+        a scene.
         """
         parts = (
             eta,

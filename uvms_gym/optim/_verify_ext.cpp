@@ -38,16 +38,10 @@ double excess(const double* v, const double* lo, const double* hi, int n) {
   return w;
 }
 
-// |so3_log(R)| as verify._rotation_angle computes it.
+// |so3_log(R)| = atan2(|vee(R)|, (trace R - 1) / 2), exact on [0, pi] (geometry.rotation_angle).
 double rotation_angle(const Mat3& R) {
-  double c = (R(0, 0) + R(1, 1) + R(2, 2) - 1.0) / 2.0;
-  double th = std::acos(std::fmin(std::fmax(c, -1.0), 1.0));
   double w0 = (R(2, 1) - R(1, 2)) / 2, w1 = (R(0, 2) - R(2, 0)) / 2, w2 = (R(1, 0) - R(0, 1)) / 2;
-  if (th >= 1e-12) {
-    double s = th / std::sin(th);
-    w0 *= s, w1 *= s, w2 *= s;
-  }
-  return std::sqrt(w0 * w0 + w1 * w1 + w2 * w2);
+  return std::atan2(std::sqrt(w0 * w0 + w1 * w1 + w2 * w2), (R(0, 0) + R(1, 1) + R(2, 2) - 1.0) / 2.0);
 }
 
 struct Verifier {
@@ -111,10 +105,11 @@ void* uvms_verifier_new(const char* model, long model_len, const char* buoyancy,
 
 void uvms_verifier_free(void* handle) { delete static_cast<Verifier*>(handle); }
 
-// in: eta (6), q (n), lam (2), pose (6), u (p), a_f (3), a_mu (3), scene (3: panel limit x,
-// seabed limit z, arm-hull clearance); flags: bit 0 scene, bit 1 allocation, bit 2 fix_roll_pitch.
-// out (13 + 6 + n): position, orientation, attitude, joint_limits, lam_sign, panel, seabed,
-// arm_hull, joint_torque, allocation, thrust_limits, wrench_box, position_error, tau.
+// in: eta (6), q (n), lam (2), pose (6), u (p), a_f (3), a_mu (3), scene (4: panel limit x,
+// seabed limit z, arm-hull clearance, panel plane x); flags: bit 0 scene, bit 1 allocation,
+// bit 2 fix_roll_pitch.
+// out (14 + 6 + n): position, orientation, attitude, joint_limits, lam_sign, panel, seabed,
+// arm_hull, joint_torque, allocation, thrust_limits, wrench_box, position_error, arm_panel, tau.
 int uvms_verify(void* handle, const double* in, long flags, double* out) {
   auto& v = *static_cast<Verifier*>(handle);
   const int n = v.n, p = v.p;
@@ -146,7 +141,7 @@ int uvms_verify(void* handle, const double* in, long flags, double* out) {
   out[3] = excess(q, v.q_lo.data(), v.q_hi.data(), n);
   out[4] = mx(0.0, mx(-lam[0], -lam[1]));
 
-  out[5] = out[6] = out[7] = 0.0;
+  out[5] = out[6] = out[7] = out[13] = 0.0;
   if (scene) {
     Mat3 R_V = pinocchio::rpy::rpyToMatrix(eta[3], eta[4], eta[5]);
     double top_x = 0.0, top_z = 0.0;
@@ -158,10 +153,11 @@ int uvms_verify(void* handle, const double* in, long flags, double* out) {
     out[6] = mx(0.0, eta[2] + top_z - sc[1]);
     std::vector<Eigen::Vector3d> origins(n);
     for (int i = 0; i < n; ++i) origins[i] = pinocchio::updateFramePlacement(v.model, v.data, v.frames[i]).translation();
-    double closest2 = std::numeric_limits<double>::infinity();
+    double closest2 = std::numeric_limits<double>::infinity(), front = pE[0];
     for (int r = 0; r < v.m; ++r) {
       Eigen::Vector3d pt = Eigen::Vector3d::Zero();
       for (int i = 0; i < n; ++i) pt += v.arm_points[r * n + i] * origins[i];
+      front = mx(front, pt[0]);
       Eigen::Vector3d local = R_V.transpose() * (pt - Eigen::Vector3d(eta[0], eta[1], eta[2]));
       double d2 = 0.0;
       for (int k = 0; k < 3; ++k) {
@@ -171,6 +167,8 @@ int uvms_verify(void* handle, const double* in, long flags, double* out) {
       closest2 = std::isnan(d2) ? kNaN : (d2 < closest2 ? d2 : closest2);
     }
     out[7] = mx(0.0, sc[2] - std::sqrt(closest2));
+    // The arm and the EE stay on the UVMS side of the panel plane (the EE may touch the handle).
+    out[13] = mx(0.0, front - sc[3]);
   }
 
   // tau = g + J^T h_e, h_e = [lam_f R_E a_f; lam_mu R_E a_mu] with unit axes (verify._unit).
@@ -181,7 +179,7 @@ int uvms_verify(void* handle, const double* in, long flags, double* out) {
   Eigen::Matrix<double, 6, 1> h;
   h << R_E * unit(a_f, lam[0]), R_E * unit(a_mu, lam[1]);
   Vec tau = g + v.J.transpose() * h;
-  double* tau_out = out + 13;
+  double* tau_out = out + 14;
   for (int i = 0; i < 6 + n; ++i) tau_out[i] = tau[i];
   out[8] = excess(tau_out + 6, v.t_lo.data(), v.t_hi.data(), n);
   out[9] = out[10] = out[11] = 0.0;

@@ -18,6 +18,7 @@ from operator import sub
 import numpy as np
 import pinocchio as pin
 
+from ..geometry import rotation_angle
 from ..models._checks import check_vector
 from ..models.pinocchio_model import PinocchioModel
 from ..scene import Scene, get_scene
@@ -144,17 +145,6 @@ def _excess(values: list[float], lo: list[float], hi: list[float]) -> float:
     return worst
 
 
-def _rotation_angle(R: np.ndarray) -> float:
-    """|so3_log(R)| (:func:`uvms_gym.geometry.so3_log`'s formula) in float math, ~5x faster than numpy on a 3x3."""
-    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R.tolist()
-    th = math.acos(min(max((r00 + r11 + r22 - 1) / 2, -1.0), 1.0))
-    w = [(r21 - r12) / 2, (r02 - r20) / 2, (r10 - r01) / 2]
-    if th >= 1e-12:
-        s = math.sin(th)
-        w = [wi * th / s for wi in w]
-    return math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
-
-
 def verify_configuration(
     model: PinocchioModel,
     eta,
@@ -188,12 +178,13 @@ def verify_configuration(
                 scene.panel_x - scene.panel_clearance,
                 scene.seabed_z - scene.seabed_clearance,
                 scene.arm_hull_clearance,
+                scene.panel_x,
             )
         out = fast.run(eta, q, lam, pose, thrust, a_f, a_mu, limits, actuators == "allocation", fix_roll_pitch)
         r = out[:N_OUT].tolist()
         v = {"position": r[0], "orientation": r[1], "attitude": r[2], "joint_limits": r[3], "lam_sign": r[4]}
         if scene is not None:
-            v |= {"panel": r[5], "seabed": r[6], "arm_hull": r[7]}
+            v |= {"panel": r[5], "seabed": r[6], "arm_hull": r[7], "arm_panel": r[13]}
         v["joint_torque"] = r[8]
         if actuators == "allocation":
             v |= {"allocation": r[9], "thrust_limits": r[10]}
@@ -208,7 +199,7 @@ def verify_configuration(
     dx, dy, dz = map(sub, st["p"].tolist(), pose_l[:3])
     v: dict[str, float] = {}
     v["position"] = _nanmax([abs(dx), abs(dy), abs(dz)])
-    v["orientation"] = _rotation_angle(pin.rpy.rpyToMatrix(pose[3:6]).T @ R_E)
+    v["orientation"] = rotation_angle(pin.rpy.rpyToMatrix(pose[3:6]).T @ R_E)
     if fix_roll_pitch:
         v["attitude"] = max(abs(eta_l[3]), abs(eta_l[4]))
     else:
@@ -226,12 +217,16 @@ def verify_configuration(
         top_z = max(c0 * l0, c0 * h0) + max(c1 * l1, c1 * h1) + max(c2 * l2, c2 * h2)
         v["panel"] = max(0.0, eta_l[0] + top_x - (scene.panel_x - scene.panel_clearance))
         v["seabed"] = max(0.0, eta_l[2] + top_z - (scene.seabed_z - scene.seabed_clearance))
-        # Arm points (joint/EE origins, link midpoints) in {V}: rows R_V^T (p - eta_1).
-        local = (lim.arm_points @ st["frames"] - eta[:3]) @ R_V
+        # Arm points (joint origins, link midpoints) in {I}, then in {V}: rows R_V^T (p - eta_1).
+        points = lim.arm_points @ st["frames"]
+        local = (points - eta[:3]) @ R_V
         # Offset from the nearest box point: local - hi above, local - lo = -(lo - local) below, 0 inside.
         gap = local - np.minimum(np.maximum(local, lim.hull_min), lim.hull_max)
         closest = math.sqrt(min(x * x + y * y + z * z for x, y, z in gap.tolist()))  # sqrt is monotone
         v["arm_hull"] = max(0.0, scene.arm_hull_clearance - closest)
+        # The arm and the EE stay on the UVMS side of the panel plane (the EE may touch the handle).
+        front = [*points[:, 0].tolist(), float(st["p"][0])]
+        v["arm_panel"] = _nanmax([0.0, *(x - scene.panel_x for x in front)])
 
     # tau = g + J^T h_e with h_e = [lam_f e_f; lam_mu e_mu], e = R_E a (thesis eqs. 3.2, 3.22).
     h_e = (np.array([_unit(force_axis, lam_l[0]), _unit(moment_axis, lam_l[1])]) @ R_E.T).ravel()
