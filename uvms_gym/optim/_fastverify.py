@@ -183,7 +183,7 @@ class FastVerifier:
         if not handle:
             raise RuntimeError("the C++ verification could not load the Pinocchio model")
         self._handle = ctypes.c_void_p(handle)
-        self._in = np.zeros(6 + n + 2 + 6 + p + 3 + 3 + 3)
+        self._in = np.zeros(6 + n + 2 + 6 + p + 3 + 3 + 4)
         self._out = np.zeros(N_OUT + 6 + n)
         self._in_addr, self._out_addr = self._in.ctypes.data, self._out.ctypes.data
         self._no_u, self._no_scene = np.zeros(p), np.zeros(4)
