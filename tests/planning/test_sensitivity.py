@@ -170,9 +170,9 @@ def test_not_a_kkt_point_is_reported(problem):
     assert any("not a KKT point" in r for r in sens.reasons)
 
 
-def test_functions_are_cached_on_the_problem(problem):
+def test_functions_are_cached_per_problem(problem):
     assert kkt_functions(problem) is kkt_functions(problem)
-    assert "kkt" in problem._sensitivity_cache
+    assert not any("sensitivity" in name or "kkt" in name for name in vars(problem))  # not written onto it
 
 
 def test_estimated_multipliers_give_the_same_sensitivities(problem, point):

@@ -15,20 +15,17 @@ predicted step is "success" only if it really holds (violation <= 1e-6).
 from __future__ import annotations
 
 import time
+import weakref
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from ..optim.problem import Solution
 from ..statics import wrench_norm
+from .kkt import TOL_MULT, constraint_name
+from .linearization import Linearization, linearize
 from .path import validate_poses
-from .sensitivity import (
-    TOL_MULT,
-    Linearization,
-    Prediction,
-    constraint_name,
-    linearize,
-)
+from .sensitivity import Prediction
 
 __all__ = ["METHODS", "PlanStep", "Plan", "plan"]
 
@@ -445,13 +442,18 @@ def _plan_sensitivity(problem, poses, start, w, n_corr, solver, max_iter, result
         result.steps.append(_step_from_solution(sol, pose, w, problem.norm, time.perf_counter() - t0, note))
 
 
+# Each linf problem's l1 variant, built once and kept for as long as the problem lives (the variant
+# holds no reference to it, so an entry goes when its problem does).
+_LINF_BRANCHES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
 def _plan_linf_sensitivity(problem, poses, start, n_corr, solver, max_iter, result: Plan) -> None:
     """linf (thesis eq. 3.7): max(lam_f, lam_mu) is best at the better of two linear optima, the
     largest lam_f (c = e_1, the l1 problem at w = 0) and the largest lam_mu (c = e_2, w = 1). Both
     are tracked along the path; each pose reports the better verified one, and costs both."""
-    branch = getattr(problem, "_linf_branch", None)
+    branch = _LINF_BRANCHES.get(problem)
     if branch is None:
-        branch = problem._linf_branch = problem.variant(norm="l1")
+        branch = _LINF_BRANCHES[problem] = problem.variant(norm="l1")
     plans = [
         plan(branch, poses, "sensitivity", start=start, w=w_b, corrector=n_corr, solver=solver, max_iter=max_iter)
         for w_b in (0.0, 1.0)
