@@ -58,7 +58,7 @@ def test_public_interface_names():
         assert callable(getattr(uvms_gym, name))
     import gymnasium as gym
 
-    assert {"uvms_gym/HoverConfig-v0", "uvms_gym/ValveTurn-v0"} <= set(gym.registry)
+    assert {"uvms_gym/HoverConfig-v0", "uvms_gym/HoverConfig-v1", "uvms_gym/ValveTurn-v0"} <= set(gym.registry)
 
 
 def test_build_reports_what_it_compiled(capsys):

@@ -25,7 +25,7 @@ def test_dataset_resumes_and_train_exports(tmp_path):
 
     hp = tmp_path / "hp.yml"
     hp.write_text(
-        "uvms_gym/HoverConfig-v0:\n  n_timesteps: 0\n  policy: MlpPolicy\n  learning_rate: 0.001\n"
+        "uvms_gym/HoverConfig-v1:\n  n_timesteps: 0\n  policy: MlpPolicy\n  learning_rate: 0.001\n"
         "  learning_starts: 10\n  batch_size: 8\n  gamma: 0.0\n  policy_kwargs:\n    net_arch: [16, 16]\n"
         "  bc:\n    epochs: 5\n    batch_size: 8\n    learning_rate: 0.001\n"
     )

@@ -15,6 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .validation import as_numbers
+
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover
@@ -69,6 +71,8 @@ _SCHEMA: dict[str, dict[str, tuple]] = {
         "joint_damping": ("n",),
     },
 }
+# No physical quantity of a UVMS (m, kg, N, N m, kg m^2, ...) comes near this; larger is a typo.
+MAX_MAGNITUDE = 1e6
 # Thrusters are given either as positions + directions or as a TCM.
 _OPTIONAL = {("thrusters", "positions"), ("thrusters", "directions"), ("thrusters", "tcm")}
 _TOP_LEVEL = {"name": str, "description": str}
@@ -195,9 +199,9 @@ class UVMSSpec:
 def _as_array(section: str, key: str, value, shape: tuple, dims: dict[str, int]) -> np.ndarray:
     where = f"{section}.{key}"
     try:
-        arr = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        raise SpecError(f"{where}: expected numbers, got {value!r}") from None
+        arr = as_numbers(value, where)  # booleans and numeric strings are not numbers
+    except ValueError as exc:
+        raise SpecError(str(exc)) from None
     if len(shape) != arr.ndim:
         raise SpecError(f"{where}: expected {len(shape)}-D {'scalar' if not shape else 'array'}, got shape {arr.shape}")
     for axis, (want, got) in enumerate(zip(shape, arr.shape, strict=True)):
@@ -209,6 +213,9 @@ def _as_array(section: str, key: str, value, shape: tuple, dims: dict[str, int])
             raise SpecError(f"{where}: expected length {want} along axis {axis}, got shape {arr.shape}")
     if not np.all(np.isfinite(arr)):
         raise SpecError(f"{where}: non-finite value in {arr.tolist()}")
+    if np.any(np.abs(arr) > MAX_MAGNITUDE):
+        # e.g. an arm length of 1e200: finite, but every model downstream overflows on it
+        raise SpecError(f"{where}: magnitude above {MAX_MAGNITUDE:g} (SI units) in {arr.tolist()}")
     return arr
 
 

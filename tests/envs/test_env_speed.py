@@ -22,5 +22,5 @@ def test_main_prints_a_table(capsys, monkeypatch, tmp_path):
     )
     assert env_speed.main(["--tasks", "1", "--json", str(tmp_path / "speed.json")]) == 0
     out = capsys.readouterr().out
-    assert "HoverConfig-v0" in out and "ValveTurn-v0" in out and "overhead" in out
+    assert "HoverConfig-v1" in out and "ValveTurn-v0" in out and "overhead" in out
     assert (tmp_path / "speed.json").exists()

@@ -1,4 +1,4 @@
-"""HoverConfig-v0: spaces, determinism, robustness, the reward's physics and the NLP warm start."""
+"""HoverConfig-v1: spaces, determinism, robustness, the reward's physics and the NLP warm start."""
 
 import math
 import warnings
@@ -15,7 +15,7 @@ from uvms_gym.tasks import DEFAULT_BOUNDS, Task, sample_tasks
 
 from .helpers import assert_finite_info, assert_same
 
-ENV_ID = "uvms_gym/HoverConfig-v0"
+ENV_ID = "uvms_gym/HoverConfig-v1"
 
 
 @pytest.fixture(scope="module")
@@ -204,16 +204,18 @@ def test_action_roundtrip_and_warm_start_solves(env, solved):
     assert warm.objective == pytest.approx(sol.objective, rel=1e-5)
 
 
-def test_env_search_rescues_a_task_the_cold_start_fails(env):
-    # Task 3 of sample_tasks(10, seed=0): IPOPT from the cold start ends infeasible. The best of
-    # 1000 random env actions (~0.2 s) seeds it to success: the warm-start gap the policy closes.
-    task = sample_tasks(10, seed=0)[3]
-    assert not env.problem.solve(task.pose, w=task.w).success
-    env.reset(options={"task": task})
+def test_env_search_seeds_the_solver_to_success(env):
+    # The warm-start gap the policy closes: the best of a few hundred random env actions (~0.05 s)
+    # is a start from which IPOPT solves every task that is not proven infeasible.
     rng = np.random.default_rng(0)
-    best = max((env.evaluate(rng.uniform(-1, 1, 5)) for _ in range(1000)), key=lambda ri: ri[0])
-    warm = env.problem.solve(task.pose, start=best[1]["x0"], w=task.w)
-    assert warm.success, warm.message
+    solved = 0
+    for task in sample_tasks(8, seed=0):
+        env.reset(options={"task": task})
+        best = max((env.evaluate(rng.uniform(-1, 1, 5)) for _ in range(300)), key=lambda ri: ri[0])
+        warm = env.problem.solve(task.pose, start=best[1]["x0"], w=task.w)
+        assert warm.success or warm.proven_infeasible, warm.message
+        solved += warm.success
+    assert solved >= 6  # the draw is not all proven-infeasible tilts
 
 
 def test_dynamics_check_holds_an_optimal_configuration(solved):

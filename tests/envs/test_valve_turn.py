@@ -407,7 +407,7 @@ def test_registration_is_idempotent():
         warnings.simplefilter("error")
         uvms_gym.envs.register_envs()
         uvms_gym.envs.register_envs()
-    assert {"uvms_gym/HoverConfig-v0", "uvms_gym/ValveTurn-v0"} <= set(gym.registry)
+    assert {"uvms_gym/HoverConfig-v0", "uvms_gym/HoverConfig-v1", "uvms_gym/ValveTurn-v0"} <= set(gym.registry)
 
 
 @pytest.mark.slow

@@ -48,6 +48,7 @@ def reference_report(model, eta, q, lam, pose, thrust, actuators, scene, force_a
         local = [R_V.T @ (p - eta[:3]) for p in pts]
         dists = [np.linalg.norm(np.maximum(0.0, np.maximum(veh.hull_min - p, p - veh.hull_max))) for p in local]
         v["arm_hull"] = float(max(0.0, scene.arm_hull_clearance - min(dists)))
+        v["arm_panel"] = float(max(0.0, max(p[0] for p in [*pts, p_E]) - scene.panel_x))
     a_f, a_mu = (np.asarray(a, float) / np.linalg.norm(a) for a in (force_axis, moment_axis))
     tau = model.restoring(eta, q) + wrench_map(model.jacobian(eta, q), R_E, a_f, a_mu) @ lam
     t = spec.arm.torque_limits
@@ -124,6 +125,60 @@ def test_matches_the_reference_implementation(spec, model, solved, options, back
         np.testing.assert_array_equal(report.joint_torque, report.tau[6:])
         assert report.position_error == pytest.approx(pos_err, rel=1e-14, abs=1e-15)
         assert report.orientation_error == report.violations["orientation"]
+
+
+def _turned_by_pi(pose, axis):
+    R = pin.rpy.rpyToMatrix(pose[3:6]) @ pin.exp3(np.pi * axis / np.linalg.norm(axis))
+    return np.concatenate([pose[:3], pin.rpy.matrixToRpy(R)])
+
+
+def test_an_orientation_turned_by_pi_is_never_ok(model, solved, backend):
+    # |vee| * th / sin(th) is 0 at pi: the old formula passed 41 of 100 such points as ok.
+    rng = np.random.default_rng(5)
+    eta, q, lam, pose, u = solved[0]
+    for _ in range(100):
+        report = verify_configuration(model, eta, q, lam, _turned_by_pi(pose, rng.normal(size=3)), u)
+        assert not report.ok
+        assert report.orientation_error == pytest.approx(np.pi, abs=1e-6)
+
+
+def test_python_and_cpp_agree_near_pi(model, solved):
+    from uvms_gym.optim import _fastverify
+    from uvms_gym.optim.verify import _limits
+
+    lim = _limits(model)
+    fast = _fastverify.fast_verifier(model, lim)
+    if fast is None:
+        pytest.skip("the C++ verification is not built (uvms-gym build)")
+    rng = np.random.default_rng(6)
+    eta, q, lam, pose, u = solved[0]
+    try:
+        for angle in (np.pi, np.pi - 1e-9, np.pi - 1e-6, 2.0):
+            n = rng.normal(size=3)
+            R = pin.rpy.rpyToMatrix(pose[3:6]) @ pin.exp3(angle * n / np.linalg.norm(n))
+            p = np.concatenate([pose[:3], pin.rpy.matrixToRpy(R)])
+            reports = []
+            for impl in (None, fast):
+                model._fast_verifier = (lim, impl)
+                reports.append(verify_configuration(model, eta, q, lam, p, u))
+            assert reports[0].orientation_error == pytest.approx(reports[1].orientation_error, abs=1e-12)
+            assert reports[0].orientation_error == pytest.approx(angle, abs=1e-6)
+    finally:
+        model._fast_verifier = (lim, fast)
+
+
+def test_an_arm_through_the_panel_is_never_ok(spec, model, solved, backend):
+    # Move an optimum forward until the arm crosses the panel plane but the hull stays clear.
+    eta, q, lam, pose, u = solved[0]
+    sc = get_scene("valve_panel")
+    p_E, _ = model.fk(eta, q)
+    shift = sc.panel_x - p_E[0] + 0.05
+    eta2, pose2 = eta.copy(), pose.copy()
+    eta2[0] += shift
+    pose2[0] += shift
+    report = verify_configuration(model, eta2, q, lam, pose2, u)
+    assert report.violations["arm_panel"] == pytest.approx(0.05, abs=1e-9)
+    assert not report.ok and report.worst.split()[0] in ("arm_panel", "panel")
 
 
 def test_solutions_verify_and_perturbations_do_not(model, solved, backend):

@@ -17,7 +17,7 @@ from uvms_gym.train.policy import _deterministic, _make_model, export_actor, loa
 
 @pytest.fixture(scope="module")
 def env():
-    return gym.make("uvms_gym/HoverConfig-v0")
+    return gym.make("uvms_gym/HoverConfig-v1")
 
 
 @pytest.mark.parametrize("algo", ["td3", "sac", "ppo"])

@@ -1,6 +1,6 @@
 """Gymnasium environments of uvms_gym, registered on import.
 
-* ``uvms_gym/HoverConfig-v0`` (:class:`HoverConfigEnv`): the one-step warm-start learning
+* ``uvms_gym/HoverConfig-v1`` (:class:`HoverConfigEnv`; v0 lets the arm through the panel): the one-step warm-start learning
   problem: pick a hovering configuration for a desired EE pose; reward = wrench margin minus
   penalties; ``info["x0"]`` seeds :meth:`uvms_gym.optim.HoverProblem.solve`.
 * ``uvms_gym/ValveTurn-v0`` (:class:`ValveTurnEnv`): MuJoCo dynamics: reach, grasp and turn
@@ -20,10 +20,12 @@ import gymnasium
 
 __all__ = ["HoverConfigEnv", "ValveTurnEnv", "register_envs", "ENV_IDS"]
 
-ENV_IDS = ("uvms_gym/HoverConfig-v0", "uvms_gym/ValveTurn-v0")
+ENV_IDS = ("uvms_gym/HoverConfig-v0", "uvms_gym/HoverConfig-v1", "uvms_gym/ValveTurn-v0")
 
 _REGISTRATIONS = {
-    "uvms_gym/HoverConfig-v0": {"entry_point": "uvms_gym.envs.hover_config:HoverConfigEnv"},
+    # v0 is kept as it was (the arm may pass through the panel unpenalised) for reproducibility.
+    "uvms_gym/HoverConfig-v0": {"entry_point": "uvms_gym.envs.hover_config:HoverConfigEnv", "kwargs": {"arm_panel": False}},
+    "uvms_gym/HoverConfig-v1": {"entry_point": "uvms_gym.envs.hover_config:HoverConfigEnv"},
     "uvms_gym/ValveTurn-v0": {"entry_point": "uvms_gym.envs.valve_turn:ValveTurnEnv", "max_episode_steps": 1000},
 }
 

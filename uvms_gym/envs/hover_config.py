@@ -1,4 +1,4 @@
-"""HoverConfig-v0: the one-step warm-start learning problem (pick a hovering configuration for a task)."""
+"""HoverConfig-v1: the one-step warm-start learning problem (pick a hovering configuration for a task)."""
 
 from __future__ import annotations
 
@@ -103,7 +103,8 @@ class HoverConfigEnv(gym.Env):
     * ``clearance_violation``: m, the sum of the three clearance violations of the NLP
       (:func:`uvms_gym.optim.verify.verify_configuration` formulas with the scene's numbers):
       hull corners behind the panel (``panel_violation``), above the seabed
-      (``seabed_violation``), arm points outside the hull box (``arm_hull_violation``).
+      (``seabed_violation``), arm points outside the hull box (``arm_hull_violation``), arm
+      points or the EE beyond the panel plane x = panel_x (``arm_panel_violation``; v1).
       Joint limits, attitude and EE position hold by construction.
 
     ``info`` carries every term (``margin``, ``orientation_error``, ``actuation_infeasibility``,
@@ -136,10 +137,11 @@ class HoverConfigEnv(gym.Env):
     ## Arguments
 
     ```python
-    gymnasium.make("uvms_gym/HoverConfig-v0", spec="girona500_arm5e", norm="l1",
+    gymnasium.make("uvms_gym/HoverConfig-v1", spec="girona500_arm5e", norm="l1",
                    margin_weight=1.0, orientation_weight=100.0, actuation_weight=1.0,
                    clearance_weight=100.0, yaw_range=math.pi, render_mode=None,
-                   width=640, height=480, camera="overview", dynamics_check=False, dynamics_steps=300)
+                   width=640, height=480, camera="overview", dynamics_check=False, dynamics_steps=300,
+                   arm_panel=True)
     ```
 
     | argument | default | meaning |
@@ -155,9 +157,13 @@ class HoverConfigEnv(gym.Env):
     | ``width``, ``height``, ``camera`` | 640, 480, "overview" | image size and MuJoCo camera ("overview", "side", "wide") |
     | ``dynamics_check`` | False | also hold the configuration in MuJoCo (open water, LP thrusts and joint torques, EE wrench applied) |
     | ``dynamics_steps`` | 300 | physics steps (2 ms each) of that hold |
+    | ``arm_panel`` | True | penalise arm points and the EE beyond the panel plane (v0 registers False) |
 
     ## Version History
 
+    * v1: the arm and the EE must stay on the UVMS side of the panel plane (``arm_panel_violation``
+      joins the clearance term), as in the NLP and its verification; v0 let the arm pass through the
+      panel unpenalised. Observation and action spaces are unchanged.
     * v0: initial version (allocation actuator model, level vehicle, valve-panel scene).
     """
 
@@ -178,6 +184,7 @@ class HoverConfigEnv(gym.Env):
         camera: str = "overview",
         dynamics_check: bool = False,
         dynamics_steps: int = 300,
+        arm_panel: bool = True,
     ):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(
@@ -203,6 +210,9 @@ class HoverConfigEnv(gym.Env):
         self.width, self.height, self.camera = int(width), int(height), str(camera)
         self.dynamics_check = bool(dynamics_check)
         self.dynamics_steps = int(dynamics_steps)
+        if not isinstance(arm_panel, bool):
+            raise ValueError(f"arm_panel: expected a bool, got {arm_panel!r}")
+        self.arm_panel = arm_panel
 
         spec_u = self.spec_uvms
         self.problem = HoverProblem(spec_u, norm=norm, actuators="allocation", scene="valve_panel")
@@ -392,7 +402,10 @@ class HoverConfigEnv(gym.Env):
         pts = np.vstack([o[2:], 0.5 * (o[1:-1] + o[2:])])
         gap = np.maximum(0.0, np.maximum(self._hull_lo - pts, pts - self._hull_hi))
         arm_hull = max(0.0, sc.arm_hull_clearance - float(np.sqrt((gap * gap).sum(axis=1)).min()))
-        clearance = panel + seabed + arm_hull
+        # Arm points and the EE (at the task position) on the UVMS side of the panel plane (v1).
+        front = max(float((eta[0] + pts @ Rz[0, :]).max()), float(self._task.pose[0]))
+        arm_panel = max(0.0, front - sc.panel_x) if self.arm_panel else 0.0
+        clearance = panel + seabed + arm_hull + arm_panel
 
         terms = {
             "reward_margin": wts["margin_weight"] * margin,
@@ -416,6 +429,7 @@ class HoverConfigEnv(gym.Env):
             "panel_violation": panel,
             "seabed_violation": seabed,
             "arm_hull_violation": arm_hull,
+            "arm_panel_violation": arm_panel,
             "clearance_violation": clearance,
             **terms,
             "eta": eta,

@@ -1,7 +1,7 @@
 """Speed of the Gymnasium environments, measured side by side in one run.
 
 * :func:`hover_config_speed`: the ratio of one exact cold :meth:`HoverProblem.solve` to one
-  ``HoverConfig-v0`` step, medians over tasks of the default distribution, interleaved task by
+  ``HoverConfig-v1`` step, medians over tasks of the default distribution, interleaved task by
   task so both see the same machine load. The one-step env is the warm-start learning problem;
   it is only useful if an env step is far cheaper than a solve (target ratio >= 100).
 * :func:`valve_turn_speed`: ``ValveTurn-v0`` env steps per second against raw ``mj_step`` calls
@@ -45,7 +45,7 @@ def hover_config_speed(
     register_envs()
     tasks = sample_tasks(n_tasks, seed=seed)
     env = HoverConfigEnv(spec=spec)
-    wrapped = gym.make("uvms_gym/HoverConfig-v0", spec=spec)
+    wrapped = gym.make("uvms_gym/HoverConfig-v1", spec=spec)
     problem = env.problem
     rng = np.random.default_rng(seed)
     # Warm-up (IPOPT plugin loading, first-call caches) outside the timings.
@@ -161,7 +161,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("--tasks: must be positive")
     res = measure(args.tasks, args.seed)
     h = res["hover_config"]
-    print("HoverConfig-v0 (medians over tasks)")
+    print("HoverConfig-v1 (medians over tasks)")
     print(
         f"  cold HoverProblem.solve     {h['median_cold_solve_s'] * 1e3:9.2f} ms  (success {h['cold_solve_success_rate']:.0%})"
     )

@@ -244,6 +244,9 @@ class HoverProblem:
                 p_V = R_V.T @ (pt - eta[:3])
                 clear.append(_smooth_max_below(p_V[0] - hi[0], p_V[2] - hi[2], eps=0.01))
             add("arm_hull", ca.vertcat(*clear), sc.arm_hull_clearance, np.inf)
+            # The arm stays on the UVMS side of the panel plane (the EE, pinned to the pose, is
+            # checked before solving): without this the links could pass through the wall.
+            add("arm_panel", ca.vertcat(*[pt[0] for pt in self._arm_points(links)]), -np.inf, sc.panel_x)
         t = spec.arm.torque_limits
         if self.actuators == "allocation":
             add("allocation", ca.DM(spec.thrusters.tcm) @ u - tau[:6], 0.0, 0.0)
@@ -488,10 +491,13 @@ class HoverProblem:
         )
 
     def _unreachable_reason(self, pose) -> str:
-        """Cheap proofs of infeasibility ("" if none applies): too deep for the seabed clearance, or an
-        EE tilt no joint configuration within the limits (and vehicle attitude) can take."""
+        """Cheap proofs of infeasibility ("" if none applies): an EE behind the panel plane, too deep for
+        the seabed clearance, or an EE tilt no joint configuration within the limits (and vehicle
+        attitude) can take."""
         spec, sc = self.spec, self.scene
         if sc is not None:
+            if pose[0] > sc.panel_x:
+                return f"EE x = {pose[0]:g} m is behind the panel plane x = {sc.panel_x:g} m"
             z_max = sc.seabed_z - sc.seabed_clearance - hull_reach_bound(spec, self.fix_roll_pitch)
             reach = (
                 np.linalg.norm(spec.arm.mount_translation)

@@ -1,4 +1,4 @@
-"""Train the warm-start policy: behaviour cloning on expert optima, then SB3 RL on HoverConfig-v0.
+"""Train the warm-start policy: behaviour cloning on expert optima, then SB3 RL on HoverConfig-v1.
 
 The actor is an SB3 policy (TD3, SAC or PPO) on CPU. Behaviour cloning fits its deterministic
 action to the expert optima's actions; RL fine-tuning then maximises the env's reward (the exact
@@ -26,7 +26,7 @@ from .dataset import load_dataset
 __all__ = ["ALGOS", "load_hyperparams", "expert_arrays", "train_policy", "export_actor"]
 
 ALGOS = ("td3", "sac", "ppo")
-ENV_ID = "uvms_gym/HoverConfig-v0"
+ENV_ID = "uvms_gym/HoverConfig-v1"
 
 
 def load_hyperparams(algo: str, path: str | Path | None = None) -> dict:

@@ -1,4 +1,4 @@
-uvms_gym/HoverConfig-v0:
+uvms_gym/HoverConfig-v1:
   n_timesteps: 20000
   policy: MlpPolicy
   learning_rate: 0.0001

@@ -1,6 +1,6 @@
 # rl-zoo3 layout: one entry per environment id. `bc` is a uvms_gym extension (behaviour cloning
 # of the actor on the expert data before RL fine-tuning); rl-zoo3 ignores unknown env ids only.
-uvms_gym/HoverConfig-v0:
+uvms_gym/HoverConfig-v1:
   n_timesteps: 20000
   policy: MlpPolicy
   learning_rate: 0.0001

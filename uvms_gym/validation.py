@@ -1,0 +1,129 @@
+"""Input validation, the package's bottom layer: one place for the checks every layer applies.
+
+User input (spec files, task files, CLI arguments, env options, API arguments) is turned into
+float arrays here, or refused with a ``ValueError`` whose message starts with the name of the bad
+field, so that nothing malformed reaches CasADi, Pinocchio or MuJoCo. Booleans and strings are
+not numbers (``True`` or ``"148.5"`` are refused, although numpy would convert them), integers
+too large for a float are refused rather than overflowing, and so are non-finite values.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers as _numbers
+
+import numpy as np
+
+__all__ = [
+    "as_numbers",
+    "check_vector",
+    "check_configuration",
+    "check_scalar",
+    "check_axis",
+    "check_weight",
+    "wrap_angle",
+    "floats",
+]
+
+
+def _is_number(x) -> bool:
+    return isinstance(x, _numbers.Real) and not isinstance(x, (bool, np.bool_))
+
+
+def as_numbers(value, name: str, expected: str = "numbers") -> np.ndarray:
+    """``value`` (a number, a nested list/tuple of numbers, or a numeric array) as a float array.
+
+    Raises ValueError naming ``name`` for booleans, strings, None, ragged or non-numeric
+    containers and integers beyond the float range; non-finite values pass (see check_vector).
+    """
+    if isinstance(value, np.ndarray):
+        if value.dtype.kind not in "iuf":
+            raise ValueError(f"{name}: expected {expected}, got an array of {value.dtype}")
+        with np.errstate(over="raise"):
+            try:
+                return value.astype(float)
+            except FloatingPointError:
+                raise ValueError(f"{name}: value beyond the float range") from None
+    stack = [(value, 0)]
+    while stack:  # iterative, so 100k-deep nesting cannot exhaust the recursion limit
+        x, depth = stack.pop()
+        if isinstance(x, (list, tuple)):
+            if depth >= 32:
+                raise ValueError(f"{name}: expected {expected}, got lists nested more than 32 deep")
+            stack.extend((y, depth + 1) for y in x)
+        elif not _is_number(x):
+            raise ValueError(f"{name}: expected {expected}, got {_short(x)}")
+    try:
+        arr = np.asarray(value, dtype=float)
+    except OverflowError:
+        raise ValueError(f"{name}: value beyond the float range") from None
+    except (TypeError, ValueError, RecursionError):
+        raise ValueError(f"{name}: expected {expected}, got a ragged {_short(value)}") from None
+    return arr
+
+
+def _short(x, limit: int = 60) -> str:
+    text = repr(x)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def check_vector(value, length: int, name: str) -> np.ndarray:
+    """``value`` as a finite float vector of ``length``, or a ValueError naming ``name``.
+
+    What the solvers pass (a float64 array of the right shape) takes a fast path returning the
+    array itself, as ``np.asarray`` would: a float sum is finite only if every term is, so NaN and
+    infinity never pass it (an overflowing sum just takes the full check).
+    """
+    if type(value) is np.ndarray and value.dtype == np.float64 and value.shape == (length,):
+        if math.isfinite(sum(value.tolist())):
+            return value
+    arr = as_numbers(value, name, f"{length} numbers")
+    if arr.shape != (length,):
+        raise ValueError(f"{name}: expected shape ({length},), got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name}: non-finite value in {arr.tolist()}")
+    return arr
+
+
+def check_configuration(eta, q, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Validated vehicle pose ``eta`` (6,) and joint vector ``q`` (n,)."""
+    return check_vector(eta, 6, "eta"), check_vector(q, n, "q")
+
+
+def check_scalar(value, name: str, lo: float = -math.inf, hi: float = math.inf) -> float:
+    """A finite real number within [lo, hi] (bool and numeric strings refused), as a float."""
+    if not _is_number(value):
+        raise ValueError(f"{name}: expected a number, got {_short(value)}")
+    try:
+        x = float(value)
+    except OverflowError:
+        raise ValueError(f"{name}: value beyond the float range") from None
+    if not math.isfinite(x):
+        raise ValueError(f"{name}: expected a finite number, got {x}")
+    if not lo <= x <= hi:
+        raise ValueError(f"{name}: expected a number in [{lo:g}, {hi:g}], got {x:g}")
+    return x
+
+
+def check_axis(axis, name: str) -> np.ndarray:
+    """A non-zero 3-vector, normalised."""
+    a = check_vector(axis, 3, name)
+    norm = float(np.linalg.norm(a))
+    if norm < 1e-9:
+        raise ValueError(f"{name}: must be non-zero")
+    return a / norm
+
+
+def check_weight(w, name: str = "w") -> float:
+    """The force/moment weight w of the objective (thesis eqs. 3.7-3.9), in [0, 1]."""
+    return check_scalar(w, name, 0.0, 1.0)
+
+
+def wrap_angle(a: float) -> float:
+    """An angle wrapped to [-pi, pi)."""
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+def floats(values) -> list[float]:
+    """A numpy array (or None) as a JSON-ready list of Python floats (or None)."""
+    return None if values is None else np.asarray(values, dtype=float).ravel().tolist()
