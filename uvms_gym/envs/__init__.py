@@ -24,7 +24,10 @@ ENV_IDS = ("uvms_gym/HoverConfig-v0", "uvms_gym/HoverConfig-v1", "uvms_gym/Valve
 
 _REGISTRATIONS = {
     # v0 is kept as it was (the arm may pass through the panel unpenalised) for reproducibility.
-    "uvms_gym/HoverConfig-v0": {"entry_point": "uvms_gym.envs.hover_config:HoverConfigEnv", "kwargs": {"arm_panel": False}},
+    "uvms_gym/HoverConfig-v0": {
+        "entry_point": "uvms_gym.envs.hover_config:HoverConfigEnv",
+        "kwargs": {"arm_panel": False},
+    },
     "uvms_gym/HoverConfig-v1": {"entry_point": "uvms_gym.envs.hover_config:HoverConfigEnv"},
     "uvms_gym/ValveTurn-v0": {"entry_point": "uvms_gym.envs.valve_turn:ValveTurnEnv", "max_episode_steps": 1000},
 }
