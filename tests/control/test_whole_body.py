@@ -1,0 +1,80 @@
+"""Whole-body controller: within limits at any state, statics feed-forward exact, station keeping stable."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from uvms_gym.control import Setpoint, WholeBodyController
+from uvms_gym.envs._valve_sim import ValveSim
+from uvms_gym.envs.valve_turn import DEFAULT_START
+from uvms_gym.optim import HoverProblem
+
+
+@pytest.fixture(scope="module")
+def sim(spec):
+    return ValveSim(spec)
+
+
+@pytest.fixture(scope="module")
+def ctl(sim):
+    return WholeBodyController(sim, dt=0.02)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 2**31 - 1))
+def test_commands_never_exceed_limits(sim, ctl, seed):
+    rng = np.random.default_rng(seed)
+    spec = sim.spec
+    lo, hi = spec.arm.joint_lower, spec.arm.joint_upper
+    eta = np.concatenate([rng.uniform(-3, 1, 3), rng.uniform(-0.6, 0.6, 2), rng.uniform(-np.pi, np.pi, 1)])
+    q = rng.uniform(lo, hi)
+    sim.set_state(eta, q, rng.normal(scale=1.0, size=6 + spec.n_joints))
+    sp = Setpoint(
+        eta=eta + rng.normal(scale=2.0, size=6),
+        q=rng.uniform(lo - 1, hi + 1),
+        lam=rng.uniform(0, 500, 2),
+    )
+    ctl.reset()
+    ctl._iv, ctl._iq = rng.normal(scale=50, size=6), rng.normal(scale=50, size=spec.n_joints)  # wound-up state
+    c = ctl.command(sp)
+    assert np.all(c.ctrl >= ctl.ctrl_lo) and np.all(c.ctrl <= ctl.ctrl_hi)
+    assert np.all(c.ctrl >= sim.model.actuator_ctrlrange[:, 0]) and np.all(c.ctrl <= sim.model.actuator_ctrlrange[:, 1])
+    assert c.thrust_fraction <= 1.0 + 1e-12 and c.torque_fraction <= 1.0 + 1e-12
+
+
+def test_feed_forward_holds_the_optimum_still(spec, sim, ctl):
+    """At an optimum with the EE wrench applied, the feed-forward alone balances it (thesis eq. 3.2)."""
+    sol = HoverProblem(spec, w=1.0).solve(np.zeros(6))
+    assert sol.success
+    sim.current = np.zeros(3)
+    sim.set_state(sol.eta, sol.q)
+    ctl.reset()
+    c = ctl.command(Setpoint(sol.eta, sol.q, sol.lam))
+    assert c.allocation.exact and not c.saturated
+    np.testing.assert_allclose(c.ctrl[: spec.n_thrusters], sol.thrust, atol=1e-6)
+    _, R_E = sim.fk(sol.eta, sol.q)
+    h = np.concatenate([sol.lam[0] * R_E[:, 0], sol.lam[1] * R_E[:, 0]])
+    acc = sim.accelerations(c.ctrl, ee_wrench=h)
+    acc[3] = 0.0  # roll is unactuated: its balance is the NLP's equality, checked by the allocation
+    assert np.abs(acc).max() < 1e-6
+    assert abs(float(c.allocation.unactuated[0])) < 1e-6
+
+
+def test_station_keeping_against_a_current(spec, sim, ctl):
+    eta, q = DEFAULT_START["girona500_arm5e"]
+    sim.reset_physics()
+    sim.set_state(eta, q)
+    sim.current = np.array([0.2, -0.1, 0.0])
+    ctl.reset()
+    sp = Setpoint(
+        eta + np.array([0.05, -0.05, 0.03, 0, 0, 0.05]),
+        np.clip(q + 0.03, spec.arm.joint_lower, spec.arm.joint_upper - 0.01),
+    )
+    for _ in range(400):  # 8 s at 50 Hz
+        c = ctl.command(sp)
+        sim.advance(c.ctrl, 10)
+    e, qq, z = sim.state()
+    assert np.linalg.norm(e[:3] - sp.eta[:3]) < 0.01 and abs(e[5] - sp.eta[5]) < 0.01
+    assert np.abs(qq - sp.q).max() < 0.01 and np.abs(z).max() < 0.02
+    sim.current = np.zeros(3)

@@ -1,0 +1,177 @@
+"""Whole-body controller of the UVMS in MuJoCo: station keeping, joint control and the statics feed-forward.
+
+At every control step (zero-order hold over the physics steps in between):
+
+* vehicle: PID on the body-frame pose error plus the statics feed-forward of thesis eq. 3.2,
+  tau_v = g_v(eta, q) + E_v(eta, q) lam + Kp e + Ki int(e) - Kd nu, where E lam = J^T h_e is the
+  generalized force of the EE wrench the plan expects (h_e = [lam_f e_f; lam_mu e_mu], e = R_IE a);
+* joints: PID on the joint error plus gravity/buoyancy compensation and the same feed-forward,
+  tau_m = g_m + E_m lam + Kp_q (q_sp - q) + Ki_q int(...) - Kd_q qdot;
+* tau_v goes through :class:`~uvms_gym.control.allocation.ThrustAllocator` (bounded least squares
+  within the thrust limits), joint torques are clipped to the motor limits, so the command never
+  exceeds an actuator limit. The integrators stop while anything saturates (anti-windup).
+
+Gains act per body axis; an axis the thrusters cannot push (the Girona500's roll) gets none (it
+stays passive: buoyancy above gravity restores it). g and J are MuJoCo's own (they agree with the
+Pinocchio and CasADi models to 1e-9), evaluated at the measured state.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..geometry import rpy_to_matrix, so3_log
+from ..models.mujoco_model import MujocoModel
+from ..statics import wrench_map
+from .allocation import Allocation, ThrustAllocator
+
+__all__ = ["Gains", "Setpoint", "Command", "WholeBodyController", "command_fractions"]
+
+
+@dataclass(frozen=True)
+class Gains:
+    """PID gains: vehicle per body axis [surge, sway, heave, roll, pitch, yaw], joints per joint.
+
+    ``i_limit_*`` bound each integrator's contribution (N or N m), so a long disturbance cannot
+    wind up a command the limits would then clip.
+    """
+
+    kp_v: np.ndarray
+    kd_v: np.ndarray
+    ki_v: np.ndarray
+    kp_q: np.ndarray
+    kd_q: np.ndarray
+    ki_q: np.ndarray
+    i_limit_v: np.ndarray
+    i_limit_q: np.ndarray
+
+    @classmethod
+    def default(cls, spec) -> Gains:
+        """Gains for a 50 Hz loop, scaled by the spec's actuator limits (no per-vehicle tuning table).
+
+        Vehicle: about 1.6 rad/s translational and 1.5 rad/s rotational bandwidth for a
+        Girona500-size vehicle; joints: full motor torque at 0.25 rad of error, derivative gains
+        low enough for the light distal joints under the hold (their joint damping does the rest).
+        """
+        n = spec.n_joints
+        t = spec.arm.torque_limits
+        kp_q = t / 0.25
+        kd_q = 0.1 * t * np.r_[np.ones(max(n - 2, 0)), np.full(min(n, 2), 0.1)][:n]
+        return cls(
+            kp_v=np.array([600.0, 600.0, 600.0, 0.0, 300.0, 300.0]),
+            kd_v=np.array([600.0, 600.0, 600.0, 0.0, 250.0, 250.0]),
+            ki_v=np.array([150.0, 150.0, 150.0, 0.0, 60.0, 60.0]),
+            kp_q=kp_q,
+            kd_q=kd_q,
+            ki_q=0.5 * kp_q,
+            i_limit_v=np.array([60.0, 60.0, 60.0, 0.0, 40.0, 40.0]),
+            i_limit_q=0.3 * t,
+        )
+
+
+@dataclass
+class Setpoint:
+    """What the controller holds: a configuration and the EE wrench magnitudes it should expect."""
+
+    eta: np.ndarray  # (6,) vehicle pose [x y z roll pitch yaw]; roll/pitch are targets only where actuated
+    q: np.ndarray  # (n,)
+    lam: np.ndarray = field(default_factory=lambda: np.zeros(2))  # [lam_f, lam_mu] >= 0 along the task axes
+
+
+@dataclass(frozen=True)
+class Command:
+    """One control step's output (all within the actuator limits)."""
+
+    ctrl: np.ndarray  # (p + n,) MuJoCo ctrl: thrusts then joint torques
+    tau_v: np.ndarray  # (6,) requested vehicle generalized force (body frame)
+    allocation: Allocation
+    joint_request: np.ndarray  # (n,) requested joint torques before clipping
+    saturated: bool  # some actuated demand could not be delivered
+    thrust_fraction: float  # max |u| / limit on the command's side
+    torque_fraction: float  # max |tau_m| / limit
+
+
+def command_fractions(ctrl: np.ndarray, lo: np.ndarray, hi: np.ndarray, p: int) -> tuple[float, float]:
+    """Largest |command| / limit (on the command's side) over the thrusters and over the joints."""
+    ctrl = np.asarray(ctrl, float)
+    frac = np.where(ctrl >= 0.0, ctrl / hi, ctrl / lo)
+    return float(frac[:p].max(initial=0.0)), float(frac[p:].max(initial=0.0))
+
+
+class WholeBodyController:
+    """PID + statics feed-forward + limit-aware allocation for a :class:`MujocoModel` (see the module docstring)."""
+
+    def __init__(
+        self,
+        sim: MujocoModel,
+        dt: float,
+        gains: Gains | None = None,
+        force_axis=(1.0, 0.0, 0.0),
+        moment_axis=(1.0, 0.0, 0.0),
+    ):
+        if not (np.isfinite(dt) and dt > 0):
+            raise ValueError(f"dt: expected a positive control period, got {dt!r}")
+        spec = sim.spec
+        self.sim, self.spec, self.dt = sim, spec, float(dt)
+        self.n, self.p = spec.n_joints, spec.n_thrusters
+        if sim.nu != self.n + self.p:
+            raise ValueError(f"sim: expected {self.p} thrusters + {self.n} motors, the model has {sim.nu} actuators")
+        self.gains = Gains.default(spec) if gains is None else gains
+        self.force_axis = np.asarray(force_axis, float)
+        self.moment_axis = np.asarray(moment_axis, float)
+        rng = sim.model.actuator_ctrlrange
+        # The tighter of the spec's and MuJoCo's limits: a command is never clipped by MuJoCo.
+        lo = np.maximum(rng[:, 0], np.concatenate([spec.thrusters.u_min, -spec.arm.torque_limits]))
+        hi = np.minimum(rng[:, 1], np.concatenate([spec.thrusters.u_max, spec.arm.torque_limits]))
+        self.ctrl_lo, self.ctrl_hi = lo, hi
+        self.allocator = ThrustAllocator(spec.thrusters.tcm, lo[: self.p], hi[: self.p])
+        # Body axes the thrusters can push at all: only those get feedback (roll of the Girona500: none).
+        reach = np.linalg.norm(self.allocator.P, axis=0)
+        self.actuated_axes = reach > 0.5
+        self._q_lo, self._q_hi = spec.arm.joint_lower, spec.arm.joint_upper
+        self.reset()
+
+    def reset(self) -> None:
+        """Clear the integrators."""
+        self._iv = np.zeros(6)
+        self._iq = np.zeros(self.n)
+
+    def measure(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The measured state (eta, q, zeta) of the simulation."""
+        return self.sim.state()
+
+    def wrench_map(self, eta: np.ndarray, q: np.ndarray) -> np.ndarray:
+        """E(eta, q) = J^T [e_f 0; 0 e_mu] (thesis eq. 3.22) at the given configuration."""
+        _, R_E = self.sim.fk(eta, q)
+        return wrench_map(self.sim.jacobian(eta, q), R_E, self.force_axis, self.moment_axis)
+
+    def command(self, sp: Setpoint, integrate: bool = True) -> Command:
+        """Actuator commands holding ``sp`` at the simulation's current state."""
+        gn = self.gains
+        eta, q, zeta = self.sim.state()
+        g, R = self.sim.restoring_now()
+        E = self.wrench_map(eta, q)
+        lam = np.maximum(np.asarray(sp.lam, float), 0.0)
+        ff = g + E @ lam  # thesis eq. 3.2: tau = g(eta, q) + J^T h_e
+
+        # Body-frame pose error: position R^T (p_sp - p), attitude log(R^T R_sp).
+        e = np.concatenate([R.T @ (np.asarray(sp.eta[:3]) - eta[:3]), so3_log(R.T @ rpy_to_matrix(sp.eta[3:6]))])
+        e = np.where(self.actuated_axes, e, 0.0)
+        nu = np.where(self.actuated_axes, zeta[:6], 0.0)
+        eq = np.clip(np.asarray(sp.q, float), self._q_lo, self._q_hi) - q  # never push into a joint limit
+        tau_v = ff[:6] + gn.kp_v * e + np.clip(gn.ki_v * self._iv, -gn.i_limit_v, gn.i_limit_v) - gn.kd_v * nu
+        tau_m = ff[6:] + gn.kp_q * eq + np.clip(gn.ki_q * self._iq, -gn.i_limit_q, gn.i_limit_q) - gn.kd_q * zeta[6:]
+
+        alloc = self.allocator.allocate(tau_v)
+        lo, hi = self.ctrl_lo[self.p :], self.ctrl_hi[self.p :]
+        joints = np.clip(tau_m, lo, hi)
+        clipped = bool(np.any(np.abs(joints - tau_m) > 1e-9))
+        saturated = (not alloc.exact) or clipped
+        if integrate and not saturated:  # anti-windup: integrate only what the actuators can still deliver
+            self._iv += self.dt * e
+            self._iq += self.dt * eq
+        ctrl = np.clip(np.concatenate([alloc.thrust, joints]), self.ctrl_lo, self.ctrl_hi)
+        tf, jf = command_fractions(ctrl, self.ctrl_lo, self.ctrl_hi, self.p)
+        return Command(ctrl, tau_v, alloc, tau_m, saturated, tf, jf)
