@@ -29,13 +29,18 @@ def test_roundtrip(tmp_path):
     "entries, match",
     [
         ([{"pose": [0] * 6, "w": 0.9}, {"w": 0.9}], "task 1: missing field 'pose'"),
-        ([{"pose": [0] * 5, "w": 0.9}], "task 0: 'pose' must be a list of 6"),
-        ([{"pose": [0, 0, 0, 0, 0, "x"], "w": 0.9}], "task 0: 'pose' must contain numbers"),
+        ([{"pose": [0] * 5, "w": 0.9}], "task 0: pose: expected shape \\(6,\\)"),
+        ([{"pose": [0, 0, 0, 0, 0, "x"], "w": 0.9}], "task 0: pose: expected 6 numbers, got 'x'"),
         ([{"pose": [0] * 6}], "task 0: missing field 'w'"),
-        ([{"pose": [0] * 6, "w": 2}], r"task 0: 'w' must be a number in \[0, 1\]"),
-        ([{"pose": [0] * 6, "w": 0.5, "force_axis": [0, 0, 0]}], "task 0: 'force_axis' must be non-zero"),
+        ([{"pose": [0] * 6, "w": 2}], r"task 0: w: expected a number in \[0, 1\]"),
+        ([{"pose": [0] * 6, "w": 0.5, "force_axis": [0, 0, 0]}], "task 0: force_axis: must be non-zero"),
         ([{"pose": [0] * 6, "w": 0.5, "extra": 1}], "task 0: unknown field"),
         ({"pose": [0] * 6}, "JSON list"),
+        # booleans and numeric strings are not numbers; floats must not overflow
+        ([{"pose": [0] * 6, "w": True}], "task 0: w: expected a number, got True"),
+        ([{"pose": ["0"] * 6, "w": 0.5}], "task 0: pose: expected 6 numbers, got '0'"),
+        ([{"pose": [10**400, 0, 0, 0, 0, 0], "w": 0.5}], "task 0: pose: value beyond the float range"),
+        ([{"pose": [[0]] * 6, "w": 0.5}], r"task 0: pose: expected shape \(6,\)"),
     ],
 )
 def test_bad_task_files_name_the_entry(tmp_path, entries, match):
@@ -48,5 +53,21 @@ def test_bad_task_files_name_the_entry(tmp_path, entries, match):
 def test_nan_in_task_file(tmp_path):
     path = tmp_path / "nan.json"
     path.write_text('[{"pose": [0, 0, NaN, 0, 0, 0], "w": 0.5}]')
-    with pytest.raises(TaskFileError, match="task 0: 'pose' has a non-finite value"):
+    with pytest.raises(TaskFileError, match="task 0: pose: non-finite value"):
         load_tasks(path)
+
+
+@pytest.mark.parametrize(
+    "text, match",
+    [
+        ("[" * 100_000 + "]" * 100_000, "not valid JSON"),  # RecursionError inside json
+        ('[{"pose": [' + "9" * 5000 + ', 0, 0, 0, 0, 0], "w": 0.5}]', "not valid JSON"),  # > 4300 digits
+        ('[{"pose": [' + "9" * 400 + ', 0, 0, 0, 0, 0], "w": 0.5}]', "value beyond the float range"),
+    ],
+)
+def test_hostile_task_files_give_one_line_errors(tmp_path, text, match):
+    path = tmp_path / "hostile.json"
+    path.write_text(text)
+    with pytest.raises(TaskFileError, match=match) as err:
+        load_tasks(path)
+    assert "\n" not in str(err.value)

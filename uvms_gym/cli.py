@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -378,7 +380,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--distribution", default="default")
     p.add_argument("--out", required=True)
-    p.set_defaults(func=_cmd_tasks)
+    p.set_defaults(func=_cmd_tasks, outputs={"out": "file"})
 
     p = sub.add_parser("benchmark", help="solve a task suite from several starts with several solvers")
     p.add_argument("--tasks", required=True, help="task file (JSON list of {pose, w})")
@@ -393,7 +395,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--compiled", action="store_true", help="IPOPT on the NLP compiled to C (needs a C compiler)")
     p.add_argument("--repeat", type=int, default=1, help="runs per single solve; the fastest is timed")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.set_defaults(func=_cmd_benchmark)
+    p.set_defaults(func=_cmd_benchmark, outputs={"json": "file", "plots": "dir"})
 
     p = sub.add_parser("benchmark-paths", help="re-solve vs sensitivity tracker along reach-to-grasp paths")
     p.add_argument("--n", type=int, default=50, help="random paths (plus the case-study paths)")
@@ -405,7 +407,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--spec", default="girona500_arm5e")
     p.add_argument("--json", help="output JSON")
     p.add_argument("--quiet", action="store_true")
-    p.set_defaults(func=_cmd_benchmark_paths)
+    p.set_defaults(func=_cmd_benchmark_paths, outputs={"json": "file"})
 
     p = sub.add_parser("dataset", help="expert data: multistart optima of seeded tasks (resumable JSONL)")
     p.add_argument("--n", type=int, required=True)
@@ -417,7 +419,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--with-policy", action="store_true", help="also start from the shipped policy (relabelling round)")
     p.add_argument("--spec", default="girona500_arm5e")
     p.add_argument("--quiet", action="store_true")
-    p.set_defaults(func=_cmd_dataset)
+    p.set_defaults(func=_cmd_dataset, outputs={"out": "file"})
 
     p = sub.add_parser(
         "dataset-relabel", help="prefer, per task, the optimum the policy's start reaches when it is nearly as good"
@@ -428,12 +430,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--tol", type=float, default=0.003, help="relative margin a relabelled task may lose")
     p.add_argument("--spec", default="girona500_arm5e")
     p.add_argument("--quiet", action="store_true")
-    p.set_defaults(func=_cmd_dataset_relabel)
+    p.set_defaults(func=_cmd_dataset_relabel, outputs={"out": "file"})
 
     p = sub.add_parser("dataset-merge", help="best label per task over datasets of the same tasks")
     p.add_argument("inputs", nargs="+")
     p.add_argument("--out", required=True)
-    p.set_defaults(func=_cmd_dataset_merge)
+    p.set_defaults(func=_cmd_dataset_merge, outputs={"out": "file"})
 
     p = sub.add_parser("train", help="train the warm-start policy (behaviour cloning + SB3 RL on CPU)")
     p.add_argument("--algo", choices=["td3", "sac", "ppo"], default="td3")
@@ -443,14 +445,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--hyperparams", help="YAML in rl-zoo3's layout (default: the package's)")
     p.add_argument("--quiet", action="store_true")
-    p.set_defaults(func=_cmd_train)
+    p.set_defaults(func=_cmd_train, outputs={"out": "dir"})
 
     p = sub.add_parser("report", help="regenerate the README's results section from a benchmark JSON")
     p.add_argument("--json", required=True)
     p.add_argument("--readme", default="README.md")
     p.add_argument("--plots", help="directory of the plots to link (relative to the README)")
     p.add_argument("--block", default="results", help="name of the generated block to replace")
-    p.set_defaults(func=_cmd_report)
+    p.set_defaults(func=_cmd_report, outputs={"readme": "existing"})
 
     p = sub.add_parser("case-study", help="thesis case study N (1-4): JSON, plots, snapshots")
     p.add_argument("n", type=int, help="case number 1..4")
@@ -459,7 +461,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-render", action="store_true", help="skip the MuJoCo snapshots")
     p.add_argument("--spec", default="girona500_arm5e")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
-    p.set_defaults(func=_cmd_case_study)
+    p.set_defaults(func=_cmd_case_study, outputs={"out": "dir"})
 
     p = sub.add_parser("build", help="compile the C++ verification and the default problem's C code now")
     p.add_argument("--spec", default="girona500_arm5e")
@@ -468,13 +470,44 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("demo", help="the main job: spec summary, snapshot, case studies 1 and 4")
     p.add_argument("--spec", default="girona500_arm5e", help="shipped spec name or TOML path")
     p.add_argument("--out", default="out/demo", help="output directory")
-    p.set_defaults(func=_cmd_demo)
+    p.set_defaults(func=_cmd_demo, outputs={"out": "dir"})
     return parser
+
+
+def _check_output(flag: str, path: str, kind: str) -> None:
+    """Refuse an output path that cannot be written, before any work is done.
+
+    ``kind``: "file" (created with its parent directories), "dir" (created if missing) or
+    "existing" (a file the command edits in place). The directory that will hold the output is
+    created now and a probe file is written and removed in it: permissions alone do not tell
+    (root passes every access check, and some file systems refuse writes anyway).
+    """
+    p = Path(path)
+    where = f"--{flag.replace('_', '-')}"
+    if kind == "existing" and not p.is_file():
+        raise CLIError(f"{where}: {path} is not an existing file")
+    if kind != "dir" and p.is_dir():
+        raise CLIError(f"{where}: {path} is a directory, expected a file")
+    if kind == "dir" and p.exists() and not p.is_dir():
+        raise CLIError(f"{where}: {path} exists and is not a directory")
+    folder = p if kind == "dir" else p.parent
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=folder):
+            pass
+    except OSError as exc:
+        raise CLIError(f"{where}: cannot write {path} ({exc.strerror or exc})") from None
+    if p.is_file() and not os.access(p, os.W_OK):
+        raise CLIError(f"{where}: {path} is not writable")
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
+        for flag, kind in getattr(args, "outputs", {}).items():
+            value = getattr(args, flag, None)
+            if isinstance(value, str):  # (--json is a flag on some commands, a path on others)
+                _check_output(flag, value, kind)
         return args.func(args)
     except (CLIError, SpecError, ValueError, OSError) as exc:
         print(f"uvms-gym: error: {exc}", file=sys.stderr)

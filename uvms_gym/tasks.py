@@ -14,6 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .validation import check_axis, check_vector, check_weight
+
 __all__ = ["Task", "TaskFileError", "DEFAULT_BOUNDS", "DEFAULT_WEIGHTS", "sample_tasks", "load_tasks", "save_tasks"]
 
 DEFAULT_BOUNDS = np.array(
@@ -66,16 +68,10 @@ def _field(entry: dict, key: str, length: int, index: int, default=None) -> np.n
         if default is not None:
             return np.asarray(default, float)
         raise TaskFileError(f"task {index}: missing field '{key}'")
-    value = entry[key]
-    if not isinstance(value, list) or len(value) != length:
-        raise TaskFileError(f"task {index}: '{key}' must be a list of {length} numbers, got {value!r}")
     try:
-        arr = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        raise TaskFileError(f"task {index}: '{key}' must contain numbers, got {value!r}") from None
-    if not np.all(np.isfinite(arr)):
-        raise TaskFileError(f"task {index}: '{key}' has a non-finite value")
-    return arr
+        return check_vector(entry[key], length, key)
+    except ValueError as exc:
+        raise TaskFileError(f"task {index}: {exc}") from None
 
 
 def parse_tasks(data) -> list[Task]:
@@ -85,23 +81,21 @@ def parse_tasks(data) -> list[Task]:
     tasks = []
     for i, entry in enumerate(data):
         if not isinstance(entry, dict):
-            raise TaskFileError(f"task {i}: expected an object, got {entry!r}")
+            raise TaskFileError(f"task {i}: expected an object, got {entry!r:.60}")
         unknown = set(entry) - {"pose", "w", "force_axis", "moment_axis"}
         if unknown:
             raise TaskFileError(f"task {i}: unknown field(s) {sorted(unknown)}")
         pose = _field(entry, "pose", 6, i)
         if "w" not in entry:
             raise TaskFileError(f"task {i}: missing field 'w'")
-        w = entry["w"]
-        if isinstance(w, bool) or not isinstance(w, (int, float)) or not math.isfinite(w) or not 0 <= w <= 1:
-            raise TaskFileError(f"task {i}: 'w' must be a number in [0, 1], got {w!r}")
-        axes = []
-        for key in ("force_axis", "moment_axis"):
-            a = _field(entry, key, 3, i, default=[1.0, 0.0, 0.0])
-            if np.linalg.norm(a) < 1e-9:
-                raise TaskFileError(f"task {i}: '{key}' must be non-zero")
-            axes.append(a / np.linalg.norm(a))
-        tasks.append(Task(pose=pose, w=float(w), force_axis=axes[0], moment_axis=axes[1]))
+        try:
+            w = check_weight(entry["w"])
+            axes = [
+                check_axis(_field(entry, k, 3, i, default=[1.0, 0.0, 0.0]), k) for k in ("force_axis", "moment_axis")
+            ]
+        except ValueError as exc:
+            raise TaskFileError(f"task {i}: {exc}") from None
+        tasks.append(Task(pose=pose, w=w, force_axis=axes[0], moment_axis=axes[1]))
     return tasks
 
 
@@ -113,8 +107,8 @@ def load_tasks(path: str | Path) -> list[Task]:
         raise TaskFileError(f"cannot read task file '{path}': {exc.strerror}") from None
     try:
         data = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise TaskFileError(f"{path}: not valid JSON: {exc}") from None
+    except (ValueError, RecursionError) as exc:  # also integers beyond 4300 digits, 100k-deep nesting
+        raise TaskFileError(f"{path}: not valid JSON: {str(exc)[:120] or type(exc).__name__}") from None
     return parse_tasks(data)
 
 

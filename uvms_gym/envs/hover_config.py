@@ -10,10 +10,10 @@ import numpy as np
 from gymnasium import spaces
 
 from ..geometry import rot_z, rpy_to_matrix
-from ..models._checks import check_vector
 from ..optim.problem import HoverProblem
 from ..spec import UVMSSpec, load_spec
 from ..tasks import DEFAULT_BOUNDS, DEFAULT_WEIGHTS, Task
+from ..validation import check_axis, check_vector, check_weight
 from ._statics import LevelStatics, WrenchLP
 
 __all__ = ["HoverConfigEnv"]
@@ -251,14 +251,6 @@ class HoverConfigEnv(gym.Env):
         w = float(DEFAULT_WEIGHTS[int(rng.integers(len(DEFAULT_WEIGHTS)))])
         return Task(pose=pose, w=w)
 
-    @staticmethod
-    def _axis(value, name: str) -> np.ndarray:
-        a = check_vector(value, 3, f"options['{name}']")
-        norm = float(np.linalg.norm(a))
-        if norm < 1e-9:
-            raise ValueError(f"options['{name}']: must be non-zero")
-        return a / norm
-
     def _task_from_options(self, options: dict) -> Task:
         if not isinstance(options, dict):
             raise ValueError(f"options: expected a dict, got {type(options).__name__}")
@@ -274,16 +266,11 @@ class HoverConfigEnv(gym.Env):
             options = task.to_dict()
         sampled = self._sample_task()
         pose = check_vector(options["pose"], 6, "options['pose']") if "pose" in options else sampled.pose
-        if "w" in options:
-            w = options["w"]
-            if isinstance(w, bool) or not isinstance(w, (int, float, np.floating, np.integer)):
-                raise ValueError(f"options['w']: expected a number in [0, 1], got {w!r}")
-            w = float(w)
-            if not (math.isfinite(w) and 0.0 <= w <= 1.0):
-                raise ValueError(f"options['w']: expected a number in [0, 1], got {w!r}")
-        else:
-            w = sampled.w
-        axes = [self._axis(options[k], k) if k in options else np.array([1.0, 0.0, 0.0]) for k in _OPTION_KEYS[2:4]]
+        w = check_weight(options["w"], "options['w']") if "w" in options else sampled.w
+        axes = [
+            check_axis(options[k], f"options['{k}']") if k in options else np.array([1.0, 0.0, 0.0])
+            for k in _OPTION_KEYS[2:4]
+        ]
         return Task(pose=np.array(pose, dtype=float), w=w, force_axis=axes[0], moment_axis=axes[1])
 
     def _observation(self) -> tuple[np.ndarray, bool]:

@@ -85,12 +85,35 @@ def paths_table(out: dict) -> str:
     return "\n".join(["| quantity | value |", "|---|---:|"] + [f"| {a} | {b} |" for a, b in rows])
 
 
+class ReportError(ValueError):
+    """A results JSON that ``uvms-gym report`` cannot render; the message names the problem."""
+
+
+def load_results(json_path: str | Path) -> dict:
+    """A benchmark's JSON (an object with a ``summary`` object), or a ReportError saying what is wrong."""
+    try:
+        out = json.loads(Path(json_path).read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ReportError(f"cannot read {json_path}: {exc.strerror}") from None
+    except (ValueError, RecursionError) as exc:
+        raise ReportError(f"{json_path}: not valid JSON ({str(exc)[:80]})") from None
+    if not isinstance(out, dict):
+        raise ReportError(f"{json_path}: expected a JSON object with a 'summary', got a {type(out).__name__}")
+    if not isinstance(out.get("summary"), dict):
+        raise ReportError(f"{json_path}: 'summary' must be an object (is this a benchmark's --json output?)")
+    if not isinstance(out.get("meta", {}), dict):
+        raise ReportError(f"{json_path}: 'meta' must be an object")
+    if "paths" not in out and not all(isinstance(v, dict) for v in out["summary"].values()):
+        raise ReportError(f"{json_path}: every 'summary' entry must be an object")
+    return out
+
+
 def update_readme(
     json_path: str | Path, readme: str | Path = "README.md", plots_dir: str | None = None, block: str = "results"
 ) -> None:
     """Replace the README's generated block ``block`` with the table of ``json_path``."""
     begin, end = markers(block)
-    out = json.loads(Path(json_path).read_text(encoding="utf-8"))
+    out = load_results(json_path)
     is_paths = "paths" in out
     if plots_dir:  # the figures are regenerated from the same JSON as the table
         from .plots import benchmark_plots, path_plots
@@ -104,7 +127,13 @@ def update_readme(
         multistart = "multistart" in meta.get("starts", ["multistart"])
         tail = f"; multistart = best of {meta.get('multistart_k', '?')} random starts" if multistart else ""
         lines.append(f"({meta.get('n_tasks', '?')} tasks{tail}).")
-    lines += ["", paths_table(out) if is_paths else results_table(out), ""]
+    try:
+        table = paths_table(out) if is_paths else results_table(out)
+    except KeyError as exc:
+        raise ReportError(f"{json_path}: summary lacks the key {exc}") from None
+    except (TypeError, ValueError) as exc:
+        raise ReportError(f"{json_path}: summary has a value of the wrong type ({exc})") from None
+    lines += ["", table, ""]
     if plots_dir:
         figures = (
             (("path_step_times.png", "Per-step time along paths"),)

@@ -27,6 +27,7 @@ from ..models.pinocchio_model import PinocchioModel
 from ..scene import Scene, get_scene
 from ..spec import UVMSSpec
 from ..statics import ACTUATORS, NORMS, box_limits, wrench_norm
+from ..validation import check_axis, check_vector, check_weight
 from .reach import cached_tilt_range, tilt_violation
 from .solvers import SOLVERS, SolverOutput, run_solver
 from .verify import VerificationReport, hull_reach_bound, verify_configuration
@@ -129,8 +130,8 @@ class HoverProblem:
         self.spec = spec
         self.w = self.check_w(w)
         self.norm, self.actuators = norm, actuators
-        self.force_axis = self._check_axis(force_axis, "force_axis")
-        self.moment_axis = self._check_axis(moment_axis, "moment_axis")
+        self.force_axis = check_axis(force_axis, "force_axis")
+        self.moment_axis = check_axis(moment_axis, "moment_axis")
         self.fix_roll_pitch = bool(fix_roll_pitch)
         self.scene = get_scene(scene)
         self.model = CasadiModel(spec)
@@ -171,21 +172,7 @@ class HoverProblem:
         return self._nlp_library or self.nlp
 
     # ------------------------------------------------------------------ construction
-    @staticmethod
-    def check_w(w) -> float:
-        """``w`` as a float in [0, 1], or a ValueError naming it."""
-        w = float(check_vector([w], 1, "w")[0])
-        if not 0.0 <= w <= 1.0:
-            raise ValueError(f"w: must lie in [0, 1], got {w}")
-        return w
-
-    @staticmethod
-    def _check_axis(axis, name) -> np.ndarray:
-        a = check_vector(axis, 3, name)
-        norm = np.linalg.norm(a)
-        if norm < 1e-9:
-            raise ValueError(f"{name}: must be non-zero")
-        return a / norm
+    check_w = staticmethod(check_weight)  # ``w`` as a float in [0, 1], or a ValueError naming it
 
     def _build(self) -> None:
         spec, n, p = self.spec, self.spec.n_joints, self.spec.n_thrusters
@@ -331,8 +318,8 @@ class HoverProblem:
         """The NLP parameter vector P for a task."""
         pose = check_vector(pose, 6, "pose")
         w = self.w if w is None else self.check_w(w)
-        a_f = self.force_axis if force_axis is None else self._check_axis(force_axis, "force_axis")
-        a_mu = self.moment_axis if moment_axis is None else self._check_axis(moment_axis, "moment_axis")
+        a_f = self.force_axis if force_axis is None else check_axis(force_axis, "force_axis")
+        a_mu = self.moment_axis if moment_axis is None else check_axis(moment_axis, "moment_axis")
         c = np.array([1 - w, w]) if weights is None else np.asarray(weights, float)
         return np.concatenate([pose, c, a_f, a_mu])
 
@@ -424,8 +411,8 @@ class HoverProblem:
         t0 = time.perf_counter()
         pose = check_vector(pose, 6, "pose")
         w_task = self.w if w is None else self.check_w(w)
-        a_f = self.force_axis if force_axis is None else self._check_axis(force_axis, "force_axis")
-        a_mu = self.moment_axis if moment_axis is None else self._check_axis(moment_axis, "moment_axis")
+        a_f = self.force_axis if force_axis is None else check_axis(force_axis, "force_axis")
+        a_mu = self.moment_axis if moment_axis is None else check_axis(moment_axis, "moment_axis")
         if isinstance(start, str) and start in ("policy", "nearest"):
             x0, duals = self.learned_start(start, pose, w_task, a_f, a_mu), None
         else:
