@@ -296,3 +296,21 @@ def test_the_reward_at_an_exact_optimum_is_its_wrench_margin():
         assert info["margin"] == pytest.approx(sol.objective, rel=1e-5)
         checked += 1
     assert checked >= 5
+
+
+def test_v1_penalises_an_arm_through_the_panel_and_v0_does_not():
+    import gymnasium as gym
+
+    v0, v1 = gym.make("uvms_gym/HoverConfig-v0").unwrapped, gym.make("uvms_gym/HoverConfig-v1").unwrapped
+    task = Task(pose=np.array([0.14, 0.0, 0.0, 0.0, 0.0, 0.0]), w=0.5)
+    found = 0
+    for a in np.random.default_rng(3).uniform(-1, 1, (400, 5)):
+        infos = []
+        for env in (v0, v1):
+            env.reset(options={"task": task})
+            infos.append(env.evaluate(a)[1])
+        if infos[1]["arm_panel_violation"] > 1e-3:
+            found += 1
+            assert infos[1]["reward_clearance"] < infos[0]["reward_clearance"]
+            assert infos[0]["arm_panel_violation"] == 0.0
+    assert found > 0  # the draw exercised the case

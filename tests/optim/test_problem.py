@@ -183,3 +183,24 @@ def test_bad_problem_options(spec):
         HoverProblem(spec, actuators="magic")
     with pytest.raises(ValueError, match="scene"):
         HoverProblem(spec, scene="moon")
+
+
+@pytest.mark.parametrize("x", [0.3, 0.5])
+def test_an_ee_behind_the_panel_is_proven_infeasible(problem, x):
+    # Before: "success" with the arm through the wall (only the hull corners were kept off it).
+    sol = problem.solve([x, 0, 0, 0, 0, 0])
+    assert sol.status == "infeasible" and sol.proven_infeasible and not sol.success
+    assert "panel" in sol.message
+
+
+def test_no_arm_point_crosses_the_panel_at_an_optimum(problem, spec):
+    from uvms_gym.models.pinocchio_model import PinocchioModel
+
+    model, panel_x = PinocchioModel(spec), problem.scene.panel_x
+    for pose in ([0.15, 0, 0, 0, 0, 0], [0.1, 0.2, 0.1, 0.5, 0.3, -0.4], [0.0, -0.3, 0.2, -1.2, -0.4, 0.6]):
+        sol = problem.solve(pose, start="policy")
+        if not sol.success:
+            continue
+        o = model.frame_positions(sol.eta, sol.q, [f"frame{i}" for i in range(spec.n_joints + 1)])
+        assert o[:, 0].max() <= panel_x + 1e-6
+        assert sol.report.violations["arm_panel"] <= 1e-6
