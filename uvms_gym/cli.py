@@ -65,46 +65,31 @@ def _cmd_spec(args) -> int:
 
 
 def _cmd_build(args) -> int:
-    """Compile the optional native pieces now instead of at first use. Every cached library is
-    checked first; a damaged one that this builds is rebuilt, any other is removed (it is rebuilt
-    when next needed), and each is reported."""
+    """Compile the optional native pieces now instead of at first use."""
     import time
 
-    from . import codegen
     from .optim import HoverProblem, _fastverify
     from .planning import kkt_functions
 
-    damaged = codegen.damaged_libraries()
     t0 = time.perf_counter()
     status = 0
     try:
-        path = _fastverify.build()  # rebuilds a damaged kernel; returns a checked one
-        if not _fastverify.available():
-            raise RuntimeError(f"{path.name} was built but does not load")
+        path = _fastverify.build()
         print(f"C++ verification: {path} ({time.perf_counter() - t0:.0f} s)")
     except RuntimeError as exc:  # optional: the Python checks stand in
         print(f"C++ verification not built: {exc}", file=sys.stderr)
         status = 1
     t1 = time.perf_counter()
     problem = HoverProblem(load_spec(args.spec), compiled=True)
-    nlp = problem.nlp_source()
+    problem.nlp_source()
     kkt = kkt_functions(problem)
-    if isinstance(nlp, str) and kkt.chord is not None:
-        native = "compiled C"
-    else:
-        native = "CasADi's virtual machine (no C compiler, or it failed: see the warnings)"
+    native = "compiled C" if kkt.chord is not None else "CasADi's virtual machine (no C compiler)"
     print(f"NLP and tracker functions of {problem.spec.name}: {native} ({time.perf_counter() - t1:.0f} s)")
-    for lib, why in damaged:
-        if codegen.check_library(lib) is None:
-            print(f"repaired {lib}: {why}; rebuilt")
-        else:
-            codegen.discard_library(lib)
-            print(f"removed {lib}: {why}; rebuilt when next needed")
     return status
 
 
 def _cmd_case_study(args) -> int:
-    from .case_studies import CASES, case_summary_text, run_case_study
+    from .eval.case_studies import CASES, case_summary_text, run_case_study
 
     if args.n not in CASES:
         raise CLIError(f"case: expected one of {sorted(CASES)}, got {args.n}")
@@ -136,7 +121,7 @@ def _demo_table(results: dict[int, dict]) -> str:
 
 
 def _cmd_demo(args) -> int:
-    from .case_studies import compare_cases, run_case_study
+    from .eval.case_studies import compare_cases, run_case_study
 
     spec = load_spec(args.spec)
     out = Path(args.out)

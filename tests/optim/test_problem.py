@@ -3,12 +3,12 @@
 import numpy as np
 import pytest
 
+from uvms_gym.eval.case_studies import CASES
 from uvms_gym.optim import HoverProblem, verify
 from uvms_gym.statics import box_limits, max_wrench
 
-PI = np.pi
-# Goal poses of the thesis case studies (DESIGN.md sec. 5).
-CASE_GOALS = {1: ([0, 0, 0, 0, 0, 0], 0.9), 2: ([0, 0, 0, PI / 2, 0, 0], 0.9), 3: ([0, 0, 0, 0, 0, 0], 0.0)}
+# Goal poses and weights of the thesis case studies 1-3 (DESIGN.md sec. 5).
+CASE_GOALS = {n: (list(CASES[n].goal_pose), CASES[n].w) for n in (1, 2, 3)}
 
 
 @pytest.fixture(scope="module")
@@ -100,7 +100,7 @@ def test_cases_1_and_2_differ_mainly_in_wrist_roll(problem):
     s2 = problem.solve(CASE_GOALS[2][0], start=s1.x)
     assert s1.success and s2.success
     dq = np.abs(s2.q - s1.q)
-    assert dq[3] == pytest.approx(PI / 2, abs=0.05)
+    assert dq[3] == pytest.approx(np.pi / 2, abs=0.05)
     assert np.all(dq[:3] < 0.05)
 
 
@@ -167,7 +167,7 @@ def test_verification_rejects_a_perturbed_solution(spec, goal_solution):
         (dict(pose=[0] * 6, solver="fmincon"), "solver: expected one of"),
         (dict(pose=[0] * 6, start="warm"), "start: expected"),
         (dict(pose=[0] * 6, start=np.zeros(3)), r"start: expected shape"),
-        (dict(pose=[0] * 6, w=1.5), r"w: must lie in \[0, 1\]"),
+        (dict(pose=[0] * 6, w=1.5), r"w: expected a number in \[0, 1\]"),
         (dict(pose=[0] * 6, force_axis=[0, 0, 0]), "force_axis: must be non-zero"),
     ],
 )

@@ -1,12 +1,12 @@
 import numpy as np
 import pytest
 
+from uvms_gym.eval.case_studies import CASES
 from uvms_gym.optim import HoverProblem
 from uvms_gym.planning import ee_path
 
-PI = np.pi
-CASE1_START = np.array([-4.3, 2.5, -1.1, 0, -PI / 8, -PI / 5])
-CASE1_GOAL = np.zeros(6)
+CASE1_START = np.array(CASES[1].start_pose, dtype=float)
+CASE1_GOAL = np.array(CASES[1].goal_pose, dtype=float)
 
 
 @pytest.fixture(scope="package")

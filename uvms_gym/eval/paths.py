@@ -11,7 +11,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from ..case_studies import CASES, first_solution
+from .case_studies import CASES, first_solution
 from ..optim import HoverProblem
 from ..planning import ee_path, plan
 from ..spec import load_spec

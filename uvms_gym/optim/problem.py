@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from ..codegen import check_library, compiled_nlp
+from ..codegen import compiled_nlp
 from ..geometry import rpy_to_matrix
 from ..models._checks import check_vector
 from ..models.casadi_model import CasadiModel, rpy_to_matrix_sx
@@ -137,7 +137,6 @@ class HoverProblem:
         self.model = CasadiModel(spec)
         self.numeric = PinocchioModel(spec)
         self._build()
-        self._solvers: dict = {}
         self.compiled = bool(compiled)
         self._nlp_library: str | None = None
         self._tilt = None  # certified range of R_E[2, :] (uvms_gym.optim.reach), on first use
@@ -167,8 +166,8 @@ class HoverProblem:
         """What IPOPT's ``casadi.nlpsol`` gets: the symbolic NLP, or (``compiled``) its compiled library."""
         if not self.compiled:
             return self.nlp
-        if self._nlp_library is None or (self._nlp_library and check_library(self._nlp_library) is not None):
-            self._nlp_library = compiled_nlp("uvms_hover_nlp", self.nlp) or ""  # (re)built if damaged since
+        if self._nlp_library is None:
+            self._nlp_library = compiled_nlp("uvms_hover_nlp", self.nlp) or ""
         return self._nlp_library or self.nlp
 
     # ------------------------------------------------------------------ construction

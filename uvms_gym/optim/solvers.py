@@ -12,6 +12,7 @@ import contextlib
 import os
 import sys
 import warnings
+import weakref
 from dataclasses import dataclass
 
 import casadi as ca
@@ -72,17 +73,22 @@ def _quiet_stdout():
         os.close(saved)
 
 
+# This module's IPOPT instances, per problem (weakly keyed: they go with the problem).
+_IPOPT_INSTANCES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
 def _casadi_solver(problem, solver: str, warm: str, max_iter: int):
     """IPOPT instances are cached per problem; sqpmethod is built afresh for every solve because it
     carries state (its quasi-Newton Hessian) from one call into the next, which made results depend
     on call history and poisoned later solves after a failed one. Building it costs ~15 ms, which is
     counted in the solve time."""
     key = (solver, warm, max_iter)  # warm: "cold", "primal" or "dual"
-    if solver == "sqp" or key not in problem._solvers:
+    cache = _IPOPT_INSTANCES.setdefault(problem, {})
+    if solver == "sqp" or key not in cache:
         if solver == "ipopt":
             opts = dict(_IPOPT_BASE, **{"ipopt.max_iter": max_iter})
             opts.update({"cold": {}, "primal": _IPOPT_PRIMAL, "dual": _IPOPT_WARM}[warm])
-            problem._solvers[key] = ca.nlpsol("hover_ipopt", "ipopt", problem.nlp_source(), opts)
+            cache[key] = ca.nlpsol("hover_ipopt", "ipopt", problem.nlp_source(), opts)
         else:
             opts = {
                 "qpsol": "qpoases",
@@ -101,7 +107,7 @@ def _casadi_solver(problem, solver: str, warm: str, max_iter: int):
             }
             with _quiet_stdout():
                 return ca.nlpsol("hover_sqp", "sqpmethod", problem.nlp, opts)  # the library holds IPOPT's functions
-    return problem._solvers[key]
+    return cache[key]
 
 
 def run_solver(problem, solver: str, x0, P, duals, max_iter: int, cold: bool = False) -> SolverOutput:

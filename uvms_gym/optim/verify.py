@@ -12,6 +12,7 @@ tests hold it to, and what runs without it.
 from __future__ import annotations
 
 import math
+import weakref
 from dataclasses import dataclass, field
 from operator import sub
 
@@ -121,11 +122,14 @@ class _Limits:
         )
 
 
+_LIMITS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()  # this module's cache, per model
+
+
 def _limits(model: PinocchioModel) -> _Limits:
-    """The model's :class:`_Limits`, cached on the model itself (a dict lookup per call)."""
-    lim = getattr(model, "_verify_limits", None)
+    """The model's :class:`_Limits`, computed once per model (a dict lookup per call)."""
+    lim = _LIMITS.get(model)
     if lim is None or lim.spec is not model.spec:
-        lim = model._verify_limits = _Limits.of(model.spec)
+        lim = _LIMITS[model] = _Limits.of(model.spec)
     return lim
 
 

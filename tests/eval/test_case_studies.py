@@ -5,7 +5,14 @@ import json
 import numpy as np
 import pytest
 
-from uvms_gym.case_studies import CASES, case_summary_text, compare_cases, first_solution, run_case_study
+from uvms_gym.eval.case_studies import CASES, case_summary_text, compare_cases, first_solution, run_case_study
+from uvms_gym.optim import HoverProblem
+
+
+@pytest.fixture(scope="module")
+def problem(spec):
+    return HoverProblem(spec, w=0.9)
+
 
 STEP_KEYS = {"pose", "eta", "q", "lam", "thrust", "joint_torque", "status", "exact_solve", "time_s"}
 SUMMARY_KEYS = {

@@ -18,11 +18,11 @@ from pathlib import Path
 
 import numpy as np
 
-from .eval.plots import save_figure
-from .geometry import rot_z
-from .optim import HoverProblem, Solution
-from .planning import Plan, ee_path, plan
-from .spec import UVMSSpec, load_spec
+from ..geometry import rot_z
+from ..optim import HoverProblem, Solution
+from ..planning import Plan, ee_path, plan
+from ..spec import UVMSSpec, load_spec
+from .plots import save_figure
 
 __all__ = [
     "CaseStudy",
@@ -239,7 +239,7 @@ def _plots(spec: UVMSSpec, case: CaseStudy, result: Plan, out_dir: Path) -> list
 def _snapshots(spec: UVMSSpec, case: CaseStudy, result: Plan, out_dir: Path, width=800, height=600) -> list[str]:
     import matplotlib.pyplot as plt
 
-    from .models.mujoco_model import MujocoModel
+    from ..models.mujoco_model import MujocoModel
 
     last = len(result.steps) - 1
     steps = sorted({s for s in SNAPSHOT_STEPS if s <= last} | {last})
