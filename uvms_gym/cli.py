@@ -65,26 +65,41 @@ def _cmd_spec(args) -> int:
 
 
 def _cmd_build(args) -> int:
-    """Compile the optional native pieces now instead of at first use."""
+    """Compile the optional native pieces now instead of at first use. Every cached library is
+    checked first; a damaged one that this builds is rebuilt, any other is removed (it is rebuilt
+    when next needed), and each is reported."""
     import time
 
+    from . import codegen
     from .optim import HoverProblem, _fastverify
     from .planning import kkt_functions
 
+    damaged = codegen.damaged_libraries()
     t0 = time.perf_counter()
     status = 0
     try:
-        path = _fastverify.build()
+        path = _fastverify.build()  # rebuilds a damaged kernel; returns a checked one
+        if not _fastverify.available():
+            raise RuntimeError(f"{path.name} was built but does not load")
         print(f"C++ verification: {path} ({time.perf_counter() - t0:.0f} s)")
     except RuntimeError as exc:  # optional: the Python checks stand in
         print(f"C++ verification not built: {exc}", file=sys.stderr)
         status = 1
     t1 = time.perf_counter()
     problem = HoverProblem(load_spec(args.spec), compiled=True)
-    problem.nlp_source()
+    nlp = problem.nlp_source()
     kkt = kkt_functions(problem)
-    native = "compiled C" if kkt.chord is not None else "CasADi's virtual machine (no C compiler)"
+    if isinstance(nlp, str) and kkt.chord is not None:
+        native = "compiled C"
+    else:
+        native = "CasADi's virtual machine (no C compiler, or it failed: see the warnings)"
     print(f"NLP and tracker functions of {problem.spec.name}: {native} ({time.perf_counter() - t1:.0f} s)")
+    for lib, why in damaged:
+        if codegen.check_library(lib) is None:
+            print(f"repaired {lib}: {why}; rebuilt")
+        else:
+            codegen.discard_library(lib)
+            print(f"removed {lib}: {why}; rebuilt when next needed")
     return status
 
 

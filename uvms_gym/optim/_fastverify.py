@@ -7,7 +7,9 @@ the Python ones) and the same checks in C++. It needs a C++ compiler and the hea
 wheels carry (Pinocchio's and Boost's in ``pin``'s dependencies, Eigen's in ``cmeel-eigen``); it
 is compiled only on request (``uvms-gym build``, run by ``make``), never on import, and without
 it :func:`~uvms_gym.optim.verify.verify_configuration` uses the Python checks, which the tests
-hold it to. ``UVMS_GYM_FAST_VERIFY=0`` turns it off.
+hold it to. ``UVMS_GYM_FAST_VERIFY=0`` turns it off. A cached kernel that fails its content check
+(:mod:`uvms_gym.codegen`) is never loaded: the Python checks stand in, with one warning, until
+``uvms-gym build`` rebuilds it.
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from ..codegen import build_library, library_path
+from ..codegen import build_library, library_path, load_prebuilt
 
 __all__ = ["FastVerifier", "build", "available", "fast_verifier"]
 
@@ -79,7 +81,8 @@ def _source() -> bytes:
 
 def build() -> Path:
     """Compile the kernel into the code-generation cache (about a minute, once per source and
-    Pinocchio version); raises RuntimeError naming what is missing or what failed."""
+    Pinocchio version; again if the cached one fails its check); raises RuntimeError naming what
+    is missing or what failed. The library returned has passed :func:`~uvms_gym.codegen.check_library`."""
     cxx, flags, libs, missing = _command()
     if missing:
         raise RuntimeError(f"cannot build the C++ verification: missing {missing}")
@@ -95,7 +98,7 @@ def build() -> Path:
 
 
 def _library_file() -> Path | None:
-    """The built kernel, if it is in the cache (nothing is compiled here)."""
+    """The built kernel, if it is in the cache (nothing is compiled or checked here)."""
     _, flags, libs, missing = _command()
     if missing:
         return None
@@ -103,35 +106,39 @@ def _library_file() -> Path | None:
     return path if path.exists() else None
 
 
+def _bind(path: str) -> ctypes.CDLL:
+    """The kernel at ``path`` with its entry points typed (the opener of a checked library)."""
+    lib = ctypes.CDLL(path)
+    lib.uvms_verifier_new.restype = ctypes.c_void_p
+    lib.uvms_verifier_new.argtypes = (
+        ctypes.c_char_p,
+        ctypes.c_long,
+        ctypes.c_char_p,
+        ctypes.c_long,
+        ctypes.c_long,
+        ctypes.c_void_p,
+        ctypes.c_int,
+        ctypes.c_int,
+        ctypes.c_int,
+        ctypes.c_void_p,
+    )
+    lib.uvms_verifier_free.argtypes = (ctypes.c_void_p,)
+    lib.uvms_verify.argtypes = (ctypes.c_void_p, ctypes.c_void_p, ctypes.c_long, ctypes.c_void_p)
+    lib.uvms_verify.restype = ctypes.c_int
+    return lib
+
+
 _LIB: list = []
 
 
 def _load() -> ctypes.CDLL | None:
+    """The kernel, once per process; None when not built or disabled, and (after one warning) when
+    the cached library fails its check or will not load: it is never rebuilt here, only by
+    :func:`build`."""
     if not _LIB:
         path = _library_file() if _enabled() else None
-        lib = None
-        if path is not None:
-            try:
-                lib = ctypes.CDLL(str(path))
-                lib.uvms_verifier_new.restype = ctypes.c_void_p
-                lib.uvms_verifier_new.argtypes = (
-                    ctypes.c_char_p,
-                    ctypes.c_long,
-                    ctypes.c_char_p,
-                    ctypes.c_long,
-                    ctypes.c_long,
-                    ctypes.c_void_p,
-                    ctypes.c_int,
-                    ctypes.c_int,
-                    ctypes.c_int,
-                    ctypes.c_void_p,
-                )
-                lib.uvms_verifier_free.argtypes = (ctypes.c_void_p,)
-                lib.uvms_verify.argtypes = (ctypes.c_void_p, ctypes.c_void_p, ctypes.c_long, ctypes.c_void_p)
-                lib.uvms_verify.restype = ctypes.c_int
-            except (OSError, AttributeError):
-                lib = None
-        _LIB.append(lib)
+        fallback = "the Python checks (`uvms-gym build` rebuilds it)"
+        _LIB.append(None if path is None else load_prebuilt(path, _bind, fallback))
     return _LIB[0]
 
 

@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from ..codegen import compiled_nlp
+from ..codegen import check_library, compiled_nlp
 from ..geometry import rpy_to_matrix
 from ..models._checks import check_vector
 from ..models.casadi_model import CasadiModel, rpy_to_matrix_sx
@@ -166,8 +166,8 @@ class HoverProblem:
         """What IPOPT's ``casadi.nlpsol`` gets: the symbolic NLP, or (``compiled``) its compiled library."""
         if not self.compiled:
             return self.nlp
-        if self._nlp_library is None:
-            self._nlp_library = compiled_nlp("uvms_hover_nlp", self.nlp) or ""
+        if self._nlp_library is None or (self._nlp_library and check_library(self._nlp_library) is not None):
+            self._nlp_library = compiled_nlp("uvms_hover_nlp", self.nlp) or ""  # (re)built if damaged since
         return self._nlp_library or self.nlp
 
     # ------------------------------------------------------------------ construction

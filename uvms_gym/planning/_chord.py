@@ -4,9 +4,9 @@ A tracked pose takes a few chord steps z <- z - U^-1 r(z) (:class:`~uvms_gym.pla
 each a residual evaluation plus numpy glue: gathering r from the residual's output, scattering
 the active multipliers into its input, the matrix-vector step and the stopping test. In Python
 that glue costs more than the compiled residual itself. Here the residual's generated C and a
-small driver doing the whole loop share one library (cached like every generated function,
-:mod:`uvms_gym.codegen`), entered once per pose through ctypes. Without a C compiler the tracker
-runs the same loop in numpy (:meth:`Linearization.chord`).
+small driver doing the whole loop share one library (cached, checked and loaded like every
+generated function, :mod:`uvms_gym.codegen`), entered once per pose through ctypes. Without a C
+compiler the tracker runs the same loop in numpy (:meth:`Linearization.chord`).
 """
 
 from __future__ import annotations
@@ -82,7 +82,10 @@ CASADI_SYMBOL_EXPORT long long uvms_chord(const long long* ctx, long long kmin, 
 
 
 class ChordLibrary:
-    """The compiled residual (loadable by ``casadi.external``) and the chord driver."""
+    """The compiled residual (as a ``casadi.external``) and the chord driver of one library.
+
+    Made only by :func:`chord_library`, as the opener :func:`~uvms_gym.codegen.open_library` hands
+    the checked library to: both loads below happen right after that check."""
 
     def __init__(self, path: Path, residual: ca.Function):
         self.path, self.name = path, residual.name()
@@ -95,13 +98,14 @@ class ChordLibrary:
         work(*(ctypes.byref(s) for s in sz))
         self.sz_arg, self.sz_res, self.sz_iw, self.sz_w = (s.value for s in sz)
         if max(self.sz_arg, self.sz_res) > 64:
-            raise RuntimeError(f"{self.name}: {self.sz_arg} arguments exceed the driver's 64")
+            raise ValueError(f"{self.name}: {self.sz_arg} arguments exceed the driver's 64")  # not damage: no rebuild
         self.n_out = residual.numel_out(0)
         self.n_lam = residual.numel_in(2)
         self.n_p = residual.numel_in(1)
+        self._residual = ca.external(self.name, str(path))
 
     def residual(self) -> ca.Function:
-        return ca.external(self.name, str(self.path))
+        return self._residual
 
     def context(self, mu_pos, sel, b, tol, U_inv) -> _Context:
         return _Context(self, mu_pos, sel, b, tol, U_inv)
@@ -148,7 +152,8 @@ class _Context:
 
 
 def chord_library(residual: ca.Function) -> ChordLibrary | None:
-    """The residual's generated C plus the chord driver, compiled once and cached; None without a compiler."""
+    """The residual's generated C plus the chord driver, compiled once and cached; None without a
+    compiler or if the library cannot be built or loaded (then with one warning)."""
     name = residual.name()
 
     def write(tmp: str) -> Path:
@@ -160,10 +165,10 @@ def chord_library(residual: ca.Function) -> ChordLibrary | None:
         path.write_text(source + f"\n#define RESIDUAL {name}\n" + _DRIVER, encoding="utf-8")
         return path
 
-    lib = _library(f"{name}_chord", write)
-    if lib is None:
-        return None
+    def load(path: str) -> ChordLibrary:
+        return ChordLibrary(Path(path), residual)
+
     try:
-        return ChordLibrary(lib, residual)
-    except (OSError, AttributeError, RuntimeError):
+        return _library(f"{name}_chord", write, load, fallback="the corrector loop in numpy")
+    except ValueError:  # a residual too big for the driver: the numpy loop
         return None

@@ -1,0 +1,129 @@
+"""The C++ verification kernel's cached library: checked before it is loaded, repaired by ``uvms-gym build``.
+
+Compiling the real kernel takes over a minute, so these tests build a stub exporting its three entry
+points through the same path (``_fastverify.build`` -> ``codegen.build_library``), or truncate a copy
+of the kernel already built in the user's cache; they never damage the user's cache itself.
+"""
+
+import hashlib
+import logging
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+from types import SimpleNamespace
+
+import pytest
+
+from tests.test_codegen import _function, _tiny_nlp
+from uvms_gym import codegen
+from uvms_gym.optim import _fastverify
+
+_STUB = b"""
+#ifdef __cplusplus
+extern "C" {
+#endif
+void* uvms_verifier_new(const char* a, long na, const char* b, long nb, long ee, void* frames, int n, int p, int m,
+                        void* limits) { return 0; }
+void uvms_verifier_free(void* handle) {}
+int uvms_verify(void* handle, void* in, long flags, void* out) { return 0; }
+#ifdef __cplusplus
+}
+#endif
+"""
+_CXX = next((c for c in ("c++", "g++", "clang++") if shutil.which(c)), None)
+
+
+@pytest.fixture
+def stub_kernel(tmp_path, monkeypatch):
+    """A temporary cache, and a kernel "source" that compiles in a fraction of a second."""
+    if _CXX is None or codegen.compiler() is None:
+        pytest.skip("no C/C++ compiler")
+    monkeypatch.setenv("UVMS_GYM_CACHE", str(tmp_path))
+    monkeypatch.delenv("UVMS_GYM_FAST_VERIFY", raising=False)
+    monkeypatch.setattr(_fastverify, "_command", lambda: (_CXX, codegen.FLAGS, (), ""))
+    monkeypatch.setattr(_fastverify, "_source", lambda: _STUB)
+    monkeypatch.setattr(_fastverify, "_LIB", [])  # this process's loaded kernel is left alone
+    return tmp_path
+
+
+def _replace(lib: Path, data: bytes) -> None:
+    """Overwrite by a rename: this process may have the old file mapped."""
+    tmp = lib.with_name(lib.name + ".damage")
+    tmp.write_bytes(data)
+    os.replace(tmp, lib)
+
+
+def _warnings(caplog) -> list[str]:
+    return [r.getMessage() for r in caplog.records if r.name == "uvms_gym.codegen" and r.levelno >= logging.WARNING]
+
+
+def test_a_damaged_kernel_is_not_loaded_and_build_repairs_it(stub_kernel, caplog):
+    path = _fastverify.build()
+    _replace(path, b"not a shared library\n" * 200)
+    assert not _fastverify.available()  # the Python checks stand in
+    (warning,) = _warnings(caplog)
+    assert path.name in warning and "uvms-gym build" in warning
+    assert not _fastverify.available() and len(_warnings(caplog)) == 1  # once per process
+    assert _fastverify.build() == path  # rebuilt, not returned as it was
+    assert path.read_bytes()[:4] == b"\x7fELF" and codegen.check_library(path) is None
+    assert _fastverify.available()
+
+
+def test_a_truncated_kernel_does_not_kill_the_process(tmp_path):
+    built = _fastverify._library_file()  # the user's, if `uvms-gym build` has run; only copied
+    if built is None:
+        pytest.skip("the C++ verification is not built here")
+    lib = tmp_path / "codegen" / built.name
+    lib.parent.mkdir()
+    data = built.read_bytes()
+    lib.write_bytes(data[: len(data) // 2])
+    lib.with_name(lib.name + ".sha256").write_text(f"{hashlib.sha256(data).hexdigest()}  {lib.name}\n")
+    env = dict(os.environ, UVMS_GYM_CACHE=str(tmp_path))
+    env.pop("UVMS_GYM_FAST_VERIFY", None)
+    script = "from uvms_gym.optim import _fastverify; print(_fastverify.available())"
+    run = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, f"exit status {run.returncode} (135 / -7: SIGBUS in the dynamic loader): {run.stderr}"
+    assert run.stdout.strip() == "False"
+    lines = [ln for ln in run.stderr.splitlines() if built.name in ln]
+    assert len(lines) == 1 and "truncated or overwritten" in lines[0] and "Python checks" in lines[0]
+
+
+def test_build_command_reports_and_repairs_damaged_libraries(stub_kernel, monkeypatch, capsys):
+    import uvms_gym.optim
+    import uvms_gym.planning
+    from uvms_gym.cli import main
+
+    class TinyProblem:  # the hovering NLP and the tracker take ~15 s to compile; tiny ones take the same path
+        def __init__(self, spec, compiled):
+            self.spec = spec
+
+        def nlp_source(self):
+            return codegen.compiled_nlp("uvms_hover_nlp", _tiny_nlp()) or {}
+
+    def kkt_functions(problem):
+        fast = codegen.compiled(_function())
+        return SimpleNamespace(chord=fast if fast.is_a("External") else None)
+
+    monkeypatch.setattr(uvms_gym.optim, "HoverProblem", TinyProblem)
+    monkeypatch.setattr(uvms_gym.planning, "kkt_functions", kkt_functions)
+    assert main(["build"]) == 0
+    first = capsys.readouterr().out
+    assert "C++ verification:" in first and "compiled C" in first and "repaired" not in first
+    root = stub_kernel / "codegen"
+    (kernel,) = root.glob("uvms_verify_ext_*.so")
+    (nlp,) = root.glob("uvms_hover_nlp_*.so")
+    (fun,) = root.glob("uvms_test_fun_*.so")
+    _replace(kernel, kernel.read_bytes()[:1000])
+    _replace(nlp, b"garbage" * 100)
+    fun.with_name(fun.name + ".sha256").unlink(missing_ok=True)
+    stale = root / "uvms_other_0123456789abcdef.so"  # damaged, and nothing here builds it
+    stale.write_bytes(b"garbage")
+    assert main(["build"]) == 0
+    out = capsys.readouterr().out
+    for lib in (kernel, nlp, fun):
+        assert f"repaired {lib}" in out
+        assert codegen.check_library(lib) is None
+    assert f"removed {stale}" in out and not stale.exists()
+    assert f"C++ verification: {kernel}" in out and "compiled C" in out
