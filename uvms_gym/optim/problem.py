@@ -14,72 +14,23 @@ makes |lam| smooth; the default actuator model is the exact thrust allocation.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
 
 from ..codegen import check_library, compiled_nlp
-from ..geometry import rpy_to_matrix
-from ..models._checks import check_vector
 from ..models.casadi_model import CasadiModel, rpy_to_matrix_sx
 from ..models.pinocchio_model import PinocchioModel
 from ..scene import Scene, get_scene
 from ..spec import UVMSSpec
 from ..statics import ACTUATORS, NORMS, box_limits, wrench_norm
 from ..validation import check_axis, check_vector, check_weight
-from .reach import cached_tilt_range, tilt_violation
+from .reach import arm_reach, hull_reach_bound, unreachable_reason
+from .solution import Solution
 from .solvers import SOLVERS, SolverOutput, run_solver
-from .verify import VerificationReport, hull_reach_bound, verify_configuration
+from .verify import VerificationReport, verify_configuration
 
 __all__ = ["HoverProblem", "Solution"]
-
-
-@dataclass
-class Solution:
-    """The result of one hovering-configuration solve."""
-
-    status: str  # "success", "infeasible" or "failed"
-    success: bool  # solver converged AND independent verification passed
-    eta: np.ndarray
-    q: np.ndarray
-    lam: np.ndarray
-    thrust: np.ndarray | None
-    joint_torque: np.ndarray
-    objective: float  # the wrench norm (thesis eqs. 3.7-3.9), >= 0
-    iterations: int
-    solve_time_s: float
-    max_violation: float
-    solver: str = ""
-    message: str = ""
-    x: np.ndarray | None = field(default=None, repr=False)
-    lam_x: np.ndarray | None = field(default=None, repr=False)
-    lam_g: np.ndarray | None = field(default=None, repr=False)
-    report: VerificationReport | None = field(default=None, repr=False)
-    # Infeasibility proven before solving (seabed depth, or an EE tilt out of reach); an IPOPT
-    # "infeasible" status is only a local verdict.
-    proven_infeasible: bool = False
-
-    def to_dict(self) -> dict:
-        def arr(a):
-            return None if a is None else [float(v) for v in np.asarray(a).ravel()]
-
-        return {
-            "status": self.status,
-            "success": bool(self.success),
-            "eta": arr(self.eta),
-            "q": arr(self.q),
-            "lam": arr(self.lam),
-            "thrust": arr(self.thrust),
-            "joint_torque": arr(self.joint_torque),
-            "objective": float(self.objective),
-            "iterations": int(self.iterations),
-            "solve_time_s": float(self.solve_time_s),
-            "max_violation": float(self.max_violation) if np.isfinite(self.max_violation) else None,
-            "solver": self.solver,
-            "message": self.message,
-            "proven_infeasible": bool(self.proven_infeasible),
-        }
 
 
 def _vee_skew(M):
@@ -139,7 +90,6 @@ class HoverProblem:
         self._build()
         self.compiled = bool(compiled)
         self._nlp_library: str | None = None
-        self._tilt = None  # certified range of R_E[2, :] (uvms_gym.optim.reach), on first use
         self.policy = None  # WarmStart for start="policy" (the shipped default on first use)
         self.memory = None  # NearestNeighbourStart for start="nearest"
 
@@ -289,18 +239,12 @@ class HoverProblem:
         g, rho, veh = spec.fluid.g, spec.fluid.rho, spec.vehicle
         masses = np.concatenate([[veh.mass], spec.arm.link_mass])
         volumes = np.concatenate([[veh.volume], spec.arm.link_volume])
-        reach = self._reach()
+        reach = arm_reach(self.spec)
         f_max = float(np.linalg.norm(S[:3], axis=0) @ umax) + g * abs(float(np.sum(masses - rho * volumes)))
         hydro_moment = g * (veh.mass * np.linalg.norm(veh.cg) + rho * veh.volume * np.linalg.norm(veh.cb))
         hydro_moment += g * reach * float(np.sum(spec.arm.link_mass + rho * spec.arm.link_volume))
         m_max = float(np.linalg.norm(S[3:], axis=0) @ umax) + hydro_moment + reach * f_max
         return np.array([f_max, m_max])
-
-    def _reach(self) -> float:
-        """Upper bound of the EE's distance from the vehicle origin."""
-        arm = self.spec.arm
-        links = sum(np.hypot(a, d) for d, _, a, _ in arm.dh)
-        return float(np.linalg.norm(arm.mount_translation) + links + np.linalg.norm(arm.ee_translation))
 
     def _arm_points(self, links):
         """Arm points checked against the hull: DH origins {2..n} and the midpoints of links 2..n.
@@ -477,34 +421,8 @@ class HoverProblem:
         )
 
     def _unreachable_reason(self, pose) -> str:
-        """Cheap proofs of infeasibility ("" if none applies): an EE behind the panel plane, too deep for
-        the seabed clearance, or an EE tilt no joint configuration within the limits (and vehicle
-        attitude) can take."""
-        spec, sc = self.spec, self.scene
-        if sc is not None:
-            if pose[0] > sc.panel_x:
-                return f"EE x = {pose[0]:g} m is behind the panel plane x = {sc.panel_x:g} m"
-            z_max = sc.seabed_z - sc.seabed_clearance - hull_reach_bound(spec, self.fix_roll_pitch)
-            reach = (
-                np.linalg.norm(spec.arm.mount_translation)
-                + sum(np.hypot(a, d) for d, _, a, _ in spec.arm.dh)
-                + np.linalg.norm(spec.arm.ee_translation)
-            )
-            if pose[2] > z_max + reach:
-                return f"EE depth z = {pose[2]:g} m is out of reach above the seabed clearance"
-        if self._tilt is None:
-            veh = spec.vehicle
-            limits = ((0.0, 0.0), (0.0, 0.0)) if self.fix_roll_pitch else (veh.roll_limits, veh.pitch_limits)
-            self._tilt = cached_tilt_range(spec, *limits)
-        bad = tilt_violation(rpy_to_matrix(pose[3:6]), self._tilt)
-        if bad is not None:
-            j, v = bad
-            lo, hi = self._tilt[j]
-            return (
-                f"EE orientation out of reach: R_d[2, {j}] = {v:.6g} is outside [{lo:.6g}, {hi:.6g}], "
-                "its range over the joint limits and vehicle attitude"
-            )
-        return ""
+        """Why ``pose`` is provably infeasible for this problem ("" if no cheap proof applies)."""
+        return unreachable_reason(self.spec, self.scene, self.fix_roll_pitch, pose)
 
     def _unreachable(self, pose, w, solver, elapsed, reason: str) -> Solution:
         x = self.cold_start()

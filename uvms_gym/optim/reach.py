@@ -19,9 +19,10 @@ from __future__ import annotations
 import numpy as np
 
 from ..geometry import rot_x, rpy_to_matrix
+from ..scene import Scene
 from ..spec import UVMSSpec
 
-__all__ = ["tilt_range", "cached_tilt_range", "tilt_violation"]
+__all__ = ["tilt_range", "cached_tilt_range", "tilt_violation", "arm_reach", "hull_reach_bound", "unreachable_reason"]
 
 
 def _rot(axis: str, a: np.ndarray) -> np.ndarray:
@@ -126,3 +127,43 @@ def cached_tilt_range(spec: UVMSSpec, roll_limits, pitch_limits) -> np.ndarray:
     if key not in _CACHE:
         _CACHE[key] = tilt_range(spec, roll_limits, pitch_limits)
     return _CACHE[key].copy()
+
+
+def arm_reach(spec: UVMSSpec) -> float:
+    """Upper bound of the EE's distance from the vehicle origin (mount, DH links, EE offset)."""
+    arm = spec.arm
+    links = sum(np.hypot(a, d) for d, _, a, _ in arm.dh)
+    return float(np.linalg.norm(arm.mount_translation) + links + np.linalg.norm(arm.ee_translation))
+
+
+def hull_reach_bound(spec: UVMSSpec, fix_roll_pitch: bool) -> float:
+    """Upper bound of a hull point's depth below the vehicle origin (for the linear seabed row).
+
+    Upright, it is the hull's lowest face; with free roll/pitch, the farthest corner.
+    """
+    if fix_roll_pitch:
+        return float(spec.vehicle.hull_max[2])
+    return float(np.max(np.linalg.norm(spec.vehicle.hull_corners, axis=1)))
+
+
+def unreachable_reason(spec: UVMSSpec, scene: Scene | None, fix_roll_pitch: bool, pose) -> str:
+    """Cheap proofs that no configuration reaches ``pose`` ("" if none applies): an EE behind the
+    panel plane, too deep for the seabed clearance, or an EE tilt outside the certified range."""
+    if scene is not None:
+        if pose[0] > scene.panel_x:
+            return f"EE x = {pose[0]:g} m is behind the panel plane x = {scene.panel_x:g} m"
+        z_max = scene.seabed_z - scene.seabed_clearance - hull_reach_bound(spec, fix_roll_pitch)
+        if pose[2] > z_max + arm_reach(spec):
+            return f"EE depth z = {pose[2]:g} m is out of reach above the seabed clearance"
+    veh = spec.vehicle
+    limits = ((0.0, 0.0), (0.0, 0.0)) if fix_roll_pitch else (veh.roll_limits, veh.pitch_limits)
+    tilt = cached_tilt_range(spec, *limits)
+    bad = tilt_violation(rpy_to_matrix(pose[3:6]), tilt)
+    if bad is not None:
+        j, v = bad
+        lo, hi = tilt[j]
+        return (
+            f"EE orientation out of reach: R_d[2, {j}] = {v:.6g} is outside [{lo:.6g}, {hi:.6g}], "
+            "its range over the joint limits and vehicle attitude"
+        )
+    return ""

@@ -27,19 +27,9 @@ from ..spec import UVMSSpec
 from ..statics import box_limits
 from ._fastverify import N_OUT, fast_verifier
 
-__all__ = ["VerificationReport", "verify", "verify_configuration", "hull_reach_bound", "TOLERANCE"]
+__all__ = ["VerificationReport", "verify", "verify_configuration", "TOLERANCE"]
 
 TOLERANCE = 1e-6
-
-
-def hull_reach_bound(spec: UVMSSpec, fix_roll_pitch: bool) -> float:
-    """Upper bound of a hull point's depth below the vehicle origin (for the linear seabed row).
-
-    Upright, it is the hull's lowest face; with free roll/pitch, the farthest corner.
-    """
-    if fix_roll_pitch:
-        return float(spec.vehicle.hull_max[2])
-    return float(np.max(np.linalg.norm(spec.vehicle.hull_corners, axis=1)))
 
 
 @dataclass

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from ..optim.problem import Solution
+from ..optim.solution import Solution
 from ..statics import wrench_norm
 from .kkt import TOL_MULT, constraint_name
 from .linearization import Linearization, linearize
