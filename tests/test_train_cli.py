@@ -2,8 +2,10 @@
 
 import json
 
+import pytest
+
 from uvms_gym.cli import main
-from uvms_gym.policies import WarmStart
+from uvms_gym.policies import NearestNeighbourStart, WarmStart
 from uvms_gym.train.dataset import load_dataset
 
 
@@ -14,14 +16,15 @@ def test_dataset_resumes_and_train_exports(tmp_path):
         argv = ["dataset", "--n", str(n), "--seed", "4", "--multistart-k", "1", "--workers", "1", "--out", str(data)]
         assert main([*argv, "--quiet"]) == 0
 
-    dataset(3)
-    rows = load_dataset(data, successful_only=False)
-    assert [r["index"] for r in rows] == [0, 1, 2]
-    # a torn last line (a crash mid-write) is skipped and that task is redone on resume
-    text = data.read_text().splitlines()
-    data.write_text("\n".join(text[:2]) + "\n" + text[2][:40])
     dataset(4)
-    assert [r["index"] for r in load_dataset(data, successful_only=False)] == [0, 1, 2, 3]
+    rows = load_dataset(data, successful_only=False)
+    assert [r["index"] for r in rows] == [0, 1, 2, 3]
+    # a torn last line (a crash mid-write) is skipped with a warning and that task is redone on resume
+    text = data.read_text().splitlines()
+    data.write_text("\n".join(text[:3]) + "\n" + text[3][:40])
+    dataset(4)
+    with pytest.warns(UserWarning, match="line 4: not valid JSON"):
+        assert [r["index"] for r in load_dataset(data, successful_only=False)] == [0, 1, 2, 3]
 
     hp = tmp_path / "hp.yml"
     hp.write_text(
@@ -44,9 +47,15 @@ def test_dataset_resumes_and_train_exports(tmp_path):
         str(hp),
         "--quiet",
     ]
-    assert main(argv) == 0
+    with pytest.warns(UserWarning, match="line 4: not valid JSON"):  # the torn line is still there
+        assert main(argv) == 0
     card = json.loads((out / "warm_start.json").read_text())
     assert card["training"]["bc_data"]["tasks_validation"] >= 1 and card["architecture"]["layers"][1] == 16
+    # the new card covers itself, the weights and the expert memory, and records the data's settings
+    assert len(card["card_sha256"]) == 64 and len(card["weights_sha256"]) == 64
+    assert card["expert_memory"]["file"] == "expert_memory.npz"
+    assert card["training"]["bc_data"]["settings"]["seed"] == 4
+    NearestNeighbourStart.load(out / "expert_memory.npz", sha256=card["expert_memory"]["sha256"])
     assert WarmStart.load(out / "warm_start").predict([0.0] * 16).shape == (5,)
 
 

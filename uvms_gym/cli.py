@@ -300,39 +300,42 @@ def _cmd_benchmark_paths(args) -> int:
 
 
 def _cmd_dataset(args) -> int:
-    from .train.dataset import build_dataset, load_dataset
+    from .train.dataset import build_dataset, load_dataset, warnings_to_stderr
 
-    path = build_dataset(
-        args.n,
-        args.seed,
-        args.out,
-        workers=args.workers,
-        multistart_k=args.multistart_k,
-        spec=args.spec,
-        backend=args.backend,
-        progress=not args.quiet,
-        with_policy=args.with_policy,
-    )
-    rows = load_dataset(path, successful_only=False)
+    with warnings_to_stderr("uvms-gym: warning: "):
+        path = build_dataset(
+            args.n,
+            args.seed,
+            args.out,
+            workers=args.workers,
+            multistart_k=args.multistart_k,
+            spec=args.spec,
+            backend=args.backend,
+            progress=not args.quiet,
+            with_policy=args.with_policy,
+        )
+        rows = load_dataset(path, successful_only=False)
     ok = sum(r["success"] for r in rows)
     print(f"{path}: {len(rows)} tasks, {ok} with a verified optimum")
     return 0
 
 
 def _cmd_dataset_relabel(args) -> int:
-    from .train.dataset import relabel_dataset
+    from .train.dataset import relabel_dataset, warnings_to_stderr
 
-    n, k = relabel_dataset(
-        args.input, args.out, policy=args.policy, tol=args.tol, spec=args.spec, progress=not args.quiet
-    )
+    with warnings_to_stderr("uvms-gym: warning: "):
+        n, k = relabel_dataset(
+            args.input, args.out, policy=args.policy, tol=args.tol, spec=args.spec, progress=not args.quiet
+        )
     print(f"{args.out}: {k} of {n} tasks relabelled with the policy's optimum (within {args.tol:g} of the best)")
     return 0
 
 
 def _cmd_dataset_merge(args) -> int:
-    from .train.dataset import merge_datasets
+    from .train.dataset import merge_datasets, warnings_to_stderr
 
-    n, improved = merge_datasets(args.inputs, args.out)
+    with warnings_to_stderr("uvms-gym: warning: "):
+        n, improved = merge_datasets(args.inputs, args.out)
     print(f"{args.out}: {n} tasks, {improved} labels improved by more than 1 %")
     return 0
 

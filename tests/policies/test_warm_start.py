@@ -11,6 +11,7 @@ import torch
 import uvms_gym  # noqa: F401
 from uvms_gym.optim import HoverProblem, verify
 from uvms_gym.policies import NearestNeighbourStart, PolicyLoadError, WarmStart
+from uvms_gym.policies.warm_start import card_sha256
 from uvms_gym.tasks import sample_tasks
 from uvms_gym.train.policy import _deterministic, _make_model, export_actor, load_hyperparams
 
@@ -57,11 +58,12 @@ def test_roundtrip_and_bad_files(tmp_path, env):
     with pytest.raises(PolicyLoadError, match="does not match the card"):
         WarmStart.load(corrupt)
 
-    # a card whose architecture does not match the weights (hash updated to pass the first check)
+    # a card whose architecture does not match the weights (card hash updated to pass that check)
     card = json.loads((tmp_path / "p.json").read_text())
     card["architecture"]["layers"][1] += 1
+    card["card_sha256"] = card_sha256(card)
     (tmp_path / "p.json").write_text(json.dumps(card))
-    with pytest.raises(PolicyLoadError, match="does not match the card's architecture"):
+    with pytest.raises(PolicyLoadError, match=r"array 'W0' declares shape \(64, 16\), expected \(65, 16\)"):
         WarmStart.load(tmp_path / "p")
 
     with pytest.raises(PolicyLoadError, match="missing"):
@@ -70,7 +72,7 @@ def test_roundtrip_and_bad_files(tmp_path, env):
 
 def test_pickled_arrays_are_refused(tmp_path):
     np.savez(tmp_path / "evil.npz", obs=np.array([object()], dtype=object), actions=np.zeros((1, 5)))
-    with pytest.raises(PolicyLoadError, match="unreadable"):
+    with pytest.raises(PolicyLoadError, match="unreadable memory: array 'obs' has dtype object"):
         NearestNeighbourStart.load(tmp_path / "evil.npz")
 
 

@@ -1,9 +1,11 @@
 """The learned warm start: a small MLP, run with numpy, that predicts a near-optimal configuration.
 
-A policy is two files side by side: ``NAME.npz`` (the weights, loaded with
-``allow_pickle=False``: loading never executes code) and ``NAME.json`` (the card: format,
-architecture, inputs, outputs, normalisation, training data and commit, metrics, and the
-SHA-256 of the weights so that a corrupted or swapped file is refused).
+A policy is two files side by side: ``NAME.npz`` (the weights) and ``NAME.json`` (the card:
+format, architecture, inputs, outputs, normalisation, training data and commit, metrics, the
+SHA-256 of the weights file and ``card_sha256``, the SHA-256 of the card's own canonical JSON).
+Loading trusts neither file: every card field is validated, both hashes are checked, and each
+stored array's declared dtype, shape and size are checked before it is decompressed; nothing is
+unpickled. Any bad file raises :class:`PolicyLoadError` naming the file and the problem.
 
 Its input is the HoverConfig-v0 observation of a task and its output a HoverConfig-v0 action;
 :meth:`WarmStart.start` turns that into a full NLP start vector through the environment's
@@ -15,7 +17,11 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
+import re
 import time
+import zipfile
+import zlib
 from importlib import resources
 from pathlib import Path
 
@@ -23,9 +29,19 @@ import numpy as np
 
 from ..tasks import Task
 
-__all__ = ["PolicyLoadError", "WarmStart", "FORMAT", "START_SLACK", "mlp_forward"]
+__all__ = [
+    "PolicyLoadError",
+    "WarmStart",
+    "FORMAT",
+    "START_SLACK",
+    "card_sha256",
+    "mlp_forward",
+    "read_card",
+    "read_npz",
+    "validate_card",
+]
 
-FORMAT = "uvms_gym.warm_start/1"
+FORMAT = "uvms_gym.warm_start/2"
 # N m: the band the unactuated (roll) allocation row may be off by when a predicted configuration
 # is decoded into a start. A prediction is near an optimum, not at it: its leftover roll lever
 # caps lam_f well below the thrust limits the optimum reaches, and the band lets the start carry
@@ -35,6 +51,21 @@ FORMAT = "uvms_gym.warm_start/1"
 START_SLACK = 2.0
 _ACTIVATIONS = {"relu": lambda x: np.maximum(x, 0.0), "tanh": np.tanh}
 _OUTPUTS = {"tanh": np.tanh, "clip": lambda x: np.clip(x, -1.0, 1.0)}
+
+
+# Bounds checked before anything is read in full: a card is a few KB, the shipped weights 22 KB.
+MAX_CARD_BYTES = 1 << 20
+MAX_NPZ_BYTES = 64 << 20
+MAX_LAYERS = 16
+MAX_WIDTH = 4096
+MAX_PARAMETERS = 1 << 22  # floats over all layers
+MAX_MEMBER_ELEMENTS = 1 << 24  # floats in one stored array (the memory: rows x columns)
+MIN_OBS_STD = 1e-8
+_DTYPES = (np.dtype("<f4"), np.dtype("<f8"))
+_CARD_REQUIRED = ("format", "architecture", "weights_sha256", "card_sha256")
+_CARD_OPTIONAL = ("env", "env_kwargs", "inputs", "outputs", "normalisation", "training", "metrics", "expert_memory")
+_ENV_ID = re.compile(r"uvms_gym/HoverConfig-v[0-9]+")  # every version decodes through HoverConfigEnv
+_HEX = frozenset("0123456789abcdef")
 
 
 class PolicyLoadError(ValueError):
@@ -53,8 +84,321 @@ def mlp_forward(
     return _OUTPUTS[output](h @ W.T + b)
 
 
+# ------------------------------------------------------------------------------ hashing
 def _sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def card_sha256(card: dict) -> str:
+    """SHA-256 (hex) of a card's canonical JSON (sorted keys, compact), without ``card_sha256``.
+
+    The card stores it; with ``weights_sha256`` (the ``.npz`` bytes) it covers both files.
+    """
+    body = {k: v for k, v in card.items() if k != "card_sha256"}
+    text = json.dumps(body, sort_keys=True, separators=(",", ":"), ensure_ascii=False, allow_nan=False)
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+
+def _is_sha256(v) -> bool:
+    return isinstance(v, str) and len(v) == 64 and set(v) <= _HEX
+
+
+def _is_int(v) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _is_number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _non_finite(value, where: str) -> str | None:
+    """The path of the first non-finite number in a parsed JSON value (None if there is none)."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return where
+    if isinstance(value, dict):
+        items = value.items()
+    elif isinstance(value, list):
+        items = ((f"[{i}]", v) for i, v in enumerate(value))
+    else:
+        return None
+    for k, v in items:
+        found = _non_finite(v, f"{where}{k}" if k.startswith("[") else f"{where}.{k}" if where else k)
+        if found:
+            return found
+    return None
+
+
+def _parse_json_object(raw: bytes) -> dict:
+    def no_duplicates(pairs):
+        out = {}
+        for k, v in pairs:
+            if k in out:
+                raise ValueError(f"duplicate key {k!r}")
+            out[k] = v
+        return out
+
+    data = json.loads(raw.decode("utf-8"), object_pairs_hook=no_duplicates)
+    if not isinstance(data, dict):
+        raise ValueError(f"expected a JSON object, got {type(data).__name__}")
+    return data
+
+
+# ------------------------------------------------------------------------------ the card
+def _env_parameters() -> set[str]:
+    import inspect
+
+    from ..envs.hover_config import HoverConfigEnv
+
+    return {p for p in inspect.signature(HoverConfigEnv.__init__).parameters if p != "self"}
+
+
+def validate_card(card) -> None:
+    """Check every field of a card (types, sizes, finite values, positive scales).
+
+    Raises:
+        PolicyLoadError: the message names the field (``normalisation.obs_std[3]: ...``).
+    """
+    if not isinstance(card, dict):
+        raise PolicyLoadError(f"the card must be a JSON object, got {type(card).__name__}")
+    fmt = card.get("format")
+    if fmt != FORMAT:
+        hint = " (that format did not hash its card: retrain the policy)" if fmt == "uvms_gym.warm_start/1" else ""
+        raise PolicyLoadError(f"format: unknown {fmt!r}, expected {FORMAT!r}{hint}")
+    for key in card:
+        if key not in _CARD_REQUIRED and key not in _CARD_OPTIONAL:
+            raise PolicyLoadError(f"unknown card field {key!r} (expected {sorted([*_CARD_REQUIRED, *_CARD_OPTIONAL])})")
+    for key in _CARD_REQUIRED:
+        if key not in card:
+            raise PolicyLoadError(f"missing card field {key!r}")
+    for key in ("weights_sha256", "card_sha256"):
+        if not _is_sha256(card[key]):
+            raise PolicyLoadError(f"{key}: expected a SHA-256 hex digest, got {card[key]!r}")
+    where = _non_finite(card, "")
+    if where:
+        raise PolicyLoadError(f"{where}: non-finite number (NaN or infinity)")
+
+    arch = card["architecture"]
+    if not isinstance(arch, dict) or set(arch) != {"layers", "activation", "output"}:
+        raise PolicyLoadError("architecture: expected an object with exactly 'layers', 'activation', 'output'")
+    layers = arch["layers"]
+    if not isinstance(layers, list) or not 2 <= len(layers) <= MAX_LAYERS + 1:
+        raise PolicyLoadError(f"architecture.layers: expected a list of 2 to {MAX_LAYERS + 1} sizes, got {layers!r}")
+    for i, size in enumerate(layers):
+        if not _is_int(size) or not 1 <= size <= MAX_WIDTH:
+            raise PolicyLoadError(f"architecture.layers[{i}]: expected an integer in [1, {MAX_WIDTH}], got {size!r}")
+    n_params = sum(layers[i + 1] * (layers[i] + 1) for i in range(len(layers) - 1))
+    if n_params > MAX_PARAMETERS:
+        raise PolicyLoadError(f"architecture.layers: {n_params} parameters, more than the limit {MAX_PARAMETERS}")
+    if arch["activation"] not in _ACTIVATIONS:
+        raise PolicyLoadError(
+            f"architecture.activation: expected one of {sorted(_ACTIVATIONS)}, got {arch['activation']!r}"
+        )
+    if arch["output"] not in _OUTPUTS:
+        raise PolicyLoadError(f"architecture.output: expected one of {sorted(_OUTPUTS)}, got {arch['output']!r}")
+
+    if "env" in card and not (isinstance(card["env"], str) and _ENV_ID.fullmatch(card["env"])):
+        raise PolicyLoadError(f"env: expected a uvms_gym/HoverConfig-v<N> id, got {card['env']!r}")
+    if "env_kwargs" in card:
+        kwargs = card["env_kwargs"]
+        if not isinstance(kwargs, dict):
+            raise PolicyLoadError(f"env_kwargs: expected an object, got {type(kwargs).__name__}")
+        if kwargs:
+            allowed = _env_parameters()
+            for k, v in kwargs.items():
+                if k not in allowed:
+                    raise PolicyLoadError(f"env_kwargs.{k}: not a HoverConfigEnv argument (expected {sorted(allowed)})")
+                if not (v is None or isinstance(v, (str, bool)) or _is_number(v)):
+                    raise PolicyLoadError(f"env_kwargs.{k}: expected a string, number, boolean or null, got {v!r}")
+    for key, size in (("inputs", layers[0]), ("outputs", layers[-1])):
+        if key not in card:
+            continue
+        io = card[key]
+        if not isinstance(io, dict) or not set(io) <= {"name", "size", "layout"}:
+            raise PolicyLoadError(f"{key}: expected an object with 'name', 'size', 'layout'")
+        for k in ("name", "layout"):
+            if k in io and not isinstance(io[k], str):
+                raise PolicyLoadError(f"{key}.{k}: expected a string, got {io[k]!r}")
+        if "size" in io and io["size"] != size:
+            raise PolicyLoadError(f"{key}.size: {io['size']!r} does not match the architecture's {size}")
+    if "normalisation" in card:
+        norm = card["normalisation"]
+        if not isinstance(norm, dict) or not set(norm) <= {"obs_mean", "obs_std"}:
+            raise PolicyLoadError("normalisation: expected an object with 'obs_mean' and 'obs_std'")
+        for k, v in norm.items():
+            if not isinstance(v, list) or len(v) != layers[0]:
+                raise PolicyLoadError(f"normalisation.{k}: expected a list of {layers[0]} numbers")
+            for i, x in enumerate(v):
+                if not _is_number(x):
+                    raise PolicyLoadError(f"normalisation.{k}[{i}]: expected a number, got {x!r}")
+                if k == "obs_std" and not x >= MIN_OBS_STD:
+                    raise PolicyLoadError(f"normalisation.obs_std[{i}]: expected a scale >= {MIN_OBS_STD:g}, got {x!r}")
+    for key in ("training", "metrics"):
+        if key in card and not isinstance(card[key], dict):
+            raise PolicyLoadError(f"{key}: expected an object, got {type(card[key]).__name__}")
+    if "expert_memory" in card:
+        mem = card["expert_memory"]
+        if (
+            not isinstance(mem, dict)
+            or set(mem) != {"file", "sha256"}
+            or not isinstance(mem["file"], str)
+            or Path(mem["file"]).name != mem["file"]
+            or not _is_sha256(mem["sha256"])
+        ):
+            raise PolicyLoadError("expert_memory: expected {'file': a file name, 'sha256': a SHA-256 hex digest}")
+
+
+def _policy_paths(path) -> tuple[Path, Path]:
+    if str(path) == "default":
+        base = Path(str(resources.files("uvms_gym") / "data" / "policies" / "warm_start"))
+    else:
+        base = Path(path)
+        if base.suffix in (".npz", ".json"):
+            base = base.with_suffix("")
+    return base.with_suffix(".npz"), base.with_suffix(".json")
+
+
+def _read_bounded(path: Path, limit: int, what: str) -> bytes:
+    if not path.is_file():
+        raise PolicyLoadError(f"{what} missing: {path}")
+    try:
+        size = path.stat().st_size
+        if size > limit:
+            raise PolicyLoadError(f"{path}: {size} bytes, more than the {limit} a {what} may have")
+        return path.read_bytes()
+    except OSError as exc:
+        raise PolicyLoadError(f"{path}: unreadable {what} ({exc})") from None
+
+
+def read_card(path="default") -> dict:
+    """The validated card of a policy (``path`` as in :meth:`WarmStart.load`), its own hash checked.
+
+    Raises:
+        PolicyLoadError: the card is missing, too large, not JSON, has a bad field, or its content
+            does not match its ``card_sha256``.
+    """
+    _, card_path = _policy_paths(path)
+    raw = _read_bounded(card_path, MAX_CARD_BYTES, "policy card")
+    try:
+        card = _parse_json_object(raw)
+    except (UnicodeDecodeError, ValueError, RecursionError) as exc:
+        raise PolicyLoadError(f"{card_path}: unreadable card ({exc})") from None
+    try:
+        validate_card(card)
+    except PolicyLoadError as exc:
+        raise PolicyLoadError(f"{card_path}: {exc}") from None
+    if card_sha256(card) != card["card_sha256"]:
+        raise PolicyLoadError(
+            f"{card_path}: the card's content does not match its card_sha256: edited or corrupted card"
+        )
+    return card
+
+
+# ------------------------------------------------------------------------------ arrays
+_ZIP_ERRORS = (
+    zipfile.BadZipFile,
+    zipfile.LargeZipFile,
+    zlib.error,
+    EOFError,
+    OSError,
+    ValueError,
+    KeyError,
+    NotImplementedError,
+    RuntimeError,
+    OverflowError,
+)
+
+
+_CORRUPT = (zipfile.BadZipFile, zlib.error, EOFError, OSError)
+
+
+def _npy_header(fh) -> tuple[tuple, bool, np.dtype]:
+    version = np.lib.format.read_magic(fh)
+    if version == (1, 0):
+        return np.lib.format.read_array_header_1_0(fh, max_header_size=4096)
+    if version == (2, 0):
+        return np.lib.format.read_array_header_2_0(fh, max_header_size=4096)
+    raise ValueError(f"unsupported .npy format version {version}")
+
+
+def read_npz(raw: bytes, path: Path, expected: dict, what: str) -> dict[str, np.ndarray]:
+    """The arrays of an ``.npz`` (its bytes ``raw``), each checked before its data is read.
+
+    ``expected`` maps each array name to its shape, with ``None`` for a free dimension. Members
+    must be exactly those names; every member's ``.npy`` header must declare float32 or float64
+    (no object arrays: nothing is unpickled), the expected shape and at most
+    :data:`MAX_MEMBER_ELEMENTS` values, and the archive's declared size must be exactly that
+    header plus data; only then is the member decompressed.
+
+    Raises:
+        PolicyLoadError: naming the member and the problem.
+    """
+    import io
+
+    def bad(msg: str) -> PolicyLoadError:
+        return PolicyLoadError(f"{path}: unreadable {what}: {msg}")
+
+    try:
+        archive = zipfile.ZipFile(io.BytesIO(raw))
+    except _ZIP_ERRORS as exc:
+        raise bad(f"not an npz (zip) archive ({exc})") from None
+    with archive:
+        infos = archive.infolist()
+        names = [i.filename for i in infos]
+        for name in names:
+            if names.count(name) > 1:
+                raise bad(f"member {name!r} appears twice")
+            if not name.endswith(".npy") or name[:-4] not in expected:
+                raise bad(f"unexpected member {name!r} (expected {sorted(k + '.npy' for k in expected)})")
+        for key in expected:
+            if f"{key}.npy" not in names:
+                raise bad(f"missing array {key!r}")
+        headers = {}
+        for info in infos:
+            key = info.filename[:-4]
+            if info.flag_bits & 0x1:
+                raise bad(f"member {info.filename!r} is encrypted")
+            if info.compress_type not in (zipfile.ZIP_STORED, zipfile.ZIP_DEFLATED):
+                raise bad(f"member {info.filename!r} uses an unsupported compression ({info.compress_type})")
+            try:
+                with archive.open(info) as fh:
+                    shape, fortran, dtype = _npy_header(fh)
+                    header_len = fh.tell()
+            except _CORRUPT as exc:  # (a stored member's CRC is checked as soon as it is buffered)
+                raise bad(f"member {info.filename!r}: corrupted data ({exc})") from None
+            except _ZIP_ERRORS as exc:
+                raise bad(f"member {info.filename!r}: bad .npy header ({exc})") from None
+            if dtype not in _DTYPES:
+                raise bad(f"array {key!r} has dtype {dtype}, expected float32 or float64 (pickled objects are refused)")
+            want = expected[key]
+            if len(shape) != len(want) or any(w is not None and s != w for s, w in zip(shape, want, strict=False)):
+                raise bad(
+                    f"array {key!r} declares shape {shape}, expected {tuple('*' if w is None else w for w in want)}"
+                )
+            count = math.prod(shape)
+            if count > MAX_MEMBER_ELEMENTS:
+                raise bad(f"array {key!r} declares {count} values, more than the limit {MAX_MEMBER_ELEMENTS}")
+            if info.file_size != header_len + count * dtype.itemsize:
+                raise bad(
+                    f"member {info.filename!r} is {info.file_size} bytes, expected {header_len + count * dtype.itemsize}"
+                    f" for its header and shape {shape}"
+                )
+            headers[key] = (info, shape, fortran, dtype, count)
+        arrays = {}
+        for key, (info, shape, fortran, dtype, count) in headers.items():
+            try:
+                with archive.open(info) as fh:
+                    _npy_header(fh)
+                    data = fh.read(count * dtype.itemsize)
+                    rest = fh.read(1)  # reaching the end checks the member's CRC
+            except _ZIP_ERRORS as exc:
+                raise bad(f"member {info.filename!r}: corrupted data ({exc})") from None
+            if len(data) != count * dtype.itemsize or rest:
+                raise bad(f"member {info.filename!r}: truncated or padded data")
+            arr = np.frombuffer(data, dtype=dtype).reshape(shape, order="F" if fortran else "C")
+            if not np.all(np.isfinite(arr)):
+                raise bad(f"array {key!r} has non-finite values")
+            arrays[key] = arr.astype(np.float64)
+    return arrays
 
 
 class WarmStart:
@@ -76,64 +420,54 @@ class WarmStart:
     def load(cls, path: str | Path = "default") -> WarmStart:
         """Load ``path`` (``.npz``/``.json`` or the stem) or the shipped ``"default"`` policy.
 
+        Nothing is trusted before it is checked: the card's size, every field
+        (:func:`validate_card`) and its own SHA-256 (:func:`card_sha256`); then the weights' size
+        and SHA-256 (recorded in the card), and every array's declared dtype, shape and size
+        before it is decompressed (:func:`read_npz`). Nothing is unpickled.
+
         Raises:
-            PolicyLoadError: a file is missing or unreadable, the weights' hash or shapes do not
-                match the card, or the format is unknown.
+            PolicyLoadError: a file is missing, too large, unreadable or corrupted, a card field
+                is wrong, a hash or a shape does not match the card, or the format is unknown;
+                the message names the file and the problem.
         """
-        if str(path) == "default":
-            base = Path(str(resources.files("uvms_gym") / "data" / "policies" / "warm_start"))
-        else:
-            base = Path(path)
-            if base.suffix in (".npz", ".json"):
-                base = base.with_suffix("")
-        npz, card_path = base.with_suffix(".npz"), base.with_suffix(".json")
-        for f in (npz, card_path):
-            if not f.is_file():
-                raise PolicyLoadError(f"policy file missing: {f}")
-        try:
-            card = json.loads(card_path.read_text(encoding="utf-8"))
-        except (OSError, json.JSONDecodeError) as exc:
-            raise PolicyLoadError(f"{card_path}: unreadable card ({exc})") from None
-        if card.get("format") != FORMAT:
-            raise PolicyLoadError(f"{card_path}: unknown format {card.get('format')!r} (expected {FORMAT!r})")
-        digest = _sha256(npz)
-        if card.get("weights_sha256") != digest:
+        npz, _ = _policy_paths(path)
+        card = read_card(path)
+        raw = _read_bounded(npz, MAX_NPZ_BYTES, "policy weights file")
+        digest = hashlib.sha256(raw).hexdigest()
+        if card["weights_sha256"] != digest:
             raise PolicyLoadError(
                 f"{npz}: SHA-256 {digest[:12]}... does not match the card: corrupted or mismatched weights"
             )
-        try:
-            with np.load(npz, allow_pickle=False) as data:
-                arrays = {k: data[k] for k in data.files}
-        except (OSError, ValueError) as exc:
-            raise PolicyLoadError(f"{npz}: unreadable weights ({exc})") from None
         sizes = card["architecture"]["layers"]
-        weights = []
+        expected = {}
         for i in range(len(sizes) - 1):
-            W, b = arrays.get(f"W{i}"), arrays.get(f"b{i}")
-            if W is None or b is None or W.shape != (sizes[i + 1], sizes[i]) or b.shape != (sizes[i + 1],):
-                raise PolicyLoadError(f"{npz}: layer {i} does not match the card's architecture {sizes}")
-            if not (np.all(np.isfinite(W)) and np.all(np.isfinite(b))):
-                raise PolicyLoadError(f"{npz}: layer {i} has non-finite weights")
-            weights.append((W.astype(np.float64), b.astype(np.float64)))
-        arch = card["architecture"]
-        if arch.get("activation") not in _ACTIVATIONS or arch.get("output") not in _OUTPUTS:
-            raise PolicyLoadError(
-                f"{card_path}: unknown activation/output {arch.get('activation')}/{arch.get('output')}"
-            )
+            expected[f"W{i}"], expected[f"b{i}"] = (sizes[i + 1], sizes[i]), (sizes[i + 1],)
+        arrays = read_npz(raw, npz, expected, "weights")
+        weights = [(arrays[f"W{i}"], arrays[f"b{i}"]) for i in range(len(sizes) - 1)]
         return cls(weights, card)
 
     def save(self, path: str | Path) -> Path:
-        """Write ``path.npz`` and ``path.json`` (the card gets the weights' SHA-256)."""
+        """Write ``path.npz`` and ``path.json``; the card gets the weights' SHA-256 and its own.
+
+        Raises:
+            ValueError: the card has a bad field (checked before anything is written).
+        """
         base = Path(path).with_suffix("")
+        card = dict(self.card, format=FORMAT, weights_sha256="0" * 64, card_sha256="0" * 64)
+        try:
+            validate_card(card)
+        except PolicyLoadError as exc:
+            raise ValueError(f"cannot save the policy: card {exc}") from None
         base.parent.mkdir(parents=True, exist_ok=True)
         arrays = {}
         for i, (W, b) in enumerate(self.weights):
             arrays[f"W{i}"], arrays[f"b{i}"] = W.astype(np.float32), b.astype(np.float32)
         npz = base.with_suffix(".npz")
         np.savez_compressed(npz, **arrays)
-        self.card["weights_sha256"] = _sha256(npz)
-        self.card["format"] = FORMAT
-        base.with_suffix(".json").write_text(json.dumps(self.card, indent=1) + "\n", encoding="utf-8")
+        card["weights_sha256"] = _sha256(npz)
+        card["card_sha256"] = card_sha256(card)
+        self.card = card
+        base.with_suffix(".json").write_text(json.dumps(card, indent=1, allow_nan=False) + "\n", encoding="utf-8")
         return npz
 
     # -------------------------------------------------------------------------- inference

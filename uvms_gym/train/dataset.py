@@ -5,13 +5,30 @@ optimum is kept with its multipliers. Results are appended to a JSON-lines file 
 so a crash loses at most the tasks in flight, and a rerun with the same arguments resumes.
 
 Each line: ``{"index", "task": {...}, "success", "objective", "x", "lam_x", "lam_g", "eta", "q",
-"lam", "thrust", "n_starts", "n_success", "time_s"}``.
+"lam", "thrust", "n_starts", "n_success", "time_s", "format", "settings": {...}}``.
+
+``settings`` records what produced the row: ``made_by`` (``dataset``, ``dataset-merge`` or
+``dataset-relabel``), the spec's name and :func:`spec_hash`, the task ``distribution``, ``seed``
+and ``n`` (a seeded sample's tasks depend on ``n``), and for ``dataset`` the ``multistart_k``,
+``with_policy`` and the ``policy`` card's SHA-256. A file holds rows of one set of settings only,
+and every row's task must be task ``index`` of that seeded sample: a resume with other settings,
+a merge of other specs or tasks, and a relabelling with another spec are refused
+(:class:`DatasetError`). Lines that are not rows (torn by a crash, ``null``, ``[1]``, a bad
+index) are skipped with a :class:`DatasetWarning` naming the line. The output file is locked
+(``fcntl.flock``) while it is written: a second run on the same file is refused.
 """
 
 from __future__ import annotations
 
+import contextlib
+import dataclasses
+import hashlib
 import json
+import math
+import os
+import sys
 import time
+import warnings
 from collections.abc import Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
@@ -19,18 +36,298 @@ from pathlib import Path
 import numpy as np
 
 from ..optim import HoverProblem
-from ..spec import load_spec
-from ..tasks import Task, parse_tasks, sample_tasks
+from ..spec import UVMSSpec, load_spec
+from ..tasks import Task, TaskFileError, parse_tasks, sample_tasks
 
-__all__ = ["expert_solve", "build_dataset", "load_dataset", "merge_datasets", "relabel_dataset"]
+try:
+    import fcntl
+except ImportError:  # pragma: no cover  (Windows: no advisory locks; runs are not protected)
+    fcntl = None
 
+__all__ = [
+    "FORMAT",
+    "DatasetError",
+    "DatasetWarning",
+    "spec_hash",
+    "expert_solve",
+    "build_dataset",
+    "load_dataset",
+    "merge_datasets",
+    "relabel_dataset",
+    "warnings_to_stderr",
+]
+
+FORMAT = "uvms_gym.dataset/2"
+_MADE_BY = ("dataset", "dataset-merge", "dataset-relabel")
+# The settings that fix the tasks and the model: rows may only be compared or merged when equal.
+_TASK_KEYS = ("spec", "spec_hash", "distribution", "seed", "n")
+
+_JSON_TYPES = {
+    int: "a number",
+    float: "a number",
+    str: "a string",
+    list: "an array",
+    bool: "a boolean",
+    type(None): "null",
+}
 _PROBLEM: dict = {}
 
 
-def _problem(spec_name: str) -> HoverProblem:
-    if spec_name not in _PROBLEM:
-        _PROBLEM[spec_name] = HoverProblem(load_spec(spec_name))
-    return _PROBLEM[spec_name]
+class DatasetError(ValueError):
+    """A dataset file cannot be used as asked (other settings, mixed rows, locked, old format)."""
+
+
+class DatasetWarning(UserWarning):
+    """A line of a dataset file was skipped (not a row, or a damaged one); the message names the line."""
+
+
+# ------------------------------------------------------------------------------ provenance
+def _canonical(value):
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return {f.name: _canonical(getattr(value, f.name)) for f in dataclasses.fields(value) if f.name != "source"}
+    if isinstance(value, np.ndarray):
+        return _canonical(value.tolist())
+    if isinstance(value, (list, tuple)):
+        return [_canonical(v) for v in value]
+    if value is None or isinstance(value, (bool, str)):
+        return value
+    if isinstance(value, (int, float, np.integer, np.floating)):
+        return float(value) + 0.0  # one representation per value (-0.0 -> 0.0, 1 -> 1.0)
+    raise TypeError(f"spec_hash: cannot canonicalise {type(value).__name__}")
+
+
+def spec_hash(spec: UVMSSpec) -> str:
+    """SHA-256 (hex) of a spec's canonical content: every field but ``source``, as sorted compact JSON.
+
+    Two specs with equal values hash alike wherever they were loaded from (a copied TOML with a
+    changed comment keeps its hash; any changed value, name or description changes it).
+    """
+    text = json.dumps(_canonical(spec), sort_keys=True, separators=(",", ":"), allow_nan=False)
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+
+def _show(key: str, value) -> str:
+    if isinstance(value, str) and len(value) == 64 and key in ("spec_hash", "policy"):
+        return value[:12]
+    return json.dumps(value) if isinstance(value, (str, dict, list)) or value is None else str(value)
+
+
+def _differences(old: dict, new: dict, keys=None) -> str:
+    """'seed=5, not 6; n=3, not 4' for the keys whose values differ (old = the file's)."""
+    parts = []
+    for key in keys or new:
+        if key == "spec" and old.get("spec_hash") != new.get("spec_hash"):
+            continue  # named with the hash
+        a, b = old.get(key), new.get(key)
+        if a == b:
+            continue
+        if key == "spec_hash":
+            parts.append(
+                f"spec_hash={_show(key, a)} (spec {old.get('spec')!r}), not {_show(key, b)} (spec {new.get('spec')!r})"
+            )
+        else:
+            parts.append(f"{key}={_show(key, a)}, not {_show(key, b)}")
+    return "; ".join(parts)
+
+
+def _is_int(v) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _settings_problem(s) -> str | None:
+    """Why ``s`` is not a well-formed settings object (None when it is)."""
+    if not isinstance(s, dict):
+        return f"'settings' must be an object, got {type(s).__name__}"
+    if s.get("made_by") not in _MADE_BY:
+        return f"settings.made_by must be one of {list(_MADE_BY)}, got {s.get('made_by')!r}"
+    for key in ("spec", "spec_hash", "distribution"):
+        if not isinstance(s.get(key), str):
+            return f"settings.{key} must be a string, got {s.get(key)!r}"
+    if len(s["spec_hash"]) != 64:
+        return f"settings.spec_hash must be a SHA-256 hex digest, got {s['spec_hash']!r}"
+    for key in ("seed", "n"):
+        if not _is_int(s.get(key)) or s[key] < 0:
+            return f"settings.{key} must be a non-negative integer, got {s.get(key)!r}"
+    if s["made_by"] == "dataset":
+        if not _is_int(s.get("multistart_k")) or s["multistart_k"] < 0:
+            return f"settings.multistart_k must be a non-negative integer, got {s.get('multistart_k')!r}"
+        if not isinstance(s.get("with_policy"), bool):
+            return f"settings.with_policy must be true or false, got {s.get('with_policy')!r}"
+        if s.get("policy") is not None and not isinstance(s.get("policy"), str):
+            return f"settings.policy must be a string or null, got {s.get('policy')!r}"
+    return None
+
+
+def _finite_list(v, length=None) -> bool:
+    return (
+        isinstance(v, list)
+        and (length is None or len(v) == length)
+        and all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in v)
+    )
+
+
+def _row_problem(row: dict) -> str | None:
+    """Why a row (with valid index and settings) is damaged (None when it is usable)."""
+    try:
+        parse_tasks([row.get("task")])
+    except TaskFileError as exc:
+        return f"bad task ({exc})"
+    if not isinstance(row.get("success"), bool):
+        return f"'success' must be true or false, got {row.get('success')!r}"
+    for key in ("n_starts", "n_success"):
+        if not _is_int(row.get(key)) or row[key] < 0:
+            return f"'{key}' must be a non-negative integer, got {row.get(key)!r}"
+    if row["success"]:
+        obj = row.get("objective")
+        if not isinstance(obj, (int, float)) or isinstance(obj, bool) or not math.isfinite(obj):
+            return f"'objective' must be a finite number, got {obj!r}"
+        for key, length in (("eta", 6), ("lam", 2), ("q", None), ("x", None)):
+            if not _finite_list(row.get(key), length):
+                return f"'{key}' must be a list of finite numbers" + (f" of length {length}" if length else "")
+        for key in ("lam_x", "lam_g", "thrust"):
+            if row.get(key) is not None and not _finite_list(row[key]):
+                return f"'{key}' must be null or a list of finite numbers"
+    return None
+
+
+def _warn(path: Path, lineno: int, problem: str) -> None:
+    warnings.warn(f"{path} line {lineno}: {problem}; skipped", DatasetWarning, stacklevel=4)
+
+
+def _read_rows(path: Path, what: str) -> list[tuple[int, dict]]:
+    """(line number, row) for the usable rows of ``path``; other lines skipped with a warning.
+
+    Raises:
+        DatasetError: a row without provenance (an older file) or of an unknown format, rows of
+            different settings, a task index twice, or a task that is not the one its settings
+            and index name.
+    """
+    prefix = f"{what}: " if what else ""
+    rows: list[tuple[int, dict]] = []
+    try:
+        raw = path.read_bytes()
+    except FileNotFoundError:
+        raise DatasetError(f"{prefix}{path}: no such dataset file") from None
+    for lineno, line in enumerate(raw.split(b"\n"), start=1):
+        if not line.strip():
+            continue
+        try:
+            row = json.loads(line.decode("utf-8"))
+        except (UnicodeDecodeError, ValueError, RecursionError):
+            _warn(path, lineno, "not valid JSON (a line torn by a crash?)")
+            continue
+        if not isinstance(row, dict):
+            _warn(path, lineno, f"expected a JSON object, got {_JSON_TYPES.get(type(row), type(row).__name__)}")
+            continue
+        index = row.get("index")
+        if not _is_int(index) or index < 0:
+            _warn(path, lineno, f"'index' must be a non-negative integer, got {index!r}")
+            continue
+        if "format" not in row and "settings" not in row:
+            raise DatasetError(
+                f"{prefix}{path} line {lineno}: a row without 'format' and 'settings' (written by an older "
+                "uvms_gym, which did not record what produced it): regenerate it, or pass --out a new file"
+            )
+        if row.get("format") != FORMAT:
+            raise DatasetError(
+                f"{prefix}{path} line {lineno}: unknown format {row.get('format')!r} (expected {FORMAT!r})"
+            )
+        problem = _settings_problem(row.get("settings")) or _row_problem(row)
+        if problem:
+            _warn(path, lineno, problem)
+            continue
+        rows.append((lineno, row))
+    if not rows:
+        return rows
+    first_line, first = rows[0][0], rows[0][1]["settings"]
+    seen: dict[int, int] = {}
+    for lineno, row in rows:
+        if row["settings"] != first:
+            diff = _differences(first, row["settings"], keys=list(dict.fromkeys([*first, *row["settings"]])))
+            raise DatasetError(
+                f"{prefix}{path}: rows of different settings (line {first_line} vs line {lineno}: {diff}); "
+                "the file mixes runs: regenerate it, or pass --out a new file"
+            )
+        i = row["index"]
+        if i in seen:
+            raise DatasetError(
+                f"{prefix}{path}: task {i} appears twice (lines {seen[i]} and {lineno}): regenerate it, "
+                "or pass --out a new file"
+            )
+        seen[i] = lineno
+    try:
+        expected = sample_tasks(first["n"], seed=first["seed"], distribution=first["distribution"])
+    except ValueError as exc:
+        raise DatasetError(f"{prefix}{path}: {exc}") from None
+    for lineno, row in rows:
+        i = row["index"]
+        if i >= len(expected) or row["task"] != expected[i].to_dict():
+            raise DatasetError(
+                f"{prefix}{path} line {lineno}: task {i} is not task {i} of the "
+                f"{first['distribution']!r} sample with seed={first['seed']}, n={first['n']} its settings name "
+                "(edited, or made by other code): regenerate it, or pass --out a new file"
+            )
+    return rows
+
+
+@contextlib.contextmanager
+def _locked(path: Path, what: str) -> Iterator:
+    """Hold an exclusive lock on ``path`` (created if missing, never truncated); refuse if held."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fh = path.open("ab")
+    try:
+        if fcntl is not None:
+            try:
+                fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                raise DatasetError(
+                    f"{what}: {path} is locked by another running uvms-gym process; wait for it to finish, "
+                    "or pass --out a new file"
+                ) from None
+        yield fh
+    finally:
+        fh.close()
+
+
+def _write_rows_atomically(rows: list[dict], out: Path, what: str, inputs: list[Path]) -> None:
+    """Write ``rows`` to ``out`` under its lock, through a temporary file (no half-written output)."""
+    for p in inputs:
+        if out.exists() and out.resolve() == p.resolve():
+            raise DatasetError(f"{what}: --out {out} is one of the inputs: pass --out a new file")
+    with _locked(out, what):
+        tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
+        try:
+            with tmp.open("w", encoding="utf-8") as fh:
+                for r in rows:
+                    fh.write(json.dumps(r, allow_nan=False) + "\n")
+            os.replace(tmp, out)
+        finally:
+            tmp.unlink(missing_ok=True)
+
+
+@contextlib.contextmanager
+def warnings_to_stderr(prefix: str = "warning: ") -> Iterator[None]:
+    """Show each :class:`DatasetWarning` as one line on stderr, once (for the command line)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("always", DatasetWarning)
+        original, seen = warnings.showwarning, set()
+
+        def show(message, category, filename, lineno, file=None, line=None):
+            if not issubclass(category, DatasetWarning):
+                original(message, category, filename, lineno, file, line)
+            elif str(message) not in seen:  # a file read twice warns once
+                seen.add(str(message))
+                print(f"{prefix}{message}", file=sys.stderr)
+
+        warnings.showwarning = show
+        yield
+
+
+# ------------------------------------------------------------------------------ solving
+def _problem(key: str, spec: UVMSSpec) -> HoverProblem:
+    if key not in _PROBLEM:
+        _PROBLEM[key] = HoverProblem(spec)
+    return _PROBLEM[key]
 
 
 def _floats(a) -> list[float] | None:
@@ -73,21 +370,11 @@ def expert_solve(problem: HoverProblem, task: Task, k: int, seed: int, index: in
 
 
 def _work(args) -> list[dict]:
-    spec_name, items, k, seed, with_policy = args
-    problem = _problem(spec_name)
-    return [expert_solve(problem, task, k, seed, index, with_policy) for index, task in items]
-
-
-def _done_indices(path: Path) -> set[int]:
-    done = set()
-    if path.exists():
-        with path.open(encoding="utf-8") as fh:
-            for line in fh:
-                try:
-                    done.add(int(json.loads(line)["index"]))
-                except (ValueError, KeyError, json.JSONDecodeError):
-                    continue  # a torn last line from a crash: that task is redone
-    return done
+    spec, key, items, k, seed, policy = args
+    problem = _problem(key, spec)
+    if policy is not None:
+        problem.policy = policy
+    return [expert_solve(problem, task, k, seed, index, policy is not None) for index, task in items]
 
 
 def build_dataset(
@@ -100,30 +387,64 @@ def build_dataset(
     backend: str = "process",
     progress: bool = True,
     with_policy: bool = False,
+    distribution: str = "default",
 ) -> Path:
-    """Solve ``n`` seeded tasks with a multistart and append them to ``out`` (JSON lines), resuming."""
+    """Solve ``n`` seeded tasks with a multistart and append them to ``out`` (JSON lines), resuming.
+
+    Raises:
+        DatasetError: ``out`` was made with other settings (the message names them), by an older
+            uvms_gym, mixes runs, or is locked by another run.
+    """
     if backend not in ("process", "ray"):
         raise ValueError(f"backend: expected 'process' or 'ray', got {backend!r}")
-    load_spec(spec)
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    done = _done_indices(out)
-    if out.exists() and out.stat().st_size and not out.read_bytes().endswith(b"\n"):
-        with out.open("a", encoding="utf-8") as fh:  # a torn last line from a crash: end it
-            fh.write("\n")
-    todo = [(i, t) for i, t in enumerate(sample_tasks(n, seed=seed)) if i not in done]
-    chunks = [(spec, todo[i : i + 4], multistart_k, seed, with_policy) for i in range(0, len(todo), 4)]
-    from tqdm import tqdm
+    if not _is_int(multistart_k) or multistart_k < 0:
+        raise ValueError(f"multistart_k: expected a non-negative integer, got {multistart_k!r}")
+    tasks = sample_tasks(n, seed=seed, distribution=distribution)
+    spec_obj = load_spec(spec)
+    key = spec_hash(spec_obj)
+    policy = None
+    if with_policy:
+        from ..policies import WarmStart
 
-    with (
-        out.open("a", encoding="utf-8") as fh,
-        tqdm(total=n, initial=n - len(todo), disable=not progress, unit="task") as bar,
-    ):
-        for rows in _run(chunks, workers, backend):
-            for row in rows:
-                fh.write(json.dumps(row) + "\n")
-            fh.flush()
-            bar.update(len(rows))
+        policy = WarmStart.load("default")
+    settings = {
+        "made_by": "dataset",
+        "spec": spec_obj.name,
+        "spec_hash": key,
+        "distribution": distribution,
+        "seed": int(seed),
+        "n": int(n),
+        "multistart_k": int(multistart_k),
+        "with_policy": bool(with_policy),
+        "policy": None if policy is None else policy.card.get("card_sha256"),
+    }
+    out = Path(out)
+    with _locked(out, "dataset") as fh:
+        rows = _read_rows(out, "dataset")
+        if rows and rows[0][1]["settings"] != settings:
+            old = rows[0][1]["settings"]
+            if old["made_by"] != "dataset":
+                raise DatasetError(
+                    f"dataset: {out} was made by {old['made_by']}, not by dataset: pass --out a new file"
+                )
+            raise DatasetError(
+                f"dataset: {out} was made with {_differences(old, settings)} "
+                "(rerun with its settings to resume, or pass --out a new file)"
+            )
+        done = {row["index"] for _, row in rows}
+        if fh.tell() and not out.read_bytes().endswith(b"\n"):
+            fh.write(b"\n")  # a torn last line from a crash: end it
+        todo = [(i, t) for i, t in enumerate(tasks) if i not in done]
+        chunks = [(spec_obj, key, todo[i : i + 4], multistart_k, seed, policy) for i in range(0, len(todo), 4)]
+        from tqdm import tqdm
+
+        with tqdm(total=len(tasks), initial=len(tasks) - len(todo), disable=not progress, unit="task") as bar:
+            for chunk_rows in _run(chunks, workers, backend):
+                for row in chunk_rows:
+                    row |= {"format": FORMAT, "settings": settings}
+                    fh.write((json.dumps(row, allow_nan=False) + "\n").encode("utf-8"))
+                fh.flush()
+                bar.update(len(chunk_rows))
     return out
 
 
@@ -149,19 +470,23 @@ def _run(chunks: list, workers: int, backend: str) -> Iterator[list[dict]]:
             yield fut.result()
 
 
+# ------------------------------------------------------------------------------ files
 def load_dataset(path: str | Path, successful_only: bool = True) -> list[dict]:
-    """Read a dataset file (sorted by task index; torn lines skipped); tasks re-validated."""
-    rows = {}
-    with Path(path).open(encoding="utf-8") as fh:
-        for line in fh:
-            try:
-                row = json.loads(line)
-            except json.JSONDecodeError:
-                continue
-            rows[int(row["index"])] = row
-    out = [rows[i] for i in sorted(rows)]
-    parse_tasks([r["task"] for r in out])
-    return [r for r in out if r["success"]] if successful_only else out
+    """Read a dataset file, sorted by task index.
+
+    Lines that are not rows are skipped with a :class:`DatasetWarning` naming the line.
+
+    Raises:
+        DatasetError: the file is missing, older (no provenance), mixes rows of different
+            settings, holds a task twice, or a row's task is not the one its settings name.
+    """
+    rows = [row for _, row in _read_rows(Path(path), "")]
+    rows.sort(key=lambda r: r["index"])
+    return [r for r in rows if r["success"]] if successful_only else rows
+
+
+def _settings_of(rows: list[dict]) -> dict | None:
+    return rows[0]["settings"] if rows else None
 
 
 def merge_datasets(paths: list[str | Path], out: str | Path) -> tuple[int, int]:
@@ -169,14 +494,37 @@ def merge_datasets(paths: list[str | Path], out: str | Path) -> tuple[int, int]:
 
     Used for relabelling rounds: a second multistart (with the policy's start among its starts)
     can only improve a label. Returns (tasks, tasks whose label improved by more than 1 %).
+
+    Raises:
+        DatasetError: the datasets were made with different specs or tasks (spec hash,
+            distribution, seed or n), or ``out`` is one of them or locked.
     """
-    sets = [{int(r["index"]): r for r in load_dataset(p, successful_only=False)} for p in paths]
-    first = sets[0]
-    for other in sets[1:]:
-        for i, r in other.items():
-            if i in first and first[i]["task"] != r["task"]:
-                raise ValueError(f"task {i} differs between the datasets: merge only datasets of the same tasks")
+    paths = [Path(p) for p in paths]
+    loaded = []
+    for p in paths:
+        try:
+            loaded.append((p, load_dataset(p, successful_only=False)))
+        except DatasetError as exc:
+            raise DatasetError(f"dataset-merge: {exc}") from None
+    ref = next(((p, _settings_of(rows)) for p, rows in loaded if rows), None)
+    sources: list[dict] = []
+    for p, rows in loaded:
+        s = _settings_of(rows)
+        if s is None:
+            continue
+        if any(s[k] != ref[1][k] for k in _TASK_KEYS):
+            raise DatasetError(
+                f"dataset-merge: {p} was made with {_differences(s, ref[1], _TASK_KEYS)} like {ref[0]}: "
+                "merge only datasets of the same spec and tasks"
+            )
+        for src in s.get("sources", [s]):
+            if src not in sources:
+                sources.append(src)
+    sets = [{r["index"]: r for r in rows} for _, rows in loaded]
     merged, improved = [], 0
+    settings = None if ref is None else {**{k: ref[1][k] for k in _TASK_KEYS}, "sources": sources}
+    if settings is not None:
+        settings = {"made_by": "dataset-merge", **settings}
     for i in sorted(set().union(*sets)):
         rows = [s[i] for s in sets if i in s]
         ok = [r for r in rows if r["success"]]
@@ -187,12 +535,11 @@ def merge_datasets(paths: list[str | Path], out: str | Path) -> tuple[int, int]:
         best = dict(best)
         best["n_starts"] = sum(r["n_starts"] for r in rows)
         best["n_success"] = sum(r["n_success"] for r in rows)
+        best["settings"] = settings
         if ok and rows[0]["success"] and best["objective"] > 1.01 * rows[0]["objective"]:
             improved += 1
         merged.append(best)
-    with Path(out).open("w", encoding="utf-8") as fh:
-        for r in merged:
-            fh.write(json.dumps(r) + "\n")
+    _write_rows_atomically(merged, Path(out), "dataset-merge", paths)
     return len(merged), improved
 
 
@@ -212,6 +559,10 @@ def relabel_dataset(
     branches, and behaviour cloning then averages between them. Labels from the policy's own
     basin make the target map smooth while costing at most ``tol`` of margin; ``best_objective``
     keeps the best known objective for validation. Returns (tasks, tasks relabelled).
+
+    Raises:
+        DatasetError: ``path`` was made with another spec than ``spec`` (its hash differs), is not
+            a usable dataset, or ``out`` is ``path`` or locked.
     """
     from tqdm import tqdm
 
@@ -219,31 +570,52 @@ def relabel_dataset(
 
     if not 0.0 <= tol < 1.0:
         raise ValueError(f"tol: expected a relative tolerance in [0, 1), got {tol!r}")
-    problem = HoverProblem(load_spec(spec))
+    spec_obj = load_spec(spec)
+    key = spec_hash(spec_obj)
+    try:
+        rows = load_dataset(path, successful_only=False)
+    except DatasetError as exc:
+        raise DatasetError(f"dataset-relabel: {exc}") from None
+    source = _settings_of(rows)
+    if source is not None and source["spec_hash"] != key:
+        raise DatasetError(
+            f"dataset-relabel: {path} was made with "
+            f"{_differences(source, {'spec': spec_obj.name, 'spec_hash': key}, ['spec_hash'])}: "
+            "relabel with the spec it was made with (--spec)"
+        )
+    problem = HoverProblem(spec_obj)
     problem.policy = policy if isinstance(policy, WarmStart) else WarmStart.load(policy)
-    rows = load_dataset(path, successful_only=False)
+    settings = None
+    if source is not None:
+        settings = {
+            "made_by": "dataset-relabel",
+            **{k: source[k] for k in _TASK_KEYS},
+            "source": {k: v for k, v in source.items() if k != "source"},
+            "policy": problem.policy.card.get("card_sha256"),
+            "tol": float(tol),
+        }
     tasks = parse_tasks([r["task"] for r in rows])
-    relabelled = 0
-    with Path(out).open("w", encoding="utf-8") as fh:
-        for row, task in zip(tqdm(rows, disable=not progress, unit="task"), tasks, strict=True):
-            row = dict(row)
-            if row["success"]:
-                best = row.get("best_objective", row["objective"])
-                sol = problem.solve(
-                    task.pose, start="policy", w=task.w, force_axis=task.force_axis, moment_axis=task.moment_axis
-                )
-                if sol.success and sol.objective >= (1.0 - tol) * best:
-                    row |= {
-                        "objective": sol.objective,
-                        "best_objective": max(best, sol.objective),
-                        "x": _floats(sol.x),
-                        "lam_x": _floats(sol.lam_x),
-                        "lam_g": _floats(sol.lam_g),
-                        "eta": _floats(sol.eta),
-                        "q": _floats(sol.q),
-                        "lam": _floats(sol.lam),
-                        "thrust": _floats(sol.thrust),
-                    }
-                    relabelled += 1
-            fh.write(json.dumps(row) + "\n")
+    relabelled, written = 0, []
+    for row, task in zip(tqdm(rows, disable=not progress, unit="task"), tasks, strict=True):
+        row = dict(row, settings=settings)
+        if row["success"]:
+            best = row.get("best_objective", row["objective"])
+            sol = problem.solve(
+                task.pose, start="policy", w=task.w, force_axis=task.force_axis, moment_axis=task.moment_axis
+            )
+            if sol.success and sol.objective >= (1.0 - tol) * best:
+                row |= {
+                    "objective": sol.objective,
+                    "best_objective": max(best, sol.objective),
+                    "x": _floats(sol.x),
+                    "lam_x": _floats(sol.lam_x),
+                    "lam_g": _floats(sol.lam_g),
+                    "eta": _floats(sol.eta),
+                    "q": _floats(sol.q),
+                    "lam": _floats(sol.lam),
+                    "thrust": _floats(sol.thrust),
+                }
+                relabelled += 1
+        written.append(row)
+    _write_rows_atomically(written, Path(out), "dataset-relabel", [Path(path)])
     return len(rows), relabelled

@@ -252,6 +252,7 @@ def train_policy(
             "sha256": hashlib.sha256(data_path.read_bytes()).hexdigest(),
             "tasks_train": len(train_rows),
             "tasks_validation": len(val_rows),
+            "settings": rows[0]["settings"] if rows else None,  # what produced the data (spec hash, seed, n, ...)
         }
         card["metrics"]["bc_train_mse"] = losses[-1]
         card["metrics"]["bc_validation_mse"] = val_mse
@@ -320,11 +321,15 @@ def train_policy(
     }
     if memory is not None:
         memory.save(out / "expert_memory.npz")
+        policy.card["expert_memory"] = {
+            "file": "expert_memory.npz",
+            "sha256": hashlib.sha256((out / "expert_memory.npz").read_bytes()).hexdigest(),
+        }
         policy.card["metrics"]["memory_bytes"] = {
             "policy": int(sum(W.size + b.size for W, b in policy.weights) * 4),
             "nearest": memory.nbytes,
         }
-    policy.save(out / "warm_start")
+    policy.save(out / "warm_start")  # the card records the weights' SHA-256 and its own (card_sha256)
     return policy.card
 
 
