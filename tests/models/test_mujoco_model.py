@@ -25,6 +25,8 @@ from uvms_gym.geometry import (  # noqa: E402
 from uvms_gym.models.mujoco_model import MujocoModel, build_mjspec  # noqa: E402
 from uvms_gym.spec import load_spec, spec_from_dict  # noqa: E402
 
+from ._render import hull_pixel, is_orange  # noqa: E402
+
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover
@@ -361,11 +363,18 @@ def test_bad_input(model):
 # --------------------------------------------------------------------------------- rendering
 
 
-def test_render_smoke(model):
-    model.set_state([-1.3, 0.0, -0.74, 0.0, 0.0, 0.0], np.zeros(N))
-    try:
-        img = model.render(160, 120, camera="overview")
-    except Exception as exc:  # no usable OpenGL backend on this machine
-        pytest.skip(f"rendering unavailable: {exc}")
-    assert img.shape == (120, 160, 3) and img.dtype == np.uint8
+def test_render_smoke(model, gl):
+    """The image shows the vehicle where the camera geometry puts it, and follows it when it moves."""
+    width, height = 320, 240
+    here, there = [-1.3, 0.0, -0.74, 0.0, 0.0, 0.0], [-2.3, -0.8, -0.5, 0.0, 0.0, 0.7]
+    model.set_state(here, np.zeros(N))
+    img = model.render(width, height, camera="overview")
+    assert img.shape == (height, width, 3) and img.dtype == np.uint8
     assert img.reshape(-1, 3).std(axis=0).max() > 5.0  # not a single flat colour
+    u, v = hull_pixel(model.model, "overview", here, width, height)
+    assert is_orange(img[v - 2 : v + 3, u - 2 : u + 3])  # the lower hull is there ...
+    model.set_state(there, np.zeros(N))
+    moved = model.render(width, height, camera="overview")
+    assert not is_orange(moved[v - 2 : v + 3, u - 2 : u + 3])  # ... and gone when the vehicle moved away,
+    u2, v2 = hull_pixel(model.model, "overview", there, width, height)
+    assert abs(u2 - u) + abs(v2 - v) > 20 and is_orange(moved[v2 - 2 : v2 + 3, u2 - 2 : u2 + 3])  # to here
