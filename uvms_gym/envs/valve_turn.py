@@ -8,11 +8,11 @@ import sys
 from typing import Any
 
 import gymnasium as gym
-import mujoco
 import numpy as np
 from gymnasium import spaces
 
 from ..models._checks import check_vector
+from ..models.rendering import CameraConfig, Renderer
 from ..spec import UVMSSpec, load_spec
 from ._valve_sim import ValveSim
 
@@ -328,8 +328,7 @@ class ValveTurnEnv(gym.Env):
         self._setpoint = np.zeros(4 + n)
         self._prev_err = 0.0
         self._reset_done = False
-        self._renderer: mujoco.Renderer | None = None
-        self._render_data: mujoco.MjData | None = None
+        self._renderer: Renderer | None = None
         self._viewer = None
 
     @staticmethod
@@ -606,18 +605,8 @@ class ValveTurnEnv(gym.Env):
             self._viewer.sync()
             return None
         if self._renderer is None:
-            if mujoco.mj_name2id(sim.model, mujoco.mjtObj.mjOBJ_CAMERA, self.camera) < 0:
-                raise ValueError(f"camera: unknown camera '{self.camera}'")
-            vis = sim.model.vis.global_
-            vis.offwidth, vis.offheight = max(vis.offwidth, self.width), max(vis.offheight, self.height)
-            self._renderer = mujoco.Renderer(sim.model, height=self.height, width=self.width)
-            self._render_data = mujoco.MjData(sim.model)
-        rd = self._render_data
-        rd.qpos[:], rd.qvel[:] = sim.data.qpos, sim.data.qvel
-        rd.eq_active[:] = sim.data.eq_active
-        mujoco.mj_fwdPosition(sim.model, rd)  # kinematics of the current state (mj_step leaves them stale)
-        self._renderer.update_scene(rd, camera=self.camera)
-        return self._renderer.render().copy()
+            self._renderer = Renderer(sim.model, CameraConfig(self.camera, self.width, self.height))
+        return self._renderer.render(sim.data)
 
     def close(self):
         if self._renderer is not None:
