@@ -26,7 +26,7 @@ def test_solve_unreachable_is_reported_not_crashed(capsys):
     [
         (["solve", "--pose", "0", "0", "nan", "0", "0", "0"], "pose: non-finite"),
         (["solve", "--pose", "0", "0", "0", "0", "0", "0", "--spec", "nope"], "no shipped spec"),
-        (["solve", "--pose", "0", "0", "0", "0", "0", "0", "--w", "3"], "w: must lie"),
+        (["solve", "--pose", "0", "0", "0", "0", "0", "0", "--w", "3"], "w: expected a number in"),
         (["benchmark", "--tasks", "/nonexistent.json", "--json", "/tmp/x.json"], "cannot read task file"),
     ],
 )

@@ -11,9 +11,9 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from ..models._checks import check_vector
 from ..models.rendering import CameraConfig, Renderer
 from ..spec import UVMSSpec, load_spec
+from ..validation import check_scalar, check_vector
 from ._valve_sim import ValveSim
 
 __all__ = ["ValveTurnEnv", "DEFAULT_START"]
@@ -248,7 +248,7 @@ class ValveTurnEnv(gym.Env):
                 "render_mode='human' needs a display for mujoco.viewer (none found: DISPLAY/WAYLAND_DISPLAY unset); "
                 "use render_mode='rgb_array' on a headless machine"
             )
-        if int(frame_skip) != frame_skip or frame_skip < 1:
+        if isinstance(frame_skip, bool) or not isinstance(frame_skip, (int, np.integer)) or frame_skip < 1:
             raise ValueError(f"frame_skip: expected a positive integer, got {frame_skip!r}")
         self._check_positive(angle_tolerance=angle_tolerance, grasp_tolerance=grasp_tolerance, current_tau=current_tau)
         weights = {
@@ -262,8 +262,8 @@ class ValveTurnEnv(gym.Env):
             "current_sigma": current_sigma,
         }
         for name, value in weights.items():
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
-                raise ValueError(f"{name}: expected a finite non-negative number, got {value!r}")
+            check_scalar(value, name, 0.0)
+        target_angle = check_scalar(target_angle, "target_angle", -4 * math.pi, 4 * math.pi)
         speed = check_vector(current_speed, 2, "current_speed")
         if speed[0] < 0 or speed[1] < speed[0]:
             raise ValueError(f"current_speed: expected (low, high) with 0 <= low <= high, got {tuple(speed)}")
@@ -334,7 +334,7 @@ class ValveTurnEnv(gym.Env):
     @staticmethod
     def _check_positive(**values) -> None:
         for name, value in values.items():
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+            if check_scalar(value, name) <= 0:
                 raise ValueError(f"{name}: expected a positive number, got {value!r}")
 
     # ----------------------------------------------------------------------------- reset
@@ -374,7 +374,7 @@ class ValveTurnEnv(gym.Env):
         else:
             self._current_mean = speed * np.array([math.cos(heading), math.sin(heading), 0.0])
         if "target_angle" in options:
-            self._target = float(check_vector([options["target_angle"]], 1, "options['target_angle']")[0])
+            self._target = check_scalar(options["target_angle"], "options['target_angle']", -4 * math.pi, 4 * math.pi)
         else:
             self._target = self.target_angle_default
 
@@ -442,14 +442,11 @@ class ValveTurnEnv(gym.Env):
 
     # ------------------------------------------------------------------------------ step
     def _check_action(self, action) -> np.ndarray:
-        try:
-            a = np.asarray(action, dtype=float)
-            ok = a.shape == self._act_shape and bool(np.isfinite(a).all())
-        except (TypeError, ValueError):
-            ok = False
-        if not ok:
-            a = check_vector(action, self._nact, "action")  # raises the descriptive ValueError
-        return a.clip(-1.0, 1.0)
+        if type(action) is np.ndarray and action.dtype.kind == "f" and action.shape == self._act_shape:
+            a = action.astype(float)  # the agents' float32 arrays: the fast path
+            if np.isfinite(a).all():
+                return a.clip(-1.0, 1.0)
+        return check_vector(action, self._nact, "action").clip(-1.0, 1.0)  # refuses with a named error
 
     def step(self, action):
         if not self._reset_done:
