@@ -7,6 +7,7 @@ from hypothesis import strategies as st
 
 from uvms_gym.control import Setpoint, WholeBodyController
 from uvms_gym.envs._valve_sim import ValveSim
+from uvms_gym.geometry import so3_log
 from uvms_gym.envs.valve_turn import DEFAULT_START
 from uvms_gym.optim import HoverProblem
 
@@ -61,20 +62,27 @@ def test_feed_forward_holds_the_optimum_still(spec, sim, ctl):
     assert abs(float(c.allocation.unactuated[0])) < 1e-6
 
 
-def test_station_keeping_against_a_current(spec, sim, ctl):
+@pytest.mark.parametrize("compensate", [True, False])
+def test_station_keeping_against_a_current(spec, sim, compensate):
+    """PID holds the vehicle against a 0.22 m/s current; the arm absorbs the passive roll at the EE."""
+    ctl = WholeBodyController(sim, dt=0.02, compensate_unactuated=compensate)
     eta, q = DEFAULT_START["girona500_arm5e"]
     sim.reset_physics()
     sim.set_state(eta, q)
     sim.current = np.array([0.2, -0.1, 0.0])
-    ctl.reset()
-    sp = Setpoint(
-        eta + np.array([0.05, -0.05, 0.03, 0, 0, 0.05]),
-        np.clip(q + 0.03, spec.arm.joint_lower, spec.arm.joint_upper - 0.01),
-    )
-    for _ in range(400):  # 8 s at 50 Hz
+    sp = Setpoint(eta + np.array([0.05, -0.05, 0.03, 0, 0, 0.05]), np.clip(q + 0.03, None, spec.arm.joint_upper - 0.01))
+    for _ in range(600):  # 12 s at 50 Hz
         c = ctl.command(sp)
         sim.advance(c.ctrl, 10)
-    e, qq, z = sim.state()
-    assert np.linalg.norm(e[:3] - sp.eta[:3]) < 0.01 and abs(e[5] - sp.eta[5]) < 0.01
-    assert np.abs(qq - sp.q).max() < 0.01 and np.abs(z).max() < 0.02
     sim.current = np.zeros(3)
+    e, qq, z = sim.state()
+    assert np.linalg.norm(e[:3] - sp.eta[:3]) < 0.005 and abs(e[5] - sp.eta[5]) < 0.005
+    assert np.abs(z).max() < 0.01
+    assert abs(e[3]) > 0.01  # the roll is passive: the arm's weight rolls the vehicle
+    p_sp, R_sp = sim.fk(sp.eta, sp.q)
+    p, R = sim.fk(e, qq)
+    angle = np.linalg.norm(so3_log(R_sp.T @ R))
+    if compensate:  # the arm and the actuated vehicle axes keep the EE on the set-point's pose
+        assert np.linalg.norm(p - p_sp) < 0.003 and angle < 0.003
+    else:  # the EE tilts with the roll
+        assert angle > 0.01

@@ -52,6 +52,7 @@ class GraspConfiguration:
     predicted_margin: float  # N m, level attitude (roll = pitch = 0)
     predicted_margin_free: float  # N m, roll and pitch free within limits
     free_attitude: np.ndarray  # (2,) [roll, pitch] of the free prediction's best attitude
+    lam_free: np.ndarray  # the LP's [lam_f, lam_mu] at that attitude
 
     def to_dict(self) -> dict:
         return {
@@ -62,6 +63,7 @@ class GraspConfiguration:
             "predicted_margin": self.predicted_margin,
             "predicted_margin_free": self.predicted_margin_free,
             "free_attitude": self.free_attitude.tolist(),
+            "lam_free": self.lam_free.tolist(),
         }
 
 
@@ -108,8 +110,8 @@ def _margin(model: PinocchioModel, eta, q, axes) -> tuple[float, np.ndarray]:
 
 def predicted_margins(
     model: PinocchioModel, pose, eta, q, axes=((1.0, 0.0, 0.0), (1.0, 0.0, 0.0)), grid=(21, 3)
-) -> tuple[float, np.ndarray, float, np.ndarray]:
-    """(level margin, its lam, free margin, its [roll, pitch]) for the configuration (eta, q) at ``pose``.
+) -> tuple[float, np.ndarray, float, np.ndarray, np.ndarray]:
+    """(level margin, its lam, free margin, its [roll, pitch], its lam) for the configuration (eta, q) at ``pose``.
 
     At a fixed attitude the unactuated roll row is an equality that pins the moment to the restoring
     roll moment, so the free margin lives on a ridge of the (roll, pitch) plane: a grid search finds
@@ -123,10 +125,13 @@ def predicted_margins(
     lo, hi = np.array([r0, p0]), np.array([r1, p1])
     q_ref = np.asarray(q, float)
 
-    def value(att) -> float:
+    def solve(att) -> tuple[float, np.ndarray]:
         r, p = np.clip(att, lo, hi)
         sol = ik_configuration(model, pose, float(r), float(p), float(eta[5]), q_ref)
-        return -1.0 if sol is None else _margin(model, *sol, axes)[0]
+        return (-1.0, np.zeros(2)) if sol is None else _margin(model, *sol, axes)
+
+    def value(att) -> float:
+        return solve(att)[0]
 
     best_v, best_a = max(m_level, -1.0), np.zeros(2)
     for r in np.linspace(r0, r1, grid[0]):
@@ -143,7 +148,8 @@ def predicted_margins(
             best_v, best_a = v, a
         else:
             step = step / 2
-    return max(m_level, 0.0), lam, max(best_v, 0.0), best_a
+    lam_free = lam if best_v <= m_level else solve(best_a)[1]
+    return max(m_level, 0.0), lam, max(best_v, 0.0), best_a, lam_free
 
 
 def _seeded_solve(problem: HoverProblem, pose, w: float):
@@ -184,5 +190,5 @@ def grasp_configuration(
             raise RuntimeError("nominal configuration: no joint angles give the EE orientation with a level vehicle")
         eta, q = sol
         axes = ((1.0, 0.0, 0.0), (1.0, 0.0, 0.0))
-    m_level, lam, m_free, att = predicted_margins(model, pose, eta, q, axes)
-    return GraspConfiguration(name, eta, q, lam, float(m_level), float(m_free), att)
+    m_level, lam, m_free, att, lam_free = predicted_margins(model, pose, eta, q, axes)
+    return GraspConfiguration(name, eta, q, lam, float(m_level), float(m_free), att, lam_free)

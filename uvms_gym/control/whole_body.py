@@ -29,6 +29,8 @@ from .allocation import Allocation, ThrustAllocator
 
 __all__ = ["Gains", "Setpoint", "Command", "WholeBodyController", "command_fractions"]
 
+INTEGRATION_BAND = 0.02  # m or rad: errors beyond this are not integrated
+
 
 @dataclass(frozen=True)
 class Gains:
@@ -110,6 +112,7 @@ class WholeBodyController:
         gains: Gains | None = None,
         force_axis=(1.0, 0.0, 0.0),
         moment_axis=(1.0, 0.0, 0.0),
+        compensate_unactuated: bool = True,
     ):
         if not (np.isfinite(dt) and dt > 0):
             raise ValueError(f"dt: expected a positive control period, got {dt!r}")
@@ -131,6 +134,13 @@ class WholeBodyController:
         reach = np.linalg.norm(self.allocator.P, axis=0)
         self.actuated_axes = reach > 0.5
         self._q_lo, self._q_hi = spec.arm.joint_lower, spec.arm.joint_upper
+        self.compensate_unactuated = bool(compensate_unactuated)
+        U, sv, _ = np.linalg.svd(spec.thrusters.tcm)
+        rank = self.allocator.rank
+        # zeta directions the actuators move: the thrusters' range in the vehicle block, every joint.
+        self._A = np.zeros((6 + self.n, rank + self.n))
+        self._A[:6, :rank] = U[:, :rank]
+        self._A[6:, rank:] = np.eye(self.n)
         self.reset()
 
     def reset(self) -> None:
@@ -158,9 +168,20 @@ class WholeBodyController:
 
         # Body-frame pose error: position R^T (p_sp - p), attitude log(R^T R_sp).
         e = np.concatenate([R.T @ (np.asarray(sp.eta[:3]) - eta[:3]), so3_log(R.T @ rpy_to_matrix(sp.eta[3:6]))])
+        eq = np.clip(np.asarray(sp.q, float), self._q_lo, self._q_hi) - q  # never push into a joint limit
+        N = self.allocator.N
+        if self.compensate_unactuated and N.shape[0]:
+            # The vehicle has drifted by -N e along directions no thruster acts on (passive roll). Move the
+            # set-point of the actuated directions so that, to first order, the EE stays where the
+            # set-point put it: J A da = -J N^T du (least squares). Under a grasp this keeps the
+            # set-point consistent with the weld instead of straining the arm against it.
+            J = self.sim.jacobian(eta, q)
+            du = -(N @ e)
+            shift = self._A @ (np.linalg.pinv(J @ self._A) @ (-(J[:, :6] @ (N.T @ du))))
+            e = e + shift[:6]
+            eq = eq + shift[6:]
         e = np.where(self.actuated_axes, e, 0.0)
         nu = np.where(self.actuated_axes, zeta[:6], 0.0)
-        eq = np.clip(np.asarray(sp.q, float), self._q_lo, self._q_hi) - q  # never push into a joint limit
         tau_v = ff[:6] + gn.kp_v * e + np.clip(gn.ki_v * self._iv, -gn.i_limit_v, gn.i_limit_v) - gn.kd_v * nu
         tau_m = ff[6:] + gn.kp_q * eq + np.clip(gn.ki_q * self._iq, -gn.i_limit_q, gn.i_limit_q) - gn.kd_q * zeta[6:]
 
@@ -169,9 +190,10 @@ class WholeBodyController:
         joints = np.clip(tau_m, lo, hi)
         clipped = bool(np.any(np.abs(joints - tau_m) > 1e-9))
         saturated = (not alloc.exact) or clipped
-        if integrate and not saturated:  # anti-windup: integrate only what the actuators can still deliver
-            self._iv += self.dt * e
-            self._iq += self.dt * eq
+        if integrate and not saturated:  # anti-windup: integrate only what the actuators can still deliver,
+            # and only near the set-point (a large transient error is the PD's job, not a bias to learn)
+            self._iv += self.dt * np.where(np.abs(e) < INTEGRATION_BAND, e, 0.0)
+            self._iq += self.dt * np.where(np.abs(eq) < INTEGRATION_BAND, eq, 0.0)
         ctrl = np.clip(np.concatenate([alloc.thrust, joints]), self.ctrl_lo, self.ctrl_hi)
         tf, jf = command_fractions(ctrl, self.ctrl_lo, self.ctrl_hi, self.p)
         return Command(ctrl, tau_v, alloc, tau_m, saturated, tf, jf)
