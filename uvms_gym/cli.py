@@ -370,6 +370,34 @@ def _cmd_report(args) -> int:
     return 0
 
 
+def _control_summary(out: dict, keys: tuple[str, ...]) -> str:
+    return json.dumps({k: out[k] for k in keys if k in out})
+
+
+def _cmd_intervene(args) -> int:
+    from .control.cli import intervene_command
+
+    out = intervene_command(args, "uvms-gym " + " ".join(sys.argv[1:]))
+    print(json.dumps(out["summary"]))
+    return 0
+
+
+def _cmd_valve_sweep(args) -> int:
+    from .control.cli import valve_sweep_command
+
+    out = valve_sweep_command(args, "uvms-gym " + " ".join(sys.argv[1:]))
+    print(json.dumps(out["summary"]))
+    return 0
+
+
+def _cmd_push_test(args) -> int:
+    from .control.cli import push_test_command
+
+    out = push_test_command(args, "uvms-gym " + " ".join(sys.argv[1:]))
+    print(_control_summary(out, ("configuration", "predicted", "measured_margin", "measured_over_predicted")))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="uvms-gym", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -489,6 +517,35 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--spec", default="girona500_arm5e", help="shipped spec name or TOML path")
     p.add_argument("--out", default="out/demo", help="output directory")
     p.set_defaults(func=_cmd_demo, outputs={"out": "dir"})
+
+    # The closed loop (uvms_gym.control): configuration, w and friction are checked there (one-line errors).
+    p = sub.add_parser("intervene", help="plan, approach, grasp and turn the valve in MuJoCo (K seeded episodes)")
+    p.add_argument("--episodes", type=int, default=10)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--configuration", default="optimal", help="optimal (the NLP's) or nominal (level, IK)")
+    p.add_argument("--valve-friction", type=float, help="valve dry friction, N m (default: the scene's)")
+    p.add_argument("--w", type=float, default=1.0, help="moment weight of the plan in [0, 1] (default 1)")
+    p.add_argument("--spec", default="girona500_arm5e")
+    p.add_argument("--json", help="output JSON")
+    p.add_argument("--frames", help="directory for PNG frames and an animated GIF of the first episode")
+    p.set_defaults(func=_cmd_intervene, outputs={"json": "file", "frames": "dir"})
+
+    p = sub.add_parser("valve-sweep", help="success rate against valve friction, optimal vs nominal")
+    p.add_argument("--episodes", type=int, default=10, help="episodes per configuration and friction")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--frictions", help="comma-separated N m (default: 0.2x..1.6x the optimal predicted margin)")
+    p.add_argument("--w", type=float, default=1.0)
+    p.add_argument("--spec", default="girona500_arm5e")
+    p.add_argument("--json", help="output JSON")
+    p.add_argument("--plot", help="output PNG")
+    p.set_defaults(func=_cmd_valve_sweep, outputs={"json": "file", "plot": "file"})
+
+    p = sub.add_parser("push-test", help="ramp an external EE wrench; largest held vs the LP's prediction")
+    p.add_argument("--configuration", default="optimal", help="optimal or nominal")
+    p.add_argument("--w", type=float, default=1.0)
+    p.add_argument("--spec", default="girona500_arm5e")
+    p.add_argument("--json", help="output JSON")
+    p.set_defaults(func=_cmd_push_test, outputs={"json": "file"})
     return parser
 
 

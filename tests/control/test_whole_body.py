@@ -7,8 +7,8 @@ from hypothesis import strategies as st
 
 from uvms_gym.control import Setpoint, WholeBodyController
 from uvms_gym.envs._valve_sim import ValveSim
-from uvms_gym.geometry import so3_log
 from uvms_gym.envs.valve_turn import DEFAULT_START
+from uvms_gym.geometry import so3_log
 from uvms_gym.optim import HoverProblem
 
 

@@ -605,6 +605,7 @@ def sweep_plot(out: dict, path: str | Path) -> None:
     ax.legend()
     from ..eval.plots import save_figure
 
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
     save_figure(fig, path)
 
 
