@@ -509,6 +509,7 @@ def valve_sweep(
     options: InterventionOptions | None = None,
     command: str | None = None,
     progress=None,
+    interventions: dict | None = None,
 ) -> dict:
     """``uvms-gym valve-sweep``: success rate against the valve's dry friction for each configuration.
 
@@ -519,7 +520,8 @@ def valve_sweep(
         raise ValueError(f"episodes: expected a positive integer, got {episodes!r}")
     t0 = time.perf_counter()
     spec = spec if isinstance(spec, UVMSSpec) else load_spec(spec)
-    ivs = {c: Intervention(spec, c, w, options) for c in configurations}
+    given = interventions or {}
+    ivs = {c: given[c] if c in given else Intervention(spec, c, w, options) for c in configurations}
     ref = ivs["optimal"].grasp.predicted_margin if "optimal" in ivs else None
     if frictions is None:
         if not ref:
