@@ -10,7 +10,10 @@ import os as _os
 if "MUJOCO_GL" not in _os.environ and not _os.environ.get("DISPLAY"):
     _os.environ["MUJOCO_GL"] = "osmesa"
 
-from . import envs  # noqa: E402,F401  (registers the Gymnasium envs; Gymnasium 1.x has no plugin hook)
+from . import (
+    envs,  # noqa: E402,F401  (registers the Gymnasium envs; Gymnasium 1.x has no plugin hook)
+    policies,  # noqa: E402,F401  (registers the named starts "policy" and "nearest")
+)
 from .models.pinocchio_model import numeric_model  # noqa: E402
 from .optim import HoverProblem, Solution, verify  # noqa: E402
 from .planning import Plan, ee_path, plan  # noqa: E402

@@ -15,6 +15,7 @@ import numbers as _numbers
 import numpy as np
 
 __all__ = [
+    "TOLERANCE",
     "as_numbers",
     "check_vector",
     "check_configuration",
@@ -24,6 +25,11 @@ __all__ = [
     "wrap_angle",
     "floats",
 ]
+
+
+# The violation (SI units: m, rad, N, N m) below which a constraint counts as met: what every
+# reported success is verified to, and what the fast statics hold their equality rows to.
+TOLERANCE = 1e-6
 
 
 def _is_number(x) -> bool:

@@ -314,3 +314,21 @@ def test_v1_penalises_an_arm_through_the_panel_and_v0_does_not():
             assert infos[1]["reward_clearance"] < infos[0]["reward_clearance"]
             assert infos[0]["arm_panel_violation"] == 0.0
     assert found > 0  # the draw exercised the case
+
+
+@pytest.mark.parametrize("how", ["deepcopy", "pickle"])
+def test_a_copy_steps_and_resets_like_the_original(how):
+    import copy
+    import pickle
+
+    env = gym.make(ENV_ID).unwrapped
+    env.reset(seed=5)
+    twin = copy.deepcopy(env) if how == "deepcopy" else pickle.loads(pickle.dumps(env))
+    assert len(pickle.dumps(env)) < 10_000  # the spec and kwargs, not the CasADi problem
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        a = rng.uniform(-1, 1, 5).astype(np.float32)
+        (o1, r1, *_, i1), (o2, r2, *_, i2) = env.step(a), twin.step(a)
+        np.testing.assert_array_equal(o1, o2)
+        assert r1 == r2 and np.array_equal(i1["x0"], i2["x0"])
+        np.testing.assert_array_equal(env.reset()[0], twin.reset()[0])  # the same random stream

@@ -9,20 +9,16 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from ..geometry import rot_z, rpy_to_matrix
+from ..geometry import rpy_to_matrix
 from ..optim.problem import HoverProblem
+from ..optim.starts import OBS_HIGH, OBS_LOW, ConfigurationDecoder
 from ..spec import UVMSSpec, load_spec
 from ..tasks import DEFAULT_BOUNDS, DEFAULT_WEIGHTS, Task
 from ..validation import check_axis, check_vector, check_weight
-from ._statics import LevelStatics, WrenchLP
 
 __all__ = ["HoverConfigEnv"]
 
 _OPTION_KEYS = ("pose", "w", "force_axis", "moment_axis", "task")
-
-
-def _wrap(angle: float) -> float:
-    return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
 
 class HoverConfigEnv(gym.Env):
@@ -186,6 +182,8 @@ class HoverConfigEnv(gym.Env):
         dynamics_steps: int = 300,
         arm_panel: bool = True,
     ):
+        # What a copy or an unpickled env is rebuilt from (the CasADi problem itself is not picklable).
+        self._init_kwargs = {k: v for k, v in locals().items() if k not in ("self", "__class__")}
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(
                 f"render_mode: expected None or one of {self.metadata['render_modes']}, got {render_mode!r}"
@@ -217,21 +215,14 @@ class HoverConfigEnv(gym.Env):
         spec_u = self.spec_uvms
         self.problem = HoverProblem(spec_u, norm=norm, actuators="allocation", scene="valve_panel")
         self.scene = self.problem.scene
-        self._statics = LevelStatics(self.problem.numeric)
-        self._lp = WrenchLP(spec_u, norm)
+        # The action <-> configuration map and the LP, shared with the warm-start policies.
+        self.decoder = ConfigurationDecoder(spec_u, norm, self.yaw_range, numeric=self.problem.numeric)
         self.n = spec_u.n_joints
-        self._q_lo, self._q_hi = spec_u.arm.joint_lower.copy(), spec_u.arm.joint_upper.copy()
-        self._u_lo, self._u_hi = spec_u.thrusters.u_min, spec_u.thrusters.u_max
         self._corners = spec_u.vehicle.hull_corners
         self._hull_lo, self._hull_hi = spec_u.vehicle.hull_min, spec_u.vehicle.hull_max
-        self._pos_mid = DEFAULT_BOUNDS[:3].mean(axis=1)
-        self._pos_half = 0.5 * (DEFAULT_BOUNDS[:3, 1] - DEFAULT_BOUNDS[:3, 0])
 
         self.action_space = spaces.Box(-1.0, 1.0, shape=(1 + self.n,), dtype=np.float32)
-        low = np.full(16, -1.0, dtype=np.float32)
-        high = np.ones(16, dtype=np.float32)
-        low[9] = 0.0
-        self.observation_space = spaces.Box(low, high, dtype=np.float32)
+        self.observation_space = spaces.Box(OBS_LOW, OBS_HIGH, dtype=np.float32)
 
         self._task: Task | None = None
         self._R_d = np.eye(3)
@@ -274,12 +265,7 @@ class HoverConfigEnv(gym.Env):
         return Task(pose=np.array(pose, dtype=float), w=w, force_axis=axes[0], moment_axis=axes[1])
 
     def _observation(self) -> tuple[np.ndarray, bool]:
-        t = self._task
-        pos = (t.pose[:3] - self._pos_mid) / self._pos_half
-        clipped = bool(np.any(np.abs(pos) > 1.0))
-        obs = np.concatenate([pos, self._R_d[:, 0], self._R_d[:, 1], [t.w], t.force_axis, t.moment_axis])
-        obs = np.clip(obs.astype(np.float32), self.observation_space.low, self.observation_space.high)
-        return obs, clipped
+        return self.decoder.observation(self._task)
 
     def _task_info(self) -> dict[str, Any]:
         t = self._task
@@ -313,13 +299,7 @@ class HoverConfigEnv(gym.Env):
     def _configuration(self, a: np.ndarray):
         if self._task is None:
             raise RuntimeError("call reset() before step(), evaluate() or configuration()")
-        yaw = _wrap(float(self._task.pose[5]) + self.yaw_range * float(a[0]))
-        q = self._q_lo + 0.5 * (a[1:] + 1.0) * (self._q_hi - self._q_lo)
-        st = self._statics.at(q)
-        Rz = rot_z(yaw)
-        eta = np.zeros(6)
-        eta[:3] = self._task.pose[:3] - Rz @ st.p_E
-        eta[5] = yaw
+        eta, q, st, Rz = self.decoder.configuration(self._task, a)
         return eta, q, (st, Rz)
 
     def action_from_configuration(self, eta, q) -> np.ndarray:
@@ -331,9 +311,7 @@ class HoverConfigEnv(gym.Env):
         if self._task is None:
             raise RuntimeError("call reset() before action_from_configuration()")
         eta, q = check_vector(eta, 6, "eta"), check_vector(q, self.n, "q")
-        a0 = _wrap(float(eta[5]) - float(self._task.pose[5])) / self.yaw_range
-        aq = 2.0 * (q - self._q_lo) / (self._q_hi - self._q_lo) - 1.0
-        return np.clip(np.concatenate([[a0], aq]), -1.0, 1.0).astype(np.float32)
+        return self.decoder.action(self._task, eta, q)
 
     # --------------------------------------------------------------------- warm-start helpers
     def observe(self, task: Task) -> np.ndarray:
@@ -351,19 +329,11 @@ class HoverConfigEnv(gym.Env):
         exact fixed-configuration LP's wrench and thrusts, without the reward terms.
 
         ``slack`` > 0 lets the unactuated allocation rows be off by up to ``slack`` (N or N m;
-        :meth:`WrenchLP.solve <uvms_gym.envs._statics.WrenchLP.solve>`): what NLP starts use.
+        :meth:`WrenchLP.solve <uvms_gym.statics.WrenchLP.solve>`): what NLP starts use.
         """
-        eta, q, (st, _) = self._configuration(self._check_action(action))
-        res = self._wrench(eta, q, st, slack)
-        return eta, q, res.lam.copy(), np.clip(res.thrust, self._u_lo, self._u_hi)
-
-    def _wrench(self, eta, q, st, slack: float = 0.0):
-        """The fixed-configuration LP at a configuration of the current task."""
-        task, J = self._task, st.J
-        # Statics (yaw invariant for a level vehicle): E = J^T [e_f 0; 0 e_mu], axes fixed in {E}.
-        E = np.column_stack([J[:3].T @ (st.R_E @ task.force_axis), J[3:].T @ (st.R_E @ task.moment_axis)])
-        axes = (task.force_axis, task.moment_axis)
-        return self._lp.solve(st.g, E, task.w, model=self.problem.numeric, eta=eta, q=q, axes=axes, slack=slack)
+        if self._task is None:
+            raise RuntimeError("call reset() before decode()")
+        return self.decoder.decode(self._task, self._check_action(action), slack)
 
     # ------------------------------------------------------------------------------ reward
     def evaluate(self, action) -> tuple[float, dict[str, Any]]:
@@ -377,7 +347,7 @@ class HoverConfigEnv(gym.Env):
         vee = 0.5 * np.array([M[2, 1] - M[1, 2], M[0, 2] - M[2, 0], M[1, 0] - M[0, 1]])
         orientation_error = math.atan2(math.sqrt(float(vee @ vee)), 0.5 * (M[0, 0] + M[1, 1] + M[2, 2] - 1.0))
 
-        res = self._wrench(eta, q, st)
+        res = self.decoder.wrench(self._task, eta, q, st)
         margin = res.objective if res.feasible else 0.0
         infeasibility = 0.0 if res.feasible else res.roll_imbalance + res.thrust_excess + res.torque_excess
 
@@ -401,7 +371,7 @@ class HoverConfigEnv(gym.Env):
             "reward_clearance": -wts["clearance_weight"] * clearance,
         }
         reward = float(sum(terms.values()))
-        thrust = np.clip(res.thrust, self._u_lo, self._u_hi)
+        thrust = np.clip(res.thrust, self.decoder.u_lo, self.decoder.u_hi)
         info: dict[str, Any] = {
             "margin": float(margin),
             "feasible": bool(res.feasible),
@@ -451,7 +421,7 @@ class HoverConfigEnv(gym.Env):
             h_e = np.zeros(6)
         ctrl = np.concatenate(
             [
-                np.clip(res.thrust, self._u_lo, self._u_hi),
+                np.clip(res.thrust, self.decoder.u_lo, self.decoder.u_hi),
                 np.clip(res.joint_torque, -self.spec_uvms.arm.torque_limits, self.spec_uvms.arm.torque_limits),
             ]
         )
@@ -480,9 +450,28 @@ class HoverConfigEnv(gym.Env):
         elif self._task is not None:
             eta, q, _ = self._configuration(np.zeros(1 + self.n))
         else:
-            eta, q = np.array([-1.5, 0.0, 0.0, 0.0, 0.0, 0.0]), 0.5 * (self._q_lo + self._q_hi)
+            eta = np.array([-1.5, 0.0, 0.0, 0.0, 0.0, 0.0])
+            q = 0.5 * (self.spec_uvms.arm.joint_lower + self.spec_uvms.arm.joint_upper)
         self._render_sim.set_state(eta, q)
         return self._render_sim.render(self.width, self.height, self.camera)
+
+    # ------------------------------------------------------------------------ copy / pickle
+    def __getstate__(self) -> dict[str, Any]:
+        """The constructor's arguments and the episode state: the NLP and the MuJoCo models are rebuilt."""
+        return {
+            "init_kwargs": self._init_kwargs,
+            "np_random": self._np_random,
+            "np_random_seed": getattr(self, "_np_random_seed", None),
+            "task": self._task,
+            "last": self._last,
+        }
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__init__(**state["init_kwargs"])
+        self._np_random, self._np_random_seed = state["np_random"], state["np_random_seed"]
+        self._task, self._last = state["task"], state["last"]
+        if self._task is not None:
+            self._R_d = rpy_to_matrix(self._task.pose[3:6])
 
     def close(self):
         # MujocoModel.render opens and closes its renderer per image; dropping the models frees MuJoCo memory.

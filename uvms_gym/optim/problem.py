@@ -24,7 +24,9 @@ from ..models.pinocchio_model import PinocchioModel
 from ..scene import Scene, get_scene
 from ..spec import UVMSSpec
 from ..statics import ACTUATORS, NORMS, box_limits, wrench_norm
+from ..tasks import Task
 from ..validation import check_axis, check_vector, check_weight
+from . import starts
 from .reach import arm_reach, hull_reach_bound, unreachable_reason
 from .solution import Solution
 from .solvers import SOLVERS, SolverOutput, run_solver
@@ -90,8 +92,7 @@ class HoverProblem:
         self._build()
         self.compiled = bool(compiled)
         self._nlp_library: str | None = None
-        self.policy = None  # WarmStart for start="policy" (the shipped default on first use)
-        self.memory = None  # NearestNeighbourStart for start="nearest"
+        self.providers: dict[str, starts.StartProvider] = {}  # named starts, built on first use
 
     def variant(self, **changes) -> HoverProblem:
         """The same problem with some constructor arguments changed (e.g. ``norm="l1"``)."""
@@ -109,7 +110,7 @@ class HoverProblem:
         if unknown:
             raise ValueError(f"variant: unknown argument(s) {sorted(unknown)}")
         other = HoverProblem(self.spec, **(args | changes))
-        other.policy, other.memory = self.policy, self.memory
+        other.providers = dict(self.providers)
         return other
 
     def nlp_source(self) -> dict | str:
@@ -267,63 +268,54 @@ class HoverProblem:
         return np.concatenate([pose, c, a_f, a_mu])
 
     def cold_start(self) -> np.ndarray:
-        """The documented fixed nominal guess: eta = 0, q at mid-range, lam = 0, u = 0.
-
-        Deliberately task-independent: informed starts belong to the warm-start machinery.
-        """
-        x0 = np.zeros(self.nx)
-        x0[self.idx["q"]] = 0.5 * (self.spec.arm.joint_lower + self.spec.arm.joint_upper)
-        return x0
+        """The fixed nominal guess (:func:`uvms_gym.optim.starts.cold_start`)."""
+        return starts.cold_start(self)
 
     def random_start(self, pose, rng: np.random.Generator) -> np.ndarray:
-        """A random start: q uniform in its limits, vehicle yaw within 90 deg of the EE's, the level
-        vehicle placed so that the EE is at the pose (the multistart reference's sampler)."""
-        pose = check_vector(pose, 6, "pose")
-        q = rng.uniform(self.spec.arm.joint_lower, self.spec.arm.joint_upper)
-        yaw = pose[5] + rng.uniform(-np.pi / 2, np.pi / 2)
-        eta = np.array([0.0, 0.0, 0.0, 0.0, 0.0, yaw])
-        p_E, _ = self.numeric.fk(eta, q)  # EE position relative to the vehicle origin, in {I}
-        eta[:3] = pose[:3] - p_E
-        return self.pack(eta, q)
+        """A random level start with the EE at the pose (:func:`uvms_gym.optim.starts.random_start`)."""
+        return starts.random_start(self, pose, rng)
 
     def pack(self, eta, q, lam=None, thrust=None) -> np.ndarray:
         """A full NLP start vector from its parts (missing lam/thrust: zeros)."""
-        x = np.zeros(self.nx)
-        x[self.idx["eta"]] = check_vector(eta, 6, "eta")
-        x[self.idx["q"]] = check_vector(q, self.spec.n_joints, "q")
-        if lam is not None:
-            x[self.idx["lam"]] = check_vector(lam, 2, "lam")
-        if thrust is not None and self.actuators == "allocation":
-            x[self.idx["u"]] = check_vector(thrust, self.spec.n_thrusters, "thrust")
-        return x
+        return starts.pack(self, eta, q, lam, thrust)
 
-    def learned_start(self, kind: str, pose, w, force_axis, moment_axis) -> np.ndarray:
-        """A start vector from the warm-start policy ("policy") or the expert memory ("nearest").
+    def provider(self, name: str) -> starts.StartProvider:
+        """The start provider ``start=name`` uses ("policy", "nearest", ...), built on first use.
 
-        The shipped defaults are loaded on first use; set ``problem.policy`` or ``problem.memory``
-        to use your own (:class:`~uvms_gym.policies.WarmStart`, :class:`~uvms_gym.policies.NearestNeighbourStart`).
+        Assign ``problem.providers[name]`` (or ``problem.policy`` / ``problem.memory``) to use your own.
         """
-        from ..policies import NearestNeighbourStart, WarmStart
-        from ..tasks import Task
+        if name not in self.providers:
+            self.providers[name] = starts.start_provider(name, self)
+        return self.providers[name]
 
-        task = Task(pose=np.asarray(pose, float), w=float(w), force_axis=force_axis, moment_axis=moment_axis)
-        if kind == "policy":
-            if self.policy is None:
-                self.policy = WarmStart.load("default")
-            return self.policy.start(self, task)
-        if self.memory is None:
-            self.memory = NearestNeighbourStart.load("default")
-        return self.memory.start(self, task)
+    @property
+    def policy(self):
+        """The warm-start policy ``start="policy"`` uses (the shipped one on first use)."""
+        return self.providers.get("policy")
 
-    def _start_vector(self, start):
+    @policy.setter
+    def policy(self, value) -> None:
+        self.providers["policy"] = value
+
+    @property
+    def memory(self):
+        """The expert memory ``start="nearest"`` uses (the shipped one on first use)."""
+        return self.providers.get("nearest")
+
+    @memory.setter
+    def memory(self, value) -> None:
+        self.providers["nearest"] = value
+
+    def _start_vector(self, start, task: Task):
+        """(x0, duals or None) of a start: a name, a Solution, a start provider or an array."""
         if isinstance(start, Solution):
             return start.x, (start.lam_x, start.lam_g) if start.lam_x is not None else None
         if isinstance(start, str):
             if start == "cold":
                 return self.cold_start(), None
-            raise ValueError(
-                f"start: expected 'cold', 'policy', 'nearest', a Solution or an x0 array of length {self.nx}, got {start!r}"
-            )
+            return check_vector(self.provider(start).start(self, task), self.nx, "start"), None
+        if hasattr(start, "start") and callable(start.start):
+            return check_vector(start.start(self, task), self.nx, "start"), None
         return check_vector(start, self.nx, "start"), None
 
     # ------------------------------------------------------------------ solving
@@ -342,8 +334,10 @@ class HoverProblem:
 
         Args:
             pose: desired EE pose [x, y, z, roll, pitch, yaw] in {I} (ZYX Euler).
-            start: "cold" (the fixed nominal guess), an x0 array of length ``nx``, or a previous
-                :class:`Solution` (primal and dual warm start).
+            start: "cold" (the fixed nominal guess), a registered name ("policy": the learned
+                warm start, "nearest": the expert memory; :func:`uvms_gym.optim.starts.register_start`),
+                any object with ``start(problem, task) -> x0``, an x0 array of length ``nx``, or a
+                previous :class:`Solution` (primal and dual warm start).
             solver: "ipopt", "sqp" (CasADi sqpmethod + qpOASES active-set QP) or "slsqp" (scipy).
             w, force_axis, moment_axis: per-task overrides of the problem's defaults.
             multipliers: (lam_x, lam_g) dual start; used with an array start.
@@ -356,10 +350,7 @@ class HoverProblem:
         w_task = self.w if w is None else self.check_w(w)
         a_f = self.force_axis if force_axis is None else check_axis(force_axis, "force_axis")
         a_mu = self.moment_axis if moment_axis is None else check_axis(moment_axis, "moment_axis")
-        if isinstance(start, str) and start in ("policy", "nearest"):
-            x0, duals = self.learned_start(start, pose, w_task, a_f, a_mu), None
-        else:
-            x0, duals = self._start_vector(start)
+        x0, duals = self._start_vector(start, Task(pose=pose, w=w_task, force_axis=a_f, moment_axis=a_mu))
         if multipliers is not None:
             duals = (check_vector(multipliers[0], self.nx, "lam_x"), check_vector(multipliers[1], self.ng, "lam_g"))
 

@@ -20,16 +20,14 @@ import numpy as np
 import pinocchio as pin
 
 from ..geometry import rotation_angle
-from ..models._checks import check_vector
 from ..models.pinocchio_model import PinocchioModel
 from ..scene import Scene, get_scene
 from ..spec import UVMSSpec
 from ..statics import box_limits
+from ..validation import TOLERANCE, check_vector
 from ._fastverify import N_OUT, fast_verifier
 
 __all__ = ["VerificationReport", "verify", "verify_configuration", "TOLERANCE"]
-
-TOLERANCE = 1e-6
 
 
 @dataclass

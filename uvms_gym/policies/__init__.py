@@ -1,6 +1,15 @@
-"""Learned warm starts for the hovering NLP (numpy inference, shipped pretrained)."""
+"""Learned warm starts for the hovering NLP (numpy inference, shipped pretrained).
 
+Importing this package registers the named starts ``"policy"`` (:class:`WarmStart`) and
+``"nearest"`` (:class:`NearestNeighbourStart`) with :func:`uvms_gym.optim.starts.register_start`,
+so ``HoverProblem.solve(start="policy")`` works without the optim layer importing this one.
+"""
+
+from ..optim.starts import register_start
 from .nearest import NearestNeighbourStart
 from .warm_start import PolicyLoadError, WarmStart
 
 __all__ = ["NearestNeighbourStart", "PolicyLoadError", "WarmStart"]
+
+register_start("policy", lambda problem: WarmStart.load("default"))
+register_start("nearest", lambda problem: NearestNeighbourStart.load("default"))

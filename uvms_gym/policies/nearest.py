@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from ..tasks import Task
-from .warm_start import MAX_NPZ_BYTES, START_SLACK, PolicyLoadError, _read_bounded, read_card, read_npz
+from .warm_start import MAX_NPZ_BYTES, PolicyLoadError, _read_bounded, decoder_for, read_card, read_npz
 
 __all__ = ["NearestNeighbourStart"]
 
@@ -27,7 +27,7 @@ class NearestNeighbourStart:
             raise PolicyLoadError(f"nearest-neighbour memory: bad shapes obs {obs.shape}, actions {actions.shape}")
         self.obs, self.actions = obs.astype(np.float64), actions.astype(np.float64)
         self.env_kwargs = env_kwargs or {}
-        self._env = None
+        self._decoder = None
 
     @classmethod
     def load(cls, path: str | Path = "default", sha256: str | None = None) -> NearestNeighbourStart:
@@ -70,18 +70,13 @@ class NearestNeighbourStart:
     def nbytes(self) -> int:
         return int(self.obs.astype(np.float32).nbytes + self.actions.astype(np.float32).nbytes)
 
-    def _decoder(self):
-        if self._env is None:
-            from ..envs.hover_config import HoverConfigEnv
-
-            self._env = HoverConfigEnv(**self.env_kwargs)
-        return self._env
-
     def action(self, obs) -> np.ndarray:
         d = np.sum((self.obs - np.asarray(obs, float)) ** 2, axis=1)
         return self.actions[int(np.argmin(d))]
 
     def start(self, problem, task: Task) -> np.ndarray:
-        env = self._decoder()
-        eta, q, lam, thrust = env.decode(self.action(env.observe(task)), slack=START_SLACK)
-        return problem.pack(eta, q, lam, thrust if problem.actuators == "allocation" else None)
+        """The decoded start of the nearest stored task's expert action."""
+        if self._decoder is None or self._decoder.spec is not problem.spec:
+            self._decoder = decoder_for(problem.spec, self.env_kwargs, problem.numeric)
+        dec = self._decoder
+        return dec.start(problem, task, self.action(dec.observation(task)[0]))

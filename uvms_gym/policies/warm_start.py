@@ -27,6 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..optim.starts import START_SLACK, ConfigurationDecoder
+from ..spec import UVMSSpec, load_spec
 from ..tasks import Task
 
 __all__ = [
@@ -48,7 +50,6 @@ FORMAT = "uvms_gym.warm_start/2"
 # about the optimum's wrench. Measured on 110 suite tasks with the shipped policy: IPOPT's median
 # iterations 10 (exact LP) -> 9, mean 11.1 -> 10.0. (Before the LP held its roll row to a
 # tolerance, the exact decode even gave lam = 0 at most optima: 14 -> 11 then.)
-START_SLACK = 2.0
 _ACTIVATIONS = {"relu": lambda x: np.maximum(x, 0.0), "tanh": np.tanh}
 _OUTPUTS = {"tanh": np.tanh, "clip": lambda x: np.clip(x, -1.0, 1.0)}
 
@@ -141,6 +142,12 @@ def _parse_json_object(raw: bytes) -> dict:
     if not isinstance(data, dict):
         raise ValueError(f"expected a JSON object, got {type(data).__name__}")
     return data
+
+
+def decoder_for(spec: UVMSSpec, env_kwargs: dict, numeric=None) -> ConfigurationDecoder:
+    """The decoder of the configuration env a policy was trained on (its card's ``env_kwargs``)."""
+    kwargs = {k: env_kwargs[k] for k in ("norm", "yaw_range") if k in env_kwargs}
+    return ConfigurationDecoder(spec, numeric=numeric, **kwargs)
 
 
 # ------------------------------------------------------------------------------ the card
@@ -413,7 +420,7 @@ class WarmStart:
         n_in = weights[0][0].shape[1]
         self.obs_mean = np.asarray(norm.get("obs_mean", np.zeros(n_in)), float)
         self.obs_std = np.asarray(norm.get("obs_std", np.ones(n_in)), float)
-        self._env = None
+        self._decoder: ConfigurationDecoder | None = None
 
     # ------------------------------------------------------------------------------ files
     @classmethod
@@ -476,23 +483,23 @@ class WarmStart:
         x = (np.asarray(obs, dtype=np.float64) - self.obs_mean) / self.obs_std
         return mlp_forward(x, self.weights, self.activation, self.output)
 
-    def _decoder(self):
-        if self._env is None:
-            from ..envs.hover_config import HoverConfigEnv
+    def decoder(self, spec: UVMSSpec, numeric=None) -> ConfigurationDecoder:
+        """The action decoder for ``spec`` with the card's env settings (norm, yaw range), kept for reuse."""
+        if self._decoder is None or self._decoder.spec is not spec:
+            self._decoder = decoder_for(spec, self.card.get("env_kwargs", {}), numeric)
+        return self._decoder
 
-            self._env = HoverConfigEnv(**self.card.get("env_kwargs", {}))
-        return self._env
-
-    def configuration(self, task: Task) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def configuration(self, task: Task, spec: UVMSSpec | None = None):
         """(eta, q, lam, thrust) predicted for a task (lam and thrusts from the fixed-configuration
         LP, its roll row relaxed by :data:`START_SLACK`)."""
-        env = self._decoder()
-        return env.decode(self.predict(env.observe(task)), slack=START_SLACK)
+        dec = self.decoder(spec if spec is not None else load_spec())
+        a = self.predict(dec.observation(task)[0])
+        return dec.decode(task, np.clip(a, -1.0, 1.0), slack=START_SLACK)
 
     def start(self, problem, task: Task) -> np.ndarray:
         """A full start vector for ``problem`` (its own layout) at ``task``."""
-        eta, q, lam, thrust = self.configuration(task)
-        return problem.pack(eta, q, lam, thrust if problem.actuators == "allocation" else None)
+        dec = self.decoder(problem.spec, problem.numeric)
+        return dec.start(problem, task, self.predict(dec.observation(task)[0]))
 
     def inference_time(self, n: int = 2000) -> float:
         """Median seconds per single-observation forward pass (measured)."""

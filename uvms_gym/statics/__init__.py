@@ -1,5 +1,9 @@
 """UVMS statics: tau = g(eta2, q) + J^T h_e (thesis eq. 3.2), actuator limits, wrench capacity.
 
+This module holds the general forms (box limits, the wrench map, the fixed-configuration LP on a
+general LP solver); :mod:`uvms_gym.statics.level` the fast level-vehicle statics and the
+closed-form two-variable LP that the configuration env and the NLP starts use.
+
 ``h_e = [lam_f e_f; lam_mu e_mu]`` is the wrench the end effector applies to the environment,
 with unit axes e_f = I_R_E a_f and e_mu = I_R_E a_mu fixed in the EE frame (thesis eq. 3.6).
 """
@@ -11,11 +15,24 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import linprog
 
-from .models._checks import check_vector
-from .models.pinocchio_model import PinocchioModel
-from .spec import UVMSSpec
+from ..models.pinocchio_model import PinocchioModel
+from ..spec import UVMSSpec
+from ..validation import TOLERANCE, check_vector
 
-__all__ = ["NORMS", "ACTUATORS", "box_limits", "wrench_norm", "wrench_map", "FixedWrench", "max_wrench"]
+__all__ = [
+    "TOLERANCE",
+    "LevelStatics",
+    "LevelState",
+    "WrenchLP",
+    "WrenchResult",
+    "NORMS",
+    "ACTUATORS",
+    "box_limits",
+    "wrench_norm",
+    "wrench_map",
+    "FixedWrench",
+    "max_wrench",
+]
 
 NORMS = ("l1", "l2", "linf")
 ACTUATORS = ("allocation", "box")
@@ -150,3 +167,6 @@ def _pareto_vertices(best_along, tol: float = 1e-9) -> list[np.ndarray]:
             found.append(c)
             stack += [(a, c), (c, b)]
     return found
+
+
+from .level import LevelState, LevelStatics, WrenchLP, WrenchResult  # noqa: E402  (it uses the above)

@@ -1,4 +1,4 @@
-"""Fast statics for the one-step configuration env: one Pinocchio pass and a two-variable LP.
+"""Fast level-vehicle statics (configuration env, NLP starts): one Pinocchio pass and a two-variable LP.
 
 With the vehicle level (roll = pitch = 0) the statics of a UVMS depend on the joint angles only:
 the restoring vector g(q) and the wrench map E(q) = J^T [e_f 0; 0 e_mu] are invariant under
@@ -33,8 +33,8 @@ import numpy as np
 import pinocchio as pin
 
 from ..models.pinocchio_model import PinocchioModel
-from ..optim.verify import TOLERANCE
-from ..statics import NORMS, max_wrench, wrench_norm
+from ..validation import TOLERANCE
+from . import NORMS, max_wrench, wrench_norm
 
 __all__ = ["LevelStatics", "LevelState", "WrenchLP", "WrenchResult"]
 

@@ -7,11 +7,10 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from uvms_gym.envs._statics import LevelStatics, WrenchLP
 from uvms_gym.geometry import rot_z
 from uvms_gym.models.pinocchio_model import PinocchioModel
 from uvms_gym.spec import spec_from_dict
-from uvms_gym.statics import max_wrench, wrench_map
+from uvms_gym.statics import LevelStatics, WrenchLP, max_wrench, wrench_map
 
 if sys.version_info >= (3, 11):
     import tomllib
