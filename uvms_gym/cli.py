@@ -11,7 +11,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .spec import SpecError, UVMSSpec, load_spec
+from .optim.solvers import SOLVERS
+from .optim.starts import start_names
+from .spec import DEFAULT_SPEC, SpecError, load_spec
+from .statics import ACTUATORS, NORMS
 
 __all__ = ["main"]
 
@@ -20,45 +23,10 @@ class CLIError(Exception):
     """A user error: printed as one line, exit status 2."""
 
 
-def _spec_dict(spec: UVMSSpec) -> dict:
-    v, a, t = spec.vehicle, spec.arm, spec.thrusters
-    return {
-        "name": spec.name,
-        "source": spec.source,
-        "n_joints": spec.n_joints,
-        "n_thrusters": spec.n_thrusters,
-        "vehicle_mass": v.mass,
-        "vehicle_volume": v.volume,
-        "tcm": t.tcm.tolist(),
-        "u_min": t.u_min.tolist(),
-        "u_max": t.u_max.tolist(),
-        "dh": a.dh.tolist(),
-        "joint_lower": a.joint_lower.tolist(),
-        "joint_upper": a.joint_upper.tolist(),
-        "torque_limits": a.torque_limits.tolist(),
-    }
-
-
-def _reach_configuration(spec: UVMSSpec) -> tuple[np.ndarray, np.ndarray]:
-    """A showcase configuration: arm in the vehicle's x-z plane, EE x-axis forward, EE at the valve.
-
-    Not an optimum (that is the NLP's job): it only places the UVMS next to the panel.
-    """
-    from .models.pinocchio_model import numeric_model
-
-    lo, hi = spec.arm.joint_lower, spec.arm.joint_upper
-    q = np.clip(np.zeros(spec.n_joints), lo, hi)
-    if spec.n_joints >= 3:
-        q[1] = np.clip(1.2854, lo[1], hi[1])
-        q[2] = np.clip(np.pi / 2 - q[1], lo[2], hi[2])
-    p_V, _ = numeric_model(spec).fk(np.zeros(6), q)
-    return np.concatenate([-p_V, np.zeros(3)]), q
-
-
 def _cmd_spec(args) -> int:
     spec = load_spec(args.spec)
     if args.json:
-        print(json.dumps(_spec_dict(spec)))
+        print(json.dumps(spec.to_dict()))
     else:
         print(spec.summary())
     return 0
@@ -117,79 +85,14 @@ def _cmd_case_study(args) -> int:
     return 0 if result["summary"]["all_success"] else 1
 
 
-def _demo_table(results: dict[int, dict]) -> str:
-    s1, s4 = results[1]["summary"], results[4]["summary"]
-
-    def viol(s):
-        return "n/a" if s["max_violation"] is None else f"{s['max_violation']:.1e}"
-
-    rows = [
-        ("", "case 1: re-solve", "case 4: tracker"),
-        ("exact solves", str(s1["exact_solves"]), str(s4["exact_solves"])),
-        ("median step time", f"{1e3 * s1['median_step_time_s']:.2f} ms", f"{1e3 * s4['median_step_time_s']:.2f} ms"),
-        ("final wrench margin", f"{s1['final_objective']:.4f}", f"{s4['final_objective']:.4f}"),
-        ("max constraint violation", viol(s1), viol(s4)),
-        ("all steps verified", str(s1["all_success"]), str(s4["all_success"])),
-    ]
-    width = [max(len(r[i]) for r in rows) for i in range(3)]
-    return "\n".join("  " + "  ".join(c.ljust(w) for c, w in zip(r, width, strict=True)) for r in rows)
-
-
 def _cmd_demo(args) -> int:
-    from .eval.case_studies import compare_cases, run_case_study
+    from .eval.demo import run_demo
 
-    spec = load_spec(args.spec)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    print(spec.summary())
-    eta, q = _reach_configuration(spec)
-    png = out / "uvms_valve_panel.png"
-    _render_png(spec, eta, q, png)
-    print(f"\nsnapshot of the UVMS at the valve panel: {png}")
-
-    print("\nthesis case study 1 (re-solve every pose) and case study 4 (KKT-sensitivity tracker):")
-    results = {n: run_case_study(n, out / f"case-{n}", spec=spec) for n in (1, 4)}
-    print(_demo_table(results))
-    for line in compare_cases(results):
-        print(f"  {line}")
-    print(f"\nJSON, plots and snapshots in {out}/case-1 and {out}/case-4")
-    print("\nwarm start: 20 tasks of the default distribution, cold start vs the shipped policy (IPOPT):")
-    print(_warm_start_table(spec, n=20))
-    return 0
-
-
-def _warm_start_table(spec: UVMSSpec, n: int) -> str:
-    from .optim import HoverProblem
-    from .tasks import sample_tasks
-
-    problem = HoverProblem(spec)
-    stats: dict[str, list] = {"cold": [], "policy": []}
-    for task in sample_tasks(n, seed=12345):
-        for start in stats:  # interleaved, so machine drift hits both alike
-            sol = problem.solve(task.pose, start=start, w=task.w)
-            stats[start].append((sol.success, sol.solve_time_s, sol.iterations, sol.objective))
-    lines = ["  start   success  median time  median iterations"]
-    for start, rows in stats.items():
-        ok, t, it, _ = (np.array(c, float) for c in zip(*rows, strict=True))
-        lines.append(f"  {start:<7} {100 * ok.mean():5.0f}%  {1e3 * np.median(t):8.1f} ms  {np.median(it):10.0f}")
-    return "\n".join(lines)
-
-
-def _render_png(spec: UVMSSpec, eta, q, path: Path, camera: str = "overview") -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from .models.mujoco_model import MujocoModel
-
-    sim = MujocoModel(spec, scene="valve_panel")
-    sim.set_state(eta, q)
     try:
-        image = sim.render(width=960, height=720, camera=camera)
-    except Exception as exc:  # OpenGL/OSMesa missing: say so instead of a C traceback
-        raise CLIError(f"offscreen rendering failed ({exc}); install libosmesa6 and set MUJOCO_GL=osmesa") from None
-    plt.imsave(path, image)
+        run_demo(load_spec(args.spec), Path(args.out))
+    except RuntimeError as exc:  # offscreen rendering unavailable: one line, not a C traceback
+        raise CLIError(str(exc)) from None
+    return 0
 
 
 def _cmd_solve(args) -> int:
@@ -403,21 +306,19 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("spec", help="print the UVMS spec summary")
-    p.add_argument("--spec", default="girona500_arm5e", help="shipped spec name or TOML path")
+    p.add_argument("--spec", default=DEFAULT_SPEC, help="shipped spec name or TOML path")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_cmd_spec)
 
     p = sub.add_parser("solve", help="optimal hovering configuration for one EE pose")
     p.add_argument("--pose", nargs=6, type=float, required=True, metavar=("X", "Y", "Z", "ROLL", "PITCH", "YAW"))
     p.add_argument("--w", type=float, default=0.9, help="moment weight in [0, 1] (default 0.9)")
-    p.add_argument("--norm", choices=["l1", "l2", "linf"], default="l1")
-    p.add_argument("--actuators", choices=["allocation", "box"], default="allocation")
-    p.add_argument("--solver", choices=["ipopt", "sqp", "slsqp"], default="ipopt")
-    p.add_argument(
-        "--start", choices=["cold", "policy", "nearest"], default="cold", help="cold (default), policy or nearest"
-    )
+    p.add_argument("--norm", choices=NORMS, default="l1")
+    p.add_argument("--actuators", choices=ACTUATORS, default="allocation")
+    p.add_argument("--solver", choices=SOLVERS, default="ipopt")
+    p.add_argument("--start", choices=start_names(), default="cold", help="cold (default), policy or nearest")
     p.add_argument("--free-attitude", action="store_true", help="let roll/pitch move within the spec's limits")
-    p.add_argument("--spec", default="girona500_arm5e", help="shipped spec name or TOML path")
+    p.add_argument("--spec", default=DEFAULT_SPEC, help="shipped spec name or TOML path")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_cmd_solve)
 
@@ -435,7 +336,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=1)
     p.add_argument("--multistart-k", type=int, default=8, help="random starts per multistart")
     p.add_argument("--seed", type=int, default=0, help="seed of the multistart's random starts")
-    p.add_argument("--spec", default="girona500_arm5e")
+    p.add_argument("--spec", default=DEFAULT_SPEC)
     p.add_argument("--json", required=True, help="output JSON")
     p.add_argument("--plots", help="directory for PNG plots")
     p.add_argument("--compiled", action="store_true", help="IPOPT on the NLP compiled to C (needs a C compiler)")
@@ -450,7 +351,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-cases", action="store_true", help="skip the case-study paths")
     p.add_argument("--no-policy", action="store_true", help="skip the policy-seeded tracker")
     p.add_argument("--compiled", action="store_true", help="exact solves on the NLP compiled to C")
-    p.add_argument("--spec", default="girona500_arm5e")
+    p.add_argument("--spec", default=DEFAULT_SPEC)
     p.add_argument("--json", help="output JSON")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_cmd_benchmark_paths, outputs={"json": "file"})
@@ -463,7 +364,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--multistart-k", type=int, default=8)
     p.add_argument("--backend", choices=["process", "ray"], default="process")
     p.add_argument("--with-policy", action="store_true", help="also start from the shipped policy (relabelling round)")
-    p.add_argument("--spec", default="girona500_arm5e")
+    p.add_argument("--spec", default=DEFAULT_SPEC)
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_cmd_dataset, outputs={"out": "file"})
 
@@ -474,7 +375,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True)
     p.add_argument("--policy", default="default", help="policy path (stem, .npz or .json) or 'default'")
     p.add_argument("--tol", type=float, default=0.003, help="relative margin a relabelled task may lose")
-    p.add_argument("--spec", default="girona500_arm5e")
+    p.add_argument("--spec", default=DEFAULT_SPEC)
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_cmd_dataset_relabel, outputs={"out": "file"})
 
@@ -505,16 +406,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="out/case-study", help="output directory")
     p.add_argument("--steps", type=int, default=100, help="poses along the path (default 100)")
     p.add_argument("--no-render", action="store_true", help="skip the MuJoCo snapshots")
-    p.add_argument("--spec", default="girona500_arm5e")
+    p.add_argument("--spec", default=DEFAULT_SPEC)
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     p.set_defaults(func=_cmd_case_study, outputs={"out": "dir"})
 
     p = sub.add_parser("build", help="compile the C++ verification and the default problem's C code now")
-    p.add_argument("--spec", default="girona500_arm5e")
+    p.add_argument("--spec", default=DEFAULT_SPEC)
     p.set_defaults(func=_cmd_build)
 
     p = sub.add_parser("demo", help="the main job: spec summary, snapshot, case studies 1 and 4")
-    p.add_argument("--spec", default="girona500_arm5e", help="shipped spec name or TOML path")
+    p.add_argument("--spec", default=DEFAULT_SPEC, help="shipped spec name or TOML path")
     p.add_argument("--out", default="out/demo", help="output directory")
     p.set_defaults(func=_cmd_demo, outputs={"out": "dir"})
 
@@ -525,7 +426,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--configuration", default="optimal", help="optimal (the NLP's) or nominal (level, IK)")
     p.add_argument("--valve-friction", type=float, help="valve dry friction, N m (default: the scene's)")
     p.add_argument("--w", type=float, default=1.0, help="moment weight of the plan in [0, 1] (default 1)")
-    p.add_argument("--spec", default="girona500_arm5e")
+    p.add_argument("--spec", default=DEFAULT_SPEC)
     p.add_argument("--json", help="output JSON")
     p.add_argument("--frames", help="directory for PNG frames and an animated GIF of the first episode")
     p.set_defaults(func=_cmd_intervene, outputs={"json": "file", "frames": "dir"})
@@ -535,7 +436,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--frictions", help="comma-separated N m (default: 0.2x..1.6x the optimal predicted margin)")
     p.add_argument("--w", type=float, default=1.0)
-    p.add_argument("--spec", default="girona500_arm5e")
+    p.add_argument("--spec", default=DEFAULT_SPEC)
     p.add_argument("--json", help="output JSON")
     p.add_argument("--plot", help="output PNG")
     p.set_defaults(func=_cmd_valve_sweep, outputs={"json": "file", "plot": "file"})
@@ -543,7 +444,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("push-test", help="ramp an external EE wrench; largest held vs the LP's prediction")
     p.add_argument("--configuration", default="optimal", help="optimal or nominal")
     p.add_argument("--w", type=float, default=1.0)
-    p.add_argument("--spec", default="girona500_arm5e")
+    p.add_argument("--spec", default=DEFAULT_SPEC)
     p.add_argument("--json", help="output JSON")
     p.set_defaults(func=_cmd_push_test, outputs={"json": "file"})
     return parser

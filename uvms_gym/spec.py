@@ -22,7 +22,10 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-__all__ = ["SpecError", "UVMSSpec", "Fluid", "Vehicle", "Thrusters", "Arm", "load_spec"]
+__all__ = ["DEFAULT_SPEC", "SpecError", "UVMSSpec", "Fluid", "Vehicle", "Thrusters", "Arm", "load_spec"]
+
+
+DEFAULT_SPEC = "girona500_arm5e"  # the shipped default: Girona500 AUV + ECA ARM 5E Micro
 
 
 class SpecError(ValueError):
@@ -167,6 +170,25 @@ class UVMSSpec:
     def nv(self) -> int:
         """Dimension of the body-fixed system velocity zeta = [v1, v2, qdot]."""
         return 6 + self.arm.n
+
+    def to_dict(self) -> dict:
+        """The spec's main numbers as JSON-ready Python types (what ``uvms-gym spec --json`` prints)."""
+        v, a, t = self.vehicle, self.arm, self.thrusters
+        return {
+            "name": self.name,
+            "source": self.source,
+            "n_joints": self.n_joints,
+            "n_thrusters": self.n_thrusters,
+            "vehicle_mass": v.mass,
+            "vehicle_volume": v.volume,
+            "tcm": t.tcm.tolist(),
+            "u_min": t.u_min.tolist(),
+            "u_max": t.u_max.tolist(),
+            "dh": a.dh.tolist(),
+            "joint_lower": a.joint_lower.tolist(),
+            "joint_upper": a.joint_upper.tolist(),
+            "torque_limits": a.torque_limits.tolist(),
+        }
 
     def summary(self) -> str:
         """A human-readable multi-line summary of the spec."""
@@ -320,7 +342,7 @@ def spec_from_dict(data: dict, source: str = "") -> UVMSSpec:
     )
 
 
-def load_spec(name_or_path: str | Path = "girona500_arm5e") -> UVMSSpec:
+def load_spec(name_or_path: str | Path = DEFAULT_SPEC) -> UVMSSpec:
     """Load and validate a UVMS spec.
 
     Args:

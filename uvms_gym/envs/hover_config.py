@@ -12,7 +12,7 @@ from gymnasium import spaces
 from ..geometry import rpy_to_matrix
 from ..optim.problem import HoverProblem
 from ..optim.starts import OBS_HIGH, OBS_LOW, ConfigurationDecoder
-from ..spec import UVMSSpec, load_spec
+from ..spec import DEFAULT_SPEC, UVMSSpec, load_spec
 from ..tasks import DEFAULT_BOUNDS, DEFAULT_WEIGHTS, Task
 from ..validation import check_axis, check_vector, check_weight
 
@@ -167,7 +167,7 @@ class HoverConfigEnv(gym.Env):
 
     def __init__(
         self,
-        spec: str | UVMSSpec = "girona500_arm5e",
+        spec: str | UVMSSpec = DEFAULT_SPEC,
         norm: str = "l1",
         margin_weight: float = 1.0,
         orientation_weight: float = 100.0,

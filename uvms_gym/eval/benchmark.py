@@ -38,7 +38,7 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 
 from ..optim import HoverProblem
-from ..spec import load_spec
+from ..spec import DEFAULT_SPEC, load_spec
 from ..tasks import Task
 
 __all__ = ["STARTS", "run_benchmark", "summarize"]
@@ -139,7 +139,7 @@ def run_benchmark(
     tasks: Sequence[Task],
     starts: Sequence[str] = ("cold",),
     solvers: Sequence[str] = ("ipopt",),
-    spec: str = "girona500_arm5e",
+    spec: str = DEFAULT_SPEC,
     workers: int = 1,
     multistart_k: int = 8,
     seed: int = 0,

@@ -11,11 +11,11 @@ from collections.abc import Callable
 
 import numpy as np
 
-from .case_studies import CASES, first_solution
 from ..optim import HoverProblem
 from ..planning import ee_path, plan
-from ..spec import load_spec
+from ..spec import DEFAULT_SPEC, load_spec
 from ..tasks import sample_tasks
+from .case_studies import CASES, first_solution
 
 __all__ = ["random_paths", "run_path_benchmark"]
 
@@ -75,7 +75,7 @@ def run_path_benchmark(
     n: int = 50,
     seed: int = 0,
     n_steps: int = 50,
-    spec: str = "girona500_arm5e",
+    spec: str = DEFAULT_SPEC,
     include_cases: bool = True,
     with_policy: bool = True,
     progress: Callable[[int], None] | None = None,

@@ -36,7 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from ..optim import HoverProblem
-from ..spec import UVMSSpec, load_spec
+from ..spec import DEFAULT_SPEC, UVMSSpec, load_spec
 from ..tasks import Task, TaskFileError, parse_tasks, sample_tasks
 
 try:
@@ -383,7 +383,7 @@ def build_dataset(
     out: str | Path,
     workers: int = 2,
     multistart_k: int = 16,
-    spec: str = "girona500_arm5e",
+    spec: str = DEFAULT_SPEC,
     backend: str = "process",
     progress: bool = True,
     with_policy: bool = False,
@@ -548,7 +548,7 @@ def relabel_dataset(
     out: str | Path,
     policy="default",
     tol: float = 0.003,
-    spec: str = "girona500_arm5e",
+    spec: str = DEFAULT_SPEC,
     progress: bool = True,
 ) -> tuple[int, int]:
     """Prefer labels the policy reaches: re-solve every task from ``policy``'s start and, where the
