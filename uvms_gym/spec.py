@@ -7,6 +7,9 @@ in a user's file never reaches CasADi, Pinocchio or MuJoCo.
 
 from __future__ import annotations
 
+import dataclasses
+import hashlib
+import json
 import math
 import sys
 from dataclasses import dataclass, field
@@ -22,7 +25,7 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-__all__ = ["DEFAULT_SPEC", "SpecError", "UVMSSpec", "Fluid", "Vehicle", "Thrusters", "Arm", "load_spec"]
+__all__ = ["DEFAULT_SPEC", "SpecError", "UVMSSpec", "spec_hash", "Fluid", "Vehicle", "Thrusters", "Arm", "load_spec"]
 
 
 DEFAULT_SPEC = "girona500_arm5e"  # the shipped default: Girona500 AUV + ECA ARM 5E Micro
@@ -369,3 +372,28 @@ def load_spec(name_or_path: str | Path = DEFAULT_SPEC) -> UVMSSpec:
     except tomllib.TOMLDecodeError as exc:
         raise SpecError(f"{source}: not valid TOML: {exc}") from None
     return spec_from_dict(data, source=source)
+
+
+# ------------------------------------------------------------------------------ identity
+def _canonical(value):
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return {f.name: _canonical(getattr(value, f.name)) for f in dataclasses.fields(value) if f.name != "source"}
+    if isinstance(value, np.ndarray):
+        return _canonical(value.tolist())
+    if isinstance(value, (list, tuple)):
+        return [_canonical(v) for v in value]
+    if value is None or isinstance(value, (bool, str)):
+        return value
+    if isinstance(value, (int, float, np.integer, np.floating)):
+        return float(value) + 0.0  # one representation per value (-0.0 -> 0.0, 1 -> 1.0)
+    raise TypeError(f"spec_hash: cannot canonicalise {type(value).__name__}")
+
+
+def spec_hash(spec: UVMSSpec) -> str:
+    """SHA-256 (hex) of a spec's canonical content: every field but ``source``, as sorted compact JSON.
+
+    Two specs with equal values hash alike wherever they were loaded from (a copied TOML with a
+    changed comment keeps its hash; any changed value, name or description changes it).
+    """
+    text = json.dumps(_canonical(spec), sort_keys=True, separators=(",", ":"), allow_nan=False)
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()

@@ -21,8 +21,6 @@ index) are skipped with a :class:`DatasetWarning` naming the line. The output fi
 from __future__ import annotations
 
 import contextlib
-import dataclasses
-import hashlib
 import json
 import math
 import os
@@ -36,7 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from ..optim import HoverProblem
-from ..spec import DEFAULT_SPEC, UVMSSpec, load_spec
+from ..spec import DEFAULT_SPEC, UVMSSpec, load_spec, spec_hash
 from ..tasks import Task, TaskFileError, parse_tasks, sample_tasks
 
 try:
@@ -82,30 +80,6 @@ class DatasetWarning(UserWarning):
 
 
 # ------------------------------------------------------------------------------ provenance
-def _canonical(value):
-    if dataclasses.is_dataclass(value) and not isinstance(value, type):
-        return {f.name: _canonical(getattr(value, f.name)) for f in dataclasses.fields(value) if f.name != "source"}
-    if isinstance(value, np.ndarray):
-        return _canonical(value.tolist())
-    if isinstance(value, (list, tuple)):
-        return [_canonical(v) for v in value]
-    if value is None or isinstance(value, (bool, str)):
-        return value
-    if isinstance(value, (int, float, np.integer, np.floating)):
-        return float(value) + 0.0  # one representation per value (-0.0 -> 0.0, 1 -> 1.0)
-    raise TypeError(f"spec_hash: cannot canonicalise {type(value).__name__}")
-
-
-def spec_hash(spec: UVMSSpec) -> str:
-    """SHA-256 (hex) of a spec's canonical content: every field but ``source``, as sorted compact JSON.
-
-    Two specs with equal values hash alike wherever they were loaded from (a copied TOML with a
-    changed comment keeps its hash; any changed value, name or description changes it).
-    """
-    text = json.dumps(_canonical(spec), sort_keys=True, separators=(",", ":"), allow_nan=False)
-    return hashlib.sha256(text.encode("utf-8")).hexdigest()
-
-
 def _show(key: str, value) -> str:
     if isinstance(value, str) and len(value) == 64 and key in ("spec_hash", "policy"):
         return value[:12]
