@@ -17,24 +17,10 @@ from .helpers import assert_finite_info, assert_same
 ENV_ID = "uvms_gym/ValveTurn-v0"
 
 
-@pytest.fixture(scope="module")
-def torque_env():
-    e = ValveTurnEnv()
-    yield e
-    e.close()
-
-
-@pytest.fixture(scope="module")
-def setpoint_env():
-    e = ValveTurnEnv(control="setpoint")
-    yield e
-    e.close()
-
-
 def scripted(obs, info, env):
     """Set-point policy: move the vehicle so the EE reaches the handle, then turn the wrist (q4)."""
     a = np.zeros(env.action_space.shape, dtype=np.float32)
-    step = env.unwrapped._sp_step
+    step = env.unwrapped.controller.step_size
     if not info["grasped"]:
         eta = env.unwrapped.sim.state()[0]
         want = eta[:3] + obs[23:26]  # the handle-minus-EE vector
@@ -129,10 +115,20 @@ def _random_steps(env, n, seed, scale=1.0):
     return episodes
 
 
+def test_random_torque_steps_stay_finite(torque_env):
+    assert _random_steps(torque_env, 1500, seed=0) >= 2  # full random thrust ends episodes within ~100 steps
+
+
+def test_random_setpoint_steps_stay_finite(setpoint_env):
+    _random_steps(setpoint_env, 1500, seed=1)
+
+
+@pytest.mark.slow
 def test_ten_thousand_random_torque_steps_stay_finite(torque_env):
     assert _random_steps(torque_env, 10_000, seed=0) >= 10
 
 
+@pytest.mark.slow
 def test_ten_thousand_random_setpoint_steps_stay_finite(setpoint_env):
     _random_steps(setpoint_env, 10_000, seed=1)
 

@@ -1,4 +1,11 @@
-"""ValveTurn-v0: MuJoCo dynamics of the UVMS reaching, grasping and turning the panel's T-bar valve."""
+"""ValveTurn-v0: the Gymnasium adapter over the valve physics, task and set-point controller.
+
+Three parts, as dm_control separates Physics, Task and Environment:
+:class:`~uvms_gym.envs._valve_sim.ValveSim` (MuJoCo model with the grasp weld),
+:class:`~uvms_gym.envs.valve_task.ValveTask` (reset randomisation, observation, reward,
+termination) and :class:`~uvms_gym.envs.setpoint_controller.SetpointController` (gains, control
+law). :class:`ValveTurnEnv` validates arguments, options and actions and calls them in order.
+"""
 
 from __future__ import annotations
 
@@ -15,6 +22,8 @@ from ..models.rendering import CameraConfig, Renderer
 from ..spec import UVMSSpec, load_spec
 from ..validation import check_scalar, check_vector
 from ._valve_sim import ValveSim
+from .setpoint_controller import SetpointController
+from .valve_task import StepEvents, ValveTask
 
 __all__ = ["ValveTurnEnv", "DEFAULT_START"]
 
@@ -28,17 +37,21 @@ DEFAULT_START = {
     )
 }
 
-_OPTION_KEYS = ("target_angle", "current", "ee_offset")
+V0_WEIGHTS = {
+    "turn_weight": 10.0,
+    "distance_weight": 1.0,
+    "effort_weight": 0.05,
+    "saturation_weight": 0.1,
+    "grasp_bonus": 2.0,
+    "success_bonus": 10.0,
+    "failure_penalty": 10.0,
+}
 
 
 def _display_available() -> bool:
     if sys.platform in ("darwin", "win32"):
         return True
     return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
-
-
-def _wrap(angle):
-    return (angle + np.pi) % (2.0 * np.pi) - np.pi
 
 
 def _start_configuration(spec: UVMSSpec, sim: ValveSim, handle: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -196,22 +209,34 @@ class ValveTurnEnv(gym.Env):
     | ``width``, ``height``, ``camera`` | 640, 480, ``"overview"`` | image size and MuJoCo camera (``"overview"``, ``"side"``, ``"wide"``) |
 
     Attributes of interest: ``sim`` (the :class:`~uvms_gym.envs._valve_sim.ValveSim`, a
-    ``MujocoModel``: ``sim.state()``, ``sim.model``, ``sim.data``), ``dt`` (s per env step),
-    ``weights`` (the reward weights).
+    ``MujocoModel``: ``sim.state()``, ``sim.model``, ``sim.data``), ``task`` (the
+    :class:`~uvms_gym.envs.valve_task.ValveTask`: randomisation, observation, reward,
+    termination), ``controller`` (the
+    :class:`~uvms_gym.envs.setpoint_controller.SetpointController`; its ``setpoint`` is the
+    controller's state), ``dt`` (s per env step), ``weights`` (the reward weights).
+
+    The 1000-step limit is the registration's ``max_episode_steps``: an env constructed directly
+    (``ValveTurnEnv(...)``, not ``gymnasium.make``) never truncates; wrap it in
+    ``gymnasium.wrappers.TimeLimit`` yourself. ``copy.deepcopy`` and pickle (cloudpickle too)
+    give an env that steps bit-identically to the original; the pickle holds the spec, the
+    arguments and the MuJoCo state (about 10 kB), not the compiled model.
 
     ## Version History
 
-    * v0: initial version.
+    * v0: initial version. Kept registered and unchanged for reproducibility; new work should
+      use ``uvms_gym/ValveTurn-v1`` (:class:`~uvms_gym.envs.valve_turn_v1.ValveTurnV1Env`:
+      a reward that never pays for crashing, the set-point offset observed, ``is_success``).
     """
 
     metadata = {
         "render_modes": ["rgb_array", "human"] if _display_available() else ["rgb_array"],
         "render_fps": 25,
     }
+    _task_cls: type[ValveTask] = ValveTask
 
-    # Controller gains (setpoint mode), per body-frame axis [surge, sway, heave, roll, pitch, yaw] and joint.
-    KP_VEHICLE = np.array([450.0, 450.0, 450.0, 0.0, 160.0, 160.0])
-    KD_VEHICLE = np.array([500.0, 500.0, 500.0, 0.0, 150.0, 150.0])
+    # Controller gains (setpoint mode), kept here for callers of v0's class attributes.
+    KP_VEHICLE = SetpointController.KP_VEHICLE
+    KD_VEHICLE = SetpointController.KD_VEHICLE
 
     def __init__(
         self,
@@ -226,13 +251,13 @@ class ValveTurnEnv(gym.Env):
         current_tau: float = 10.0,
         observe_current: bool = True,
         setpoint_step: tuple[float, float, float] = (0.02, 0.04, 0.08),
-        turn_weight: float = 10.0,
-        distance_weight: float = 1.0,
-        effort_weight: float = 0.05,
-        saturation_weight: float = 0.1,
-        grasp_bonus: float = 2.0,
-        success_bonus: float = 10.0,
-        failure_penalty: float = 10.0,
+        turn_weight: float = V0_WEIGHTS["turn_weight"],
+        distance_weight: float = V0_WEIGHTS["distance_weight"],
+        effort_weight: float = V0_WEIGHTS["effort_weight"],
+        saturation_weight: float = V0_WEIGHTS["saturation_weight"],
+        grasp_bonus: float = V0_WEIGHTS["grasp_bonus"],
+        success_bonus: float = V0_WEIGHTS["success_bonus"],
+        failure_penalty: float = V0_WEIGHTS["failure_penalty"],
         workspace: tuple = ((-4.0, 0.15), (-3.0, 3.0), (-2.5, 1.7)),
         render_mode: str | None = None,
         width: int = 640,
@@ -259,9 +284,8 @@ class ValveTurnEnv(gym.Env):
             "grasp_bonus": grasp_bonus,
             "success_bonus": success_bonus,
             "failure_penalty": failure_penalty,
-            "current_sigma": current_sigma,
         }
-        for name, value in weights.items():
+        for name, value in {**weights, "current_sigma": current_sigma}.items():
             check_scalar(value, name, 0.0)
         target_angle = check_scalar(target_angle, "target_angle", -4 * math.pi, 4 * math.pi)
         speed = check_vector(current_speed, 2, "current_speed")
@@ -277,56 +301,41 @@ class ValveTurnEnv(gym.Env):
         self.spec_uvms = spec if isinstance(spec, UVMSSpec) else load_spec(spec)
         self.control = control
         self.frame_skip = int(frame_skip)
-        self.target_angle_default = float(target_angle)
-        self.angle_tolerance, self.grasp_tolerance = float(angle_tolerance), float(grasp_tolerance)
-        self.current_speed, self.current_sigma, self.current_tau = speed, float(current_sigma), float(current_tau)
-        self.weights = {k: float(v) for k, v in weights.items() if k != "current_sigma"}
-        self.workspace = box
         self.render_mode = render_mode
         self.width, self.height, self.camera = int(width), int(height), str(camera)
 
         self.sim = ValveSim(self.spec_uvms)
-        sim, spec_u = self.sim, self.spec_uvms
-        self.n, self.p = spec_u.n_joints, spec_u.n_thrusters
+        sim = self.sim
+        self.n, self.p = self.spec_uvms.n_joints, self.spec_uvms.n_thrusters
         self.dt = float(sim.model.opt.timestep) * self.frame_skip
         self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.dt))}
-        self._q_lo, self._q_hi = spec_u.arm.joint_lower.copy(), spec_u.arm.joint_upper.copy()
-        self._ctrl_lo, self._ctrl_hi = sim.ctrl_lo.copy(), sim.ctrl_hi.copy()
-        self._handle = sim.data.xpos[sim.body_valve].copy()  # the T-bar centre lies on the hinge axis
-        self._start_eta, self._start_q = _start_configuration(spec_u, sim, self._handle)
-        self._S_pinv = np.linalg.pinv(spec_u.thrusters.tcm)
-        n = self.n
-        # Joint gains: stiff enough to hold, soft enough for the zero-order hold at the env rate.
-        self._kp_q = np.full(n, 40.0)
-        self._kd_q = np.full(n, 4.0)
-        if n >= 2:
-            self._kp_q[-2:], self._kd_q[-2:] = [20.0, 10.0], [0.5, 0.0]
-        self._sp_step = np.concatenate([np.full(3, step[0]), [step[1]], np.full(n, step[2])])
+        handle = sim.data.xpos[sim.body_valve].copy()
+        start = _start_configuration(self.spec_uvms, sim, handle)
+        self.task = self._task_cls(
+            sim,
+            start,
+            self.dt,
+            target_angle=float(target_angle),
+            angle_tolerance=float(angle_tolerance),
+            grasp_tolerance=float(grasp_tolerance),
+            current_speed=speed,
+            current_sigma=float(current_sigma),
+            current_tau=float(current_tau),
+            observe_current=bool(observe_current),
+            workspace=box,
+            weights={k: float(v) for k, v in weights.items()},
+        )
+        self.controller = SetpointController(sim, step)
 
-        nu = self.p + n
-        self.action_space = spaces.Box(-1.0, 1.0, shape=(nu if control == "torque" else 4 + n,), dtype=np.float32)
-        self.observe_current = bool(observe_current)
-        size = 34 + 2 * (n - 4) - (0 if self.observe_current else 3)
+        nu = self.p + self.n
+        self.action_space = spaces.Box(
+            -1.0, 1.0, shape=(nu if control == "torque" else self.controller.size,), dtype=np.float32
+        )
+        size = self.task.observation_size(control)
         self.observation_space = spaces.Box(-1.0, 1.0, shape=(size,), dtype=np.float32)
-        self._ws_mid, self._ws_half = box.mean(axis=1), 0.5 * (box[:, 1] - box[:, 0])
-        self._ws_list = box.tolist()
-        self._q_mid, self._q_half = 0.5 * (self._q_hi + self._q_lo), 0.5 * (self._q_hi - self._q_lo)
+        self._ctrl_lo, self._ctrl_hi = sim.ctrl_lo.copy(), sim.ctrl_hi.copy()
         self._nact = self.action_space.shape[0]
         self._act_shape = self.action_space.shape
-        self._handle_list = self._handle.tolist()
-        self._ws_mid_list, self._ws_half_list = self._ws_mid.tolist(), self._ws_half.tolist()
-        self._q_mid_list, self._q_half_list = self._q_mid.tolist(), self._q_half.tolist()
-        self._qadr_list, self._dadr_list = sim.qpos_joints.tolist(), sim.dof_joints.tolist()
-        self._ctrl_lists = ((-self._ctrl_lo).tolist(), self._ctrl_hi.tolist())
-        self._err_buf, self._vel_buf, self._ctrl_buf = np.zeros(6), np.zeros(6), np.zeros(nu)
-        self._ou_k = self.dt / self.current_tau  # OU: dev <- (1 - k) dev + sigma sqrt(2 k) N(0, 1)
-        self._ou_noise = self.current_sigma * math.sqrt(2.0 * self._ou_k)
-
-        self._current_mean = np.zeros(3)
-        self._current_dev = np.zeros(3)
-        self._target = self.target_angle_default
-        self._setpoint = np.zeros(4 + n)
-        self._prev_err = 0.0
         self._reset_done = False
         self._renderer: Renderer | None = None
         self._viewer = None
@@ -337,108 +346,66 @@ class ValveTurnEnv(gym.Env):
             if check_scalar(value, name) <= 0:
                 raise ValueError(f"{name}: expected a positive number, got {value!r}")
 
+    # Task parameters and episode state, read through the task (one owner).
+    @property
+    def weights(self) -> dict[str, float]:
+        return self.task.weights
+
+    @property
+    def angle_tolerance(self) -> float:
+        return self.task.angle_tolerance
+
+    @property
+    def grasp_tolerance(self) -> float:
+        return self.task.grasp_tolerance
+
+    @property
+    def observe_current(self) -> bool:
+        return self.task.observe_current
+
+    @property
+    def target_angle_default(self) -> float:
+        return self.task.target_angle_default
+
+    @property
+    def workspace(self) -> np.ndarray:
+        return self.task.workspace
+
+    @property
+    def _target(self) -> float:  # read by uvms_gym.control.intervention
+        return self.task.target
+
+    @property
+    def _current_mean(self) -> np.ndarray:  # read by uvms_gym.control.intervention
+        return self.task.current_mean
+
     # ----------------------------------------------------------------------------- reset
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         options = {} if options is None else options
         if not isinstance(options, dict):
             raise ValueError(f"options: expected a dict, got {type(options).__name__}")
-        unknown = sorted(set(options) - set(_OPTION_KEYS))
-        if unknown:
-            raise ValueError(f"options: unknown key(s) {unknown} (expected some of {list(_OPTION_KEYS)})")
-        rng = self.np_random
-        sim = self.sim
-
-        yaw = float(self._start_eta[5] + rng.uniform(-0.1, 0.1))
-        margin = 0.02 * (self._q_hi - self._q_lo)
-        q = np.clip(self._start_q + rng.uniform(-0.05, 0.05, self.n), self._q_lo + margin, self._q_hi - margin)
-        if "ee_offset" in options:
-            offset = check_vector(options["ee_offset"], 3, "options['ee_offset']")
-        else:
-            while True:  # a direction away from the panel: x component <= -0.05 m at the shortest length
-                direction = rng.normal(size=3)
-                direction /= np.linalg.norm(direction)
-                if direction[0] <= -0.5:
-                    break
-            offset = rng.uniform(0.1, 0.3) * direction
-        level = np.array([0.0, 0.0, 0.0, 0.0, 0.0, yaw])
-        p_ee, _ = sim.fk(level, q)  # EE position relative to the vehicle origin, in {I}
-        eta = level.copy()
-        eta[:3] = self._handle + offset - p_ee
-
-        speed = rng.uniform(*self.current_speed)
-        heading = rng.uniform(-np.pi, np.pi)
-        self._current_dev = self.current_sigma * rng.normal(size=3)
-        if "current" in options:
-            self._current_mean = check_vector(options["current"], 3, "options['current']")
-        else:
-            self._current_mean = speed * np.array([math.cos(heading), math.sin(heading), 0.0])
-        if "target_angle" in options:
-            self._target = check_scalar(options["target_angle"], "options['target_angle']", -4 * math.pi, 4 * math.pi)
-        else:
-            self._target = self.target_angle_default
-
-        sim.reset_physics()
-        sim.set_state(eta, q)
-        sim.current = self._current_mean + self._current_dev
-        self._setpoint = np.concatenate([eta[:3], [yaw], q])
-        self._prev_err = abs(self._target - sim.valve_angle)
+        eta, q = self.task.initialize_episode(self.sim, self.np_random, options)
+        self.controller.reset(eta, q)
         self._reset_done = True
-        obs = self._observation()
-        info = self._info(np.zeros(sim.nu))
+        obs = self._get_obs()
+        info = self._get_reset_info()
         if self.render_mode == "human":
             self.render()
         return obs, info
 
-    # ----------------------------------------------------------------------------- control
-    def _ctrl_from_action(self, a: np.ndarray) -> np.ndarray:
-        if self.control == "torque":
-            return a * np.where(a >= 0.0, self._ctrl_hi, -self._ctrl_lo)
-        return self._setpoint_control(a)
-
-    def _setpoint_control(self, a: np.ndarray) -> np.ndarray:
-        """The built-in controller (see Action Space); 3-vector algebra in Python floats for speed."""
+    def _get_reset_info(self) -> dict[str, Any]:
         sim = self.sim
-        d = sim.data
-        g, R = sim.restoring_now()
-        r00, r01, r02, r10, r11, r12, r20, r21, r22 = R.ravel().tolist()
-        vq, vd = sim.qpos_vehicle, sim.dof_vehicle
-        x, y, z = d.qpos[vq : vq + 3].tolist()
-        yaw = math.atan2(r10, r00)
-        sp = (self._setpoint + a * self._sp_step).tolist()
-        lead = 0.3
-        sx = x + max(-lead, min(lead, sp[0] - x))
-        sy = y + max(-lead, min(lead, sp[1] - y))
-        sz = z + max(-lead, min(lead, sp[2] - z))
-        syaw = yaw + max(-0.5, min(0.5, (sp[3] - yaw + math.pi) % (2.0 * math.pi) - math.pi))
-        sq = np.array(sp[4:]).clip(self._q_lo, self._q_hi)
-        self._setpoint = np.array([sx, sy, sz, syaw, *sq.tolist()])
-        # Attitude error: rotation vector of E = R^T Rz(yaw_sp) (roll and pitch set-points 0).
-        c, s = math.cos(syaw), math.sin(syaw)
-        e00, e01, e02 = r00 * c + r10 * s, -r00 * s + r10 * c, r20
-        e10, e11, e12 = r01 * c + r11 * s, -r01 * s + r11 * c, r21
-        e20, e21, e22 = r02 * c + r12 * s, -r02 * s + r12 * c, r22
-        v0, v1, v2 = 0.5 * (e21 - e12), 0.5 * (e02 - e20), 0.5 * (e10 - e01)
-        sn = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
-        scale = math.atan2(sn, max(-1.0, min(1.0, 0.5 * (e00 + e11 + e22 - 1.0)))) / sn if sn > 1e-9 else 1.0
-        dx, dy, dz = sx - x, sy - y, sz - z
-        err = self._err_buf
-        err[:] = (
-            r00 * dx + r10 * dy + r20 * dz,  # R^T (p_sp - p)
-            r01 * dx + r11 * dy + r21 * dz,
-            r02 * dx + r12 * dy + r22 * dz,
-            scale * v0,
-            scale * v1,
-            scale * v2,
-        )
-        vel = self._vel_buf
-        vel[:3] = d.qvel[vd : vd + 3] @ R  # body velocity v1 = R^T qvel[:3]
-        vel[3:] = d.qvel[vd + 3 : vd + 6]
-        tau_v = g[:6] + self.KP_VEHICLE * err - self.KD_VEHICLE * vel
-        ctrl = self._ctrl_buf
-        ctrl[: self.p] = self._S_pinv @ tau_v
-        ctrl[self.p :] = g[6:] + self._kp_q * (sq - d.qpos[sim.qpos_joints]) - self._kd_q * d.qvel[sim.dof_joints]
-        return ctrl.clip(self._ctrl_lo, self._ctrl_hi)
+        ee = sim.data.site_xpos[sim.site_ee]
+        return {
+            "valve_angle": float(sim.valve_angle),
+            "target_angle": float(self.task.target),
+            "ee_distance": float(np.linalg.norm(self.task.handle - ee)),
+            "grasped": sim.grasped,
+            "current": sim.current,
+            "ctrl": np.zeros(sim.nu),
+            "setpoint": self.controller.setpoint.copy(),
+        }
 
     # ------------------------------------------------------------------------------ step
     def _check_action(self, action) -> np.ndarray:
@@ -448,142 +415,58 @@ class ValveTurnEnv(gym.Env):
                 return a.clip(-1.0, 1.0)
         return check_vector(action, self._nact, "action").clip(-1.0, 1.0)  # refuses with a named error
 
+    def _ctrl_from_action(self, a: np.ndarray) -> np.ndarray:
+        if self.control == "torque":
+            return a * np.where(a >= 0.0, self._ctrl_hi, -self._ctrl_lo)
+        return self.controller.control(a)
+
     def step(self, action):
         if not self._reset_done:
             raise RuntimeError("call reset() before step()")
         a = self._check_action(action)
-        sim = self.sim
         ctrl = self._ctrl_from_action(a)
-        sim.advance(ctrl, self.frame_skip)
-
-        # Current: Ornstein-Uhlenbeck deviation around the episode's mean, updated per env step.
-        dev = self._current_dev
-        dev *= 1.0 - self._ou_k
-        dev += self._ou_noise * self.np_random.standard_normal(3)
-        sim.set_current_unchecked(self._current_mean + dev)
-
-        d = sim.data
-        ex, ey, ez = d.site_xpos[sim.site_ee].tolist()
-        hx, hy, hz = self._handle_list
-        dist = math.sqrt((hx - ex) ** 2 + (hy - ey) ** 2 + (hz - ez) ** 2)
-        grasp_now = False
-        if not sim.grasped and dist <= self.grasp_tolerance:
-            sim.attach()
-            grasp_now = True
-        grasped = sim.grasped
-        angle = float(d.qpos[sim.valve_qadr])
-        err = abs(self._target - angle)
-        progress = self._prev_err - err
-        self._prev_err = err
-        success = grasped and err <= self.angle_tolerance
-        collision = sim.hull_contact()
-        x, y, z = d.qpos[sim.qpos_vehicle : sim.qpos_vehicle + 3].tolist()
-        (x0, x1), (y0, y1), (z0, z1) = self._ws_list
-        outside = not (x0 <= x <= x1 and y0 <= y <= y1 and z0 <= z <= z1)
-        # |ctrl| / limit on the command's side: effort = mean square, saturation = share within 1 % of a limit.
-        ratios = [c / hi if c >= 0.0 else -c / lo for c, lo, hi in zip(ctrl.tolist(), *self._ctrl_lists, strict=True)]
-        effort = sum(r * r for r in ratios) / len(ratios)
-        saturation = sum(r >= 0.99 for r in ratios) / len(ratios)
-
-        wts = self.weights
-        terms = {
-            "reward_turn": wts["turn_weight"] * progress,
-            "reward_distance": -wts["distance_weight"] * dist,
-            "reward_effort": -wts["effort_weight"] * effort,
-            "reward_saturation": -wts["saturation_weight"] * saturation,
-            "reward_grasp": wts["grasp_bonus"] if grasp_now else 0.0,
-            "reward_success": wts["success_bonus"] if success else 0.0,
-            "reward_failure": -wts["failure_penalty"] if (collision or outside) else 0.0,
-        }
-        reward = float(sum(terms.values()))
-        terminated = bool(success or collision or outside)
-        obs = self._observation()
-        info = {
-            "valve_angle": angle,
-            "target_angle": self._target,
-            "ee_distance": dist,
-            "grasped": grasped,
-            "success": bool(success),
-            "collision": collision,
-            "out_of_workspace": outside,
-            "effort": effort,
-            "saturation": saturation,
-            "current": sim.current,
-            "ctrl": ctrl,
-            "setpoint": self._setpoint.copy(),
-            **terms,
-        }
+        self.sim.advance(ctrl, self.frame_skip)
+        ev = self.task.after_step(self.sim, self.np_random, ctrl)
+        reward, reward_info = self._get_rew(ev)
+        terminated = self.task.get_termination(ev)
+        obs = self._get_obs()
+        info = self._get_info(ev, ctrl, reward_info)
         if self.render_mode == "human":
             self.render()
         return obs, reward, terminated, False, info
 
-    # ---------------------------------------------------------------------------- observation
-    def _observation(self) -> np.ndarray:
-        """The observation (layout in the class docstring), assembled with Python floats from MuJoCo's data."""
-        sim = self.sim
-        d = sim.data
-        qpos, qvel = d.qpos.tolist(), d.qvel.tolist()
-        r00, r01, r02, r10, r11, r12, r20, r21, r22 = d.xmat[sim.body_vehicle].tolist()
-        vq, vd = sim.qpos_vehicle, sim.dof_vehicle
-        x, y, z = qpos[vq : vq + 3]
-        (mx, my, mz), (sx, sy, sz) = self._ws_mid_list, self._ws_half_list
-        roll, pitch, yaw = math.atan2(r21, r22), math.asin(max(-1.0, min(1.0, -r20))), math.atan2(r10, r00)
-        vx, vy, vz, wx, wy, wz = qvel[vd : vd + 6]
-        ex, ey, ez = d.site_xpos[sim.site_ee].tolist()
-        hx, hy, hz = self._handle_list
-        angle, rate = qpos[sim.valve_qadr], qvel[sim.valve_dadr]
-        cx, cy, cz = sim.current.tolist()
-        vals = [
-            (x - mx) / sx,
-            (y - my) / sy,
-            (z - mz) / sz,
-            math.sin(roll),
-            math.cos(roll),
-            math.sin(pitch),
-            math.cos(pitch),
-            math.sin(yaw),
-            math.cos(yaw),
-            r00 * vx + r10 * vy + r20 * vz,  # v1 = R^T qvel[:3]
-            r01 * vx + r11 * vy + r21 * vz,
-            r02 * vx + r12 * vy + r22 * vz,
-            wx,
-            wy,
-            wz,
-        ]
-        vals += [
-            (qpos[i] - m) / h for i, m, h in zip(self._qadr_list, self._q_mid_list, self._q_half_list, strict=True)
-        ]
-        vals += [0.5 * qvel[i] for i in self._dadr_list]
-        vals += [
-            hx - ex,
-            hy - ey,
-            hz - ez,
-            math.sin(angle),
-            math.cos(angle),
-            0.5 * rate,
-            (self._target - angle) / math.pi,
-            1.0 if sim.grasped else 0.0,
-        ]
-        if self.observe_current:
-            vals += [
-                2.0 * (r00 * cx + r10 * cy + r20 * cz),  # current in {V} / 0.5 m/s
-                2.0 * (r01 * cx + r11 * cy + r21 * cz),
-                2.0 * (r02 * cx + r12 * cy + r22 * cz),
-            ]
-        return np.array([-1.0 if v < -1.0 else (1.0 if v > 1.0 else v) for v in vals], dtype=np.float32)
+    def _get_obs(self) -> np.ndarray:
+        return self.task.get_observation(self.sim, self.controller if self.control == "setpoint" else None)
 
-    def _info(self, ctrl: np.ndarray) -> dict[str, Any]:
-        sim = self.sim
-        ee = sim.data.site_xpos[sim.site_ee]
+    def _get_rew(self, ev: StepEvents) -> tuple[float, dict[str, float]]:
+        return self.task.get_reward(ev)
+
+    def _get_info(self, ev: StepEvents, ctrl: np.ndarray, reward_info: dict[str, float]) -> dict[str, Any]:
         return {
-            "valve_angle": float(sim.valve_angle),
-            "target_angle": float(self._target),
-            "ee_distance": float(np.linalg.norm(self._handle - ee)),
-            "grasped": sim.grasped,
-            "current": sim.current,
-            "ctrl": np.array(ctrl, dtype=float),
-            "setpoint": self._setpoint.copy(),
+            "valve_angle": ev.angle,
+            "target_angle": self.task.target,
+            "ee_distance": ev.dist,
+            "grasped": ev.grasped,
+            "success": ev.success,
+            "collision": ev.collision,
+            "out_of_workspace": ev.outside,
+            "effort": ev.effort,
+            "saturation": ev.saturation,
+            "current": self.sim.current,
+            "ctrl": ctrl,
+            "setpoint": self.controller.setpoint.copy(),
+            **reward_info,
         }
+
+    # ------------------------------------------------------------------------ copy / pickle
+    def __getstate__(self) -> dict[str, Any]:
+        # The renderer and viewer hold GL contexts: a copy makes its own on its first render().
+        state = self.__dict__.copy()
+        state["_renderer"], state["_viewer"] = None, None
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)  # the sim rebuilds its model, data and views (MujocoModel.__setstate__)
 
     # ------------------------------------------------------------------------------- render
     def render(self):

@@ -105,7 +105,7 @@ def valve_turn_speed(
     if control == "torque":
         hover = ValveTurnEnv(control="setpoint", frame_skip=frame_skip)
         hover.reset(seed=seed)
-        ctrl = hover._setpoint_control(np.zeros(hover.action_space.shape[0]))
+        ctrl = hover.controller.control(np.zeros(hover.controller.size))
         hover.close()
         action = np.where(ctrl >= 0, ctrl / env.sim.ctrl_hi, ctrl / -env.sim.ctrl_lo).astype(np.float32)
     else:
