@@ -605,10 +605,10 @@ def sweep_plot(out: dict, path: str | Path) -> None:
     ax.set_ylim(-0.05, 1.05)
     ax.set_title("Valve sweep (lines: predicted margin, solid level / dashed free attitude)", fontsize=9)
     ax.legend()
-    from ..eval.plots import save_figure
-
     Path(path).parent.mkdir(parents=True, exist_ok=True)
-    save_figure(fig, path)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
 
 
 def push_test(

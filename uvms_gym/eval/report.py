@@ -108,11 +108,30 @@ def load_results(json_path: str | Path) -> dict:
     return out
 
 
+def _closed_loop_lines(json_path: str | Path, readme: str | Path, plots_dir: str | None) -> list[str] | None:
+    """The block for a closed-loop JSON (``intervene``, ``valve-sweep``, ``push-test`` or a bundle), else None."""
+    try:
+        out = json.loads(Path(json_path).read_text(encoding="utf-8"))
+    except (OSError, ValueError, RecursionError):
+        return None  # load_results says what is wrong
+    from ..control.report import render
+
+    return render(out, json_path, Path(readme).parent, plots_dir) if isinstance(out, dict) else None
+
+
 def update_readme(
     json_path: str | Path, readme: str | Path = "README.md", plots_dir: str | None = None, block: str = "results"
 ) -> None:
     """Replace the README's generated block ``block`` with the table of ``json_path``."""
     begin, end = markers(block)
+    closed_loop = _closed_loop_lines(json_path, readme, plots_dir)
+    if closed_loop is not None:
+        text = Path(readme).read_text(encoding="utf-8")
+        if begin not in text or end not in text:
+            raise ValueError(f"{readme}: no '{block}' block (add the lines '{begin}' and '{end}')")
+        head, rest = text.split(begin, 1)
+        Path(readme).write_text(head + "\n".join([begin, "", *closed_loop, end]) + rest.split(end, 1)[1], encoding="utf-8")
+        return
     out = load_results(json_path)
     is_paths = "paths" in out
     if plots_dir:  # the figures are regenerated from the same JSON as the table

@@ -1,0 +1,165 @@
+"""README tables and figures of the closed loop, rendered from the JSON of ``intervene``, ``valve-sweep`` and ``push-test``.
+
+``uvms-gym report --json FILE --block NAME`` hands a closed-loop JSON to :func:`render`. FILE is
+one command's output, or a bundle that names several (paths relative to the bundle)::
+
+    {"closed_loop": {"intervene": ["intervene_optimal.json", "intervene_nominal.json"],
+                     "valve_sweep": "valve_sweep.json",
+                     "push_test": ["push_optimal.json", "push_nominal.json"]}}
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+__all__ = ["kind", "render", "sweep_table", "intervene_table", "push_table", "push_plot"]
+
+
+def kind(out: dict) -> str | None:
+    """Which closed-loop JSON this is ("bundle", "intervene", "valve_sweep", "push_test"), or None."""
+    if "closed_loop" in out:
+        return "bundle"
+    if "episodes" in out and isinstance(out.get("episodes"), list) and "summary" in out:
+        return "intervene"
+    if "rows" in out and out["rows"] and "valve_friction" in out["rows"][0]:
+        return "valve_sweep"
+    if "measured_margin" in out and "trace" in out:
+        return "push_test"
+    return None
+
+
+def _f(v, spec: str = ".2f") -> str:
+    return "n/a" if v is None else format(v, spec)
+
+
+def intervene_table(outs: list[dict]) -> str:
+    lines = [
+        "| configuration | valve friction | episodes | success | grasped | collisions | median time | "
+        "max thrust / limit | max joint torque / limit | predicted margin (level / free) |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for out in outs:
+        s = out["summary"]
+        lines.append(
+            f"| {s['configuration']} | {s['valve_friction']:.2f} N m | {s['episodes']} | {100 * s['success_rate']:.0f}% "
+            f"| {100 * s['grasp_rate']:.0f}% | {100 * s['collision_rate']:.0f}% | {_f(s['median_time_s'], '.1f')} s "
+            f"| {s['max_thrust_fraction']:.3f} | {s['max_joint_torque_fraction']:.3f} "
+            f"| {s['predicted_margin']:.2f} / {s['predicted_margin_free']:.2f} N m |"
+        )
+    return "\n".join(lines)
+
+
+def sweep_table(out: dict) -> str:
+    configs = list(dict.fromkeys(r["configuration"] for r in out["rows"]))
+    frictions = list(dict.fromkeys(r["valve_friction"] for r in out["rows"]))
+    cell = {(r["configuration"], r["valve_friction"]): r for r in out["rows"]}
+    head = "| valve friction (N m) | " + " | ".join(f"{c} success" for c in configs) + " |"
+    lines = [head, "|---:|" + "---:|" * len(configs)]
+    for f in frictions:
+        vals = [cell.get((c, f)) for c in configs]
+        lines.append(
+            f"| {f:.2f} | " + " | ".join("" if v is None else f"{100 * v['success_rate']:.0f}%" for v in vals) + " |"
+        )
+    lines += [
+        "",
+        "| configuration | predicted margin, level | predicted, free attitude | measured margin (largest friction "
+        "turned in >= 50%) | measured / predicted level | min success at <= 0.8 x predicted |",
+        "|---|---:|---:|---:|---:|---:|",
+    ]
+    for c in configs:
+        s = out["summary"][c]
+        ratio = s["measured_over_predicted"]
+        low = s["min_success_at_or_below_0.8_predicted"]
+        lines.append(
+            f"| {c} | {s['predicted_margin']:.2f} N m | {s['predicted_margin_free']:.2f} N m | "
+            f"{s['measured_margin']:.2f} N m | {_f(ratio)} | {'n/a' if low is None else f'{100 * low:.0f}%'} |"
+        )
+    episodes = out["rows"][0]["episodes"] if out["rows"] else 0
+    return "\n".join(lines) + f"\n\n({episodes} episodes per cell, seeds {out['meta'].get('seed', 0)} onwards.)"
+
+
+def push_table(outs: list[dict]) -> str:
+    lines = [
+        "| configuration | prediction (attitude) | predicted (N m) | held (N m) | held / predicted | "
+        "first saturation (N m) | left the tolerance by |",
+        "|---|---|---:|---:|---:|---:|---|",
+    ]
+    for o in outs:
+        lt = o.get("left_tolerance") or {}
+        tol = o["tolerance"]
+        why = (
+            "n/a"
+            if not lt
+            else ("angle" if lt["angle_error"] > tol["angle_rad"] else "position")
+            + f" ({lt['angle_error']:.3f} rad, {1000 * lt['position_error']:.1f} mm)"
+        )
+        lines.append(
+            f"| {o['configuration']} | {o['prediction_used']} | {o['predicted']:.2f} | {o['measured_margin']:.2f} "
+            f"| {_f(o['measured_over_predicted'], '.3f')} | {_f(o['first_saturation_moment'])} | {why} |"
+        )
+    return "\n".join(lines)
+
+
+def push_plot(outs: list[dict], path: Path) -> None:
+    """EE angle error against the applied moment, tolerance and predictions marked."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    for o in outs:
+        cols = o["trace_columns"]
+        tr = [dict(zip(cols, row, strict=True)) for row in o["trace"]]
+        line = ax.plot([r["moment_Nm"] for r in tr], [r["ee_angle_error_rad"] for r in tr], label=o["configuration"])
+        ax.axvline(o["predicted"], color=line[0].get_color(), ls="--", lw=0.8)
+    ax.axhline(outs[0]["tolerance"]["angle_rad"], color="k", lw=0.8, ls=":", label="tolerance")
+    ax.set_xlabel("applied moment about the valve axis (N m)")
+    ax.set_ylabel("EE angle error (rad)")
+    ax.set_ylim(0, 3 * outs[0]["tolerance"]["angle_rad"])
+    ax.set_title("Push test (dashed: the LP's prediction)", fontsize=9)
+    ax.legend()
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def _load(base: Path, entry) -> list[dict]:
+    names = entry if isinstance(entry, list) else [entry]
+    return [json.loads((base / n).read_text(encoding="utf-8")) for n in names]
+
+
+def render(out: dict, json_path: str | Path, readme_dir: Path, plots_dir: str | None) -> list[str] | None:
+    """The Markdown lines of the README block for a closed-loop JSON (None: not one of ours)."""
+    k = kind(out)
+    if k is None:
+        return None
+    base = Path(json_path).parent
+    parts = out["closed_loop"] if k == "bundle" else {k: None}
+    data = {name: (_load(base, entry) if k == "bundle" else [out]) for name, entry in parts.items()}
+    lines = [f"Made from `{json_path}` (closed loop: `uvms-gym intervene`, `valve-sweep`, `push-test`).", ""]
+    for name in ("intervene", "valve_sweep", "push_test"):
+        if name not in data:
+            continue
+        outs = data[name]
+        cmds = sorted({o.get("meta", {}).get("command") or "" for o in outs} - {""})
+        if name == "intervene":
+            lines += [intervene_table(outs), ""]
+        elif name == "valve_sweep":
+            lines += [sweep_table(outs[0]), ""]
+        else:
+            lines += [push_table(outs), ""]
+        lines += [f"`{c}`" + "  " for c in cmds] + [""]
+        if plots_dir:
+            target = readme_dir / plots_dir
+            if name == "valve_sweep":
+                from .intervention import sweep_plot
+
+                sweep_plot(outs[0], target / "valve_sweep.png")
+                lines += [f"![Valve sweep]({plots_dir.rstrip('/')}/valve_sweep.png)", ""]
+            elif name == "push_test":
+                push_plot(outs, target / "push_test.png")
+                lines += [f"![Push test]({plots_dir.rstrip('/')}/push_test.png)", ""]
+    return lines
