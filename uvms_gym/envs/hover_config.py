@@ -14,7 +14,7 @@ from ..optim.problem import HoverProblem
 from ..optim.starts import OBS_HIGH, OBS_LOW, ConfigurationDecoder
 from ..spec import DEFAULT_SPEC, UVMSSpec, load_spec
 from ..tasks import DEFAULT_BOUNDS, DEFAULT_WEIGHTS, Task
-from ..validation import check_axis, check_vector, check_weight
+from ..validation import check_axis, check_vector, check_weight, wrap_angle
 
 __all__ = ["HoverConfigEnv"]
 
@@ -431,7 +431,7 @@ class HoverConfigEnv(gym.Env):
         eta1, q1, _ = sim.state()
         p1, _ = sim.fk(eta1, q1)
         d_eta = eta1 - eta
-        d_eta[3:] = [(x + math.pi) % (2 * math.pi) - math.pi for x in d_eta[3:]]
+        d_eta[3:] = [wrap_angle(x) for x in d_eta[3:]]
         return {"drift": float(np.linalg.norm(p1 - p0)), "drift_eta": d_eta, "drift_q": q1 - q}
 
     def render(self):

@@ -25,7 +25,7 @@ from ..scene import Scene, get_scene
 from ..spec import UVMSSpec
 from ..statics import ACTUATORS, NORMS, box_limits, wrench_norm
 from ..tasks import Task
-from ..validation import check_axis, check_vector, check_weight
+from ..validation import check_axis, check_vector, check_weight, wrap_angle
 from . import starts
 from .reach import arm_reach, hull_reach_bound, unreachable_reason
 from .solution import Solution
@@ -378,7 +378,7 @@ class HoverProblem:
 
     def _finish(self, out: SolverOutput, pose, w, a_f, a_mu, solver) -> Solution:
         x = np.array(out.x, dtype=float)
-        x[5] = (x[5] + np.pi) % (2 * np.pi) - np.pi  # yaw in [-pi, pi)
+        x[5] = wrap_angle(float(x[5]))
         eta, q, lam = x[self.idx["eta"]], x[self.idx["q"]], x[self.idx["lam"]]
         thrust = x[self.idx["u"]].copy() if self.actuators == "allocation" else None
         report = self.verify_point(eta, q, lam, pose, thrust, a_f, a_mu)

@@ -22,6 +22,7 @@ import numpy as np
 
 from ..optim.solution import Solution
 from ..statics import wrench_norm
+from ..validation import wrap_angle
 from .kkt import TOL_MULT, constraint_name
 from .linearization import Linearization, linearize
 from .path import validate_poses
@@ -151,10 +152,6 @@ class Plan:
 
 
 # ---------------------------------------------------------------------------------------- helpers
-def _wrap(a: float) -> float:
-    return float((a + np.pi) % (2 * np.pi) - np.pi)
-
-
 def _step_from_solution(sol: Solution, pose, w, norm, elapsed, note) -> PlanStep:
     return PlanStep(
         pose=np.array(pose, float),
@@ -397,7 +394,7 @@ class _Tracker:
             new = self._refresh(z, P)
             if not isinstance(new, str):
                 self.lin = new
-        eta[5] = _wrap(eta[5])
+        eta[5] = wrap_angle(float(eta[5]))
         step = PlanStep(
             pose=np.array(pose, float),
             eta=eta,
