@@ -38,6 +38,7 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 
 from ..optim import HoverProblem
+from ..optim.multistart import best_of
 from ..spec import DEFAULT_SPEC, load_spec
 from ..tasks import Task
 
@@ -81,13 +82,8 @@ def _solve_one(problem: HoverProblem, task: Task, start: str, solver: str, k: in
         return problem.solve(task.pose, start=start, **kwargs), 1
     if start == "multistart":
         rng = np.random.default_rng([seed, index])
-        best, iterations = None, 0
-        for _ in range(k):
-            sol = problem.solve(task.pose, start=problem.random_start(task.pose, rng), **kwargs)
-            iterations += sol.iterations
-            if best is None or (sol.success, sol.objective) > (best.success, best.objective):
-                best = sol
-        best.iterations = iterations
+        best, sols = best_of(problem, task.pose, [problem.random_start(task.pose, rng) for _ in range(k)], **kwargs)
+        best.iterations = sum(s.iterations for s in sols)  # a multistart costs all its solves
         return best, k
     raise ValueError(f"start: expected one of {STARTS}, got {start!r}")
 

@@ -20,6 +20,7 @@ import numpy as np
 
 from ..geometry import rot_z
 from ..optim import HoverProblem, Solution
+from ..optim.multistart import best_of
 from ..planning import Plan, ee_path, plan
 from ..spec import UVMSSpec, load_spec
 from .plots import save_figure
@@ -80,11 +81,7 @@ def first_solution(problem: HoverProblem, pose, w: float | None = None) -> Solut
 
     Deterministic; ties keep the earlier start. If none succeeds, the cold-start result is returned.
     """
-    sols = [problem.solve(pose, start=st, w=w) for st in ["cold", *_behind_ee_starts(problem, pose)]]
-    ok = [s for s in sols if s.success]
-    if not ok:
-        return sols[0]
-    return max(ok, key=lambda s: s.objective)  # max() keeps the first of equal keys
+    return best_of(problem, pose, ["cold", *_behind_ee_starts(problem, pose)], w=w)[0]
 
 
 # ---------------------------------------------------------------------------------------- summary

@@ -34,6 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from ..optim import HoverProblem
+from ..optim.multistart import best_of
 from ..spec import DEFAULT_SPEC, UVMSSpec, load_spec, spec_hash
 from ..tasks import Task, TaskFileError, parse_tasks, sample_tasks
 
@@ -315,12 +316,9 @@ def expert_solve(problem: HoverProblem, task: Task, k: int, seed: int, index: in
     rng = np.random.default_rng([seed, index, 7919])
     kwargs = dict(w=task.w, force_axis=task.force_axis, moment_axis=task.moment_axis)
     starts = ["cold"] + (["policy"] if with_policy else []) + [problem.random_start(task.pose, rng) for _ in range(k)]
-    best, n_success = None, 0
-    for start in starts:
-        sol = problem.solve(task.pose, start=start, **kwargs)
-        n_success += sol.success
-        if sol.success and (best is None or sol.objective > best.objective):
-            best = sol
+    best, sols = best_of(problem, task.pose, starts, **kwargs)
+    n_success = sum(s.success for s in sols)
+    best = best if best.success else None
     row = {
         "index": index,
         "task": task.to_dict(),
