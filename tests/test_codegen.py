@@ -64,7 +64,10 @@ def test_compiled_nlp_gives_the_same_iterates(spec):
         b = fast.solve(task.pose, w=task.w)
         assert (a.status, a.iterations) == (b.status, b.iterations)
         np.testing.assert_allclose(a.x, b.x, atol=1e-10)
-    assert fast.solve(np.zeros(6), solver="sqp").status in {"success", "failed"}  # SQP keeps the symbolic NLP
+    # SQP keeps the symbolic NLP: compiled or not, the same run
+    a, b = plain.solve(np.zeros(6), solver="sqp"), fast.solve(np.zeros(6), solver="sqp")
+    assert (a.status, a.iterations) == (b.status, b.iterations) and a.iterations > 0
+    np.testing.assert_array_equal(a.x, b.x)
 
 
 def test_compiled_problem_without_a_compiler_stays_symbolic(spec, cache, monkeypatch):

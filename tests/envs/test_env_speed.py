@@ -1,26 +1,41 @@
-"""Smoke test of the speed harness (the numbers themselves belong to the eval runs, not to unit tests)."""
+"""The speed harness's bookkeeping (the numbers themselves belong to the eval runs, not to unit tests)."""
+
+import json
+
+import pytest
 
 from uvms_gym.eval import env_speed
 
 
-def test_speed_functions_report_positive_numbers():
+def test_hover_config_ratios_are_the_ratios_of_the_medians():
     h = env_speed.hover_config_speed(n_tasks=2, steps_per_task=5)
-    assert h["median_cold_solve_s"] > 0 and h["median_env_step_s"] > 0 and h["solve_to_step_ratio"] > 0
-    v = env_speed.valve_turn_speed("torque", n_env_steps=5, blocks=1)
-    assert v["env_steps_per_s"] > 0 and v["raw_mj_steps_per_s"] > 0 and v["overhead_per_physics_step"] > 0
+    assert h["n_tasks"] == 2 and 0.0 <= h["cold_solve_success_rate"] <= 1.0
+    assert h["solve_to_step_ratio"] == pytest.approx(h["median_cold_solve_s"] / h["median_env_step_s"])
+    assert h["solve_to_make_step_ratio"] == pytest.approx(h["median_cold_solve_s"] / h["median_make_env_step_s"])
+    # a cold NLP solve (tens of ms) cannot be as cheap as one closed-form env step (~0.1 ms)
+    assert h["solve_to_step_ratio"] > 1.0
 
 
-def test_main_prints_a_table(capsys, monkeypatch, tmp_path):
-    monkeypatch.setattr(
-        env_speed,
-        "measure",
-        lambda n_tasks, seed: {
-            "hover_config": env_speed.hover_config_speed(n_tasks=1, steps_per_task=2),
-            "valve_turn_setpoint": env_speed.valve_turn_speed("setpoint", n_env_steps=2, blocks=1),
-            "valve_turn_torque": env_speed.valve_turn_speed("torque", n_env_steps=2, blocks=1),
-        },
-    )
+@pytest.mark.parametrize("control", ["torque", "setpoint"])
+def test_valve_turn_rates_are_consistent(control):
+    v = env_speed.valve_turn_speed(control, n_env_steps=5, blocks=1)
+    assert v["control"] == control and v["frame_skip"] == 20
+    assert v["env_steps_per_s"] * v["frame_skip"] == pytest.approx(v["env_physics_steps_per_s"])
+    assert v["overhead_per_physics_step"] == pytest.approx(v["raw_mj_steps_per_s"] / v["env_physics_steps_per_s"])
+    # an env step runs mj_step frame_skip times plus our forces: never cheaper than the raw steps
+    assert v["overhead_per_physics_step"] > 1.0
+
+
+def test_main_writes_the_measured_numbers(capsys, monkeypatch, tmp_path):
+    measured = {
+        "hover_config": env_speed.hover_config_speed(n_tasks=1, steps_per_task=2),
+        "valve_turn_setpoint": env_speed.valve_turn_speed("setpoint", n_env_steps=2, blocks=1),
+        "valve_turn_torque": env_speed.valve_turn_speed("torque", n_env_steps=2, blocks=1),
+    }
+    monkeypatch.setattr(env_speed, "measure", lambda n_tasks, seed: measured)
     assert env_speed.main(["--tasks", "1", "--json", str(tmp_path / "speed.json")]) == 0
     out = capsys.readouterr().out
     assert "HoverConfig-v1" in out and "ValveTurn-v0" in out and "overhead" in out
-    assert (tmp_path / "speed.json").exists()
+    written = json.loads((tmp_path / "speed.json").read_text())
+    for key, numbers in measured.items():
+        assert written[key] == pytest.approx(numbers)

@@ -94,8 +94,11 @@ def test_path_benchmark_smoke(tmp_path, capsys):
     data = json.loads(out.read_text())
     row = data["paths"][0]
     assert row["n_steps"] == 6 and {"tracker_resolves", "max_gap", "tracker_max_violation"} <= set(row)
-    if row["tracker_max_violation"] is not None:
-        assert row["tracker_max_violation"] <= 1e-6
+    # some steps of this path verify (others are out of reach): their worst violation is within
+    # tolerance, and the tracker's margin matches the exact re-solve's
+    assert row["tracker_failed_steps"] < row["n_steps"]
+    assert row["tracker_max_violation"] is not None and row["tracker_max_violation"] <= 1e-6
+    assert abs(row["max_gap"]) <= 5e-3
 
 
 def test_path_report_block(tmp_path):

@@ -77,27 +77,36 @@ def test_pickled_arrays_are_refused(tmp_path):
 
 
 def test_a_policy_start_is_verified_like_any_other(tmp_path, env, spec):
-    # even an untrained (random) policy may only report success through verification
+    # Even an untrained (random) policy may only report success through verification: every
+    # success re-verifies, and a pose behind the panel is never a success, whatever the start.
     problem = HoverProblem(spec)
     problem.policy = _tiny_policy(tmp_path, env)
+    successes = 0
     for task in sample_tasks(6, seed=11):
         sol = problem.solve(task.pose, start="policy", w=task.w)
-        report = verify(spec, sol, task.pose)
         assert sol.success == (sol.status == "success")
         if sol.success:
-            assert report.ok and sol.max_violation <= 1e-6
-        assert sol.success <= report.ok
+            report = verify(spec, sol, task.pose)
+            assert report.ok and report.max_violation <= 1e-6
+            successes += 1
+    assert successes >= 1  # the check above was exercised
+    behind = problem.solve([0.5, 0.0, 0.0, 0.0, 0.0, 0.0], start="policy")
+    assert not behind.success and behind.status == "infeasible"
 
 
 def test_shipped_default_policy_solves_a_task(spec):
+    # The shipped starts reach a verified optimum in fewer IPOPT iterations than the cold start,
+    # and at least as good a margin (here the cold start finds a worse local optimum).
     problem = HoverProblem(spec)
     task = sample_tasks(1, seed=5)[0]
-    sol = problem.solve(task.pose, start="policy", w=task.w)
-    assert sol.success and sol.max_violation <= 1e-6
+    cold = problem.solve(task.pose, w=task.w)
+    for start in ("policy", "nearest"):
+        sol = problem.solve(task.pose, start=start, w=task.w)
+        assert sol.success and sol.max_violation <= 1e-6, start
+        assert sol.iterations < cold.iterations, start
+        assert sol.objective >= cold.objective - 1e-6, start
     card = problem.policy.card
     assert card["training"]["cpu_time_s"] > 0 and "bc_data" in card["training"]
-    near = problem.solve(task.pose, start="nearest", w=task.w)
-    assert near.status in {"success", "failed", "infeasible"}
 
 
 def test_inference_does_not_import_torch():

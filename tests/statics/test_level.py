@@ -129,16 +129,22 @@ def test_banded_lp_relaxes_only_the_unactuated_rows(spec):
     ls, lp = LevelStatics(pm), WrenchLP(spec, "l1")
     rng = np.random.default_rng(4)
     S, band = spec.thrusters.tcm, 2.0
+    n_feasible = n_wrench = n_gain = 0
     for k in range(40):
         q = _random_q(spec, rng, roll_balanced=k % 3 == 0)
         st = ls.at(q)
         E = wrench_map(st.J, st.R_E, [1.0, 0.0, 0.0], [1.0, 0.0, 0.0])
         exact, relaxed = lp.solve(st.g, E, 0.5), lp.solve(st.g, E, 0.5, slack=band)
         if exact.feasible:
+            n_feasible += 1
             assert relaxed.objective >= exact.objective * (1 - 1e-7) - 1e-9  # both within the LP tolerance
+            n_gain += relaxed.objective > exact.objective + 1e-6
         if relaxed.objective > 0.0:
+            n_wrench += 1
             u, tau = relaxed.thrust, st.g + E @ relaxed.lam
             assert np.all(u <= spec.thrusters.u_max + 1e-6) and np.all(u >= spec.thrusters.u_min - 1e-6)
             assert np.all(np.abs(tau[6:]) <= spec.arm.torque_limits + 1e-6)
             assert np.abs(lp._N @ (tau[:6] - S @ u)).max() <= band + 1e-6
             assert np.allclose(lp._S_pinv @ tau[:6], u, atol=1e-9)
+    # the draw exercised each branch: feasible exact LPs, wrenches to check, and the band helping
+    assert n_feasible >= 5 and n_wrench >= 10 and n_gain >= 1, (n_feasible, n_wrench, n_gain)
