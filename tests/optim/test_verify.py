@@ -8,13 +8,13 @@ import pytest
 
 from tests.conftest import random_configurations
 from uvms_gym.geometry import so3_log
-from uvms_gym.models._checks import check_vector
 from uvms_gym.models.pinocchio_model import PinocchioModel
 from uvms_gym.optim import HoverProblem, verify_configuration
 from uvms_gym.optim.verify import _excess as _excess_fast
 from uvms_gym.optim.verify import _nanmax
 from uvms_gym.scene import get_scene
 from uvms_gym.statics import box_limits, wrench_map
+from uvms_gym.validation import check_vector
 
 
 def _excess(value, lo, hi) -> float:

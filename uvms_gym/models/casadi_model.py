@@ -11,7 +11,7 @@ import numpy as np
 
 from ..geometry import ee_transform, mount_transform
 from ..spec import UVMSSpec
-from ._checks import check_configuration
+from ..validation import check_configuration
 
 __all__ = ["CasadiModel", "rpy_to_matrix_sx", "skew_sx"]
 

@@ -33,7 +33,7 @@ import numpy as np
 from ..geometry import matrix_to_rpy, rpy_to_matrix
 from ..scene import Scene, get_scene
 from ..spec import UVMSSpec
-from ._checks import check_vector
+from ..validation import check_vector
 from .hydrodynamics import Hydrodynamics
 from .mujoco_build import build_mjspec, build_model, mat2quat
 from .rendering import CameraConfig, Renderer

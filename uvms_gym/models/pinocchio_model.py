@@ -12,7 +12,7 @@ import pinocchio as pin
 
 from ..geometry import rpy_to_quaternion
 from ..spec import UVMSSpec
-from ._checks import check_vector
+from ..validation import check_vector
 
 __all__ = ["PinocchioModel", "numeric_model"]
 

@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..models._checks import check_vector
+from ..validation import check_vector
 from .kkt import TOL_ACTIVE, TOL_MULT, ActiveSet, active_set, estimate_multipliers, kkt_functions
 
 __all__ = [
