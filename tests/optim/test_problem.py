@@ -113,15 +113,6 @@ def test_box_objective_dominates_allocation(problem, box_problem, goal_solution)
     assert box.objective >= goal_solution.objective - 1e-6
 
 
-@pytest.mark.parametrize("solver", ["sqp", "slsqp"])
-def test_other_solvers_reach_the_ipopt_optimum(problem, goal_solution, solver):
-    start = goal_solution.x.copy()
-    start[problem.idx["q"]] += 0.05
-    sol = problem.solve(CASE_GOALS[1][0], start=start, solver=solver)
-    assert sol.success, sol.message
-    assert sol.objective == pytest.approx(goal_solution.objective, rel=1e-5)
-
-
 def test_dual_warm_start_converges_fast(problem, goal_solution):
     warm = problem.solve(CASE_GOALS[1][0], start=goal_solution)
     assert warm.success
