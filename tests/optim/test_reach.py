@@ -6,7 +6,7 @@ from scipy.optimize import minimize
 
 from uvms_gym.models.pinocchio_model import PinocchioModel
 from uvms_gym.optim import HoverProblem
-from uvms_gym.optim.reach import _lipschitz, _z_rows, cached_tilt_range, tilt_range
+from uvms_gym.optim.reach import _lipschitz, _z_rows, cached_tilt_range, tilt_range, unreachable_reason
 
 
 def _variables(spec, rng, n, level):
@@ -63,6 +63,7 @@ def test_unreachable_pitch_is_proven_infeasible(spec):
     assert sol.iterations == 0 and "orientation out of reach" in sol.message
     # With roll and pitch free the vehicle can tilt the arm: not refused by the tilt test.
     free = HoverProblem(spec, fix_roll_pitch=False)
-    assert "orientation" not in free._unreachable_reason(np.array([-0.5, 0.0, 0.0, 0.0, max_pitch + 0.01, 0.0]))
+    pose = np.array([-0.5, 0.0, 0.0, 0.0, max_pitch + 0.01, 0.0])
+    assert "orientation" not in unreachable_reason(spec, free.scene, False, pose)
     # Just inside the limit the tilt test says nothing.
-    assert problem._unreachable_reason(np.array([-0.5, 0.0, 0.0, 0.0, max_pitch - 0.01, 0.0])) == ""
+    assert unreachable_reason(spec, problem.scene, True, np.array([-0.5, 0.0, 0.0, 0.0, max_pitch - 0.01, 0.0])) == ""

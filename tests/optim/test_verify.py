@@ -78,9 +78,8 @@ def backend(request, model):
     fast = _fastverify.fast_verifier(model, lim)
     if request.param == "cpp" and fast is None:
         pytest.skip("the C++ verification is not built (uvms-gym build)")
-    model._fast_verifier = (lim, fast if request.param == "cpp" else None)
-    yield request.param
-    model._fast_verifier = (lim, fast)
+    with _fastverify.using(model, lim, fast if request.param == "cpp" else None):
+        yield request.param
 
 
 @pytest.fixture(scope="module")
@@ -152,19 +151,16 @@ def test_python_and_cpp_agree_near_pi(model, solved):
         pytest.skip("the C++ verification is not built (uvms-gym build)")
     rng = np.random.default_rng(6)
     eta, q, lam, pose, u = solved[0]
-    try:
-        for angle in (np.pi, np.pi - 1e-9, np.pi - 1e-6, 2.0):
-            n = rng.normal(size=3)
-            R = pin.rpy.rpyToMatrix(pose[3:6]) @ pin.exp3(angle * n / np.linalg.norm(n))
-            p = np.concatenate([pose[:3], pin.rpy.matrixToRpy(R)])
-            reports = []
-            for impl in (None, fast):
-                model._fast_verifier = (lim, impl)
+    for angle in (np.pi, np.pi - 1e-9, np.pi - 1e-6, 2.0):
+        n = rng.normal(size=3)
+        R = pin.rpy.rpyToMatrix(pose[3:6]) @ pin.exp3(angle * n / np.linalg.norm(n))
+        p = np.concatenate([pose[:3], pin.rpy.matrixToRpy(R)])
+        reports = []
+        for impl in (None, fast):
+            with _fastverify.using(model, lim, impl):
                 reports.append(verify_configuration(model, eta, q, lam, p, u))
-            assert reports[0].orientation_error == pytest.approx(reports[1].orientation_error, abs=1e-12)
-            assert reports[0].orientation_error == pytest.approx(angle, abs=1e-6)
-    finally:
-        model._fast_verifier = (lim, fast)
+        assert reports[0].orientation_error == pytest.approx(reports[1].orientation_error, abs=1e-12)
+        assert reports[0].orientation_error == pytest.approx(angle, abs=1e-6)
 
 
 def test_an_arm_through_the_panel_is_never_ok(spec, model, solved, backend):

@@ -14,12 +14,14 @@ hold it to. ``UVMS_GYM_FAST_VERIFY=0`` turns it off. A cached kernel that fails 
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import os
 import shutil
 import subprocess
 import sysconfig
 import tempfile
+import weakref
 from pathlib import Path
 
 import numpy as np
@@ -234,9 +236,13 @@ class FastVerifier:
         return self._out
 
 
+# This module's kernels, one per PinocchioModel (weakly keyed: they go with the model).
+_VERIFIERS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
 def fast_verifier(model, lim) -> FastVerifier | None:
     """The model's kernel (made once per model), or None when it is not built or disabled."""
-    cached = getattr(model, "_fast_verifier", None)
+    cached = _VERIFIERS.get(model)
     if cached is not None and cached[0] is lim:
         return cached[1]
     lib = _load()
@@ -246,5 +252,19 @@ def fast_verifier(model, lim) -> FastVerifier | None:
             fv = FastVerifier(lib, model, lim)
         except RuntimeError:
             fv = None
-    model._fast_verifier = (lim, fv)
+    _VERIFIERS[model] = (lim, fv)
     return fv
+
+
+@contextlib.contextmanager
+def using(model, lim, verifier: FastVerifier | None):
+    """Verify ``model``'s points with ``verifier`` inside the block (None: the Python checks)."""
+    saved = _VERIFIERS.get(model)
+    _VERIFIERS[model] = (lim, verifier)
+    try:
+        yield
+    finally:
+        if saved is None:
+            _VERIFIERS.pop(model, None)
+        else:
+            _VERIFIERS[model] = saved
