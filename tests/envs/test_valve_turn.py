@@ -44,9 +44,9 @@ def test_gymnasium_and_sb3_checkers_pass_without_warnings(control):
     from gymnasium.utils.env_checker import check_env
     from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
+    e = gym.make(ENV_ID, control=control)  # outside the filter: Gymnasium warns that v1 exists
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        e = gym.make(ENV_ID, control=control)
         check_env(e.unwrapped)
         sb3_check_env(e.unwrapped)
         e.close()
@@ -403,7 +403,8 @@ def test_registration_is_idempotent():
         warnings.simplefilter("error")
         uvms_gym.envs.register_envs()
         uvms_gym.envs.register_envs()
-    assert {"uvms_gym/HoverConfig-v0", "uvms_gym/HoverConfig-v1", "uvms_gym/ValveTurn-v0"} <= set(gym.registry)
+    assert set(uvms_gym.envs.ENV_IDS) <= set(gym.registry)
+    assert "uvms_gym/ValveTurn-v0" in uvms_gym.envs.ENV_IDS and "uvms_gym/ValveTurn-v1" in uvms_gym.envs.ENV_IDS
 
 
 @pytest.mark.slow
