@@ -3,13 +3,31 @@
 The valve head is the origin of {I}. The panel is the plane x = ``panel_x`` facing -x (the
 UVMS works on the x < panel_x side); the seabed is the plane z = ``seabed_z`` (z down).
 Clearances are hull-to-plane distances the optimiser must keep.
+
+A scene can also be a TOML file whose ``[scene]`` table holds :class:`Scene`'s fields (missing
+ones keep their defaults): a platform of another size needs another panel and seabed, and that
+is a file, not code (``--scene FILE``; :func:`load_scene`).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+import sys
+from dataclasses import asdict, dataclass, fields
+from pathlib import Path
 
-__all__ = ["Scene", "VALVE_PANEL", "get_scene"]
+from .validation import check_scalar
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+__all__ = ["Scene", "SceneError", "VALVE_PANEL", "get_scene", "load_scene", "scene_from_dict"]
+
+
+class SceneError(ValueError):
+    """A scene file or table is malformed; the message names the key."""
 
 
 @dataclass(frozen=True)
@@ -29,16 +47,81 @@ class Scene:
     valve_friction: float = 0.5  # N m, dry friction (MuJoCo frictionloss) of the hinge
     valve_damping: float = 0.2  # N m s/rad, viscous resistance of the hinge
 
+    def to_dict(self) -> dict:
+        """The fields as plain JSON values (what a policy card records)."""
+        return asdict(self)
+
 
 VALVE_PANEL = Scene()
 
 _SCENES = {"valve_panel": VALVE_PANEL}
+# Fields that may be any finite number (a plane position); all others are lengths or
+# resistances and must be non-negative, the visual sizes positive.
+_SIGNED = ("panel_x", "seabed_z")
+_POSITIVE = ("panel_half_size", "valve_stem_radius", "valve_bar_half_length", "valve_bar_radius")
 
 
-def get_scene(scene: str | Scene | None) -> Scene | None:
-    """Resolve a scene name (``"valve_panel"``), a :class:`Scene`, or ``None`` (open water)."""
+def scene_from_dict(data, source: str = "scene") -> Scene:
+    """A validated :class:`Scene` from a ``[scene]`` table (missing fields keep their defaults).
+
+    Raises:
+        SceneError: an unknown key, a non-string name, a non-number, a non-finite or out-of-range
+            value; the message names ``source`` and the key.
+    """
+    if not isinstance(data, dict):
+        raise SceneError(f"{source}: [scene] must be a table, got {type(data).__name__}")
+    known = {f.name for f in fields(Scene)}
+    unknown = sorted(set(data) - known)
+    if unknown:
+        raise SceneError(f"{source}: scene.{unknown[0]}: unknown key (expected some of {sorted(known)})")
+    values: dict = {}
+    for key, value in data.items():
+        where = f"{source}: scene.{key}"
+        if key == "name":
+            if not isinstance(value, str) or not value.strip():
+                raise SceneError(f"{where}: expected a non-empty string, got {value!r}")
+            values[key] = value
+            continue
+        lo = -math.inf if key in _SIGNED else 0.0
+        try:
+            x = check_scalar(value, key, lo=lo)
+        except ValueError as exc:
+            raise SceneError(f"{source}: scene.{exc}") from None
+        if key in _POSITIVE and x <= 0.0:
+            raise SceneError(f"{where}: expected a positive number, got {x:g}")
+        values[key] = x
+    return Scene(**values)
+
+
+def load_scene(path: str | Path) -> Scene:
+    """Read a scene TOML file (a ``[scene]`` table of :class:`Scene`'s fields).
+
+    Raises:
+        SceneError: unreadable file, invalid TOML, no ``[scene]`` table, other top-level tables, or
+            a bad field (named).
+    """
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except OSError as exc:
+        raise SceneError(f"cannot read scene file '{path}': {exc.strerror or exc}") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise SceneError(f"{path}: not valid TOML: {exc}") from None
+    if "scene" not in data:
+        raise SceneError(f"{path}: scene: missing [scene] table")
+    extra = sorted(set(data) - {"scene"})
+    if extra:
+        raise SceneError(f"{path}: {extra[0]}: unknown top-level key (a scene file holds one [scene] table)")
+    return scene_from_dict(data["scene"], str(path))
+
+
+def get_scene(scene: str | Path | Scene | None) -> Scene | None:
+    """Resolve a scene name (``"valve_panel"``), a TOML path, a :class:`Scene`, or ``None`` (open water)."""
     if scene is None or isinstance(scene, Scene):
         return scene
+    if isinstance(scene, Path) or (isinstance(scene, str) and (scene.endswith(".toml") or Path(scene).is_file())):
+        return load_scene(scene)
     if scene not in _SCENES:
-        raise ValueError(f"unknown scene '{scene}' (expected one of {sorted(_SCENES)} or None)")
+        raise ValueError(f"scene: unknown scene '{scene}' (expected one of {sorted(_SCENES)}, a TOML file or None)")
     return _SCENES[scene]

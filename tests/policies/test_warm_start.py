@@ -11,7 +11,7 @@ import torch
 import uvms_gym  # noqa: F401
 from uvms_gym.optim import HoverProblem, verify
 from uvms_gym.policies import NearestNeighbourStart, PolicyLoadError, WarmStart
-from uvms_gym.policies.warm_start import card_sha256
+from uvms_gym.policies.warm_start import card_sha256, spec_record
 from uvms_gym.tasks import sample_tasks
 from uvms_gym.train.policy import _deterministic, _make_model, export_actor, load_hyperparams
 
@@ -38,7 +38,11 @@ def _tiny_policy(tmp_path, env):
     model = _make_model("td3", env, load_hyperparams("td3"), seed=1, log_dir=None)
     weights, act, out = export_actor(model, "td3")
     sizes = [weights[0][0].shape[1]] + [W.shape[0] for W, _ in weights]
-    card = {"architecture": {"layers": sizes, "activation": act, "output": out}, "env_kwargs": {}}
+    card = {
+        "architecture": {"layers": sizes, "activation": act, "output": out},
+        "env_kwargs": {},
+        "spec": spec_record(env.unwrapped.spec_uvms),
+    }
     policy = WarmStart(weights, card)
     policy.save(tmp_path / "p")
     return policy

@@ -12,8 +12,9 @@ from gymnasium import spaces
 from ..geometry import rpy_to_matrix
 from ..optim.problem import HoverProblem
 from ..optim.starts import OBS_HIGH, OBS_LOW, ConfigurationDecoder
+from ..scene import Scene, get_scene
 from ..spec import DEFAULT_SPEC, UVMSSpec, load_spec
-from ..tasks import DEFAULT_BOUNDS, DEFAULT_WEIGHTS, Task
+from ..tasks import Task, TaskDistribution, get_distribution
 from ..validation import check_axis, check_vector, check_weight, wrap_angle
 
 __all__ = ["HoverConfigEnv"]
@@ -69,7 +70,7 @@ class HoverConfigEnv(gym.Env):
 
     | index | observation | range |
     |---|---|---|
-    | 0-2 | desired EE position, normalised by ``DEFAULT_BOUNDS`` (x in [-1, 0], y in [-1, 1], z in [-0.5, 0.5] m map to [-1, 1]) | [-1, 1] (clipped outside the default box) |
+    | 0-2 | desired EE position, normalised by the distribution's box (default ``DEFAULT_BOUNDS``: x in [-1, 0], y in [-1, 1], z in [-0.5, 0.5] m map to [-1, 1]) | [-1, 1] (clipped outside the box) |
     | 3-5 | first column of the desired EE rotation R_d = Rz Ry Rx (the EE x axis in {I}) | [-1, 1] |
     | 6-8 | second column of R_d (the EE y axis in {I}) | [-1, 1] |
     | 9 | objective weight w (force 1 - w, moment w) | [0, 1] |
@@ -154,6 +155,8 @@ class HoverConfigEnv(gym.Env):
     | ``dynamics_check`` | False | also hold the configuration in MuJoCo (open water, LP thrusts and joint torques, EE wrench applied) |
     | ``dynamics_steps`` | 300 | physics steps (2 ms each) of that hold |
     | ``arm_panel`` | True | penalise arm points and the EE beyond the panel plane (v0 registers False) |
+    | ``scene`` | ``"valve_panel"`` | a scene name, a TOML file (``[scene]`` table) or a :class:`~uvms_gym.scene.Scene` |
+    | ``distribution`` | ``"default"`` | the task distribution: ``"default"``, a TOML file (``[tasks]`` table) or a :class:`~uvms_gym.tasks.TaskDistribution`; ``reset`` samples it and the observed position is normalised to its box |
 
     ## Version History
 
@@ -181,6 +184,8 @@ class HoverConfigEnv(gym.Env):
         dynamics_check: bool = False,
         dynamics_steps: int = 300,
         arm_panel: bool = True,
+        scene: str | Scene = "valve_panel",
+        distribution: str | TaskDistribution = "default",
     ):
         # What a copy or an unpickled env is rebuilt from (the CasADi problem itself is not picklable).
         self._init_kwargs = {k: v for k, v in locals().items() if k not in ("self", "__class__")}
@@ -213,10 +218,17 @@ class HoverConfigEnv(gym.Env):
         self.arm_panel = arm_panel
 
         spec_u = self.spec_uvms
-        self.problem = HoverProblem(spec_u, norm=norm, actuators="allocation", scene="valve_panel")
+        scene_obj = get_scene(scene)
+        if scene_obj is None:
+            raise ValueError("scene: the configuration env needs a scene (a name, a TOML file or a Scene), got None")
+        self.distribution = get_distribution(distribution)
+        self.problem = HoverProblem(spec_u, norm=norm, actuators="allocation", scene=scene_obj)
         self.scene = self.problem.scene
-        # The action <-> configuration map and the LP, shared with the warm-start policies.
-        self.decoder = ConfigurationDecoder(spec_u, norm, self.yaw_range, numeric=self.problem.numeric)
+        # The action <-> configuration map and the LP, shared with the warm-start policies; the
+        # observation is normalised to the task distribution's box.
+        self.decoder = ConfigurationDecoder(
+            spec_u, norm, self.yaw_range, numeric=self.problem.numeric, bounds=self.distribution.bounds
+        )
         self.n = spec_u.n_joints
         self._corners = spec_u.vehicle.hull_corners
         self._hull_lo, self._hull_hi = spec_u.vehicle.hull_min, spec_u.vehicle.hull_max
@@ -237,9 +249,9 @@ class HoverConfigEnv(gym.Env):
         return self._task
 
     def _sample_task(self) -> Task:
-        rng = self.np_random
-        pose = rng.uniform(DEFAULT_BOUNDS[:, 0], DEFAULT_BOUNDS[:, 1])
-        w = float(DEFAULT_WEIGHTS[int(rng.integers(len(DEFAULT_WEIGHTS)))])
+        rng, dist = self.np_random, self.distribution
+        pose = rng.uniform(dist.bounds[:, 0], dist.bounds[:, 1])
+        w = float(dist.weights[int(rng.integers(len(dist.weights)))])
         return Task(pose=pose, w=w)
 
     def _task_from_options(self, options: dict) -> Task:
@@ -444,7 +456,7 @@ class HoverConfigEnv(gym.Env):
         from ..models.mujoco_model import MujocoModel
 
         if self._render_sim is None:
-            self._render_sim = MujocoModel(self.spec_uvms, scene="valve_panel")
+            self._render_sim = MujocoModel(self.spec_uvms, scene=self.scene)
         if self._last is not None:
             eta, q = self._last
         elif self._task is not None:

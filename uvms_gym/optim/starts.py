@@ -23,7 +23,7 @@ from ..models.pinocchio_model import PinocchioModel
 from ..spec import UVMSSpec
 from ..statics import LevelState, LevelStatics, WrenchLP, WrenchResult, wrench_map
 from ..tasks import DEFAULT_BOUNDS, Task
-from ..validation import check_scalar, check_vector, wrap_angle
+from ..validation import as_numbers, check_scalar, check_vector, wrap_angle
 
 __all__ = [
     "START_SLACK",
@@ -44,7 +44,7 @@ __all__ = [
 # below what the optimum reaches; with the band the start carries about the optimum's wrench.
 START_SLACK = 2.0
 
-# The configuration env's observation: EE position normalised to the task box, the first two
+# The configuration env's observation: EE position normalised to the distribution's box, the first two
 # columns of R_d, w, the force and moment axes (16 numbers).
 OBS_LOW = np.full(16, -1.0, dtype=np.float32)
 OBS_LOW[9] = 0.0
@@ -96,7 +96,12 @@ class ConfigurationDecoder:
     """
 
     def __init__(
-        self, spec: UVMSSpec, norm: str = "l1", yaw_range: float = math.pi, numeric: PinocchioModel | None = None
+        self,
+        spec: UVMSSpec,
+        norm: str = "l1",
+        yaw_range: float = math.pi,
+        numeric: PinocchioModel | None = None,
+        bounds=None,
     ):
         self.spec = spec
         self.norm = norm
@@ -107,8 +112,15 @@ class ConfigurationDecoder:
         self.n = spec.n_joints
         self.q_lo, self.q_hi = spec.arm.joint_lower.copy(), spec.arm.joint_upper.copy()
         self.u_lo, self.u_hi = spec.thrusters.u_min, spec.thrusters.u_max
-        self.pos_mid = DEFAULT_BOUNDS[:3].mean(axis=1)
-        self.pos_half = 0.5 * (DEFAULT_BOUNDS[:3, 1] - DEFAULT_BOUNDS[:3, 0])
+        # The observed EE position is normalised to the task distribution's box (``bounds``: 6 x 2,
+        # default DEFAULT_BOUNDS): a box sized for one platform would squash another's tasks.
+        box = DEFAULT_BOUNDS if bounds is None else as_numbers(bounds, "bounds", "a 6 x 2 box")
+        if box.shape != (6, 2) or not np.all(np.isfinite(box)):
+            raise ValueError(f"bounds: expected 6 finite [low, high] rows, got shape {box.shape}")
+        self.bounds = box.copy()
+        self.pos_mid = box[:3].mean(axis=1)
+        # a degenerate (fixed) coordinate maps to 0 instead of dividing by zero
+        self.pos_half = np.maximum(0.5 * (box[:3, 1] - box[:3, 0]), 1e-9)
 
     def observation(self, task: Task) -> tuple[np.ndarray, bool]:
         """The task's observation (float32, clipped to [OBS_LOW, OBS_HIGH]) and whether its

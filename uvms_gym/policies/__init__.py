@@ -11,5 +11,7 @@ from .warm_start import PolicyLoadError, WarmStart
 
 __all__ = ["NearestNeighbourStart", "PolicyLoadError", "WarmStart"]
 
-register_start("policy", lambda problem: WarmStart.load("default"))
-register_start("nearest", lambda problem: NearestNeighbourStart.load("default"))
+# The shipped policy (or memory) trained for the problem's own spec; another spec's is refused,
+# and a spec with none says how to train one (PolicyLoadError).
+register_start("policy", lambda problem: WarmStart.load("default", spec=problem.spec))
+register_start("nearest", lambda problem: NearestNeighbourStart.load("default", spec=problem.spec))

@@ -28,8 +28,9 @@ from pathlib import Path
 import numpy as np
 
 from ..optim.starts import START_SLACK, ConfigurationDecoder
-from ..spec import UVMSSpec, load_spec
-from ..tasks import Task
+from ..scene import SceneError, scene_from_dict
+from ..spec import UVMSSpec, load_spec, spec_hash
+from ..tasks import DistributionError, Task, distribution_from_dict
 
 __all__ = [
     "PolicyLoadError",
@@ -37,7 +38,10 @@ __all__ = [
     "FORMAT",
     "START_SLACK",
     "card_sha256",
+    "check_spec",
     "mlp_forward",
+    "policy_for_spec",
+    "spec_record",
     "read_card",
     "read_npz",
     "validate_card",
@@ -64,7 +68,19 @@ MAX_MEMBER_ELEMENTS = 1 << 24  # floats in one stored array (the memory: rows x 
 MIN_OBS_STD = 1e-8
 _DTYPES = (np.dtype("<f4"), np.dtype("<f8"))
 _CARD_REQUIRED = ("format", "architecture", "weights_sha256", "card_sha256")
-_CARD_OPTIONAL = ("env", "env_kwargs", "inputs", "outputs", "normalisation", "training", "metrics", "expert_memory")
+_CARD_OPTIONAL = (
+    "env",
+    "env_kwargs",
+    "spec",
+    "scene",
+    "distribution",
+    "inputs",
+    "outputs",
+    "normalisation",
+    "training",
+    "metrics",
+    "expert_memory",
+)
 _ENV_ID = re.compile(r"uvms_gym/HoverConfig-v[0-9]+")  # every version decodes through HoverConfigEnv
 _HEX = frozenset("0123456789abcdef")
 
@@ -144,10 +160,72 @@ def _parse_json_object(raw: bytes) -> dict:
     return data
 
 
-def decoder_for(spec: UVMSSpec, env_kwargs: dict, numeric=None) -> ConfigurationDecoder:
-    """The decoder of the configuration env a policy was trained on (its card's ``env_kwargs``)."""
+def decoder_for(spec: UVMSSpec, env_kwargs: dict, numeric=None, card: dict | None = None) -> ConfigurationDecoder:
+    """The decoder of the configuration env a policy was trained on (its card's ``env_kwargs``, and
+    the box of its card's ``distribution``, which its observations were normalised to)."""
     kwargs = {k: env_kwargs[k] for k in ("norm", "yaw_range") if k in env_kwargs}
+    if card is not None and "distribution" in card:
+        kwargs["bounds"] = distribution_from_dict(card["distribution"]).bounds
     return ConfigurationDecoder(spec, numeric=numeric, **kwargs)
+
+
+# ------------------------------------------------------------------------------ the platform
+def spec_record(spec: UVMSSpec) -> dict:
+    """What a card records of the spec a policy was trained for: its name and :func:`spec_hash`."""
+    return {"name": spec.name, "sha256": spec_hash(spec)}
+
+
+def _describe(record: dict) -> str:
+    return f"spec {record['name']!r} (sha256 {record['sha256'][:12]})"
+
+
+def check_spec(card: dict, spec: UVMSSpec, what: str = "policy") -> None:
+    """Refuse a card trained for another spec than ``spec`` (or recording none): a policy decodes
+    its output with the spec's joint limits and thrusters, so another platform's would be wrong,
+    silently so if the shapes happened to agree.
+
+    Raises:
+        PolicyLoadError: naming both specs (name and hash prefix).
+    """
+    want = spec_record(spec)
+    if "spec" not in card:
+        raise PolicyLoadError(
+            f"{what}: its card records no spec, so it cannot be checked against {_describe(want)}: retrain it "
+            "(uvms-gym train --spec FILE ...)"
+        )
+    have = card["spec"]
+    if have["sha256"] != want["sha256"]:
+        raise PolicyLoadError(f"{what} was trained for {_describe(have)}, not for {_describe(want)}")
+
+
+def _shipped_dir() -> Path:
+    return Path(str(resources.files("uvms_gym") / "data" / "policies"))
+
+
+def policy_for_spec(spec: UVMSSpec) -> Path:
+    """The stem of the shipped policy trained for ``spec`` (``data/policies/*.json`` cards).
+
+    Raises:
+        PolicyLoadError: no shipped policy matches; the message names the spec and says how to train one.
+    """
+    want = spec_record(spec)
+    default = _shipped_dir() / "warm_start"
+    cards = [default.with_suffix(".json")] + sorted(p for p in _shipped_dir().glob("*.json") if p.stem != default.stem)
+    shipped = []
+    for path in cards:
+        try:
+            card = read_card(path)
+        except PolicyLoadError:
+            continue  # (a damaged shipped card is reported when it is loaded by name)
+        if "spec" in card:
+            if card["spec"]["sha256"] == want["sha256"]:
+                return path.with_suffix("")
+            shipped.append(card["spec"]["name"])
+    raise PolicyLoadError(
+        f"no policy was trained for {_describe(want)} (the shipped ones are for {sorted(set(shipped))}): "
+        "train one with `uvms-gym train --spec FILE --distribution FILE --bc-data DATA --out DIR` "
+        "and pass --policy DIR/warm_start (or problem.policy = WarmStart.load(...))"
+    )
 
 
 # ------------------------------------------------------------------------------ the card
@@ -242,6 +320,22 @@ def validate_card(card) -> None:
     for key in ("training", "metrics"):
         if key in card and not isinstance(card[key], dict):
             raise PolicyLoadError(f"{key}: expected an object, got {type(card[key]).__name__}")
+    if "spec" in card:
+        rec = card["spec"]
+        if (
+            not isinstance(rec, dict)
+            or set(rec) != {"name", "sha256"}
+            or not isinstance(rec["name"], str)
+            or not _is_sha256(rec["sha256"])
+        ):
+            raise PolicyLoadError("spec: expected {'name': the spec's name, 'sha256': its spec_hash}")
+    try:
+        if "scene" in card:
+            scene_from_dict(card["scene"], "card")
+        if "distribution" in card:
+            distribution_from_dict(card["distribution"], "card")
+    except (SceneError, DistributionError) as exc:
+        raise PolicyLoadError(str(exc).removeprefix("card: ")) from None
     if "expert_memory" in card:
         mem = card["expert_memory"]
         if (
@@ -421,11 +515,16 @@ class WarmStart:
         self.obs_mean = np.asarray(norm.get("obs_mean", np.zeros(n_in)), float)
         self.obs_std = np.asarray(norm.get("obs_std", np.ones(n_in)), float)
         self._decoder: ConfigurationDecoder | None = None
+        self._checked: UVMSSpec | None = None  # the last spec check_spec passed (checked once per spec)
 
     # ------------------------------------------------------------------------------ files
     @classmethod
-    def load(cls, path: str | Path = "default") -> WarmStart:
+    def load(cls, path: str | Path = "default", spec: UVMSSpec | str | None = None) -> WarmStart:
         """Load ``path`` (``.npz``/``.json`` or the stem) or the shipped ``"default"`` policy.
+
+        With ``spec`` (a :class:`UVMSSpec`, a shipped name or a TOML path) the policy must have been
+        trained for it (:func:`check_spec`); ``"default"`` is then the shipped policy for that spec
+        (:func:`policy_for_spec`).
 
         Nothing is trusted before it is checked: the card's size, every field
         (:func:`validate_card`) and its own SHA-256 (:func:`card_sha256`); then the weights' size
@@ -437,8 +536,14 @@ class WarmStart:
                 is wrong, a hash or a shape does not match the card, or the format is unknown;
                 the message names the file and the problem.
         """
-        npz, _ = _policy_paths(path)
+        if spec is not None:
+            spec = spec if isinstance(spec, UVMSSpec) else load_spec(spec)
+            if str(path) == "default":
+                path = policy_for_spec(spec)
+        npz, card_path = _policy_paths(path)
         card = read_card(path)
+        if spec is not None:
+            check_spec(card, spec, f"policy {card_path}")
         raw = _read_bounded(npz, MAX_NPZ_BYTES, "policy weights file")
         digest = hashlib.sha256(raw).hexdigest()
         if card["weights_sha256"] != digest:
@@ -484,15 +589,19 @@ class WarmStart:
         return mlp_forward(x, self.weights, self.activation, self.output)
 
     def decoder(self, spec: UVMSSpec, numeric=None) -> ConfigurationDecoder:
-        """The action decoder for ``spec`` with the card's env settings (norm, yaw range), kept for reuse."""
+        """The action decoder for ``spec`` with the card's env settings (norm, yaw range, task box),
+        kept for reuse. Refuses a spec the policy was not trained for (:func:`check_spec`)."""
+        if self._checked is not spec:
+            check_spec(self.card, spec)
+            self._checked = spec
         if self._decoder is None or self._decoder.spec is not spec:
-            self._decoder = decoder_for(spec, self.card.get("env_kwargs", {}), numeric)
+            self._decoder = decoder_for(spec, self.card.get("env_kwargs", {}), numeric, self.card)
         return self._decoder
 
     def configuration(self, task: Task, spec: UVMSSpec | None = None):
         """(eta, q, lam, thrust) predicted for a task (lam and thrusts from the fixed-configuration
         LP, its roll row relaxed by :data:`START_SLACK`)."""
-        dec = self.decoder(spec if spec is not None else load_spec())
+        dec = self.decoder(spec if spec is not None else load_spec())  # (refused unless trained for it)
         a = self.predict(dec.observation(task)[0])
         return dec.decode(task, np.clip(a, -1.0, 1.0), slack=START_SLACK)
 
