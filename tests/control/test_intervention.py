@@ -28,7 +28,7 @@ def test_seeded_intervention_succeeds_deterministically(optimal, env):
     b = optimal.episode(env, 7)
     a.pop("_frames"), b.pop("_frames")
     assert a["success"] and a["grasped"] and not a["collision"] and a["stop_reason"] == "success"
-    assert abs(a["valve_angle"] - env._target) <= env.angle_tolerance
+    assert abs(a["valve_angle"] - env.target_angle_default) <= env.angle_tolerance
     assert a["max_thrust_fraction"] <= 1.0 and a["max_joint_torque_fraction"] <= 1.0
     a["approach_plan"].pop("plan_time_s"), b["approach_plan"].pop("plan_time_s")
     a["approach_plan"].pop("median_tracked_step_s"), b["approach_plan"].pop("median_tracked_step_s")

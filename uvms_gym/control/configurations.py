@@ -53,6 +53,7 @@ class GraspConfiguration:
     predicted_margin_free: float  # N m, roll and pitch free within limits
     free_attitude: np.ndarray  # (2,) [roll, pitch] of the free prediction's best attitude
     lam_free: np.ndarray  # the LP's [lam_f, lam_mu] at that attitude
+    start: str = ""  # optimal: the NLP start used ("policy", or "cold" when the policy could not be loaded)
 
     def to_dict(self) -> dict:
         return {
@@ -64,6 +65,7 @@ class GraspConfiguration:
             "predicted_margin_free": self.predicted_margin_free,
             "free_attitude": self.free_attitude.tolist(),
             "lam_free": self.lam_free.tolist(),
+            "start": self.start,
         }
 
 
@@ -155,12 +157,12 @@ def predicted_margins(
 def _seeded_solve(problem: HoverProblem, pose, w: float):
     """The policy-seeded exact solve; a cold start only if the shipped policy cannot be loaded (e.g. being retrained)."""
     try:
-        return problem.solve(pose, start="policy", w=w)
+        return problem.solve(pose, start="policy", w=w), "policy"
     except Exception as exc:  # noqa: BLE001 - any load failure of the optional policy: say so, solve cold
         warnings.warn(
             f"optimal configuration: policy start unavailable ({exc}); solving from a cold start", stacklevel=2
         )
-        return problem.solve(pose, start="cold", w=w)
+        return problem.solve(pose, start="cold", w=w), "cold"
 
 
 def grasp_configuration(
@@ -178,7 +180,7 @@ def grasp_configuration(
     model = PinocchioModel(spec)
     if name == "optimal":
         problem = problem if problem is not None else HoverProblem(spec, w=w)
-        sol = _seeded_solve(problem, pose, w)
+        sol, start = _seeded_solve(problem, pose, w)
         if not sol.success:
             raise RuntimeError(f"optimal configuration: the NLP did not converge at the grasp pose ({sol.status})")
         eta, q = sol.eta.copy(), sol.q.copy()
@@ -189,6 +191,6 @@ def grasp_configuration(
         if sol is None:
             raise RuntimeError("nominal configuration: no joint angles give the EE orientation with a level vehicle")
         eta, q = sol
-        axes = ((1.0, 0.0, 0.0), (1.0, 0.0, 0.0))
+        axes, start = ((1.0, 0.0, 0.0), (1.0, 0.0, 0.0)), ""
     m_level, lam, m_free, att, lam_free = predicted_margins(model, pose, eta, q, axes)
-    return GraspConfiguration(name, eta, q, lam, float(m_level), float(m_free), att, lam_free)
+    return GraspConfiguration(name, eta, q, lam, float(m_level), float(m_free), att, lam_free, start)

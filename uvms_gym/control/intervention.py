@@ -37,6 +37,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+import mujoco
 import numpy as np
 
 from ..envs.valve_turn import ValveTurnEnv
@@ -90,8 +91,9 @@ class InterventionOptions:
 class _Run:
     """One episode's loop state: steps the env under the controller and keeps the statistics."""
 
-    def __init__(self, env: ValveTurnEnv, ctl: WholeBodyController, frames_every: int = 0):
+    def __init__(self, env: ValveTurnEnv, ctl: WholeBodyController, hold: float, target: float, frames_every: int = 0):
         self.env, self.ctl, self.sim = env, ctl, env.sim
+        self.hold, self.target = hold, target
         self.dt = env.dt
         self.n = env.sim.spec.n_joints
         self.frames_every = frames_every
@@ -121,9 +123,7 @@ class _Run:
 
     @property
     def saturated_too_long(self) -> bool:
-        return self.sat_steps * self.dt >= self.ctl_hold
-
-    ctl_hold = 1.0
+        return self.sat_steps * self.dt >= self.hold
 
 
 def _rpy_pose(p: np.ndarray, R: np.ndarray) -> np.ndarray:
@@ -238,14 +238,13 @@ class Intervention:
         """One seeded episode; returns the issue's episode record (plus diagnostics)."""
         opt = self.options
         sim = env.sim
-        env.reset(seed=int(seed))
+        _, reset_info = env.reset(seed=int(seed))
         friction = set_valve_friction(sim, valve_friction)
         stiffen_grasp(sim)
         ctl = WholeBodyController(
             sim, dt=env.dt, force_axis=self.problem.force_axis, moment_axis=self.problem.moment_axis
         )
-        run = _Run(env, ctl, frames_every)
-        run.ctl_hold = opt.saturation_hold
+        run = _Run(env, ctl, opt.saturation_hold, float(reset_info["target_angle"]), frames_every)
         dt = env.dt
         eta0, q0, _ = sim.state()
         p_ee, R_ee = sim.data.site_xpos[sim.site_ee].copy(), sim.data.site_xmat[sim.site_ee].reshape(3, 3).copy()
@@ -301,21 +300,19 @@ class Intervention:
             "grasp_time_s": None if grasp_step is None else round(grasp_step * dt, 6),
             "max_moment_command": run.max_moment,
             "max_abs_roll": run.max_roll,
-            "current_mean": [float(c) for c in env._current_mean],
+            "current_at_start": [float(c) for c in reset_info["current"]],
             "approach_plan": app_stats,
             "_frames": run.frames,
         }
 
     def _turn(self, run: _Run) -> bool:
         """Settle on the turn plan, then turn with the moment command; True when the env reports success."""
-        import mujoco
-
-        opt, env, sim = self.options, run.env, run.sim
+        opt, sim = self.options, run.sim
         m, d, dt = sim.model, sim.data, run.dt
         jid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "valve")
         axis_point, axis = d.xanchor[jid].copy(), d.xaxis[jid].copy()
         p_g, R_g = d.site_xpos[sim.site_ee].copy(), d.site_xmat[sim.site_ee].reshape(3, 3).copy()
-        theta0, target = float(sim.valve_angle), float(env._target)
+        theta0, target = float(sim.valve_angle), run.target
         span = target - theta0
         if span < 0:
             raise ValueError("target_angle: the moment axis turns the valve the positive way; flip moment_axis")
