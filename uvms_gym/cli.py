@@ -301,6 +301,36 @@ def _cmd_push_test(args) -> int:
     return 0
 
 
+def _cmd_rl_train(args) -> int:
+    from .train.rl import train
+
+    summary = train(
+        args.env,
+        args.algo,
+        args.steps,
+        args.seed,
+        args.out,
+        n_envs=args.n_envs,
+        demos=args.demos,
+        hyperparams=args.hyperparams,
+        eval_freq=args.eval_freq,
+        eval_episodes=args.eval_episodes,
+        progress_bar=not args.no_progress,
+    )
+    print(json.dumps({k: summary[k] for k in ("algo", "seed", "steps", "demos", "wall_time_s", "best")}))
+    return 0
+
+
+def _cmd_rl_eval(args) -> int:
+    from .train.rl import evaluate
+
+    out = evaluate(args.agent, args.env, args.episodes, args.seed)
+    if args.json:
+        Path(args.json).write_text(json.dumps(out, indent=1), encoding="utf-8")
+    print(json.dumps({k: out[k] for k in ("env", "episodes_n", "success_rate", "mean_return")}))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="uvms-gym", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -447,6 +477,29 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--spec", default=DEFAULT_SPEC)
     p.add_argument("--json", help="output JSON")
     p.set_defaults(func=_cmd_push_test, outputs={"json": "file"})
+
+    # RL on ValveTurn (uvms_gym.train.rl): SB3 with rl-zoo3-style YAML, EvalCallback on is_success.
+    p = sub.add_parser("rl-train", help="train PPO/SAC/TD3 on a ValveTurn env (SB3, K workers, eval on is_success)")
+    p.add_argument("--env", default="uvms_gym/ValveTurn-v1")
+    p.add_argument("--algo", choices=("ppo", "sac", "td3"), default="ppo")
+    p.add_argument("--steps", type=int, required=True, help="env steps")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--n-envs", type=int, default=1, help="workers (SubprocVecEnv when > 1)")
+    p.add_argument("--demos", type=int, default=0, help="expert episodes: behaviour cloning (+ replay buffer)")
+    p.add_argument("--eval-freq", type=int, default=5000, help="env steps between evaluations")
+    p.add_argument("--eval-episodes", type=int, default=10)
+    p.add_argument("--hyperparams", help="YAML in rl-zoo3's layout (default: train/hyperparams/valveturn_ALGO.yml)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--out", required=True, help="output directory")
+    p.set_defaults(func=_cmd_rl_train, outputs={"out": "dir"})
+
+    p = sub.add_parser("rl-eval", help="success rate and returns of an agent over seeded episodes")
+    p.add_argument("--agent", default="shipped", help="shipped, expert, an agent card (.json) or an SB3 .zip")
+    p.add_argument("--env", default="uvms_gym/ValveTurn-v1")
+    p.add_argument("--episodes", type=int, default=100)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json", help="output JSON: success_rate, mean_return, episodes")
+    p.set_defaults(func=_cmd_rl_eval, outputs={"json": "file"})
     return parser
 
 

@@ -8,11 +8,32 @@
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
+import resource
+import time
+from importlib import resources
+from pathlib import Path
 
 import numpy as np
 
-__all__ = ["SetpointExpert", "make_expert"]
+__all__ = [
+    "RL_ALGOS",
+    "SetpointExpert",
+    "make_expert",
+    "load_rl_hyperparams",
+    "collect_demos",
+    "train",
+    "evaluate",
+    "export_agent",
+    "NumpyAgent",
+    "SHIPPED_AGENT",
+]
+
+RL_ALGOS = ("ppo", "sac", "td3")
+CARD_FORMAT = "uvms_gym.rl_agent/1"
+SHIPPED_AGENT = "valveturn_v1"  # uvms_gym/data/policies/<name>.json + .npz
 
 
 class SetpointExpert:
@@ -55,3 +76,404 @@ class SetpointExpert:
 def make_expert(env) -> SetpointExpert:
     """The closed-loop expert for ``env`` (raises ValueError naming ``env`` when there is none for it)."""
     return SetpointExpert(env)
+
+
+# ------------------------------------------------------------------------------ hyperparameters
+def load_rl_hyperparams(algo: str, env_id: str, path: str | Path | None = None) -> dict:
+    """Settings for ``env_id`` from a YAML file in rl-zoo3's layout (env id -> settings)."""
+    import yaml
+
+    if algo not in RL_ALGOS:
+        raise ValueError(f"algo: expected one of {RL_ALGOS}, got {algo!r}")
+    if path:
+        text = Path(path).read_text(encoding="utf-8")
+    else:
+        text = (resources.files("uvms_gym") / "train" / "hyperparams" / f"valveturn_{algo}.yml").read_text("utf-8")
+    data = yaml.safe_load(text)
+    if not isinstance(data, dict) or env_id not in data:
+        raise ValueError(f"hyperparameters: no entry for env '{env_id}' (have {sorted(data or {})})")
+    return dict(data[env_id])
+
+
+# ---------------------------------------------------------------------------------- demos
+def collect_demos(env_id: str, episodes: int, seed: int, env_kwargs: dict | None = None) -> dict[str, np.ndarray]:
+    """``episodes`` expert episodes (seeds ``seed``, ``seed + 1``, ...): transitions and per-episode success."""
+    import gymnasium as gym
+
+    env = gym.make(env_id, **(env_kwargs or {}))
+    expert = make_expert(env)
+    cols: dict[str, list] = {k: [] for k in ("obs", "action", "reward", "next_obs", "done")}
+    successes = []
+    for i in range(episodes):
+        obs, _ = env.reset(seed=seed + i)
+        while True:
+            a = expert(obs)
+            nxt, r, term, trunc, info = env.step(a)
+            for k, v in zip(cols, (obs, a, r, nxt, term), strict=True):
+                cols[k].append(v)
+            obs = nxt
+            if term or trunc:
+                successes.append(bool(info["is_success"]))
+                break
+    env.close()
+    out = {k: np.asarray(v, dtype=np.float32) for k, v in cols.items()}
+    out["success"] = np.asarray(successes)
+    return out
+
+
+# ------------------------------------------------------------------------------------ train
+def _deterministic(model, algo: str, obs_t):
+    if algo == "td3":
+        return model.actor(obs_t)
+    if algo == "sac":
+        return model.actor(obs_t, deterministic=True)
+    latent = model.policy.mlp_extractor.forward_actor(
+        model.policy.extract_features(obs_t, model.policy.pi_features_extractor)
+    )
+    return model.policy.action_net(latent).clamp(-1.0, 1.0)
+
+
+def _behaviour_clone(model, algo: str, obs, acts, bc: dict, seed: int) -> float:
+    """MSE of the deterministic actor to the expert's actions; returns the final epoch's loss."""
+    import torch
+
+    params = model.actor.parameters() if algo in ("td3", "sac") else model.policy.parameters()
+    opt = torch.optim.Adam(params, lr=float(bc.get("learning_rate", 1e-3)))
+    gen = torch.Generator().manual_seed(seed)
+    X, Y = torch.as_tensor(obs), torch.as_tensor(acts)
+    batch, loss_mean = int(bc.get("batch_size", 256)), float("nan")
+    for _ in range(int(bc.get("epochs", 50))):
+        perm, total = torch.randperm(len(X), generator=gen), 0.0
+        for i in range(0, len(X), batch):
+            idx = perm[i : i + batch]
+            loss = torch.mean((_deterministic(model, algo, X[idx]) - Y[idx]) ** 2)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            total += float(loss.detach()) * len(idx)
+        loss_mean = total / len(X)
+    if algo == "td3":
+        model.actor_target.load_state_dict(model.actor.state_dict())
+    return loss_mean
+
+
+def _fill_replay_buffer(model, demos: dict, n_envs: int) -> int:
+    """Expert transitions into an off-policy buffer, n_envs at a time (its layout); returns how many."""
+    buf, n = model.replay_buffer, len(demos["obs"]) // n_envs * n_envs
+    for i in range(0, n, n_envs):
+        sl = slice(i, i + n_envs)
+        buf.add(
+            demos["obs"][sl],
+            demos["next_obs"][sl],
+            demos["action"][sl],
+            demos["reward"][sl],
+            demos["done"][sl],
+            [{} for _ in range(n_envs)],
+        )
+    return n
+
+
+def _make_model(algo: str, venv, hp: dict, seed: int, log_dir: str | None):
+    import torch.nn as nn
+    from stable_baselines3 import PPO, SAC, TD3
+    from stable_baselines3.common.noise import NormalActionNoise
+
+    kwargs = {k: v for k, v in hp.items() if k not in ("n_timesteps", "policy", "bc", "noise_type", "noise_std")}
+    if algo == "td3":
+        n = venv.action_space.shape[0]
+        kwargs["action_noise"] = NormalActionNoise(np.zeros(n), float(hp.get("noise_std", 0.1)) * np.ones(n))
+    # ReLU everywhere: the exported numpy actor (export_actor) assumes it.
+    kwargs["policy_kwargs"] = dict(kwargs.get("policy_kwargs", {}), activation_fn=nn.ReLU)
+    cls = {"ppo": PPO, "sac": SAC, "td3": TD3}[algo]
+    return cls(
+        hp.get("policy", "MlpPolicy"), venv, seed=seed, device="cpu", tensorboard_log=log_dir, verbose=0, **kwargs
+    )
+
+
+def _progress_callback(total: int):
+    """A plain tqdm bar (SB3's own needs ``rich``, which the package does not require)."""
+    from stable_baselines3.common.callbacks import BaseCallback
+    from tqdm import tqdm
+
+    class _Bar(BaseCallback):
+        def _on_training_start(self) -> None:
+            self.bar = tqdm(total=total, unit="step", mininterval=2.0)
+
+        def _on_step(self) -> bool:
+            self.bar.update(self.training_env.num_envs)
+            return True
+
+        def _on_training_end(self) -> None:
+            self.bar.close()
+
+    return _Bar()
+
+
+def _evaluate_model(model, env_id: str, episodes: int, seed: int, env_kwargs: dict) -> dict:
+    return evaluate(lambda obs: model.predict(obs, deterministic=True)[0], env_id, episodes, seed, env_kwargs)
+
+
+def _cpu_seconds() -> float:
+    own, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
+
+
+def train(
+    env_id: str,
+    algo: str,
+    steps: int,
+    seed: int,
+    out: str | Path,
+    n_envs: int = 1,
+    demos: int = 0,
+    hyperparams: str | Path | None = None,
+    env_kwargs: dict | None = None,
+    eval_freq: int = 5000,
+    eval_episodes: int = 10,
+    checkpoint_freq: int = 50_000,
+    progress_bar: bool = True,
+) -> dict:
+    """Train ``algo`` on ``env_id`` for ``steps`` env steps; writes ``out``/model.zip, best_model.zip, agent card, summary.json.
+
+    The learning curve (``summary["curve"]``: steps, success_rate, mean_return) starts with an
+    evaluation before RL (after behaviour cloning when ``demos`` > 0) and adds one every
+    ``eval_freq`` env steps (``EvalCallback``, ``eval_episodes`` held-out seeds from 10_000 + seed).
+    """
+    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback, EvalCallback
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    import uvms_gym.envs  # noqa: F401  (registers the ids in this process; workers import it through the entry point)
+
+    for name, value, low in (
+        ("steps", steps, 1),
+        ("n_envs", n_envs, 1),
+        ("demos", demos, 0),
+        ("eval_freq", eval_freq, 1),
+    ):
+        if isinstance(value, bool) or not isinstance(value, int) or value < low:
+            raise ValueError(f"{name}: expected an integer >= {low}, got {value!r}")
+    hp = load_rl_hyperparams(algo, env_id, hyperparams)
+    env_kwargs = dict(env_kwargs or {})
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    t0, c0 = time.perf_counter(), _cpu_seconds()
+    try:
+        import tensorboard  # noqa: F401
+
+        log_dir = str(out / "tb")
+    except ImportError:
+        log_dir = None
+    vec_cls = SubprocVecEnv if n_envs > 1 else DummyVecEnv
+    venv = make_vec_env(
+        env_id,
+        n_envs=n_envs,
+        seed=seed,
+        env_kwargs=env_kwargs,
+        vec_env_cls=vec_cls,
+        monitor_kwargs={"info_keywords": ("is_success",)},
+    )
+    eval_seed = 10_000 + seed
+    eval_env = make_vec_env(env_id, n_envs=1, seed=eval_seed, env_kwargs=env_kwargs)
+    model = _make_model(algo, venv, hp, seed, log_dir)
+
+    bc_loss, n_buffer, demo_success = None, 0, None
+    if demos:
+        data = collect_demos(env_id, demos, 20_000 + seed, env_kwargs)
+        demo_success = float(data["success"].mean())
+        bc_loss = _behaviour_clone(model, algo, data["obs"], data["action"], hp.get("bc", {}), seed)
+        if algo in ("sac", "td3"):
+            n_buffer = _fill_replay_buffer(model, data, n_envs)
+    curve = []
+    first = _evaluate_model(model, env_id, eval_episodes, eval_seed, env_kwargs)
+    curve.append({"steps": 0, "success_rate": first["success_rate"], "mean_return": first["mean_return"]})
+
+    callbacks = [
+        EvalCallback(
+            eval_env,
+            n_eval_episodes=eval_episodes,
+            eval_freq=max(1, eval_freq // n_envs),
+            best_model_save_path=str(out),
+            log_path=str(out),
+            deterministic=True,
+            verbose=0,
+        ),
+        CheckpointCallback(
+            save_freq=max(1, checkpoint_freq // n_envs), save_path=str(out / "checkpoints"), name_prefix=algo
+        ),
+    ]
+    if progress_bar:
+        callbacks.append(_progress_callback(steps))
+    model.learn(total_timesteps=steps, callback=CallbackList(callbacks))
+    model.save(out / "model.zip")
+    venv.close()
+    eval_env.close()
+
+    evals = out / "evaluations.npz"
+    if evals.is_file():
+        with np.load(evals, allow_pickle=False) as ev:
+            succ = ev["successes"] if "successes" in ev.files and len(ev["successes"]) else None
+            for i, (t, res) in enumerate(zip(ev["timesteps"], ev["results"], strict=True)):
+                rate = float(np.mean(succ[i])) if succ is not None else None
+                curve.append({"steps": int(t), "success_rate": rate, "mean_return": float(np.mean(res))})
+    best = max(curve, key=lambda c: (c["success_rate"] or 0.0, c["mean_return"]))
+    summary = {
+        "env": env_id,
+        "env_kwargs": env_kwargs,
+        "algo": algo,
+        "seed": seed,
+        "steps": steps,
+        "n_envs": n_envs,
+        "from_scratch": demos == 0,
+        "demos": demos,
+        "demo_success_rate": demo_success,
+        "bc_final_mse": bc_loss,
+        "demo_transitions_in_buffer": n_buffer,
+        "hyperparams": hp,
+        "wall_time_s": round(time.perf_counter() - t0, 2),
+        "cpu_time_s": round(_cpu_seconds() - c0, 2),
+        "curve": curve,
+        "best": best,
+    }
+    (out / "summary.json").write_text(json.dumps(summary, indent=1), encoding="utf-8")
+    return summary
+
+
+# ------------------------------------------------------------------------------- evaluation
+def evaluate(agent, env_id: str = "uvms_gym/ValveTurn-v1", episodes: int = 100, seed: int = 0, env_kwargs=None) -> dict:
+    """Seeded episodes (seeds ``seed`` .. ``seed + episodes - 1``, registration TimeLimit): success rate and returns.
+
+    ``agent``: a callable ``obs -> action``; ``"expert"``; ``"shipped"``; a path to an agent card
+    (``.json``, numpy, no unpickling) or to an SB3 ``.zip`` (SB3's own format, which unpickles:
+    only load files you trust).
+    """
+    import gymnasium as gym
+
+    import uvms_gym.envs  # noqa: F401
+
+    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
+        raise ValueError(f"episodes: expected a positive integer, got {episodes!r}")
+    env = gym.make(env_id, **(env_kwargs or {}))
+    policy = _resolve_agent(agent, env)
+    rows = []
+    for i in range(episodes):
+        obs, info = env.reset(seed=seed + i)
+        total, length = 0.0, 0
+        while True:
+            obs, r, term, trunc, info = env.step(np.asarray(policy(obs), dtype=np.float32))
+            total, length = total + float(r), length + 1
+            if term or trunc:
+                break
+        rows.append(
+            {
+                "seed": seed + i,
+                "return": total,
+                "length": length,
+                "success": bool(info.get("is_success", info.get("success", False))),
+                "collision": bool(info["collision"]),
+                "out_of_workspace": bool(info["out_of_workspace"]),
+            }
+        )
+    env.close()
+    return {
+        "env": env_id,
+        "episodes_n": episodes,
+        "seed": seed,
+        "success_rate": sum(r["success"] for r in rows) / episodes,
+        "mean_return": float(np.mean([r["return"] for r in rows])),
+        "episodes": rows,
+    }
+
+
+def _resolve_agent(agent, env):
+    if callable(agent):
+        return agent
+    if agent == "expert":
+        return make_expert(env)
+    if agent == "shipped":
+        return NumpyAgent.load("shipped")
+    path = Path(agent)
+    if path.suffix == ".json":
+        return NumpyAgent.load(path)
+    if path.suffix == ".zip" and path.is_file():
+        from stable_baselines3 import PPO, SAC, TD3
+
+        for cls in (PPO, SAC, TD3):
+            try:
+                model = cls.load(path, device="cpu")
+                break
+            except (KeyError, ValueError, TypeError, AttributeError):
+                continue
+        else:
+            raise ValueError(f"agent: {path} is not a PPO, SAC or TD3 model")
+        return lambda obs: model.predict(obs, deterministic=True)[0]
+    raise ValueError(f"agent: expected 'shipped', 'expert', an agent card (.json) or an SB3 .zip, got {agent!r}")
+
+
+# ----------------------------------------------------------------------------------- export
+def _card_sha256(card: dict) -> str:
+    body = {k: v for k, v in card.items() if k != "card_sha256"}
+    return hashlib.sha256(json.dumps(body, sort_keys=True, separators=(",", ":")).encode("utf-8")).hexdigest()
+
+
+def export_agent(model, algo: str, path: str | Path, card_extra: dict | None = None) -> Path:
+    """Write ``path``.npz (layer weights W0, b0, W1, ...) and ``path``.json (card with both SHA-256); returns the card path."""
+    from .policy import export_actor
+
+    weights, act, out_fn = export_actor(model, algo)
+    path = Path(path).with_suffix("")
+    arrays = {}
+    for i, (W, b) in enumerate(weights):
+        arrays[f"W{i}"], arrays[f"b{i}"] = W, b
+    npz = path.with_suffix(".npz")
+    np.savez(npz, **arrays)
+    card = {
+        "format": CARD_FORMAT,
+        "algo": algo,
+        "architecture": {"layers": [list(W.shape) for W, _ in weights], "activation": act, "output": out_fn},
+        "weights_file": npz.name,
+        "weights_sha256": hashlib.sha256(npz.read_bytes()).hexdigest(),
+        **(card_extra or {}),
+    }
+    card["card_sha256"] = _card_sha256(card)
+    card_path = path.with_suffix(".json")
+    card_path.write_text(json.dumps(card, indent=1, sort_keys=True), encoding="utf-8")
+    return card_path
+
+
+class NumpyAgent:
+    """An exported actor: ``agent(obs) -> action`` with numpy only; the files are checked against the card's hashes."""
+
+    def __init__(self, weights: list[tuple[np.ndarray, np.ndarray]], card: dict):
+        self.weights, self.card = weights, card
+
+    @classmethod
+    def load(cls, path: str | Path = "shipped") -> NumpyAgent:
+        if str(path) == "shipped":
+            path = Path(str(resources.files("uvms_gym") / "data" / "policies" / f"{SHIPPED_AGENT}.json"))
+        path = Path(path)
+        if not path.is_file():
+            raise ValueError(f"agent: no agent card at {path}")
+        card = json.loads(path.read_text(encoding="utf-8"))
+        if not isinstance(card, dict) or card.get("format") != CARD_FORMAT:
+            raise ValueError(f"agent: {path} is not a {CARD_FORMAT} card")
+        if _card_sha256(card) != card.get("card_sha256"):
+            raise ValueError(f"agent: {path}: the card does not match its card_sha256 (edited or corrupted)")
+        npz = path.with_name(card["weights_file"])
+        raw = npz.read_bytes()
+        if hashlib.sha256(raw).hexdigest() != card["weights_sha256"]:
+            raise ValueError(f"agent: {npz}: the weights do not match the card's weights_sha256")
+        with np.load(npz, allow_pickle=False) as z:
+            layers = card["architecture"]["layers"]
+            weights = [(z[f"W{i}"].astype(float), z[f"b{i}"].astype(float)) for i in range(len(layers))]
+        if [list(W.shape) for W, _ in weights] != layers:
+            raise ValueError(f"agent: {npz}: layer shapes differ from the card's architecture")
+        return cls(weights, card)
+
+    def __call__(self, obs) -> np.ndarray:
+        from ..policies.warm_start import mlp_forward
+
+        arch = self.card["architecture"]
+        return mlp_forward(np.asarray(obs, dtype=float), self.weights, arch["activation"], arch["output"]).astype(
+            np.float32
+        )
