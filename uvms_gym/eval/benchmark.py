@@ -33,13 +33,12 @@ import os
 import platform
 import time
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
 from ..optim import HoverProblem
 from ..optim.multistart import best_of
-from ..spec import DEFAULT_SPEC, load_spec
+from ..spec import DEFAULT_SPEC, UVMSSpec, load_spec, spec_hash
 from ..tasks import Task
 
 __all__ = ["STARTS", "run_benchmark", "summarize"]
@@ -49,10 +48,12 @@ STARTS = ("cold", "policy", "nearest", "multistart")
 _PROBLEMS: dict = {}
 
 
-def _problem(spec_name: str, solver_kwargs: tuple) -> HoverProblem:
-    key = (spec_name, solver_kwargs)
+def _problem(spec: UVMSSpec, solver_kwargs: tuple, providers: dict | None = None) -> HoverProblem:
+    """One problem per spec content, solver settings and policy (cached per worker process)."""
+    key = (spec_hash(spec), solver_kwargs, tuple(sorted((k, id(v)) for k, v in (providers or {}).items())))
     if key not in _PROBLEMS:
-        _PROBLEMS[key] = HoverProblem(load_spec(spec_name), **dict(solver_kwargs))
+        _PROBLEMS[key] = HoverProblem(spec, **dict(solver_kwargs))
+        _PROBLEMS[key].providers.update(providers or {})
     return _PROBLEMS[key]
 
 
@@ -94,8 +95,8 @@ def _outcome(sol) -> tuple:
 
 
 def _run_chunk(args) -> list[dict]:
-    spec_name, indexed_tasks, starts, solvers, k, seed, compiled, repeat = args
-    problem = _problem(spec_name, (("compiled", compiled),))
+    spec, indexed_tasks, starts, solvers, k, seed, compiled, repeat, providers = args
+    problem = _problem(spec, (("compiled", compiled),), providers)
     rows = []
     for index, task in indexed_tasks:
         for start in starts:
@@ -142,36 +143,55 @@ def run_benchmark(
     progress: Callable[[int], None] | None = None,
     compiled: bool = False,
     repeat: int = 1,
+    policy: str | None = None,
+    backend: str = "process",
+    ray_address: str | None = None,
 ) -> dict:
     """Solve every task from every start with every solver; see the module docstring for the schema.
 
     ``compiled``: IPOPT on the compiled NLP (``HoverProblem(compiled=True)``). ``repeat``: runs per
-    single solve, the fastest timed (module docstring).
+    single solve, the fastest timed (module docstring). ``policy``: a trained policy's path for
+    the ``policy`` and ``nearest`` starts (default: the shipped one for ``spec``; either is refused
+    if trained for another spec). ``backend``: ``"process"`` or ``"ray"`` (``ray_address`` or
+    ``RAY_ADDRESS``, else a local cluster of ``workers`` CPUs; tasks retried on worker failure).
     """
+    from ..train.dataset import run_jobs
+
     if not (isinstance(repeat, int | np.integer) and repeat >= 1):
         raise ValueError(f"repeat: expected a positive integer, got {repeat!r}")
     for s in starts:
         if s not in STARTS:
             raise ValueError(f"starts: unknown start {s!r} (expected some of {STARTS})")
-    load_spec(spec)  # fail early on a bad spec name
+    spec_obj = spec if isinstance(spec, UVMSSpec) else load_spec(spec)  # fail early on a bad spec
+    providers = {}
+    if policy is not None:  # loaded (and checked against the spec) here, shipped to the workers
+        from ..policies import NearestNeighbourStart, WarmStart
+
+        if "policy" in starts:
+            providers["policy"] = WarmStart.load(policy, spec=spec_obj)
+        if "nearest" in starts:
+            providers["nearest"] = NearestNeighbourStart.load(policy, spec=spec_obj)
     indexed = list(enumerate(tasks))
     chunk = max(1, min(8, len(indexed) // max(1, 4 * workers) or 1))
     jobs = [
-        (spec, indexed[i : i + chunk], tuple(starts), tuple(solvers), multistart_k, seed, bool(compiled), int(repeat))
+        (
+            spec_obj,
+            indexed[i : i + chunk],
+            tuple(starts),
+            tuple(solvers),
+            multistart_k,
+            seed,
+            bool(compiled),
+            int(repeat),
+            providers,
+        )
         for i in range(0, len(indexed), chunk)
     ]
     rows: list[dict] = []
-    if workers <= 1:
-        for job in jobs:
-            rows += _run_chunk(job)
-            if progress:
-                progress(len(job[1]))
-    else:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            for out, job in zip(pool.map(_run_chunk, jobs), jobs, strict=True):
-                rows += out
-                if progress:
-                    progress(len(job[1]))
+    for out in run_jobs(_run_chunk, jobs, workers, backend, ray_address):
+        rows += out
+        if progress:
+            progress(len({r["task"] for r in out}))
     rows.sort(key=lambda r: (r["task"], starts.index(r["start"]), solvers.index(r["solver"])))
     return {
         "results": rows,
@@ -184,7 +204,10 @@ def run_benchmark(
             "seed": seed,
             "workers": workers,
             "repeat": int(repeat),
-            "spec": spec,
+            "spec": spec if isinstance(spec, str) else spec_obj.name,
+            "spec_hash": spec_hash(spec_obj),
+            "policy": None if policy is None else str(policy),
+            "backend": backend,
             "compiled": bool(compiled),
             "machine": f"{platform.machine()} {os.cpu_count()} cores, {platform.python_implementation()} {platform.python_version()}",
         },

@@ -8,14 +8,21 @@ Each line: ``{"index", "task": {...}, "success", "objective", "x", "lam_x", "lam
 "lam", "thrust", "n_starts", "n_success", "time_s", "format", "settings": {...}}``.
 
 ``settings`` records what produced the row: ``made_by`` (``dataset``, ``dataset-merge`` or
-``dataset-relabel``), the spec's name and :func:`spec_hash`, the task ``distribution``, ``seed``
-and ``n`` (a seeded sample's tasks depend on ``n``), and for ``dataset`` the ``multistart_k``,
-``with_policy`` and the ``policy`` card's SHA-256. A file holds rows of one set of settings only,
+``dataset-relabel``), the spec's name and :func:`spec_hash`, the task ``distribution``
+(``"default"`` or a distribution file's ``[tasks]`` table), the ``scene`` when it is not the
+default valve panel (its fields), ``seed`` and ``n`` (a seeded sample's tasks depend on ``n``),
+and for ``dataset`` the ``multistart_k``, ``with_policy`` and the ``policy`` card's SHA-256. A file holds rows of one set of settings only,
 and every row's task must be task ``index`` of that seeded sample: a resume with other settings,
 a merge of other specs or tasks, and a relabelling with another spec are refused
 (:class:`DatasetError`). Lines that are not rows (torn by a crash, ``null``, ``[1]``, a bad
 index) are skipped with a :class:`DatasetWarning` naming the line. The output file is locked
 (``fcntl.flock``) while it is written: a second run on the same file is refused.
+
+Backends: ``process`` (a local process pool) and ``ray`` (a Ray cluster: ``ray.init(address=...)``
+from ``ray_address`` or ``RAY_ADDRESS``, else a local one with ``workers`` CPUs). Every row is a
+deterministic function of (settings, index) (random starts seeded by task index), so both give
+the same rows; a Ray task whose worker dies is retried (``max_retries``), and a chunk's rows are
+written only once it has returned, so a retried chunk writes its rows once.
 """
 
 from __future__ import annotations
@@ -35,8 +42,17 @@ import numpy as np
 
 from ..optim import HoverProblem
 from ..optim.multistart import best_of
+from ..scene import VALVE_PANEL, Scene, SceneError, get_scene, scene_from_dict
 from ..spec import DEFAULT_SPEC, UVMSSpec, load_spec, spec_hash
-from ..tasks import Task, TaskFileError, parse_tasks, sample_tasks
+from ..tasks import (
+    Task,
+    TaskDistribution,
+    TaskFileError,
+    distribution_setting,
+    get_distribution,
+    parse_tasks,
+    sample_tasks,
+)
 
 try:
     import fcntl
@@ -59,7 +75,9 @@ __all__ = [
 FORMAT = "uvms_gym.dataset/2"
 _MADE_BY = ("dataset", "dataset-merge", "dataset-relabel")
 # The settings that fix the tasks and the model: rows may only be compared or merged when equal.
-_TASK_KEYS = ("spec", "spec_hash", "distribution", "seed", "n")
+_TASK_KEYS = ("spec", "spec_hash", "distribution", "scene", "seed", "n")
+# Ray retries a task whose worker process died this many times (a node lost, a killed worker).
+RAY_MAX_RETRIES = 3
 
 _JSON_TYPES = {
     int: "a number",
@@ -115,9 +133,15 @@ def _settings_problem(s) -> str | None:
         return f"'settings' must be an object, got {type(s).__name__}"
     if s.get("made_by") not in _MADE_BY:
         return f"settings.made_by must be one of {list(_MADE_BY)}, got {s.get('made_by')!r}"
-    for key in ("spec", "spec_hash", "distribution"):
+    for key in ("spec", "spec_hash"):
         if not isinstance(s.get(key), str):
             return f"settings.{key} must be a string, got {s.get(key)!r}"
+    try:
+        get_distribution(s.get("distribution"))
+        if "scene" in s:
+            scene_from_dict(s["scene"], "settings")
+    except (ValueError, SceneError) as exc:
+        return f"settings: {str(exc).removeprefix('settings: ')}"
     if len(s["spec_hash"]) != 64:
         return f"settings.spec_hash must be a SHA-256 hex digest, got {s['spec_hash']!r}"
     for key in ("seed", "n"):
@@ -239,7 +263,7 @@ def _read_rows(path: Path, what: str) -> list[tuple[int, dict]]:
         if i >= len(expected) or row["task"] != expected[i].to_dict():
             raise DatasetError(
                 f"{prefix}{path} line {lineno}: task {i} is not task {i} of the "
-                f"{first['distribution']!r} sample with seed={first['seed']}, n={first['n']} its settings name "
+                f"{get_distribution(first['distribution']).name!r} sample with seed={first['seed']}, n={first['n']} its settings name "
                 "(edited, or made by other code): regenerate it, or pass --out a new file"
             )
     return rows
@@ -299,10 +323,10 @@ def warnings_to_stderr(prefix: str = "warning: ") -> Iterator[None]:
 
 
 # ------------------------------------------------------------------------------ solving
-def _problem(key: str, spec: UVMSSpec) -> HoverProblem:
-    if key not in _PROBLEM:
-        _PROBLEM[key] = HoverProblem(spec)
-    return _PROBLEM[key]
+def _problem(key: str, spec: UVMSSpec, scene: Scene = VALVE_PANEL) -> HoverProblem:
+    if (key, scene) not in _PROBLEM:
+        _PROBLEM[key, scene] = HoverProblem(spec, scene=scene)
+    return _PROBLEM[key, scene]
 
 
 def _floats(a) -> list[float] | None:
@@ -342,8 +366,8 @@ def expert_solve(problem: HoverProblem, task: Task, k: int, seed: int, index: in
 
 
 def _work(args) -> list[dict]:
-    spec, key, items, k, seed, policy = args
-    problem = _problem(key, spec)
+    spec, key, items, k, seed, policy, scene = args
+    problem = _problem(key, spec, scene)
     if policy is not None:
         problem.policy = policy
     return [expert_solve(problem, task, k, seed, index, policy is not None) for index, task in items]
@@ -359,9 +383,16 @@ def build_dataset(
     backend: str = "process",
     progress: bool = True,
     with_policy: bool = False,
-    distribution: str = "default",
+    distribution: str | Path | TaskDistribution = "default",
+    scene: str | Path | Scene = "valve_panel",
+    policy: str | Path = "default",
+    ray_address: str | None = None,
 ) -> Path:
     """Solve ``n`` seeded tasks with a multistart and append them to ``out`` (JSON lines), resuming.
+
+    ``distribution`` and ``scene``: names, TOML files or objects. ``with_policy``: also start from
+    ``policy`` (``"default"``: the shipped policy for ``spec``; refused if trained for another).
+    ``ray_address``: the Ray cluster of ``backend="ray"`` (else ``RAY_ADDRESS``, else a local one).
 
     Raises:
         DatasetError: ``out`` was made with other settings (the message names them), by an older
@@ -371,24 +402,29 @@ def build_dataset(
         raise ValueError(f"backend: expected 'process' or 'ray', got {backend!r}")
     if not _is_int(multistart_k) or multistart_k < 0:
         raise ValueError(f"multistart_k: expected a non-negative integer, got {multistart_k!r}")
-    tasks = sample_tasks(n, seed=seed, distribution=distribution)
-    spec_obj = load_spec(spec)
+    dist = get_distribution(distribution)
+    scene_obj = get_scene(scene)
+    if scene_obj is None:
+        raise ValueError("scene: expected a scene name, a TOML file or a Scene, got None")
+    tasks = sample_tasks(n, seed=seed, distribution=dist)
+    spec_obj = spec if isinstance(spec, UVMSSpec) else load_spec(spec)
     key = spec_hash(spec_obj)
-    policy = None
+    warm = None
     if with_policy:
         from ..policies import WarmStart
 
-        policy = WarmStart.load("default")
+        warm = WarmStart.load(policy, spec=spec_obj)
     settings = {
         "made_by": "dataset",
         "spec": spec_obj.name,
         "spec_hash": key,
-        "distribution": distribution,
+        "distribution": distribution_setting(dist),
+        **({} if scene_obj == VALVE_PANEL else {"scene": scene_obj.to_dict()}),
         "seed": int(seed),
         "n": int(n),
         "multistart_k": int(multistart_k),
         "with_policy": bool(with_policy),
-        "policy": None if policy is None else policy.card.get("card_sha256"),
+        "policy": None if warm is None else warm.card.get("card_sha256"),
     }
     out = Path(out)
     with _locked(out, "dataset") as fh:
@@ -407,11 +443,11 @@ def build_dataset(
         if fh.tell() and not out.read_bytes().endswith(b"\n"):
             fh.write(b"\n")  # a torn last line from a crash: end it
         todo = [(i, t) for i, t in enumerate(tasks) if i not in done]
-        chunks = [(spec_obj, key, todo[i : i + 4], multistart_k, seed, policy) for i in range(0, len(todo), 4)]
+        chunks = [(spec_obj, key, todo[i : i + 4], multistart_k, seed, warm, scene_obj) for i in range(0, len(todo), 4)]
         from tqdm import tqdm
 
         with tqdm(total=len(tasks), initial=len(tasks) - len(todo), disable=not progress, unit="task") as bar:
-            for chunk_rows in _run(chunks, workers, backend):
+            for chunk_rows in run_jobs(_work, chunks, workers, backend, ray_address):
                 for row in chunk_rows:
                     row |= {"format": FORMAT, "settings": settings}
                     fh.write((json.dumps(row, allow_nan=False) + "\n").encode("utf-8"))
@@ -420,25 +456,47 @@ def build_dataset(
     return out
 
 
-def _run(chunks: list, workers: int, backend: str) -> Iterator[list[dict]]:
+@contextlib.contextmanager
+def ray_cluster(address: str | None = None, num_cpus: int = 2) -> Iterator:
+    """Ray, connected to the cluster at ``address`` (or ``RAY_ADDRESS``), else to a local cluster of
+    ``num_cpus`` CPUs started here and shut down on exit. An already initialised Ray is used as is."""
+    try:
+        import ray
+    except ImportError:
+        raise ValueError("backend: 'ray' needs the optional extra: pip install 'uvms-gym[ray]'") from None
+    if ray.is_initialized():
+        yield ray
+        return
+    address = address or os.environ.get("RAY_ADDRESS") or None
+    if address:
+        ray.init(address=address, log_to_driver=False)
+    else:
+        ray.init(num_cpus=max(1, int(num_cpus)), include_dashboard=False, log_to_driver=False)
+    try:
+        yield ray
+    finally:
+        ray.shutdown()
+
+
+def run_jobs(fn, jobs: list, workers: int, backend: str, ray_address: str | None = None) -> Iterator:
+    """``fn(job)`` for every job, yielded as each finishes: in this process (``workers`` <= 1), a
+    process pool, or Ray tasks retried on worker failure (``RAY_MAX_RETRIES``)."""
+    if backend not in ("process", "ray"):
+        raise ValueError(f"backend: expected 'process' or 'ray', got {backend!r}")
     if backend == "ray":
-        try:
-            import ray
-        except ImportError:
-            raise ValueError("backend 'ray' needs the optional extra: pip install 'uvms-gym[ray]'") from None
-        ray.init(ignore_reinit_error=True)
-        remote = ray.remote(_work)
-        pending = [remote.remote(c) for c in chunks]
-        while pending:
-            ready, pending = ray.wait(pending, num_returns=1)
-            yield ray.get(ready[0])
+        with ray_cluster(ray_address, workers) as ray:
+            remote = ray.remote(max_retries=RAY_MAX_RETRIES)(fn)
+            pending = [remote.remote(j) for j in jobs]
+            while pending:
+                ready, pending = ray.wait(pending, num_returns=1)
+                yield ray.get(ready[0])
         return
     if workers <= 1:
-        for c in chunks:
-            yield _work(c)
+        for j in jobs:
+            yield fn(j)
         return
     with ProcessPoolExecutor(max_workers=workers) as pool:
-        for fut in as_completed([pool.submit(_work, c) for c in chunks]):
+        for fut in as_completed([pool.submit(fn, j) for j in jobs]):
             yield fut.result()
 
 
@@ -484,7 +542,7 @@ def merge_datasets(paths: list[str | Path], out: str | Path) -> tuple[int, int]:
         s = _settings_of(rows)
         if s is None:
             continue
-        if any(s[k] != ref[1][k] for k in _TASK_KEYS):
+        if any(s.get(k) != ref[1].get(k) for k in _TASK_KEYS):
             raise DatasetError(
                 f"dataset-merge: {p} was made with {_differences(s, ref[1], _TASK_KEYS)} like {ref[0]}: "
                 "merge only datasets of the same spec and tasks"
@@ -494,7 +552,7 @@ def merge_datasets(paths: list[str | Path], out: str | Path) -> tuple[int, int]:
                 sources.append(src)
     sets = [{r["index"]: r for r in rows} for _, rows in loaded]
     merged, improved = [], 0
-    settings = None if ref is None else {**{k: ref[1][k] for k in _TASK_KEYS}, "sources": sources}
+    settings = None if ref is None else {**{k: ref[1][k] for k in _TASK_KEYS if k in ref[1]}, "sources": sources}
     if settings is not None:
         settings = {"made_by": "dataset-merge", **settings}
     for i in sorted(set().union(*sets)):
@@ -520,7 +578,7 @@ def relabel_dataset(
     out: str | Path,
     policy="default",
     tol: float = 0.003,
-    spec: str = DEFAULT_SPEC,
+    spec: str | UVMSSpec = DEFAULT_SPEC,
     progress: bool = True,
 ) -> tuple[int, int]:
     """Prefer labels the policy reaches: re-solve every task from ``policy``'s start and, where the
@@ -542,7 +600,7 @@ def relabel_dataset(
 
     if not 0.0 <= tol < 1.0:
         raise ValueError(f"tol: expected a relative tolerance in [0, 1), got {tol!r}")
-    spec_obj = load_spec(spec)
+    spec_obj = spec if isinstance(spec, UVMSSpec) else load_spec(spec)
     key = spec_hash(spec_obj)
     try:
         rows = load_dataset(path, successful_only=False)
@@ -555,13 +613,14 @@ def relabel_dataset(
             f"{_differences(source, {'spec': spec_obj.name, 'spec_hash': key}, ['spec_hash'])}: "
             "relabel with the spec it was made with (--spec)"
         )
-    problem = HoverProblem(spec_obj)
-    problem.policy = policy if isinstance(policy, WarmStart) else WarmStart.load(policy)
+    scene = scene_from_dict(source["scene"]) if source is not None and "scene" in source else VALVE_PANEL
+    problem = HoverProblem(spec_obj, scene=scene)
+    problem.policy = policy if isinstance(policy, WarmStart) else WarmStart.load(policy, spec=spec_obj)
     settings = None
     if source is not None:
         settings = {
             "made_by": "dataset-relabel",
-            **{k: source[k] for k in _TASK_KEYS},
+            **{k: source[k] for k in _TASK_KEYS if k in source},
             "source": {k: v for k, v in source.items() if k != "source"},
             "policy": problem.policy.card.get("card_sha256"),
             "tol": float(tol),

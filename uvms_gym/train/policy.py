@@ -19,9 +19,11 @@ from pathlib import Path
 import numpy as np
 
 from ..policies.nearest import NearestNeighbourStart
-from ..policies.warm_start import WarmStart
-from ..tasks import parse_tasks
-from .dataset import load_dataset
+from ..policies.warm_start import WarmStart, spec_record
+from ..scene import VALVE_PANEL, Scene, get_scene, scene_from_dict
+from ..spec import DEFAULT_SPEC, UVMSSpec, load_spec, spec_hash
+from ..tasks import TaskDistribution, get_distribution, parse_tasks
+from .dataset import DatasetError, load_dataset
 
 __all__ = ["ALGOS", "load_hyperparams", "expert_arrays", "train_policy", "export_actor"]
 
@@ -177,8 +179,21 @@ def train_policy(
     hyperparams: str | Path | None = None,
     validation_fraction: float = 0.1,
     progress: bool = True,
+    spec: str | Path | UVMSSpec = DEFAULT_SPEC,
+    distribution: str | Path | TaskDistribution | None = None,
+    scene: str | Path | Scene | None = None,
 ) -> dict:
-    """Train, validate, export. Returns the card of the exported policy (also written to ``out``)."""
+    """Train, validate, export. Returns the card of the exported policy (also written to ``out``).
+
+    The env is HoverConfig-v1 on ``spec``, ``scene`` and ``distribution`` (observations normalised to
+    its box); the card records all three, so the policy is only ever used for that spec. Unset
+    ``distribution`` / ``scene`` default to the ones ``bc_data`` was made with (else the defaults).
+    ``steps=0``: behaviour cloning only.
+
+    Raises:
+        DatasetError: ``bc_data`` was made for another spec, distribution or scene than given.
+        ValueError: a bad argument (named).
+    """
     import gymnasium as gym
     import torch
     from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback, EvalCallback
@@ -190,10 +205,17 @@ def train_policy(
     torch.manual_seed(seed)
     torch.set_num_threads(1)
     hp = load_hyperparams(algo, hyperparams)
-    steps = int(hp.get("n_timesteps", 20000) if steps is None else steps)
+    steps = hp.get("n_timesteps", 20000) if steps is None else steps
+    if isinstance(steps, bool) or not isinstance(steps, int) or steps < 0:
+        raise ValueError(f"steps: expected a non-negative integer (0: behaviour cloning only), got {steps!r}")
+    spec_obj = spec if isinstance(spec, UVMSSpec) else load_spec(spec)
+    rows = load_dataset(bc_data) if bc_data else []
+    made = rows[0]["settings"] if rows else {}
+    dist, scene_obj = _platform(spec_obj, distribution, scene, made, bc_data)
+    env_kwargs = {"spec": spec_obj, "scene": scene_obj, "distribution": dist}
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    env = Monitor(gym.make(ENV_ID))
+    env = Monitor(gym.make(ENV_ID, **env_kwargs))
     base_env = env.unwrapped
     try:
         import tensorboard  # noqa: F401
@@ -206,10 +228,13 @@ def train_policy(
     card: dict = {
         "env": ENV_ID,
         "env_kwargs": {},
+        "spec": spec_record(spec_obj),
+        "scene": scene_obj.to_dict(),
+        "distribution": dist.to_dict(),
         "inputs": {
             "name": "HoverConfig-v0 observation",
             "size": int(env.observation_space.shape[0]),
-            "layout": "EE position normalised by the default task box (3), R_d columns 1-2 (6), w (1), force axis (3), moment axis (3)",
+            "layout": "EE position normalised by the distribution's box (3), R_d columns 1-2 (6), w (1), force axis (3), moment axis (3)",
         },
         "outputs": {
             "name": "HoverConfig-v0 action",
@@ -226,7 +251,6 @@ def train_policy(
     val_rows: list[dict] = []
     memory = None
     if bc_data:
-        rows = load_dataset(bc_data)
         n_val = max(1, int(validation_fraction * len(rows)))
         train_rows, val_rows = rows[:-n_val], rows[-n_val:]
         obs, acts, rewards = expert_arrays(train_rows, base_env)
@@ -259,7 +283,7 @@ def train_policy(
         if hasattr(model, "replay_buffer"):  # expert transitions first: the critic starts from good data
             for o, a, r in zip(obs, acts, rewards, strict=True):
                 model.replay_buffer.add(o[None], o[None], a[None], np.array([r]), np.array([True]), [{}])
-        memory = NearestNeighbourStart(obs, acts)
+        memory = NearestNeighbourStart(obs, acts, card=card)
 
     weights_bc, act, outfn = export_actor(model, algo)
     candidates = {
@@ -280,7 +304,7 @@ def train_policy(
             def _on_training_end(self):
                 self.bar.close()
 
-        eval_env = Monitor(gym.make(ENV_ID))
+        eval_env = Monitor(gym.make(ENV_ID, **env_kwargs))
         callbacks = CallbackList(
             [
                 _Bar(),
@@ -331,6 +355,33 @@ def train_policy(
         }
     policy.save(out / "warm_start")  # the card records the weights' SHA-256 and its own (card_sha256)
     return policy.card
+
+
+def _platform(spec: UVMSSpec, distribution, scene, made: dict, bc_data) -> tuple[TaskDistribution, Scene]:
+    """The distribution and scene to train on, checked against what ``bc_data`` was made with
+    (``made``: its settings): labels of another platform, box or scene would teach the wrong map."""
+    if made and made.get("spec_hash") != spec_hash(spec):
+        raise DatasetError(
+            f"train: {bc_data} was made for spec {made.get('spec')!r} (spec_hash {str(made.get('spec_hash'))[:12]}), "
+            f"not for spec {spec.name!r} ({spec_hash(spec)[:12]}): pass the spec it was made with (--spec)"
+        )
+    made_dist = get_distribution(made["distribution"]) if made else None
+    dist = get_distribution(distribution) if distribution is not None else made_dist or get_distribution("default")
+    if made_dist is not None and dist != made_dist:
+        raise DatasetError(
+            f"train: {bc_data} was made with distribution {made_dist.name!r}, not {dist.name!r} "
+            f"(another task box or weights): pass the distribution it was made with (--distribution)"
+        )
+    made_scene = (scene_from_dict(made["scene"]) if "scene" in made else VALVE_PANEL) if made else None
+    scene_obj = get_scene(scene) if scene is not None else made_scene or VALVE_PANEL
+    if scene_obj is None:
+        raise ValueError("scene: expected a scene name, a TOML file or a Scene, got None")
+    if made_scene is not None and scene_obj != made_scene:
+        raise DatasetError(
+            f"train: {bc_data} was made in scene {made_scene.name!r}, not {scene_obj.name!r} "
+            "(other fields): pass the scene it was made with (--scene)"
+        )
+    return dist, scene_obj
 
 
 def _arch(weights, act, out) -> dict:
