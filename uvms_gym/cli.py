@@ -100,8 +100,14 @@ def _cmd_solve(args) -> int:
 
     spec = load_spec(args.spec)
     problem = HoverProblem(
-        spec, w=args.w, norm=args.norm, actuators=args.actuators, fix_roll_pitch=not args.free_attitude
+        spec,
+        w=args.w,
+        norm=args.norm,
+        actuators=args.actuators,
+        fix_roll_pitch=not args.free_attitude,
+        scene=_scene(args),
     )
+    _use_policy(problem, args.policy, [args.start])
     sol = problem.solve(args.pose, start=args.start, solver=args.solver)
     if args.json:
         print(json.dumps(sol.to_dict()))
@@ -120,11 +126,13 @@ def _cmd_solve(args) -> int:
 
 
 def _cmd_tasks(args) -> int:
-    from .tasks import sample_tasks, save_tasks
+    from .tasks import get_distribution, sample_tasks, save_tasks
 
-    tasks = sample_tasks(args.n, seed=args.seed, distribution=args.distribution)
+    spec = load_spec(args.spec)  # checked now: the suite is meant for this platform
+    dist = get_distribution(args.distribution)
+    tasks = sample_tasks(args.n, seed=args.seed, distribution=dist)
     save_tasks(tasks, args.out)
-    print(f"wrote {len(tasks)} tasks to {args.out}")
+    print(f"wrote {len(tasks)} tasks of distribution {dist.name!r} (spec {spec.name!r}) to {args.out}")
     return 0
 
 
@@ -150,6 +158,10 @@ def _cmd_benchmark(args) -> int:
             progress=bar.update,
             compiled=args.compiled,
             repeat=args.repeat,
+            policy=args.policy,
+            backend=args.backend,
+            ray_address=args.ray_address,
+            scene=_scene(args),
         )
     out["meta"]["command"] = "uvms-gym " + " ".join(sys.argv[1:]) if sys.argv[1:2] == ["benchmark"] else ""
     Path(args.json).parent.mkdir(parents=True, exist_ok=True)
@@ -216,6 +228,10 @@ def _cmd_dataset(args) -> int:
             backend=args.backend,
             progress=not args.quiet,
             with_policy=args.with_policy,
+            distribution=args.distribution,
+            scene=_scene(args),
+            policy=args.policy,
+            ray_address=args.ray_address,
         )
         rows = load_dataset(path, successful_only=False)
     ok = sum(r["success"] for r in rows)
@@ -254,6 +270,9 @@ def _cmd_train(args) -> int:
         seed=args.seed,
         hyperparams=args.hyperparams,
         progress=not args.quiet,
+        spec=args.spec,
+        distribution=args.distribution,
+        scene=args.scene,
     )
     m = card["metrics"]
     print(f"exported {args.out}/warm_start.npz (+ .json card); selected: {m.get('selected')}")
@@ -263,6 +282,40 @@ def _cmd_train(args) -> int:
         )
     print(f"  CPU time {card['training']['cpu_time_s']:.0f} s, inference {1e6 * m['inference_s_median']:.1f} us")
     return 0
+
+
+def _scene(args):
+    """The --scene FILE (validated, errors name the key) or the default scene."""
+    from .scene import get_scene
+
+    return get_scene(args.scene) if args.scene else "valve_panel"
+
+
+def _use_policy(problem, policy: str | None, starts) -> None:
+    """Make --policy PATH the policy (and its memory) of ``problem``, refused if trained for another spec."""
+    if policy is None:
+        return
+    from .policies import NearestNeighbourStart, WarmStart
+
+    if "policy" in starts:
+        problem.policy = WarmStart.load(policy, spec=problem.spec)
+    if "nearest" in starts:
+        problem.providers["nearest"] = NearestNeighbourStart.load(policy, spec=problem.spec)
+
+
+def _add_platform(p, scene: bool = True, distribution: bool = False) -> None:
+    """--scene FILE and --distribution FILE (TOML files, see uvms_gym.scene and uvms_gym.tasks)."""
+    if scene:
+        p.add_argument("--scene", help="scene TOML file ([scene] table of uvms_gym.scene.Scene's fields)")
+    if distribution:
+        p.add_argument(
+            "--distribution", help="task-distribution TOML file ([tasks] table: x..yaw as [low, high], w a list)"
+        )
+
+
+def _add_backend(p) -> None:
+    p.add_argument("--backend", choices=["process", "ray"], default="process")
+    p.add_argument("--ray-address", help="Ray cluster address (default: $RAY_ADDRESS, else a local cluster)")
 
 
 def _cmd_report(args) -> int:
@@ -349,13 +402,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--start", choices=start_names(), default="cold", help="cold (default), policy or nearest")
     p.add_argument("--free-attitude", action="store_true", help="let roll/pitch move within the spec's limits")
     p.add_argument("--spec", default=DEFAULT_SPEC, help="shipped spec name or TOML path")
+    p.add_argument("--policy", help="trained policy (stem or .json) for --start policy/nearest")
+    _add_platform(p)
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_cmd_solve)
 
     p = sub.add_parser("tasks", help="write a seeded task suite (JSON)")
     p.add_argument("--n", type=int, required=True)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--distribution", default="default")
+    p.add_argument("--distribution", default="default", help="'default' or a TOML file ([tasks] table)")
+    p.add_argument("--spec", default=DEFAULT_SPEC)
     p.add_argument("--out", required=True)
     p.set_defaults(func=_cmd_tasks, outputs={"out": "file"})
 
@@ -372,6 +428,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--compiled", action="store_true", help="IPOPT on the NLP compiled to C (needs a C compiler)")
     p.add_argument("--repeat", type=int, default=1, help="runs per single solve; the fastest is timed")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--policy", help="trained policy (stem or .json) for the policy/nearest starts")
+    _add_platform(p)
+    _add_backend(p)
     p.set_defaults(func=_cmd_benchmark, outputs={"json": "file", "plots": "dir"})
 
     p = sub.add_parser("benchmark-paths", help="re-solve vs sensitivity tracker along reach-to-grasp paths")
@@ -392,9 +451,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True)
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--multistart-k", type=int, default=8)
-    p.add_argument("--backend", choices=["process", "ray"], default="process")
-    p.add_argument("--with-policy", action="store_true", help="also start from the shipped policy (relabelling round)")
+    _add_backend(p)
+    p.add_argument("--with-policy", action="store_true", help="also start from the policy (relabelling round)")
+    p.add_argument(
+        "--policy", default="default", help="--with-policy's policy: 'default' (the spec's shipped) or a path"
+    )
     p.add_argument("--spec", default=DEFAULT_SPEC)
+    p.add_argument("--distribution", default="default", help="'default' or a TOML file ([tasks] table)")
+    _add_platform(p)
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_cmd_dataset, outputs={"out": "file"})
 
@@ -422,6 +486,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--hyperparams", help="YAML in rl-zoo3's layout (default: the package's)")
     p.add_argument("--quiet", action="store_true")
+    p.add_argument("--spec", default=DEFAULT_SPEC, help="the platform (must be the one --bc-data was made for)")
+    _add_platform(p, distribution=True)
     p.set_defaults(func=_cmd_train, outputs={"out": "dir"})
 
     p = sub.add_parser("report", help="regenerate the README's results section from a benchmark JSON")

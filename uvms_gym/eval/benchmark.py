@@ -37,6 +37,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from ..optim import HoverProblem
+from ..optim.auto import route
 from ..optim.multistart import best_of
 from ..spec import DEFAULT_SPEC, UVMSSpec, load_spec, spec_hash
 from ..tasks import Task
@@ -74,6 +75,7 @@ def _row(index: int, start: str, solver: str, sol, elapsed: float) -> dict:
         "lam": d["lam"],
         "message": d["message"],
         "proven_infeasible": d["proven_infeasible"],
+        "route": route(sol),  # solver "auto": the path that produced the row ("interior", "ipopt", ...)
     }
 
 
@@ -95,8 +97,8 @@ def _outcome(sol) -> tuple:
 
 
 def _run_chunk(args) -> list[dict]:
-    spec, indexed_tasks, starts, solvers, k, seed, compiled, repeat, providers = args
-    problem = _problem(spec, (("compiled", compiled),), providers)
+    spec, indexed_tasks, starts, solvers, k, seed, problem_kwargs, repeat, providers = args
+    problem = _problem(spec, problem_kwargs, providers)
     rows = []
     for index, task in indexed_tasks:
         for start in starts:
@@ -146,6 +148,7 @@ def run_benchmark(
     policy: str | None = None,
     backend: str = "process",
     ray_address: str | None = None,
+    scene="valve_panel",
 ) -> dict:
     """Solve every task from every start with every solver; see the module docstring for the schema.
 
@@ -155,7 +158,10 @@ def run_benchmark(
     if trained for another spec). ``backend``: ``"process"`` or ``"ray"`` (``ray_address`` or
     ``RAY_ADDRESS``, else a local cluster of ``workers`` CPUs; tasks retried on worker failure).
     """
+    from ..scene import get_scene
     from ..train.dataset import run_jobs
+
+    scene_obj = get_scene(scene)  # a name, a TOML file or a Scene
 
     if not (isinstance(repeat, int | np.integer) and repeat >= 1):
         raise ValueError(f"repeat: expected a positive integer, got {repeat!r}")
@@ -181,7 +187,7 @@ def run_benchmark(
             tuple(solvers),
             multistart_k,
             seed,
-            bool(compiled),
+            (("compiled", bool(compiled)), ("scene", scene_obj)),
             int(repeat),
             providers,
         )
@@ -209,6 +215,7 @@ def run_benchmark(
             "policy": None if policy is None else str(policy),
             "backend": backend,
             "compiled": bool(compiled),
+            "scene": None if scene_obj is None else scene_obj.to_dict(),
             "machine": f"{platform.machine()} {os.cpu_count()} cores, {platform.python_implementation()} {platform.python_version()}",
         },
     }
@@ -246,4 +253,31 @@ def summarize(rows: list[dict]) -> dict:
             "median_gap": float(np.median(gaps)) if len(gaps) else None,
             "within_1pct": float(np.sum(gaps <= 0.01) / len(rs)),
         }
+        summary[key] |= _routes_and_histograms(rs, its, times)
     return summary
+
+
+ITERATION_BINS = (0, 5, 10, 15, 20, 30, 50, 100)  # histogram left edges (iterations); the last bin is open
+TIME_BINS_MS = (0, 0.5, 1, 2, 5, 10, 20, 50)  # histogram left edges (ms); the last bin is open
+
+
+def _routes_and_histograms(rs: list[dict], its: np.ndarray, times: np.ndarray) -> dict:
+    """Per route (an ``auto`` row's path: certified by the fast path or a fallback) its count, success
+    and median time; and the iterations / time histograms of the group."""
+    routes: dict[str, dict] = {}
+    for name in sorted({r.get("route") or "" for r in rs} - {""}):
+        sel = [r for r in rs if r.get("route") == name]
+        routes[name] = {
+            "n": len(sel),
+            "success": sum(r["success"] for r in sel),
+            "median_time_s": float(np.median([r["solve_time_s"] for r in sel])),
+        }
+    return {
+        "routes": routes,
+        "iterations_histogram": {"edges": list(ITERATION_BINS), "counts": _counts(its, ITERATION_BINS)},
+        "time_histogram_ms": {"edges": list(TIME_BINS_MS), "counts": _counts(1e3 * times, TIME_BINS_MS)},
+    }
+
+
+def _counts(values: np.ndarray, edges: tuple) -> list[int]:
+    return np.histogram(values, [*edges, np.inf])[0].tolist()
