@@ -26,7 +26,7 @@ from ..spec import UVMSSpec
 from ..statics import ACTUATORS, NORMS, box_limits, wrench_norm
 from ..tasks import Task
 from ..validation import check_axis, check_vector, check_weight, wrap_angle
-from . import starts
+from . import auto, starts
 from .reach import arm_reach, hull_reach_bound, unreachable_reason
 from .solution import Solution
 from .solvers import SOLVERS, SolverOutput, run_solver
@@ -323,7 +323,7 @@ class HoverProblem:
         self,
         pose,
         start="cold",
-        solver: str = "ipopt",
+        solver: str | None = None,
         w: float | None = None,
         force_axis=None,
         moment_axis=None,
@@ -338,11 +338,15 @@ class HoverProblem:
                 warm start, "nearest": the expert memory; :func:`uvms_gym.optim.starts.register_start`),
                 any object with ``start(problem, task) -> x0``, an x0 array of length ``nx``, or a
                 previous :class:`Solution` (primal and dual warm start).
-            solver: "ipopt", "sqp" (CasADi sqpmethod + qpOASES active-set QP) or "slsqp" (scipy).
+            solver: "ipopt", "sqp" (CasADi sqpmethod + qpOASES active-set QP), "slsqp" (scipy) or
+                "auto" (the fastest certified path, else IPOPT: :mod:`uvms_gym.optim.auto`). Default:
+                "auto" for ``start="policy"``, "ipopt" otherwise.
             w, force_axis, moment_axis: per-task overrides of the problem's defaults.
             multipliers: (lam_x, lam_g) dual start; used with an array start.
             max_iter: iteration limit.
         """
+        if solver is None:
+            solver = "auto" if isinstance(start, str) and start == "policy" else "ipopt"
         if solver not in SOLVERS:
             raise ValueError(f"solver: expected one of {SOLVERS}, got {solver!r}")
         t0 = time.perf_counter()
@@ -365,9 +369,21 @@ class HoverProblem:
         iterations = 0
         for c in weight_sets:
             P = np.concatenate([pose, c, a_f, a_mu])
-            out = run_solver(self, solver, x0, P, duals, max_iter, cold=isinstance(start, str) and start == "cold")
-            iterations += out.iterations
-            sol = self._finish(out, pose, w_task, a_f, a_mu, solver)
+            cold = isinstance(start, str) and start == "cold"
+            if solver == "auto":
+                sol = auto.solve_weight_set(
+                    self,
+                    x0,
+                    P,
+                    duals,
+                    max_iter,
+                    cold,
+                    lambda out, name: self._finish(out, pose, w_task, a_f, a_mu, name),
+                )
+            else:
+                out = run_solver(self, solver, x0, P, duals, max_iter, cold=cold)
+                sol = self._finish(out, pose, w_task, a_f, a_mu, solver)
+            iterations += sol.iterations
             key = (sol.success, sol.objective if sol.success else -sol.max_violation)
             if best is None or key > best[0]:
                 best = (key, sol)

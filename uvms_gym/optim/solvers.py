@@ -21,7 +21,7 @@ from scipy.optimize import minimize
 
 __all__ = ["SOLVERS", "SolverOutput", "run_solver"]
 
-SOLVERS = ("ipopt", "sqp", "slsqp")
+SOLVERS = ("ipopt", "sqp", "slsqp", "auto")  # "auto": HoverProblem.solve's route (optim/auto.py), not run_solver's
 
 _IPOPT_BASE = {
     "ipopt.print_level": 0,
@@ -116,6 +116,8 @@ def run_solver(problem, solver: str, x0, P, duals, max_iter: int, cold: bool = F
     ``cold`` marks the nominal guess, which gets IPOPT's default barrier start; any other primal
     start is treated as a warm start.
     """
+    if solver == "auto":
+        raise ValueError('run_solver: "auto" is a route of HoverProblem.solve, not a single solver')
     x0 = np.clip(np.asarray(x0, float), problem.lbx, problem.ubx)
     if solver == "slsqp":
         return _run_slsqp(problem, x0, P, max_iter)

@@ -1,0 +1,85 @@
+"""The ``auto`` route: the fastest certified path from a start, with IPOPT (then a multistart) behind it.
+
+Paths, tried in order from the given start (one start for all of them):
+
+1. ``interior``: the small dense interior point of :mod:`uvms_gym.optim.polish`. Its point counts
+   only if it is a certified KKT point (constraints, multiplier signs, stationarity and
+   complementarity to 1e-9) **and** it passes the same independent verification as every other
+   solve (:func:`~uvms_gym.optim.verify.verify_configuration`, 1e-6).
+2. ``ipopt``: otherwise IPOPT from the same start (and duals, if given), exactly as
+   ``solver="ipopt"`` would run it: same options, same optimum.
+3. ``multistart``: if asked (:func:`solve` with ``multistart=k``) and IPOPT did not succeed either,
+   the best of ``k`` random IPOPT starts.
+
+A solution says which path produced it: ``solution.solver`` is ``"auto:<path>"`` (:func:`route`).
+Its iterations and time include every path tried.
+
+Measured (candidates of issue #17, docs/results/auto_200.json): the interior point certifies every
+task the policy's start reaches; the tracker's continuation from the expert memory, the
+active-set Newton presolve (docs/notes/policy-presolve.md) and CasADi's SQP were not faster.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from .polish import interior_point
+from .solution import Solution
+from .solvers import SolverOutput, run_solver
+
+__all__ = ["ROUTES", "route", "solve_weight_set", "solve"]
+
+ROUTES = ("interior", "ipopt", "multistart")
+
+
+def route(solution: Solution) -> str:
+    """The path of an ``auto`` solution ("interior", "ipopt", "multistart"), "" for any other solve."""
+    solver = solution.solver or ""
+    return solver.split(":", 1)[1] if solver.startswith("auto:") else ""
+
+
+def solve_weight_set(problem, x0, P, duals, max_iter: int, cold: bool, finish) -> Solution:
+    """One weight set of ``HoverProblem.solve(solver="auto")``: the interior point, else IPOPT.
+
+    ``finish(out, solver)`` turns a :class:`SolverOutput` into a verified :class:`Solution`
+    (``HoverProblem._finish`` with the task bound).
+    """
+    res = interior_point(problem).solve(x0, P)
+    if res.certified:
+        out = SolverOutput(res.x, res.lam_x, res.lam_g, res.iterations, True, False, "interior point: KKT point")
+        sol = finish(out, "auto:interior")
+        if sol.success:
+            return sol
+        note = f"interior point: {sol.message}"
+    else:
+        note = f"interior point: {res.reason} (KKT error {res.kkt_error:.1e})"
+    out = run_solver(problem, "ipopt", x0, P, duals, max_iter, cold=cold)
+    sol = finish(out, "auto:ipopt")
+    sol.message = f"{sol.message}; after {note}"
+    sol.iterations = out.iterations + res.iterations  # the fallback's record shows all the work
+    return sol
+
+
+def solve(problem, pose, start="policy", multistart: int = 0, seed: int = 0, **kwargs) -> Solution:
+    """``problem.solve(pose, start, solver="auto", **kwargs)``, then, when that fails on a task not
+    proven infeasible and ``multistart`` > 0, the best of ``multistart`` random IPOPT starts
+    (route "multistart"; its time and iterations include the failed attempt)."""
+    t0 = time.perf_counter()
+    sol = problem.solve(pose, start=start, solver="auto", **kwargs)
+    if sol.success or sol.proven_infeasible or multistart <= 0:
+        return sol
+    rng = np.random.default_rng(seed)
+    iterations, best = sol.iterations, None
+    for _ in range(int(multistart)):
+        cand = problem.solve(pose, start=problem.random_start(pose, rng), solver="ipopt", **kwargs)
+        iterations += cand.iterations
+        if best is None or (cand.success, cand.objective) > (best.success, best.objective):
+            best = cand
+    if best is not None and best.success:
+        best.solver = "auto:multistart"
+        sol = best
+    sol.iterations = iterations
+    sol.solve_time_s = time.perf_counter() - t0
+    return sol

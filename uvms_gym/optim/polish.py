@@ -1,0 +1,257 @@
+"""The `auto` route's fast path: a small dense primal-dual interior point from a good start.
+
+IPOPT costs ~0.65 ms per call plus ~0.45 ms per iteration on this 17-variable NLP, most of it
+overhead around a tiny linear system. :class:`InteriorPoint` runs the same kind of method (a
+log-barrier on the inequalities with slacks, Newton steps on the perturbed KKT conditions,
+fraction-to-the-boundary, a backtracking l1 merit line search, IPOPT's monotone barrier update)
+in numpy on one compiled CasADi function (f, g, grad f, J_g and the Lagrangian Hessian in one
+call). From the learned start it converges in about as many iterations as IPOPT does, at
+~0.1 ms each.
+
+What it certifies (:attr:`PolishResult.certified`): a first-order KKT point of the NLP, as
+IPOPT's ``Solve_Succeeded`` does: every equality and inequality row and every bound holds (bounds
+exactly, rows to ``tol``), the multipliers of the inequalities have the right sign (>= 0 by
+construction), and stationarity, complementarity (s_j v_j) and the constraint residual are all
+below ``tol`` (1e-9, unscaled except IPOPT's dual scaling s_d). The caller then runs the
+independent verification (:func:`~uvms_gym.optim.verify.verify_configuration`, 1e-6) on the point;
+only both together make a success. Second-order conditions are not checked (nor by IPOPT).
+
+The KKT system of an NLP belongs to the NLP, so this lives in the optim layer and uses only
+``problem.nlp``; the tracker's machinery (:mod:`uvms_gym.planning`) is not imported.
+"""
+
+from __future__ import annotations
+
+import weakref
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from ..codegen import compiled
+
+__all__ = ["PolishResult", "InteriorPoint", "interior_point"]
+
+TOL = 1e-9  # KKT error at which a point is certified (IPOPT's tol here)
+MU_INIT = 1e-2  # measured from the policy start: 10 median iterations (1e-3: 12, 1e-4: 14, 1e-1: 10)
+MAX_ITER = 30  # a good start converges in ~10; beyond this the fallback is cheaper
+BOUND_PUSH = 1e-2  # relative push of the start off its bounds (IPOPT's default)
+
+
+@dataclass
+class PolishResult:
+    """The interior point's end point (CasADi's multiplier convention) and its verdict."""
+
+    x: np.ndarray
+    lam_x: np.ndarray
+    lam_g: np.ndarray
+    iterations: int
+    certified: bool  # a KKT point to TOL (see the module docstring); verification is the caller's
+    reason: str  # why not, or "KKT point"
+    kkt_error: float
+
+
+class _Buffered:
+    """A CasADi Function evaluated in place on numpy buffers."""
+
+    def __init__(self, fun: ca.Function):
+        self.args = [np.zeros(fun.numel_in(i)) for i in range(fun.n_in())]
+        self.out = np.zeros(fun.numel_out(0))
+        self._buf, self._eval = fun.buffer()
+        for i, a in enumerate(self.args):
+            self._buf.set_arg(i, memoryview(a))
+        self._buf.set_res(0, memoryview(self.out))
+
+    def __call__(self, *args) -> np.ndarray:
+        for buf, a in zip(self.args, args, strict=True):
+            buf[:] = a
+        self._eval()
+        return self.out
+
+
+class InteriorPoint:
+    """The interior point of one problem structure (functions compiled once, then reused).
+
+    Inequalities, rows of g and bounds on x alike, are written c_j(x) = sgn_j (value_j - b_j) >= 0
+    with a slack s_j > 0 and a multiplier v_j >= 0; equalities (lbg == ubg) have free multipliers
+    y; variables with lbx == ubx are fixed. One compiled call assembles the whole Newton system.
+    """
+
+    def __init__(self, problem):
+        x, P, f, g = (problem.nlp[k] for k in ("x", "p", "f", "g"))
+        nx, ng = x.shape[0], g.shape[0]
+        lbx, ubx, lbg, ubg = problem.lbx, problem.ubx, problem.lbg, problem.ubg
+        self.nx, self.ng = nx, ng
+        self.lbx, self.ubx = lbx.copy(), ubx.copy()
+        self.fixed = lbx == ubx
+        self.free = np.flatnonzero(~self.fixed)
+        self.eq = np.flatnonzero(lbg == ubg)
+        rows, sgn, bnd = [], [], []  # rows index the stacked values [g; x]
+        for i in range(ng):
+            if lbg[i] != ubg[i]:
+                for b, sg in ((lbg[i], 1.0), (ubg[i], -1.0)):
+                    if np.isfinite(b):
+                        rows, sgn, bnd = rows + [i], sgn + [sg], bnd + [b]
+        for i in self.free:
+            for b, sg in ((lbx[i], 1.0), (ubx[i], -1.0)):
+                if np.isfinite(b):
+                    rows, sgn, bnd = rows + [ng + i], sgn + [sg], bnd + [b]
+        self.rows, self.sgn, self.bnd = np.array(rows), np.array(sgn), np.array(bnd)
+        n, m, mi = self.free.size, self.eq.size, self.rows.size
+        self.n, self.m, self.mi = n, m, mi
+        # The multipliers in CasADi's convention: lam_[g; x] = E_y y - sum_j sgn_j v_j e_rows_j.
+        Ey = np.zeros((ng + nx, m))
+        Ey[self.eq, np.arange(m)] = 1.0
+        Ev = np.zeros((ng + nx, mi))
+        Ev[self.rows, np.arange(mi)] = -self.sgn
+        self._Ey, self._Ev = Ey, Ev
+        y, v, sl, mu = ca.SX.sym("y", m), ca.SX.sym("v", mi), ca.SX.sym("s", mi), ca.SX.sym("mu")
+        lam = ca.DM(Ey[:ng]) @ y + ca.DM(Ev[:ng]) @ v
+        F = [int(i) for i in self.free]
+        stacked = ca.vertcat(g, x)
+        c = ca.DM(self.sgn) * (stacked[[int(r) for r in self.rows]] - ca.DM(self.bnd))
+        ceq = g[[int(i) for i in self.eq]] - ca.DM(lbg[self.eq])
+        Jc = ca.jacobian(c, x)[:, F]
+        Je = ca.jacobian(ceq, x)[:, F]
+        grad = ca.gradient(f, x)[F]
+        W = ca.hessian(f + ca.dot(lam, g), x)[0][F, F]
+        sig = v / sl
+        K = W + Jc.T @ ca.diag(sig) @ Jc
+        rhs = ca.vertcat(-grad + Jc.T @ (mu / sl - sig * (c - sl)), -ceq)
+        M = ca.vertcat(ca.horzcat(K, Je.T), ca.horzcat(Je, ca.SX.zeros(m, m)))
+        r_d = grad + Je.T @ y - Jc.T @ v
+        outs = [M, rhs, K + 1e4 * Je.T @ Je, Jc, c, ceq, r_d, grad]
+        self._sizes = [(int(e.shape[0]), int(e.shape[1])) for e in outs]
+        packed = ca.vertcat(*[ca.vec(ca.densify(e)) for e in outs])
+        self._step = _Buffered(compiled(ca.Function("uvms_ip_step", [x, P, y, v, sl, mu], [packed], {"cse": True})))
+        theta = ca.sum1(ca.fabs(ceq)) + ca.sum1(ca.fabs(c - sl))
+        merit = ca.vertcat(f - mu * ca.sum1(ca.log(sl)), theta)
+        self._merit = _Buffered(compiled(ca.Function("uvms_ip_merit", [x, P, sl, mu], [merit], {"cse": True})))
+        self._c0 = _Buffered(compiled(ca.Function("uvms_ip_c", [x, P], [ca.densify(c)])))
+
+    def _assemble(self, x, P, y, v, s, mu) -> list[np.ndarray]:
+        flat = self._step(x, P, y, v, s, mu)
+        out, off = [], 0
+        for r, c in self._sizes:
+            block = flat[off : off + r * c]
+            off += r * c
+            out.append(block.reshape((c, r)).T if c > 1 else block)
+        return out
+
+    # ------------------------------------------------------------------ the method
+    def solve(self, x0, P, tol: float = TOL, mu_init: float = MU_INIT, max_iter: int = MAX_ITER) -> PolishResult:
+        """Run from x0 (a primal start) at parameters P; see the module docstring for the verdict."""
+        Fr, n, m = self.free, self.n, self.m
+        x = np.clip(np.asarray(x0, float), self.lbx, self.ubx)
+        x[self.fixed] = self.lbx[self.fixed]
+        lo, hi = self.lbx[Fr], self.ubx[Fr]
+        width = np.where(np.isfinite(hi - lo), hi - lo, np.inf)
+        for b, sg in ((lo, 1.0), (hi, -1.0)):  # pushed off the bounds (IPOPT's bound_push)
+            fin = np.isfinite(b)
+            push = np.minimum(BOUND_PUSH * np.maximum(1.0, np.abs(np.where(fin, b, 0.0))), 0.25 * width)
+            lim = np.where(fin, b + sg * push, -sg * np.inf)
+            x[Fr] = np.maximum(x[Fr], lim) if sg > 0 else np.minimum(x[Fr], lim)
+        mu = mu_init
+        y = np.zeros(m)
+        c = self._c0(x, P).copy()
+        s = np.maximum(c, BOUND_PUSH * np.maximum(1.0, np.abs(self.bnd)))
+        v = mu / s
+        err, theta_max = np.inf, None
+        eye = np.eye(n)
+        for it in range(max_iter + 1):
+            M, rhs, Kaug, Jc, c, ceq, r_d, grad = self._assemble(x, P, y, v, s, mu)
+            if not np.all(np.isfinite(M)):
+                return self._result(x, y, v, it, False, "non-finite evaluation", np.inf)
+            s_d = max(100.0, (np.abs(y).sum() + v.sum()) / (m + v.size)) / 100.0
+            e_d = np.abs(r_d).max() / s_d
+            primal = max(np.abs(ceq).max(initial=0.0), np.abs(c - s).max())
+            sv = s * v
+            err = max(e_d, primal, sv.max() / s_d)
+            if err <= tol:
+                return self._result(x, y, v, it, True, "KKT point", err)
+            if it == max_iter:
+                break
+            while mu > tol / 10 and max(e_d, primal, np.abs(sv - mu).max() / s_d) <= 10 * mu:
+                mu = max(tol / 10, min(0.2 * mu, mu**1.5))  # IPOPT's monotone barrier update
+                M, rhs, Kaug, Jc, c, ceq, r_d, grad = self._assemble(x, P, y, v, s, mu)
+            # inertia: K must be positive definite on the null space of the equalities' Jacobian
+            # (sufficient test: K + 1e4 Je^T Je positive definite); else IPOPT's d I convexification
+            delta = 0.0
+            if not _pos_def(Kaug):
+                delta = 1e-4  # IPOPT's first Hessian perturbation, then x10 until the inertia is right
+                while delta < 1e8 and not _pos_def(Kaug + delta * eye):
+                    delta *= 10.0
+                M[:n, :n] += delta * eye
+            try:
+                sol = np.linalg.solve(M, rhs)
+            except np.linalg.LinAlgError:
+                M[n:, n:] -= 1e-8 * np.eye(m)  # rank-deficient equalities: IPOPT's delta_c
+                try:
+                    sol = np.linalg.solve(M, rhs)
+                except np.linalg.LinAlgError:
+                    return self._result(x, y, v, it, False, "singular KKT matrix", err)
+            dx_f, y_new = sol[:n], sol[n:]
+            ds = Jc @ dx_f + (c - s)
+            dv = mu / s - v - (v / s) * ds
+            tau = max(0.99, 1.0 - mu)
+            a_p, a_d = _max_step(s, ds, tau), _max_step(v, dv, tau)
+            dx = np.zeros(self.nx)
+            dx[Fr] = dx_f
+            phi0, theta0 = self._merit(x, P, s, mu)
+            if theta_max is None:
+                theta_max = 1e4 * max(1.0, theta0)
+            dphi = float(grad @ dx_f - mu * np.sum(ds / s))  # directional derivative of the barrier objective
+            alpha = a_p
+            for _ in range(10):  # backtracking with the filter's acceptance test against the current point
+                phi, theta = self._merit(x + alpha * dx, P, s + alpha * ds, mu)
+                if theta <= theta_max:
+                    if dphi < 0 and alpha * (-dphi) ** 2.3 > theta0**1.1:  # switching: Armijo on phi
+                        if phi <= phi0 + 1e-4 * alpha * dphi:
+                            break
+                    elif theta <= (1 - 1e-5) * theta0 or phi <= phi0 - 1e-5 * theta0:
+                        break
+                alpha *= 0.5
+            x = x + alpha * dx
+            s = s + alpha * ds
+            y = y + alpha * (y_new - y)
+            v = v + a_d * dv
+            v = np.clip(v, mu / (1e10 * s), 1e10 * mu / s)  # IPOPT's kappa_Sigma safeguard
+        return self._result(x, y, v, max_iter, False, f"no KKT point after {max_iter} iterations", err)
+
+    def _result(self, x, y, v, it, ok, reason, err) -> PolishResult:
+        # bounds hold exactly (as IPOPT's with bound_relax_factor 0): the slack's last ~1e-10 is clipped
+        x = np.clip(x, self.lbx, self.ubx)
+        lam = self._Ey @ y + self._Ev @ v
+        return PolishResult(x, lam[self.ng :], lam[: self.ng], int(it), bool(ok), reason, float(err))
+
+
+def _pos_def(K: np.ndarray) -> bool:
+    """Whether the symmetric K is positive definite (Cholesky on its unit-diagonal scaling)."""
+    d = np.diag(K)
+    if np.any(d <= 0):
+        return False
+    r = 1.0 / np.sqrt(d)
+    try:
+        np.linalg.cholesky(K * r[:, None] * r[None, :])
+    except np.linalg.LinAlgError:
+        return False
+    return True
+
+
+def _max_step(z: np.ndarray, dz: np.ndarray, tau: float) -> float:
+    """The largest alpha in (0, 1] with z + alpha dz >= (1 - tau) z (fraction to the boundary)."""
+    neg = dz < 0
+    if not np.any(neg):
+        return 1.0
+    return float(min(1.0, np.min(-tau * z[neg] / dz[neg])))
+
+
+_INSTANCES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def interior_point(problem) -> InteriorPoint:
+    """The problem's interior point, built (and its functions compiled) on first use."""
+    ip = _INSTANCES.get(problem)
+    if ip is None:
+        ip = _INSTANCES[problem] = InteriorPoint(problem)
+    return ip
