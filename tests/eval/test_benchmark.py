@@ -136,7 +136,7 @@ def test_repeated_solves_agree_and_keep_the_fastest(monkeypatch):
     out = run_benchmark(tasks, starts=("cold", "policy"), solvers=("ipopt",), repeat=3)
     assert out["meta"]["repeat"] == 3
     for r in out["results"]:
-        assert r["repeat_consistent"] is True  # the solves are deterministic
+        assert r.get("repeat_consistent") is True, r["message"]  # the solves are deterministic
         assert r["solve_time_s"] == 1.0  # the fastest run
     single = run_benchmark(tasks, starts=("cold",), solvers=("ipopt",))
     for a, b in zip(single["results"], out["results"][::2], strict=True):
