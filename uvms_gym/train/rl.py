@@ -13,6 +13,7 @@ import json
 import math
 import resource
 import time
+from functools import partial
 from importlib import resources
 from pathlib import Path
 
@@ -29,6 +30,7 @@ __all__ = [
     "export_agent",
     "NumpyAgent",
     "SHIPPED_AGENT",
+    "baselines",
 ]
 
 RL_ALGOS = ("ppo", "sac", "td3")
@@ -190,6 +192,15 @@ def _make_model(algo: str, venv, hp: dict, seed: int, log_dir: str | None):
     )
 
 
+def _make_env(env_id: str, **env_kwargs):
+    """``gymnasium.make`` after registering the ids: picklable for SubprocVecEnv workers (forkserver / spawn)."""
+    import gymnasium as gym
+
+    import uvms_gym.envs  # noqa: F401
+
+    return gym.make(env_id, **env_kwargs)
+
+
 def _progress_callback(total: int):
     """A plain tqdm bar (SB3's own needs ``rich``, which the package does not require)."""
     from stable_baselines3.common.callbacks import BaseCallback
@@ -266,7 +277,7 @@ def train(
         log_dir = None
     vec_cls = SubprocVecEnv if n_envs > 1 else DummyVecEnv
     venv = make_vec_env(
-        env_id,
+        partial(_make_env, env_id),
         n_envs=n_envs,
         seed=seed,
         env_kwargs=env_kwargs,
@@ -274,7 +285,7 @@ def train(
         monitor_kwargs={"info_keywords": ("is_success",)},
     )
     eval_seed = 10_000 + seed
-    eval_env = make_vec_env(env_id, n_envs=1, seed=eval_seed, env_kwargs=env_kwargs)
+    eval_env = make_vec_env(partial(_make_env, env_id), n_envs=1, seed=eval_seed, env_kwargs=env_kwargs)
     model = _make_model(algo, venv, hp, seed, log_dir)
 
     bc_loss, n_buffer, demo_success = None, 0, None
@@ -284,6 +295,7 @@ def train(
         bc_loss = _behaviour_clone(model, algo, data["obs"], data["action"], hp.get("bc", {}), seed)
         if algo in ("sac", "td3"):
             n_buffer = _fill_replay_buffer(model, data, n_envs)
+        model.save(out / "bc_model.zip")  # the policy before any RL step (curve point 0)
     curve = []
     first = _evaluate_model(model, env_id, eval_episodes, eval_seed, env_kwargs)
     curve.append({"steps": 0, "success_rate": first["success_rate"], "mean_return": first["mean_return"]})
@@ -477,3 +489,101 @@ class NumpyAgent:
         return mlp_forward(np.asarray(obs, dtype=float), self.weights, arch["activation"], arch["output"]).astype(
             np.float32
         )
+
+
+# -------------------------------------------------------------------------------- baselines
+def baselines(
+    out: str | Path,
+    algo: str = "ppo",
+    steps: int = 20_000,
+    seeds: tuple[int, ...] = (0, 1, 2),
+    demos: int = 20,
+    eval_freq: int = 5000,
+    eval_episodes: int = 10,
+    heldout_episodes: int = 100,
+    curves_json: str | Path | None = None,
+    ship: str | Path | None = None,
+) -> dict:
+    """From-scratch and with-demos runs of ``algo`` per seed; the curves JSON; the best with-demos agent exported.
+
+    The best agent (highest final-curve success, then return) is evaluated on ``heldout_episodes``
+    seeds from 100_000 (disjoint from training, demo and eval seeds) and exported pickle-free to
+    ``ship`` (a path stem, e.g. ``uvms_gym/data/policies/valveturn_v1``) with those numbers on its card.
+    """
+    from stable_baselines3 import PPO, SAC, TD3
+
+    out = Path(out)
+    env_id = "uvms_gym/ValveTurn-v1"
+    runs, best = [], None
+    for seed in seeds:
+        for n_demos in (0, demos):
+            s = train(
+                env_id,
+                algo,
+                steps,
+                seed,
+                out / f"{algo}_s{seed}_d{n_demos}",
+                demos=n_demos,
+                eval_freq=eval_freq,
+                eval_episodes=eval_episodes,
+                progress_bar=False,
+            )
+            runs.append(
+                {
+                    "algo": algo,
+                    "seed": seed,
+                    "from_scratch": n_demos == 0,
+                    "demos": n_demos,
+                    "curve": s["curve"],
+                    "wall_time_s": s["wall_time_s"],
+                    "cpu_time_s": s["cpu_time_s"],
+                }
+            )
+            key = (s["best"]["success_rate"] or 0.0, s["best"]["mean_return"])
+            if best is None or key > best[0]:
+                best = (key, s, out / f"{algo}_s{seed}_d{n_demos}")
+    result = {"env": env_id, "steps_per_run": steps, "runs": runs}
+    if best is not None:
+        _, s, run_dir = best
+        cls = {"ppo": PPO, "sac": SAC, "td3": TD3}[algo]
+        bc_only = s["best"]["steps"] == 0  # the best evaluation came before any RL step
+        model_file = run_dir / ("bc_model.zip" if bc_only and s["demos"] else "best_model.zip")
+        if not model_file.is_file():
+            model_file = run_dir / "model.zip"
+        model = cls.load(model_file, device="cpu")
+        held = _evaluate_model(model, env_id, heldout_episodes, 100_000, {})
+        result["best"] = {
+            "run": run_dir.name,
+            "model": str(model_file),
+            "heldout_seeds_from": 100_000,
+            "heldout_success_rate": held["success_rate"],
+            "heldout_mean_return": held["mean_return"],
+        }
+        if ship:
+            export_agent(
+                model,
+                algo,
+                ship,
+                {
+                    "env": env_id,
+                    "env_kwargs": {},
+                    "training": {
+                        "algo": algo,
+                        "rl_steps": steps,
+                        "seed": s["seed"],
+                        "demos": s["demos"],
+                        "wall_time_s": s["wall_time_s"],
+                        "cpu_time_s": s["cpu_time_s"],
+                    },
+                    "metrics": {
+                        "heldout_episodes": heldout_episodes,
+                        "heldout_seeds_from": 100_000,
+                        "success_rate": held["success_rate"],
+                        "mean_return": held["mean_return"],
+                    },
+                },
+            )
+    if curves_json:
+        Path(curves_json).parent.mkdir(parents=True, exist_ok=True)
+        Path(curves_json).write_text(json.dumps(result, indent=1), encoding="utf-8")
+    return result

@@ -1,0 +1,91 @@
+"""rl-train / rl-eval end to end, the pickle-free agent export, and the expert's demonstrations."""
+
+import json
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import uvms_gym.envs  # noqa: F401
+from uvms_gym.cli import main
+from uvms_gym.train.rl import NumpyAgent, collect_demos, evaluate, export_agent, load_rl_hyperparams, make_expert
+
+
+def test_expert_demos_succeed():
+    d = collect_demos("uvms_gym/ValveTurn-v1", 2, seed=50)
+    assert d["success"].all() and d["obs"].shape[1] == 42 and d["action"].shape[1] == 8
+    assert len(d["obs"]) == len(d["action"]) == len(d["next_obs"]) and d["done"].sum() == 2
+
+
+def test_expert_refuses_an_env_without_the_setpoint_observation():
+    with pytest.raises(ValueError, match="env: the expert needs ValveTurn-v1 in set-point mode"):
+        make_expert(gym.make("uvms_gym/ValveTurn-v1", control="torque"))
+
+
+def test_hyperparameters_in_rl_zoo_layout():
+    for algo in ("ppo", "sac", "td3"):
+        hp = load_rl_hyperparams(algo, "uvms_gym/ValveTurn-v1")
+        assert hp["gamma"] == 0.99 and "bc" in hp
+    with pytest.raises(ValueError, match="algo"):
+        load_rl_hyperparams("dqn", "uvms_gym/ValveTurn-v1")
+
+
+@pytest.mark.parametrize("algo", ["sac", pytest.param("ppo", marks=pytest.mark.slow)])
+def test_rl_train_and_eval_end_to_end(tmp_path, capsys, algo):
+    out = tmp_path / algo
+    argv = ["rl-train", "--algo", algo, "--steps", "300", "--seed", "0", "--n-envs", "2", "--demos", "2"]
+    argv += ["--eval-freq", "150", "--eval-episodes", "1", "--no-progress", "--out", str(out)]
+    assert main(argv) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert (out / "model.zip").is_file() and (out / "bc_model.zip").is_file() and (out / "evaluations.npz").is_file()
+    steps = [c["steps"] for c in summary["curve"]]
+    assert steps[0] == 0 and len(steps) >= 2 and steps == sorted(steps)  # before RL, then the EvalCallback's
+    assert all(c["success_rate"] is not None for c in summary["curve"])  # is_success reached the callback
+    assert summary["demo_success_rate"] == 1.0 and not summary["from_scratch"]
+    if algo == "sac":
+        assert summary["demo_transitions_in_buffer"] > 0
+    report = tmp_path / "eval.json"
+    assert (
+        main(["rl-eval", "--agent", str(out / "model.zip"), "--episodes", "2", "--seed", "3", "--json", str(report)])
+        == 0
+    )
+    ev = json.loads(report.read_text())
+    assert set(ev) >= {"success_rate", "mean_return", "episodes"} and [e["seed"] for e in ev["episodes"]] == [3, 4]
+    capsys.readouterr()
+
+
+def test_exported_agent_matches_the_sb3_actor_and_checks_its_hashes(tmp_path):
+    from stable_baselines3 import SAC
+
+    model = SAC(
+        "MlpPolicy", gym.make("uvms_gym/ValveTurn-v1"), policy_kwargs={"net_arch": [16, 16]}, device="cpu", seed=0
+    )
+    card = export_agent(model, "sac", tmp_path / "agent", {"env": "uvms_gym/ValveTurn-v1"})
+    agent = NumpyAgent.load(card)
+    obs = np.random.default_rng(0).uniform(-1, 1, (5, 42)).astype(np.float32)
+    np.testing.assert_allclose(agent(obs), model.predict(obs, deterministic=True)[0], atol=1e-5)
+    npz = tmp_path / "agent.npz"
+    raw = bytearray(npz.read_bytes())
+    raw[-20] ^= 1
+    npz.write_bytes(bytes(raw))
+    with pytest.raises(ValueError, match="weights_sha256"):
+        NumpyAgent.load(card)
+    edited = json.loads(card.read_text())
+    edited["algo"] = "td3"
+    card.write_text(json.dumps(edited))
+    with pytest.raises(ValueError, match="card_sha256"):
+        NumpyAgent.load(card)
+
+
+def test_expert_evaluation_succeeds():
+    out = evaluate("expert", episodes=3, seed=7)
+    assert out["success_rate"] == 1.0 and out["mean_return"] > 20
+
+
+def test_shipped_agent_loads_without_unpickling_and_succeeds():
+    try:
+        agent = NumpyAgent.load("shipped")
+    except ValueError as exc:
+        pytest.skip(f"no shipped agent in this checkout ({exc})")
+    out = evaluate(agent, episodes=3, seed=123)
+    assert out["success_rate"] >= 2 / 3
