@@ -11,7 +11,7 @@ Paths, tried in order from the given start (one start for all of them):
 3. ``multistart``: if asked (:func:`solve` with ``multistart=k``) and IPOPT did not succeed either,
    the best of ``k`` random IPOPT starts.
 
-A solution says which path produced it: ``solution.solver`` is ``"auto:<path>"`` (:func:`route`).
+A solution says which path produced it: ``solution.solver`` is ``"auto"`` and ``solution.route`` the path.
 Its iterations and time include every path tried.
 
 Measured (candidates of issue #17, docs/results/auto_200.json): the interior point certifies every
@@ -36,8 +36,7 @@ ROUTES = ("interior", "ipopt", "multistart")
 
 def route(solution: Solution) -> str:
     """The path of an ``auto`` solution ("interior", "ipopt", "multistart"), "" for any other solve."""
-    solver = solution.solver or ""
-    return solver.split(":", 1)[1] if solver.startswith("auto:") else ""
+    return solution.route if solution.solver == "auto" else ""
 
 
 def solve_weight_set(problem, x0, P, duals, max_iter: int, cold: bool, finish) -> Solution:
@@ -49,14 +48,16 @@ def solve_weight_set(problem, x0, P, duals, max_iter: int, cold: bool, finish) -
     res = interior_point(problem).solve(x0, P)
     if res.certified:
         out = SolverOutput(res.x, res.lam_x, res.lam_g, res.iterations, True, False, "interior point: KKT point")
-        sol = finish(out, "auto:interior")
+        sol = finish(out, "auto")
         if sol.success:
+            sol.route = "interior"
             return sol
         note = f"interior point: {sol.message}"
     else:
         note = f"interior point: {res.reason} (KKT error {res.kkt_error:.1e})"
     out = run_solver(problem, "ipopt", x0, P, duals, max_iter, cold=cold)
-    sol = finish(out, "auto:ipopt")
+    sol = finish(out, "auto")
+    sol.route = "ipopt"
     sol.message = f"{sol.message}; after {note}"
     sol.iterations = out.iterations + res.iterations  # the fallback's record shows all the work
     return sol
@@ -78,7 +79,7 @@ def solve(problem, pose, start="policy", multistart: int = 0, seed: int = 0, **k
         if best is None or (cand.success, cand.objective) > (best.success, best.objective):
             best = cand
     if best is not None and best.success:
-        best.solver = "auto:multistart"
+        best.solver, best.route = "auto", "multistart"
         sol = best
     sol.iterations = iterations
     sol.solve_time_s = time.perf_counter() - t0

@@ -120,7 +120,10 @@ class InteriorPoint:
         rhs = ca.vertcat(-grad + Jc.T @ (mu / sl - sig * (c - sl)), -ceq)
         M = ca.vertcat(ca.horzcat(K, Je.T), ca.horzcat(Je, ca.SX.zeros(m, m)))
         r_d = grad + Je.T @ y - Jc.T @ v
-        outs = [M, rhs, K + 1e4 * Je.T @ Je, Jc, c, ceq, r_d, grad]
+        # the fixed variables' bound multipliers: lam_x = -(grad f + J_g^T lam_g) there
+        fixed = [int(i) for i in np.flatnonzero(self.fixed)]
+        r_fixed = ca.gradient(f, x)[fixed] + ca.jacobian(g, x)[:, fixed].T @ lam
+        outs = [M, rhs, K + 1e4 * Je.T @ Je, Jc, c, ceq, r_d, grad, r_fixed]
         self._sizes = [(int(e.shape[0]), int(e.shape[1])) for e in outs]
         packed = ca.vertcat(*[ca.vec(ca.densify(e)) for e in outs])
         self._step = _Buffered(compiled(ca.Function("uvms_ip_step", [x, P, y, v, sl, mu], [packed], {"cse": True})))
@@ -159,7 +162,7 @@ class InteriorPoint:
         err, theta_max = np.inf, None
         eye = np.eye(n)
         for it in range(max_iter + 1):
-            M, rhs, Kaug, Jc, c, ceq, r_d, grad = self._assemble(x, P, y, v, s, mu)
+            M, rhs, Kaug, Jc, c, ceq, r_d, grad, r_fixed = self._assemble(x, P, y, v, s, mu)
             if not np.all(np.isfinite(M)):
                 return self._result(x, y, v, it, False, "non-finite evaluation", np.inf)
             s_d = max(100.0, (np.abs(y).sum() + v.sum()) / (m + v.size)) / 100.0
@@ -168,12 +171,12 @@ class InteriorPoint:
             sv = s * v
             err = max(e_d, primal, sv.max() / s_d)
             if err <= tol:
-                return self._result(x, y, v, it, True, "KKT point", err)
+                return self._result(x, y, v, it, True, "KKT point", err, r_fixed)
             if it == max_iter:
                 break
             while mu > tol / 10 and max(e_d, primal, np.abs(sv - mu).max() / s_d) <= 10 * mu:
                 mu = max(tol / 10, min(0.2 * mu, mu**1.5))  # IPOPT's monotone barrier update
-                M, rhs, Kaug, Jc, c, ceq, r_d, grad = self._assemble(x, P, y, v, s, mu)
+                M, rhs, Kaug, Jc, c, ceq, r_d, grad, r_fixed = self._assemble(x, P, y, v, s, mu)
             # inertia: K must be positive definite on the null space of the equalities' Jacobian
             # (sufficient test: K + 1e4 Je^T Je positive definite); else IPOPT's d I convexification
             delta = 0.0
@@ -218,10 +221,12 @@ class InteriorPoint:
             v = np.clip(v, mu / (1e10 * s), 1e10 * mu / s)  # IPOPT's kappa_Sigma safeguard
         return self._result(x, y, v, max_iter, False, f"no KKT point after {max_iter} iterations", err)
 
-    def _result(self, x, y, v, it, ok, reason, err) -> PolishResult:
+    def _result(self, x, y, v, it, ok, reason, err, r_fixed=None) -> PolishResult:
         # bounds hold exactly (as IPOPT's with bound_relax_factor 0): the slack's last ~1e-10 is clipped
         x = np.clip(x, self.lbx, self.ubx)
         lam = self._Ey @ y + self._Ev @ v
+        if r_fixed is not None:
+            lam[self.ng + np.flatnonzero(self.fixed)] = -r_fixed
         return PolishResult(x, lam[self.ng :], lam[: self.ng], int(it), bool(ok), reason, float(err))
 
 

@@ -36,6 +36,7 @@ class Solution:
     # Infeasibility proven before solving (seabed depth, or an EE tilt out of reach); an IPOPT
     # "infeasible" status is only a local verdict.
     proven_infeasible: bool = False
+    route: str = ""  # solver "auto": the path that produced it ("interior", "ipopt", "multistart")
 
     def to_dict(self) -> dict:
         arr = floats
@@ -54,4 +55,5 @@ class Solution:
             "solver": self.solver,
             "message": self.message,
             "proven_infeasible": bool(self.proven_infeasible),
+            "route": self.route,
         }
