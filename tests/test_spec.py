@@ -89,7 +89,7 @@ def _mutate(raw, path, value):
         (("thrusters", "u_max"), [1.0] * 4, "thrusters.u_max: expected length 5"),
         (("thrusters", "directions"), KeyError, "thrusters.directions"),
         (("arm", "joint_upper"), [-1.0, 2.0, 2.0, 2.0], "arm.joint_lower: must be below"),
-        (("vehicle", "added_mass"), [49.0, 10.0, 49.0, 0.0, 0.0, 0.0], "vehicle.added_mass"),
+        (("vehicle", "added_mass"), [49.0, -10.0, 49.0, 0.0, 0.0, 0.0], "vehicle.added_mass: must be non-negative"),
         (("arm", "cg_fraction"), [0.5, 0.5, 1.5, 0.5], "arm.cg_fraction"),
     ],
 )

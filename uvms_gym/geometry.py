@@ -1,4 +1,4 @@
-"""Rigid-body geometry in numpy: rotations, DH transforms, and the spec's fixed frames.
+"""Rigid-body geometry in numpy: rotations, DH and general joint transforms, and the spec's fixed frames.
 
 The CasADi model has its own symbolic versions of these formulas and Pinocchio uses its
 own; the three models are cross-checked in the tests, so a slip here cannot hide.
@@ -22,6 +22,8 @@ __all__ = [
     "skew",
     "transform",
     "dh_transform",
+    "axis_rotation",
+    "joint_transform",
     "mount_transform",
     "ee_transform",
     "link_offset",
@@ -92,32 +94,57 @@ def dh_transform(d: float, theta: float, a: float, alpha: float) -> np.ndarray:
     return transform(rot_z(theta), [0.0, 0.0, 0.0]) @ transform(rot_x(alpha), [a * 1.0, 0.0, d * 1.0])
 
 
+def axis_rotation(axis, angle: float) -> np.ndarray:
+    """Rotation by ``angle`` about the unit ``axis``: the elementary rotation for +-e_x, +-e_y, +-e_z
+    (so that a DH joint's numbers are those of :func:`dh_transform`), Rodrigues' formula otherwise."""
+    a = np.asarray(axis, dtype=float)
+    k = int(np.argmax(np.abs(a)))
+    if abs(a[k]) == 1.0 and np.count_nonzero(a) == 1:
+        return (rot_x, rot_y, rot_z)[k](angle if a[k] > 0 else -angle)
+    c, s = np.cos(angle), np.sin(angle)
+    return c * np.eye(3) + s * skew(a) + (1.0 - c) * np.outer(a, a)
+
+
+def joint_transform(spec: UVMSSpec, i: int, q_i: float) -> np.ndarray:
+    """Frame {i} in frame {i-1} (0-based joint ``i``): the joint's turn, then ``chain.after[i]``.
+
+    For a DH row this is :func:`dh_transform` ``(d, q_i + theta0, a, alpha)``.
+    """
+    ch = spec.arm.chain
+    return transform(axis_rotation(ch.axis[i], q_i + ch.offset[i]), [0.0, 0.0, 0.0]) @ ch.after[i]
+
+
 def mount_transform(spec: UVMSSpec) -> np.ndarray:
     """V_T_0, the arm base in the vehicle frame (thesis eq. 4.2)."""
     return transform(rpy_to_matrix(spec.arm.mount_rpy), spec.arm.mount_translation)
 
 
 def ee_transform(spec: UVMSSpec) -> np.ndarray:
-    """n_T_E, the end effector in the last DH frame."""
+    """n_T_E, the end effector in the tip frame {n} (the last DH frame, or the URDF tip link)."""
     return transform(rpy_to_matrix(spec.arm.ee_rpy), spec.arm.ee_translation)
 
 
 def link_offset(spec: UVMSSpec, i: int) -> np.ndarray:
-    """Origin of DH frame {i+1} in the frame of link i+1 (frame {i} turned by q_{i+1}): [a, 0, d].
+    """Origin of frame {i+1} in the frame of link i+1 (frame {i} turned by q_{i+1}); [a, 0, d] for DH.
 
-    Link ``i`` (0-based) spans from this link frame's origin to ``link_offset``; its CG and CB
-    lie at ``fraction * link_offset`` (thesis eqs. 2.60-2.61).
+    Link ``i`` (0-based) spans from this link frame's origin to ``link_offset``; a DH link's CG and
+    CB given as fractions lie at ``fraction * link_offset`` (thesis eqs. 2.60-2.61).
     """
-    d, _, a, _ = spec.arm.dh[i]
-    return np.array([a, 0.0, d])
+    return spec.arm.chain.after[i][:3, 3].copy()
 
 
 def link_points(spec: UVMSSpec, eta, q) -> np.ndarray:
-    """World positions of the arm-base origin and every DH frame origin, shape (n + 1, 3)."""
+    """World positions of the joint frames {0'}..{n-1} (joint origins) and the tip {n}, shape (n + 1, 3).
+
+    For a DH arm these are the origins of DH frames {0}..{n}.
+    """
+    ch = spec.arm.chain
     T = transform(rpy_to_matrix(eta[3:6]), eta[:3]) @ mount_transform(spec)
+    if ch.dh is None:
+        T = T @ ch.origin0
     pts = [T[:3, 3].copy()]
-    for i, (d, theta0, a, alpha) in enumerate(spec.arm.dh):
-        T = T @ dh_transform(d, q[i] + theta0, a, alpha)
+    for i in range(ch.n):
+        T = T @ joint_transform(spec, i, q[i])
         pts.append(T[:3, 3].copy())
     return np.array(pts)
 

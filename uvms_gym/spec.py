@@ -13,11 +13,13 @@ import json
 import math
 import sys
 from dataclasses import dataclass, field
+from functools import cached_property
 from importlib import resources
 from pathlib import Path
 
 import numpy as np
 
+from .urdf import UrdfError, parse_urdf
 from .validation import as_numbers
 
 if sys.version_info >= (3, 11):
@@ -25,7 +27,18 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-__all__ = ["DEFAULT_SPEC", "SpecError", "UVMSSpec", "spec_hash", "Fluid", "Vehicle", "Thrusters", "Arm", "load_spec"]
+__all__ = [
+    "DEFAULT_SPEC",
+    "SpecError",
+    "UVMSSpec",
+    "spec_hash",
+    "Fluid",
+    "Vehicle",
+    "Thrusters",
+    "Arm",
+    "Chain",
+    "load_spec",
+]
 
 
 DEFAULT_SPEC = "girona500_arm5e"  # the shipped default: Girona500 AUV + ECA ARM 5E Micro
@@ -75,12 +88,37 @@ _SCHEMA: dict[str, dict[str, tuple]] = {
         "torque_limits": ("n",),
         "link_radius": ("n",),
         "joint_damping": ("n",),
+        "link_com": ("n", 3),
+        "link_inertia": ("n", 6),
+        "base_mass": (),
+        "base_com": (3,),
+        "base_inertia": (6,),
+        "base_volume": (),
     },
 }
+# An arm given as a URDF: these keys replace the DH rows and the link tables (see _urdf_arm).
+_URDF_KEYS = {"urdf", "base_link", "tip_link"}
+_URDF_ARM: dict[str, tuple] = {
+    "mount_translation": (3,),
+    "mount_rpy": (3,),
+    "ee_translation": (3,),
+    "ee_rpy": (3,),
+    "joint_lower": ("n",),
+    "joint_upper": ("n",),
+    "torque_limits": ("n",),
+    "link_radius": ("n",),
+    "joint_damping": ("n",),
+}
+_URDF_OPTIONAL = {"joint_lower", "joint_upper", "torque_limits", "link_radius"}
+_DEFAULT_LINK_RADIUS = 0.03  # m, visual capsules of a URDF arm without link_radius
 # No physical quantity of a UVMS (m, kg, N, N m, kg m^2, ...) comes near this; larger is a typo.
 MAX_MAGNITUDE = 1e6
 # Thrusters are given either as positions + directions or as a TCM.
-_OPTIONAL = {("thrusters", "positions"), ("thrusters", "directions"), ("thrusters", "tcm")}
+_OPTIONAL = (
+    {("thrusters", "positions"), ("thrusters", "directions"), ("thrusters", "tcm")}
+    | {("arm", k) for k in ("cg_fraction", "cb_fraction", "link_com", "link_inertia")}
+    | {("arm", k) for k in ("base_mass", "base_com", "base_inertia", "base_volume")}
+)
 _TOP_LEVEL = {"name": str, "description": str}
 
 
@@ -127,26 +165,147 @@ class Thrusters:
         return self.tcm.shape[1]
 
 
+def _inertia6(v: np.ndarray) -> np.ndarray:
+    """[ixx, iyy, izz, ixy, ixz, iyz] (MuJoCo's fullinertia order) -> the symmetric 3x3 matrix."""
+    ixx, iyy, izz, ixy, ixz, iyz = (float(x) for x in v)
+    return np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
+
+
+def _dh_after(d: float, a: float, alpha: float) -> np.ndarray:
+    """Tz(d) Tx(a) Rx(alpha), the joint-independent part of a standard DH transform (4x4)."""
+    c, s = np.cos(alpha), np.sin(alpha)
+    T = np.eye(4)
+    T[:3, :3] = [[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]]
+    T[:3, 3] = [a * 1.0, 0.0, d * 1.0]
+    return T
+
+
+@dataclass(frozen=True)
+class Chain:
+    """The general revolute chain every model is built from; a DH arm is a special case.
+
+    Frames: {0} is the arm base (``mount_*`` places it in {V}); frame {i-1} (i = 1..n) is joint i's
+    frame, link i's frame is {i-1} turned by ``q_i + offset_i`` about ``axis_i``, and
+    {i} = link i's frame composed with ``after_i``; {n} is the tip (``ee_*`` places {E} in it).
+    For DH rows [d, theta0, a, alpha]: ``origin0`` = I, axis z, offset theta0,
+    ``after_i`` = Tz(d) Tx(a) Rx(alpha). For a URDF arm the link frames are the URDF links'.
+
+    Attributes:
+        origin0: (4, 4) {0} -> {0'} (joint 1's frame).
+        axis: (n, 3) unit joint axes in the joint frames; offset: (n,) angle offsets, rad.
+        after: (n, 4, 4) link i's frame -> frame {i}.
+        com, cob: (n, 3) centre of gravity and of buoyancy of each link in its link frame.
+        inertia: (n, 3, 3) about the CoM in link-frame axes, or ``None`` (each dynamics model then
+            uses its solid cylinder of ``link_radius`` along the link).
+        cg_fraction, cb_fraction: the DH form of com/cob (a fraction of the link's segment to the
+            next frame, thesis eqs. 2.60-2.61), or ``None``; the CasADi model keeps that formula.
+        base_mass, base_com, base_inertia, base_volume, base_cob: the body fixed to the arm base
+            ({0} frame; mass 0 when there is none), e.g. a URDF's base link.
+        dh: the DH rows when the chain is DH, else ``None``.
+    """
+
+    origin0: np.ndarray
+    axis: np.ndarray
+    offset: np.ndarray
+    after: np.ndarray
+    com: np.ndarray
+    cob: np.ndarray
+    inertia: np.ndarray | None = None
+    cg_fraction: np.ndarray | None = None
+    cb_fraction: np.ndarray | None = None
+    base_mass: float = 0.0
+    base_com: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    base_inertia: np.ndarray = field(default_factory=lambda: np.zeros((3, 3)))
+    base_volume: float = 0.0
+    base_cob: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    dh: np.ndarray | None = None
+    joint_names: tuple[str, ...] | None = None
+
+    @property
+    def n(self) -> int:
+        return self.axis.shape[0]
+
+    @property
+    def has_base(self) -> bool:
+        """Whether a body with mass or volume is fixed to the arm base."""
+        return self.base_mass > 0 or self.base_volume > 0
+
+    def principal_axis(self, i: int) -> tuple[int, float] | None:
+        """(k, sign) when joint i's axis is exactly +-e_k, else ``None``."""
+        a = self.axis[i]
+        k = int(np.argmax(np.abs(a)))
+        if abs(a[k]) == 1.0 and np.count_nonzero(a) == 1:
+            return k, float(np.sign(a[k]))
+        return None
+
+
 @dataclass(frozen=True)
 class Arm:
+    """The manipulator: DH rows (``dh``) or a parsed URDF chain (``urdf_chain``); :attr:`chain` is the
+    general representation of either. Fields that are ``None`` are absent from the spec."""
+
     mount_translation: np.ndarray
     mount_rpy: np.ndarray
-    dh: np.ndarray  # (n, 4) rows [d, theta_offset, a, alpha]
     ee_translation: np.ndarray
     ee_rpy: np.ndarray
     joint_lower: np.ndarray
     joint_upper: np.ndarray
-    link_mass: np.ndarray
-    link_volume: np.ndarray
-    cg_fraction: np.ndarray
-    cb_fraction: np.ndarray
+    link_mass: np.ndarray  # (n,) kg per moving body (a URDF body lumps the links fixed to it)
+    link_volume: np.ndarray  # (n,) m^3 displaced per moving body
     torque_limits: np.ndarray
     link_radius: np.ndarray
     joint_damping: np.ndarray
+    dh: np.ndarray | None = None  # (n, 4) rows [d, theta_offset, a, alpha]
+    cg_fraction: np.ndarray | None = None
+    cb_fraction: np.ndarray | None = None
+    link_com: np.ndarray | None = None  # (n, 3) DH arms: CG in the link frame
+    link_inertia: np.ndarray | None = None  # (n, 6) DH arms: [ixx iyy izz ixy ixz iyz] about the CG
+    base_mass: float | None = None  # DH arms: a body fixed to the arm base ({0} frame)
+    base_com: np.ndarray | None = None
+    base_inertia: np.ndarray | None = None
+    base_volume: float | None = None
+    urdf_chain: Chain | None = None  # URDF arms: the chain parsed from the file
 
     @property
     def n(self) -> int:
-        return self.dh.shape[0]
+        return self.joint_lower.shape[0]
+
+    @cached_property
+    def chain(self) -> Chain:
+        """The general revolute chain of this arm (built once)."""
+        if self.urdf_chain is not None:
+            return self.urdf_chain
+        dh, n = self.dh, self.n
+        after = np.array([_dh_after(d, a, alpha) for d, _, a, alpha in dh])
+        tips = np.array([[a, 0.0, d] for d, _, a, _ in dh])  # origin of {i} in link i's frame
+        com = self.cg_fraction[:, None] * tips if self.link_com is None else self.link_com
+        if self.cb_fraction is not None:
+            cob = self.cb_fraction[:, None] * tips
+        else:
+            cob = com
+        inertia = None if self.link_inertia is None else np.array([_inertia6(v) for v in self.link_inertia])
+        base = {}
+        if self.base_mass is not None:
+            base = {
+                "base_mass": self.base_mass,
+                "base_com": self.base_com,
+                "base_inertia": _inertia6(self.base_inertia),
+                "base_volume": self.base_volume,
+                "base_cob": self.base_com,
+            }
+        return Chain(
+            origin0=np.eye(4),
+            axis=np.tile([0.0, 0.0, 1.0], (n, 1)),
+            offset=dh[:, 1].copy(),
+            after=after,
+            com=com,
+            cob=cob,
+            inertia=inertia,
+            cg_fraction=None if self.link_com is not None else self.cg_fraction,
+            cb_fraction=self.cb_fraction,
+            dh=dh,
+            **base,
+        )
 
 
 @dataclass(frozen=True)
@@ -187,7 +346,7 @@ class UVMSSpec:
             "tcm": t.tcm.tolist(),
             "u_min": t.u_min.tolist(),
             "u_max": t.u_max.tolist(),
-            "dh": a.dh.tolist(),
+            "dh": None if a.dh is None else a.dh.tolist(),
             "joint_lower": a.joint_lower.tolist(),
             "joint_upper": a.joint_upper.tolist(),
             "torque_limits": a.torque_limits.tolist(),
@@ -211,13 +370,22 @@ class UVMSSpec:
             f"{[i for i in range(6) if np.any(t.tcm[i] != 0)]})",
             f"  arm: {a.n} joints, mass {a.link_mass.sum():g} kg, in-water weight"
             f" {(arm_w - arm_b) / f.g:.3f} kg, torque limits {a.torque_limits.tolist()} N m",
-            "  DH [d, theta0, a, alpha]:",
         ]
-        for i, row in enumerate(a.dh, start=1):
-            lines.append(
-                f"    {i}: [{row[0]:g}, {row[1]:g}, {row[2]:g}, {row[3]:+.4f}]"
-                f"  q in [{a.joint_lower[i - 1]:g}, {a.joint_upper[i - 1]:g}] rad"
-            )
+        if a.dh is not None:
+            lines.append("  DH [d, theta0, a, alpha]:")
+            for i, row in enumerate(a.dh, start=1):
+                lines.append(
+                    f"    {i}: [{row[0]:g}, {row[1]:g}, {row[2]:g}, {row[3]:+.4f}]"
+                    f"  q in [{a.joint_lower[i - 1]:g}, {a.joint_upper[i - 1]:g}] rad"
+                )
+        else:
+            ch = a.chain
+            lines.append(f"  URDF joints (axis in the joint frame), base body {ch.base_mass:g} kg:")
+            for i, name in enumerate(ch.joint_names or (), start=1):
+                lines.append(
+                    f"    {i}: {name} axis {np.round(ch.axis[i - 1], 4).tolist()}"
+                    f"  q in [{a.joint_lower[i - 1]:g}, {a.joint_upper[i - 1]:g}] rad"
+                )
         return "\n".join(lines)
 
 
@@ -244,8 +412,109 @@ def _as_array(section: str, key: str, value, shape: tuple, dims: dict[str, int])
     return arr
 
 
-def spec_from_dict(data: dict, source: str = "") -> UVMSSpec:
-    """Validate a parsed spec mapping and build a :class:`UVMSSpec`."""
+def _urdf_arm(table: dict, base_dir: Path | None) -> tuple[dict, Chain]:
+    """The ``[arm]`` table of a URDF arm: its spec keys and the chain parsed from the file."""
+    for key in table:
+        if key not in _URDF_ARM and key not in _URDF_KEYS and key != "link_volume":
+            raise SpecError(
+                f"unknown key 'arm.{key}' for a URDF arm (expected one of {sorted([*_URDF_ARM, *_URDF_KEYS, 'link_volume'])})"
+            )
+    for key in (*sorted(_URDF_KEYS), "link_volume"):
+        if key not in table:
+            raise SpecError(
+                f"missing required key 'arm.{key}' (a URDF arm needs urdf, base_link, tip_link, link_volume)"
+            )
+    for key in _URDF_KEYS:
+        if not isinstance(table[key], str) or not table[key]:
+            raise SpecError(f"arm.{key}: expected a non-empty string, got {table[key]!r}")
+    path = Path(table["urdf"])
+    if not path.is_absolute():
+        path = (base_dir if base_dir is not None else Path.cwd()) / path
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise SpecError(f"arm.urdf: cannot read '{path}': {exc.strerror}") from None
+    try:
+        parsed = parse_urdf(text, table["base_link"], table["tip_link"], source=path.name)
+    except UrdfError as exc:
+        raise SpecError(f"arm.urdf: {exc}") from None
+    n = len(parsed.joint_names)
+    dims = {"n": n}
+    ar: dict = {}
+    for key, shape in _URDF_ARM.items():
+        if key in table:
+            arr = _as_array("arm", key, table[key], shape, dims)
+            ar[key] = arr
+        elif key not in _URDF_OPTIONAL:
+            raise SpecError(f"missing required key 'arm.{key}'")
+    ar.setdefault("joint_lower", parsed.lower.copy())
+    ar.setdefault("joint_upper", parsed.upper.copy())
+    ar.setdefault("link_radius", np.full(n, _DEFAULT_LINK_RADIUS))
+    if "torque_limits" not in ar:
+        missing = [parsed.joint_names[i] for i in range(n) if not parsed.effort[i] > 0]
+        if missing:
+            raise SpecError(
+                f"arm.torque_limits: missing, and the URDF gives no positive effort for joint '{missing[0]}'"
+            )
+        ar["torque_limits"] = parsed.effort.copy()
+
+    volumes = table["link_volume"]
+    if not isinstance(volumes, dict):
+        raise SpecError("arm.link_volume: a URDF arm needs a table keyed by link name ([arm.link_volume])")
+    known = {name for body in (parsed.base, *parsed.bodies) for name in body.links}
+    for name in volumes:
+        if name not in known:
+            raise SpecError(f"arm.link_volume.{name}: no such link between base_link and tip_link")
+
+    def body_volume(body) -> tuple[float, np.ndarray]:
+        total, moment = 0.0, np.zeros(3)
+        for name, mass, com in zip(body.links, body.masses, body.coms, strict=True):
+            if name not in volumes:
+                if mass > 0:
+                    raise SpecError(f"arm.link_volume.{name}: missing (link '{name}' has mass {mass:g} kg)")
+                continue
+            vol = float(_as_array("arm", f"link_volume.{name}", volumes[name], (), {}))
+            if vol < 0:
+                raise SpecError(f"arm.link_volume.{name}: must be non-negative, got {vol}")
+            total += vol
+            moment += vol * com  # each link's CB at its CoM (URDF has no buoyancy)
+        return total, (moment / total if total > 0 else body.com.copy())
+
+    masses, vols, cobs = [], [], []
+    for i, body in enumerate(parsed.bodies):
+        if body.mass <= 0:
+            raise SpecError(f"arm.urdf: link '{body.links[0]}' (moved by joint '{parsed.joint_names[i]}') has no mass")
+        v, c = body_volume(body)
+        masses.append(body.mass)
+        vols.append(v)
+        cobs.append(c)
+    base_v, base_c = body_volume(parsed.base)
+    ar["link_mass"], ar["link_volume"] = np.array(masses), np.array(vols)
+    after = np.array([*parsed.origin[1:], parsed.tip])
+    chain = Chain(
+        origin0=parsed.origin[0].copy(),
+        axis=parsed.axis.copy(),
+        offset=np.zeros(n),
+        after=after,
+        com=np.array([b.com for b in parsed.bodies]),
+        cob=np.array(cobs),
+        inertia=np.array([b.inertia for b in parsed.bodies]),
+        base_mass=parsed.base.mass,
+        base_com=parsed.base.com.copy(),
+        base_inertia=parsed.base.inertia.copy(),
+        base_volume=base_v,
+        base_cob=base_c,
+        joint_names=parsed.joint_names,
+    )
+    return ar, chain
+
+
+def spec_from_dict(data: dict, source: str = "", base_dir: str | Path | None = None) -> UVMSSpec:
+    """Validate a parsed spec mapping and build a :class:`UVMSSpec`.
+
+    ``base_dir``: where a relative ``arm.urdf`` path starts (the spec file's directory; default
+    the working directory).
+    """
     if not isinstance(data, dict):
         raise SpecError(f"spec must be a table, got {type(data).__name__}")
     for key in data:
@@ -258,12 +527,16 @@ def spec_from_dict(data: dict, source: str = "") -> UVMSSpec:
             raise SpecError(f"{key}: expected a string, got {data[key]!r}")
 
     values: dict[str, dict[str, np.ndarray]] = {}
+    urdf_chain: Chain | None = None
     for section, keys in _SCHEMA.items():
         table = data.get(section)
         if table is None:
             raise SpecError(f"missing required section '[{section}]'")
         if not isinstance(table, dict):
             raise SpecError(f"'{section}' must be a table")
+        if section == "arm" and _URDF_KEYS & set(table):
+            values["arm"], urdf_chain = _urdf_arm(table, None if base_dir is None else Path(base_dir))
+            continue
         for key in table:
             if key not in keys:
                 raise SpecError(f"unknown key '{section}.{key}' (expected one of {sorted(keys)})")
@@ -287,11 +560,6 @@ def spec_from_dict(data: dict, source: str = "") -> UVMSSpec:
     for key in ("inertia", "added_mass", "linear_damping", "quadratic_damping"):
         if np.any(ve[key] < 0):
             raise SpecError(f"vehicle.{key}: must be non-negative, got {ve[key].tolist()}")
-    if not np.allclose(ve["added_mass"][:3], ve["added_mass"][0]) or np.any(ve["added_mass"][3:] != 0):
-        raise SpecError(
-            "vehicle.added_mass: only isotropic translational added mass [a, a, a, 0, 0, 0] is supported, "
-            f"got {ve['added_mass'].tolist()}"
-        )
     if np.any(ve["hull_min"] >= ve["hull_max"]):
         raise SpecError("vehicle.hull_min: must be below vehicle.hull_max on every axis")
     for key in ("roll_limits", "pitch_limits"):
@@ -325,14 +593,14 @@ def spec_from_dict(data: dict, source: str = "") -> UVMSSpec:
 
     if np.any(ar["joint_lower"] >= ar["joint_upper"]):
         raise SpecError("arm.joint_lower: must be below arm.joint_upper for every joint")
-    for key in ("link_mass", "link_volume", "torque_limits", "link_radius"):
+    positive = ("link_mass", "torque_limits", "link_radius") + (("link_volume",) if urdf_chain is None else ())
+    for key in positive:
         if np.any(ar[key] <= 0):
             raise SpecError(f"arm.{key}: must be positive, got {ar[key].tolist()}")
     if np.any(ar["joint_damping"] < 0):
         raise SpecError(f"arm.joint_damping: must be non-negative, got {ar['joint_damping'].tolist()}")
-    for key in ("cg_fraction", "cb_fraction"):
-        if np.any((ar[key] < 0) | (ar[key] > 1)):
-            raise SpecError(f"arm.{key}: fractions must lie in [0, 1], got {ar[key].tolist()}")
+    if urdf_chain is None:
+        _check_dh_links(ar)
 
     return UVMSSpec(
         name=data["name"],
@@ -340,9 +608,35 @@ def spec_from_dict(data: dict, source: str = "") -> UVMSSpec:
         fluid=Fluid(**fl),
         vehicle=Vehicle(**ve),
         thrusters=Thrusters(tcm=tcm, u_min=th["u_min"], u_max=th["u_max"], positions=positions, directions=directions),
-        arm=Arm(**ar),
+        arm=Arm(**ar, urdf_chain=urdf_chain),
         source=source,
     )
+
+
+def _check_dh_links(ar: dict) -> None:
+    """Where a DH arm's links have their CG, CB and inertia (fractions or points), and its base body."""
+    if "link_com" in ar:
+        if "cg_fraction" in ar:
+            raise SpecError("arm.cg_fraction: give either cg_fraction or link_com, not both")
+    elif "cg_fraction" not in ar:
+        raise SpecError("missing required key 'arm.cg_fraction' (or 'arm.link_com')")
+    elif "cb_fraction" not in ar:
+        raise SpecError("missing required key 'arm.cb_fraction'")
+    for key in ("cg_fraction", "cb_fraction"):
+        if key in ar and np.any((ar[key] < 0) | (ar[key] > 1)):
+            raise SpecError(f"arm.{key}: fractions must lie in [0, 1], got {ar[key].tolist()}")
+    inertias = [("link_inertia", v) for v in ar.get("link_inertia", [])]
+    base = [k for k in ("base_mass", "base_com", "base_inertia", "base_volume") if k in ar]
+    if base and len(base) != 4:
+        missing = sorted({"base_mass", "base_com", "base_inertia", "base_volume"} - set(base))[0]
+        raise SpecError(f"missing required key 'arm.{missing}' (the base body's four keys go together)")
+    if base:
+        if ar["base_mass"] < 0 or ar["base_volume"] < 0:
+            raise SpecError("arm.base_mass: base_mass and base_volume must be non-negative")
+        inertias.append(("base_inertia", ar["base_inertia"]))
+    for key, v in inertias:
+        if np.min(np.linalg.eigvalsh(_inertia6(v))) < -1e-12:
+            raise SpecError(f"arm.{key}: not positive semi-definite: {np.asarray(v).tolist()}")
 
 
 def load_spec(name_or_path: str | Path = DEFAULT_SPEC) -> UVMSSpec:
@@ -362,22 +656,30 @@ def load_spec(name_or_path: str | Path = DEFAULT_SPEC) -> UVMSSpec:
         if not shipped.is_file():
             raise SpecError(f"no shipped spec named '{name_or_path}' and no such file")
         text, source = shipped.read_text(encoding="utf-8"), f"uvms_gym/data/{name_or_path}.toml"
+        base_dir = Path(str(resources.files("uvms_gym") / "data"))
     else:
         try:
             text, source = path.read_text(encoding="utf-8"), str(path)
+            base_dir = path.resolve().parent
         except OSError as exc:
             raise SpecError(f"cannot read spec file '{path}': {exc.strerror}") from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise SpecError(f"{source}: not valid TOML: {exc}") from None
-    return spec_from_dict(data, source=source)
+    return spec_from_dict(data, source=source, base_dir=base_dir)
 
 
 # ------------------------------------------------------------------------------ identity
 def _canonical(value):
     if dataclasses.is_dataclass(value) and not isinstance(value, type):
-        return {f.name: _canonical(getattr(value, f.name)) for f in dataclasses.fields(value) if f.name != "source"}
+        # Absent optional entries (None) are left out, so that a spec's hash does not change when the
+        # format gains optional keys.
+        return {
+            f.name: _canonical(getattr(value, f.name))
+            for f in dataclasses.fields(value)
+            if f.name != "source" and getattr(value, f.name) is not None
+        }
     if isinstance(value, np.ndarray):
         return _canonical(value.tolist())
     if isinstance(value, (list, tuple)):

@@ -11,8 +11,9 @@ physics step.
 * **Damping** ``-(D_l + D_q |nu_r|) nu_r`` on the vehicle's body-frame velocity relative to the
   water current, ``nu_r = [R_IV^T (v_I - current); omega]`` (thesis eq. 2.27 with nu_r), acting at
   the {V} origin (:meth:`Hydrodynamics.vehicle_wrench`).
-* **Added mass**: the isotropic translational part, as joint armature on the free joint's three
-  translational dofs (:func:`set_added_mass`), which is exact (see there).
+* **Added mass**: joint armature on the free joint's dofs (:func:`set_added_mass`): exact for an
+  isotropic translational part and for the rotational mass-matrix terms; an anisotropic
+  translational part is averaged and the rotational gyroscopic term is left out (see there).
 """
 
 from __future__ import annotations
@@ -26,18 +27,28 @@ __all__ = ["Hydrodynamics", "set_added_mass"]
 
 
 def set_added_mass(model: mujoco.MjModel, spec: UVMSSpec) -> None:
-    """Put the isotropic translational added mass on the free joint's translational dofs.
+    """Put the vehicle's added mass diag(a_1..a_6) (body frame) on the free joint's dofs as armature.
 
-    This is exact: with M_A = diag(a, a, a, 0, 0, 0) the added kinetic energy is
-    0.5 a |v1|^2 = 0.5 a |R_IV v1|^2 = 0.5 a |qvel[:3]|^2, because a rotation preserves length.
-    MuJoCo's armature adds exactly 0.5 a |qvel[:3]|^2 with a constant (pose-independent) mass matrix
-    term, so the added-mass Coriolis terms of the body-frame formulation come out of MuJoCo's own
-    world-frame linear coordinates (and the added mass has no weight, as it should).
+    * Translational, isotropic (a_1 = a_2 = a_3 = a): exact. The added kinetic energy
+      0.5 a |v1|^2 = 0.5 a |R_IV v1|^2 = 0.5 a |qvel[:3]|^2 (a rotation preserves length), which is
+      what armature a on MuJoCo's world-frame linear dofs adds, with a constant mass-matrix term; the
+      added-mass Coriolis terms come out of MuJoCo's own world-frame coordinates, and the added mass
+      has no weight, as it should.
+    * Translational, anisotropic: **approximated** by the isotropic mean (a_1 + a_2 + a_3) / 3.
+      MuJoCo's free-joint linear dofs are world-frame velocities, and armature is one constant per
+      dof, so a body-frame diag(a_1, a_2, a_3) cannot be expressed; the deviation
+      diag(a_k - mean) is left out (with its Munk moment).
+    * Rotational a_4..a_6: armature on the rotational dofs, which are body-frame angular
+      velocities, so the mass-matrix term diag(a_4, a_5, a_6) is exact; **left out** is its
+      gyroscopic term omega x (diag(a_4, a_5, a_6) omega), which armature does not produce.
+    Statics (the NLP, verification, the static-hold test) do not depend on added mass.
     """
     jid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, "vehicle")
     adr = model.jnt_dofadr[jid]
-    model.dof_armature[adr : adr + 3] = spec.vehicle.added_mass[0]
-    model.dof_armature[adr + 3 : adr + 6] = 0.0
+    a = spec.vehicle.added_mass
+    translational = a[0] if a[0] == a[1] == a[2] else float(np.mean(a[:3]))
+    model.dof_armature[adr : adr + 3] = translational
+    model.dof_armature[adr + 3 : adr + 6] = a[3:6]
 
 
 class Hydrodynamics:

@@ -10,7 +10,9 @@ Pinocchio models can never disagree about the vehicle.
 The forces MuJoCo does not model (buoyancy, damping) are :mod:`.hydrodynamics`; the added mass is
 put on the compiled model by :func:`.hydrodynamics.set_added_mass` inside :func:`build_model`.
 Frames are those of :mod:`.mujoco_model`: the world is {I} (NED, gravity ``[0, 0, +g]``), body
-``vehicle`` is {V}, body ``link{i}`` is DH frame {i-1} turned by ``q_i``, site ``ee`` is {E}.
+``vehicle`` is {V}, body ``link{i}`` is frame {i-1} turned by ``q_i`` about joint i's axis (a DH
+frame, or the URDF link's frame), body ``arm_base`` (only when the arm has a base body) is {0}, site
+``ee`` is {E}.
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ from collections.abc import Callable, Sequence
 import mujoco
 import numpy as np
 
-from ..geometry import dh_transform, ee_transform, link_offset, mount_transform, rot_z
+from ..geometry import axis_rotation, dh_transform, ee_transform, link_offset, mount_transform, transform
 from ..scene import Scene, get_scene
 from ..spec import UVMSSpec
 from .hydrodynamics import set_added_mass
@@ -57,10 +59,14 @@ def _set_pose(element, T: np.ndarray) -> None:
     element.quat = mat2quat(T[:3, :3])
 
 
-def _rz_transform(theta: float) -> np.ndarray:
-    T = np.eye(4)
-    T[:3, :3] = rot_z(theta)
-    return T
+def _turn_transform(axis: np.ndarray, theta: float) -> np.ndarray:
+    """A turn by the constant ``theta`` about a joint axis, as a 4x4 transform."""
+    return transform(axis_rotation(axis, theta), [0.0, 0.0, 0.0])
+
+
+def _inertia6(inertia: np.ndarray) -> np.ndarray:
+    """MuJoCo's fullinertia [ixx iyy izz ixy ixz iyz] of a symmetric 3x3 matrix."""
+    return np.array([inertia[0, 0], inertia[1, 1], inertia[2, 2], inertia[0, 1], inertia[0, 2], inertia[1, 2]])
 
 
 def _cylinder_inertia(mass: float, radius: float, offset: np.ndarray) -> np.ndarray:
@@ -344,16 +350,25 @@ def build_mjspec(spec: UVMSSpec, scene: str | Scene | None = "valve_panel") -> m
         )
 
     # --- arm ----------------------------------------------------------------------------------
-    n = arm.n
-    parent, T_parent = vehicle, mount_transform(spec)
+    n, ch = arm.n, arm.chain
+    T_mount = mount_transform(spec)
+    if ch.has_base:  # the body fixed to the arm base (e.g. a URDF base link), welded to the vehicle
+        base = vehicle.add_body(name="arm_base")
+        _set_pose(base, T_mount)
+        if ch.base_mass > 0:
+            base.explicitinertial = True
+            base.mass = ch.base_mass
+            base.ipos = ch.base_com.copy()
+            base.fullinertia = _inertia6(ch.base_inertia + 1e-9 * np.eye(3))  # MuJoCo needs I > 0
+        base.add_site(name="cb_base", pos=ch.base_cob.copy(), size=[0.02, 0, 0], rgba=_CB_SITE, group=4)
+    parent, T_parent = vehicle, T_mount if ch.dh is not None else T_mount @ ch.origin0
     for i in range(n):
-        d, theta0, a, alpha = arm.dh[i]
         link = parent.add_body(name=f"link{i + 1}")
-        _set_pose(link, T_parent @ _rz_transform(theta0))
+        _set_pose(link, T_parent @ _turn_transform(ch.axis[i], ch.offset[i]))
         link.add_joint(
             name=f"joint{i + 1}",
             type=mujoco.mjtJoint.mjJNT_HINGE,
-            axis=[0.0, 0.0, 1.0],
+            axis=ch.axis[i].tolist(),
             limited=mujoco.mjtLimited.mjLIMITED_TRUE,
             range=[arm.joint_lower[i], arm.joint_upper[i]],
             damping=arm.joint_damping[i],
@@ -361,9 +376,12 @@ def build_mjspec(spec: UVMSSpec, scene: str | Scene | None = "valve_panel") -> m
         offset = link_offset(spec, i)
         link.explicitinertial = True
         link.mass = arm.link_mass[i]
-        link.ipos = arm.cg_fraction[i] * offset
-        link.fullinertia = _cylinder_inertia(arm.link_mass[i], arm.link_radius[i], offset)
-        link.add_site(name=f"cb{i + 1}", pos=arm.cb_fraction[i] * offset, size=[0.02, 0, 0], rgba=_CB_SITE, group=4)
+        link.ipos = ch.com[i].copy()
+        if ch.inertia is not None:
+            link.fullinertia = _inertia6(ch.inertia[i])
+        else:
+            link.fullinertia = _cylinder_inertia(arm.link_mass[i], arm.link_radius[i], offset)
+        link.add_site(name=f"cb{i + 1}", pos=ch.cob[i].copy(), size=[0.02, 0, 0], rgba=_CB_SITE, group=4)
         r = arm.link_radius[i]
         last = i == n - 1
         _add_geom(
@@ -396,14 +414,18 @@ def build_mjspec(spec: UVMSSpec, scene: str | Scene | None = "valve_panel") -> m
             ctrllimited=mujoco.mjtLimited.mjLIMITED_TRUE,
             ctrlrange=[-arm.torque_limits[i], arm.torque_limits[i]],
         )
-        T_next = dh_transform(d, 0.0, a, alpha)
+        if ch.dh is not None:
+            d, _, a, alpha = ch.dh[i]
+            T_next = dh_transform(d, 0.0, a, alpha)
+        else:
+            T_next = ch.after[i]
         if last:
             T_nE = T_next @ ee_transform(spec)
             ee = link.add_site(name="ee", size=[0.015, 0, 0], rgba=[0.1, 0.9, 0.2, 1.0])
             _set_pose(ee, T_nE)
             _add_gripper(link, T_nE)
         else:
-            parent, T_parent = link, T_next  # the next body composes its own Rz(theta_offset)
+            parent, T_parent = link, T_next  # the next body composes its own offset turn
 
     if scn is not None:
         _add_scene(ms, scn)

@@ -8,8 +8,8 @@ Frames and coordinates (as in the README):
 
 * The MuJoCo world frame is {I} (NED, z down); gravity is ``[0, 0, +g]``. No other frame
   conversion takes place.
-* Body ``vehicle`` (free joint) has frame {V}; body ``link{i}`` is DH frame {i-1} turned by
-  ``q_i`` about its z axis; site ``ee`` is {E}.
+* Body ``vehicle`` (free joint) has frame {V}; body ``link{i}`` is frame {i-1} turned by
+  ``q_i`` about joint i's axis (z for a DH arm); site ``ee`` is {E}.
 * Every public quantity is in the library's coordinates: pose ``eta = [x y z roll pitch yaw]``
   with ``R_IV = Rz(yaw) Ry(pitch) Rx(roll)`` and body velocity ``zeta = [v1, v2, qdot]`` (v1: linear
   velocity of the {V} origin in {V}; v2: angular velocity in {V}). MuJoCo's free joint uses
@@ -110,6 +110,9 @@ class MujocoModel:
             (b, float(vol), _id(mujoco.mjtObj.mjOBJ_SITE, f"cb{k}"))
             for k, (b, vol) in enumerate(zip([self._vehicle, *self._links], vols, strict=True))
         ]
+        if spec.arm.chain.has_base:  # the arm's base body, welded to the vehicle
+            base = _id(mujoco.mjtObj.mjOBJ_BODY, "arm_base")
+            self._buoyant.append((base, float(spec.arm.chain.base_volume), _id(mujoco.mjtObj.mjOBJ_SITE, "cb_base")))
         valve = _id(mujoco.mjtObj.mjOBJ_JOINT, "valve")
         self._valve_q = int(m.jnt_qposadr[valve]) if valve >= 0 else None
         self._bind()

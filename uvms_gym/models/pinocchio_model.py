@@ -1,4 +1,4 @@
-"""Numeric UVMS model on Pinocchio: free-flyer vehicle plus the DH arm.
+"""Numeric UVMS model on Pinocchio: free-flyer vehicle plus the arm's revolute chain (DH or URDF).
 
 Pinocchio's free-flyer velocity is [linear, angular] in the body frame, which is exactly the
 library's zeta = [v1, v2, qdot], and ``LOCAL_WORLD_ALIGNED`` frame Jacobians map zeta to
@@ -26,6 +26,22 @@ def _se3(R: np.ndarray, p) -> pin.SE3:
 def _dh_constant(d: float, a: float, alpha: float) -> pin.SE3:
     """The joint-independent part Tz(d) Tx(a) Rx(alpha) of a standard DH transform."""
     return _se3(pin.utils.rotate("x", alpha), [a, 0.0, d])
+
+
+def _joint_model(axis: np.ndarray):
+    """Pinocchio's revolute joint about a constant unit axis (RX/RY/RZ for +e_k)."""
+    for k, model in enumerate((pin.JointModelRX, pin.JointModelRY, pin.JointModelRZ)):
+        if axis[k] == 1.0 and np.count_nonzero(axis) == 1:
+            return model()
+    return pin.JointModelRevoluteUnaligned(np.asarray(axis, dtype=float))
+
+
+def _turn(axis: np.ndarray, angle: float) -> np.ndarray:
+    """Rotation by a constant angle about a joint axis (``pin.utils.rotate`` for +-e_k)."""
+    k = int(np.argmax(np.abs(axis)))
+    if abs(axis[k]) == 1.0 and np.count_nonzero(axis) == 1:
+        return pin.utils.rotate("xyz"[k], angle if axis[k] > 0 else -angle)
+    return pin.AngleAxis(angle, np.asarray(axis, dtype=float)).matrix()
 
 
 def _rod_inertia(mass: float, axis: np.ndarray, radius: float) -> np.ndarray:
@@ -60,19 +76,23 @@ class PinocchioModel:
         self._volumes = [veh.volume]
         cb_points = [(root, veh.cb)]  # (joint, CB in its frame) of each body, for the buoyancy model
 
+        ch = arm.chain
         mount = _se3(pin.rpy.rpyToMatrix(arm.mount_rpy), arm.mount_translation)
-        parent, placement = root, mount
+        parent, placement = root, mount if ch.dh is not None else mount * _se3(ch.origin0[:3, :3], ch.origin0[:3, 3])
         for i in range(n):
-            # DH frame {i}: the placement of the next joint, before its theta offset.
+            # Frame {i}: the placement of the next joint, before its angle offset.
             m.addFrame(pin.Frame(f"frame{i}", parent, placement, pin.FrameType.OP_FRAME))
-            d, theta0, a, alpha = arm.dh[i]
-            placement = placement * _se3(pin.utils.rotate("z", theta0), np.zeros(3))
-            jid = m.addJoint(parent, pin.JointModelRZ(), placement, f"joint{i + 1}")
+            placement = placement * _se3(_turn(ch.axis[i], ch.offset[i]), np.zeros(3))
+            jid = m.addJoint(parent, _joint_model(ch.axis[i]), placement, f"joint{i + 1}")
             m.lowerPositionLimit[m.idx_qs[jid]] = arm.joint_lower[i]
             m.upperPositionLimit[m.idx_qs[jid]] = arm.joint_upper[i]
-            tip = np.array([a, 0.0, d])  # origin of DH frame {i+1} in this link's frame
-            cg, cb = arm.cg_fraction[i] * tip, arm.cb_fraction[i] * tip
-            inertia = _rod_inertia(arm.link_mass[i], tip, arm.link_radius[i])
+            after = ch.after[i]
+            tip = after[:3, 3].copy()  # origin of frame {i+1} in this link's frame
+            cg, cb = ch.com[i], ch.cob[i]
+            if ch.inertia is not None:
+                inertia = ch.inertia[i]
+            else:
+                inertia = _rod_inertia(arm.link_mass[i], tip, arm.link_radius[i])
             m.appendBodyToJoint(jid, pin.Inertia(arm.link_mass[i], cg, inertia), pin.SE3.Identity())
             self._cg_frames.append(
                 m.addFrame(pin.Frame(f"cg{i + 1}", jid, _se3(np.eye(3), cg), pin.FrameType.OP_FRAME))
@@ -83,10 +103,30 @@ class PinocchioModel:
             self._masses.append(arm.link_mass[i])
             self._volumes.append(arm.link_volume[i])
             cb_points.append((jid, cb))
-            parent, placement = jid, _dh_constant(d, a, alpha)
+            if ch.dh is not None:
+                d, _, a, alpha = ch.dh[i]
+                placement = _dh_constant(d, a, alpha)
+            else:
+                placement = _se3(after[:3, :3], after[:3, 3])
+            parent = jid
         m.addFrame(pin.Frame(f"frame{n}", parent, placement, pin.FrameType.OP_FRAME))
         ee = placement * _se3(pin.rpy.rpyToMatrix(arm.ee_rpy), arm.ee_translation)
         self._ee = m.addFrame(pin.Frame("ee", parent, ee, pin.FrameType.OP_FRAME))
+        if ch.has_base:  # a body fixed to the arm base: part of the vehicle's rigid body
+            base_cg, base_cb = mount.act(ch.base_com), mount.act(ch.base_cob)
+            R0 = mount.rotation
+            m.appendBodyToJoint(
+                root, pin.Inertia(ch.base_mass, base_cg, R0 @ ch.base_inertia @ R0.T), pin.SE3.Identity()
+            )
+            self._cg_frames.append(
+                m.addFrame(pin.Frame("cg_base", root, _se3(np.eye(3), base_cg), pin.FrameType.OP_FRAME))
+            )
+            self._cb_frames.append(
+                m.addFrame(pin.Frame("cb_base", root, _se3(np.eye(3), base_cb), pin.FrameType.OP_FRAME))
+            )
+            self._masses.append(ch.base_mass)
+            self._volumes.append(ch.base_volume)
+            cb_points.append((root, base_cb))
         self.model = m
         self.data = m.createData()
         self.tcm = spec.thrusters.tcm.copy()
@@ -106,8 +146,11 @@ class PinocchioModel:
         b = pin.Model(self.model)
         b.gravity.linear = -self._g_vec
         rho = self.spec.fluid.rho
+        seen: set[int] = set()
         for (jid, cb), V in zip(cb_points, self._volumes, strict=True):
-            b.inertias[jid] = pin.Inertia(rho * V, np.asarray(cb, dtype=float), np.zeros((3, 3)))
+            point = pin.Inertia(rho * V, np.asarray(cb, dtype=float), np.zeros((3, 3)))
+            b.inertias[jid] = b.inertias[jid] + point if jid in seen else point  # the base shares the root
+            seen.add(jid)
         return b
 
     def _frame_ids(self, names) -> tuple[int, ...]:
@@ -130,6 +173,11 @@ class PinocchioModel:
     @property
     def nv(self) -> int:
         return self.model.nv
+
+    @property
+    def buoyancy_frames(self) -> list[tuple[str, float]]:
+        """(CB frame name, displaced volume) of every body: vehicle, links, then the arm base body if any."""
+        return [(self.model.frames[f].name, float(V)) for f, V in zip(self._cb_frames, self._volumes, strict=True)]
 
     def configuration(self, eta, q) -> np.ndarray:
         """Pinocchio configuration [x, y, z, quaternion (x, y, z, w), q] from (eta, q)."""

@@ -1,8 +1,8 @@
 """Certified orientation reach: the EE tilts the UVMS can take at all, as an infeasibility proof.
 
 The EE's world-frame z-row R_E[2, :] does not depend on the vehicle's position or yaw, only on
-its roll, pitch and the joints: R_E = Rz(yaw) Ry(pitch) Rx(roll) R_mount prod_i Rz(theta_i + q_i)
-Rx(alpha_i) R_ee. A desired pose whose R_d[2, j] lies outside the range of R_E[2, j] over the
+its roll, pitch and the joints: R_E = Rz(yaw) Ry(pitch) Rx(roll) R_mount R_0 prod_i Rot(axis_i,
+theta_i + q_i) R_after_i R_ee (for DH rows: Rz(theta_i + q_i) Rx(alpha_i)). A desired pose whose R_d[2, j] lies outside the range of R_E[2, j] over the
 joint and attitude limits cannot be reached by any configuration (the pose rows of the NLP are
 equalities), so the problem is infeasible; e.g. the ARM 5E cannot pitch the EE beyond 0.473 rad
 on a level vehicle.
@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..geometry import rot_x, rpy_to_matrix
+from ..geometry import rpy_to_matrix
 from ..scene import Scene
 from ..spec import UVMSSpec
 
@@ -41,11 +41,24 @@ def _z_rows(spec: UVMSSpec, v: np.ndarray) -> np.ndarray:
     mats = [_rot("y", v[:, 1]), _rot("x", v[:, 0])]
     for M in mats:
         row = np.einsum("ni,nij->nj", row, M)
+    ch = spec.arm.chain
     row = row @ rpy_to_matrix(spec.arm.mount_rpy)
-    for i, (_, theta0, _, alpha) in enumerate(spec.arm.dh):
-        row = np.einsum("ni,nij->nj", row, _rot("z", theta0 + v[:, 2 + i]))
-        row = row @ rot_x(alpha)
+    if ch.dh is None:
+        row = row @ ch.origin0[:3, :3]
+    for i in range(ch.n):
+        row = np.einsum("ni,nij->nj", row, _axis_rot(ch.axis[i], ch.offset[i] + v[:, 2 + i]))
+        row = row @ ch.after[i][:3, :3]
     return row @ rpy_to_matrix(spec.arm.ee_rpy)
+
+
+def _axis_rot(axis: np.ndarray, a: np.ndarray) -> np.ndarray:
+    """Batched rotations (N, 3, 3) about a constant unit axis (elementary ones for +-e_k)."""
+    k = int(np.argmax(np.abs(axis)))
+    if abs(axis[k]) == 1.0 and np.count_nonzero(axis) == 1:
+        return _rot("xyz"[k], a if axis[k] > 0 else -a)
+    c, s = np.cos(a)[:, None, None], np.sin(a)[:, None, None]
+    K = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
+    return c * np.eye(3) + s * K + (1.0 - c) * np.outer(axis, axis)
 
 
 def _lipschitz(spec: UVMSSpec, level: bool) -> np.ndarray:
@@ -56,12 +69,15 @@ def _lipschitz(spec: UVMSSpec, level: bool) -> np.ndarray:
     if level:
         L[:2] = 0.0
         # A first joint about the vertical leaves every z-component alone (level vehicle only).
-        if np.linalg.norm(np.cross(rpy_to_matrix(spec.arm.mount_rpy) @ z, z)) < 1e-12:
+        ch = spec.arm.chain
+        first = rpy_to_matrix(spec.arm.mount_rpy) @ ch.origin0[:3, :3] @ ch.axis[0]
+        if np.linalg.norm(np.cross(first, z)) < 1e-12:
             L[2] = 0.0
     # The last joint turns the EE about its own axis: a column along that axis does not move.
-    cols = rot_x(spec.arm.dh[-1][3]) @ rpy_to_matrix(spec.arm.ee_rpy)
+    ch = spec.arm.chain
+    cols = ch.after[-1][:3, :3] @ rpy_to_matrix(spec.arm.ee_rpy)
     for j in range(3):
-        if np.linalg.norm(np.cross(cols[:, j], z)) < 1e-12:
+        if np.linalg.norm(np.cross(cols[:, j], ch.axis[-1])) < 1e-12:
             L[1 + n, j] = 0.0
     return L
 
@@ -119,9 +135,11 @@ _CACHE: dict[tuple, np.ndarray] = {}
 def cached_tilt_range(spec: UVMSSpec, roll_limits, pitch_limits) -> np.ndarray:
     """:func:`tilt_range`, computed once per arm geometry and attitude limits in a process (~0.5 s)."""
     arm = spec.arm
+    ch = arm.chain
+    geometry = [np.ravel(ch.origin0[:3, :3]), np.ravel(ch.axis), ch.offset, np.ravel(ch.after[:, :3, :3])]
     key = tuple(
         np.concatenate(
-            [np.ravel(arm.dh), arm.mount_rpy, arm.ee_rpy, arm.joint_lower, arm.joint_upper, roll_limits, pitch_limits]
+            [*geometry, arm.mount_rpy, arm.ee_rpy, arm.joint_lower, arm.joint_upper, roll_limits, pitch_limits]
         ).tolist()
     )
     if key not in _CACHE:
@@ -130,9 +148,13 @@ def cached_tilt_range(spec: UVMSSpec, roll_limits, pitch_limits) -> np.ndarray:
 
 
 def arm_reach(spec: UVMSSpec) -> float:
-    """Upper bound of the EE's distance from the vehicle origin (mount, DH links, EE offset)."""
+    """Upper bound of the EE's distance from the vehicle origin (mount, links, EE offset)."""
     arm = spec.arm
-    links = sum(np.hypot(a, d) for d, _, a, _ in arm.dh)
+    ch = arm.chain
+    # |t| of each link's offset; for a DH row t = [a, 0, d] and this is hypot(a, d) exactly.
+    links = sum(np.hypot(np.hypot(t[0], t[1]), t[2]) for t in ch.after[:, :3, 3])
+    if ch.dh is None:
+        links += float(np.linalg.norm(ch.origin0[:3, 3]))
     return float(np.linalg.norm(arm.mount_translation) + links + np.linalg.norm(arm.ee_translation))
 
 

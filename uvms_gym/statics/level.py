@@ -71,9 +71,10 @@ class LevelStatics:
         self._d = self._m.createData()  # private data: never disturbs model.data
         n = spec.n_joints
         self._ee = self._frame("ee")
-        self._cb = [self._frame(f"cb{k}") for k in range(n + 1)]
+        buoyancy = model.buoyancy_frames  # vehicle, links, and an arm base body if any
+        self._cb = [self._frame(name) for name, _ in buoyancy]
         self._origins = [self._frame(f"frame{i}") for i in range(n + 1)]
-        volumes = np.array([spec.vehicle.volume, *spec.arm.link_volume])
+        volumes = np.array([volume for _, volume in buoyancy])
         self._buoy = spec.fluid.rho * spec.fluid.g * volumes  # N, upward force at each CB
         self._qpin = np.zeros(self._m.nq)
         self._qpin[6] = 1.0  # identity quaternion (x, y, z, w)
