@@ -45,6 +45,27 @@ def results_table(out: dict) -> str:
     return "\n".join(lines)
 
 
+def route_table(out: dict) -> str:
+    """A Markdown table of the ``auto`` rows' paths (certified by the fast path vs fallbacks), "" if none."""
+    lines = []
+    for key, s in out["summary"].items():
+        routes = s.get("routes") or {}
+        if not routes:
+            continue
+        cells = []
+        for name in ("interior", "ipopt", "multistart"):
+            r = routes.get(name)
+            cells.append(f"{r['n']} ({1e3 * r['median_time_s']:.1f} ms)" if r else "0")
+        lines.append(f"| {key} | " + " | ".join(cells) + " |")
+    if not lines:
+        return ""
+    head = [
+        "| start / solver | certified by the interior point (median time) | IPOPT fallback | multistart fallback |",
+        "|---|---:|---:|---:|",
+    ]
+    return "\n".join(head + lines)
+
+
 def paths_table(out: dict) -> str:
     """A Markdown table of a path benchmark's summary (``uvms-gym benchmark-paths``)."""
     s = out["summary"]
@@ -153,6 +174,9 @@ def update_readme(
     except (TypeError, ValueError) as exc:
         raise ReportError(f"{json_path}: summary has a value of the wrong type ({exc})") from None
     lines += ["", table, ""]
+    routes = "" if is_paths else route_table(out)
+    if routes:
+        lines += ["Paths of the `auto` rows (tasks; proven-infeasible tasks take none):", "", routes, ""]
     if plots_dir:
         figures = (
             (("path_step_times.png", "Per-step time along paths"),)
