@@ -75,6 +75,28 @@ def benchmark_plots(out: dict, directory: str | Path) -> list[Path]:
     ax.legend(fontsize=8)
     ax.set_title("Objective vs best found")
     paths.append(save_figure(fig, directory / "objective_scatter.png"))
+
+    # iterations and time histograms (the auto rows split by the path that produced them)
+    fig, axes = plt.subplots(1, 2, figsize=(9.6, 3.8))
+    for key, rs in groups.items():
+        split = {f"{key} [{r}]" for r in {x.get("route") or "" for x in rs} - {""}}
+        for label in sorted(split) or [key]:
+            sel = [r for r in rs if not split or f"{key} [{r.get('route')}]" == label]
+            sel = [r for r in sel if not r.get("proven_infeasible")]
+            if not sel:
+                continue
+            axes[0].hist([r["iterations"] for r in sel], bins=np.arange(0, 101, 2), histtype="step", label=label)
+            t = np.array([1e3 * r["solve_time_s"] for r in sel])
+            axes[1].hist(t, bins=np.logspace(-1, 3, 60), histtype="step", label=label)
+    axes[0].set_xlabel("iterations")
+    axes[1].set_xlabel("solve time [ms]")
+    axes[1].set_xscale("log")
+    for ax in axes:
+        ax.set_ylabel("tasks")
+        ax.grid(True, alpha=0.3)
+    axes[1].legend(fontsize=7)
+    fig.suptitle("Iterations and solve time (tasks not proven infeasible)")
+    paths.append(save_figure(fig, directory / "iterations_time_histogram.png"))
     return paths
 
 
