@@ -143,3 +143,18 @@ def test_repeated_solves_agree_and_keep_the_fastest(monkeypatch):
         assert (a["status"], a["iterations"], a["objective"]) == (b["status"], b["iterations"], b["objective"])
     with pytest.raises(ValueError, match="repeat"):
         run_benchmark(tasks, repeat=0)
+
+
+def test_auto_rows_record_their_path_and_the_summary_breaks_them_down():
+    tasks = sample_tasks(4, seed=5)
+    out = run_benchmark(tasks, starts=("policy",), solvers=("ipopt", "auto"))
+    for r in out["results"]:
+        if r["solver"] == "ipopt" or r["proven_infeasible"]:
+            assert r["route"] == ""
+        else:
+            assert r["route"] in ("interior", "ipopt")
+    s = out["summary"]["policy/auto"]
+    assert sum(v["n"] for v in s["routes"].values()) == sum(not r["proven_infeasible"] for r in out["results"]) // 2
+    assert out["summary"]["policy/ipopt"]["routes"] == {}
+    for key in ("iterations_histogram", "time_histogram_ms"):
+        assert sum(s[key]["counts"]) == s["n"] and len(s[key]["counts"]) == len(s[key]["edges"])

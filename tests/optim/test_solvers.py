@@ -19,7 +19,7 @@ def problem(spec):
 
 @pytest.fixture(scope="module")
 def optimum(problem):
-    sol = problem.solve(GOAL, start="policy")
+    sol = problem.solve(GOAL, start="policy", solver="ipopt")  # the IPOPT optimum the others must reach
     assert sol.success, sol.message
     return sol
 
