@@ -14,9 +14,12 @@ Paths, tried in order from the given start (one start for all of them):
 A solution says which path produced it: ``solution.solver`` is ``"auto"`` and ``solution.route`` the path.
 Its iterations and time include every path tried.
 
-Measured (candidates of issue #17, docs/results/auto_200.json): the interior point certifies every
-task the policy's start reaches; the tracker's continuation from the expert memory, the
-active-set Newton presolve (docs/notes/policy-presolve.md) and CasADi's SQP were not faster.
+Measured (docs/results/auto_200.json, tasks_200, --repeat 3): from the policy's start the interior
+point certified all 186 tasks not proven infeasible (median 10 iterations, IPOPT from the same
+start 9), each with the same objective IPOPT reaches from that start. Of the other candidates of
+issue #17, the active-set Newton presolve certified ~125/200 (docs/notes/policy-presolve.md);
+the tracker's continuation from memory, a predicted active set and CasADi's SQP were not built or
+re-measured here.
 """
 
 from __future__ import annotations
