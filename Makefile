@@ -30,7 +30,8 @@ $(PY):
 $(STAMP): pyproject.toml | $(PY)
 	$(PY) -m pip install --upgrade pip
 	$(PY) -m pip install torch==2.13.0
-	$(PY) -m pip install -e ".[dev]"
+	@# ray: the optional cluster backend (dataset/benchmark --backend ray); CI tests it on a local 2-CPU cluster.
+	$(PY) -m pip install -e ".[dev,ray]"
 	@# The C++ verification (~75 s to compile once; optional: without a C++ compiler the Python checks stand in).
 	$(VENV)/bin/uvms-gym build || echo "warning: uvms-gym build failed; verification stays in Python"
 	touch $(STAMP)
@@ -58,6 +59,27 @@ clean:
 #   About 32 minutes on 2 cores.
 POLICY_TASKS ?= 2000
 DATA := data_build/expert_$(POLICY_TASKS)
+# Another platform: `make train SPEC=my_uvms.toml DISTRIBUTION=my_tasks.toml [SCENE=my_scene.toml]
+# [BACKEND=ray] [POLICY_TASKS=N] [RL_STEPS=N]` runs expert data -> training -> a held-out benchmark
+# (cold vs policy) for that spec; the policy lands in out/policy-<spec file stem>/.
+SPEC ?=
+DISTRIBUTION ?= default
+SCENE ?=
+BACKEND ?= process
+WORKERS ?= 2
+RL_STEPS ?= 0
+ifneq ($(SPEC),)
+NAME := $(basename $(notdir $(SPEC)))
+PLATFORM := --spec $(SPEC) $(if $(SCENE),--scene $(SCENE))
+train: $(STAMP)
+	$(VENV)/bin/uvms-gym dataset --n $(POLICY_TASKS) --seed 1 --multistart-k 8 --workers $(WORKERS) --backend $(BACKEND) \
+		$(PLATFORM) --distribution $(DISTRIBUTION) --out data_build/$(NAME)_expert_$(POLICY_TASKS).jsonl
+	$(VENV)/bin/uvms-gym train --algo td3 --steps $(RL_STEPS) $(PLATFORM) --distribution $(DISTRIBUTION) \
+		--bc-data data_build/$(NAME)_expert_$(POLICY_TASKS).jsonl --out out/policy-$(NAME) --seed 0
+	$(VENV)/bin/uvms-gym tasks --n 200 --seed 2026 --spec $(SPEC) --distribution $(DISTRIBUTION) --out out/policy-$(NAME)/tasks_200.json
+	$(VENV)/bin/uvms-gym benchmark --tasks out/policy-$(NAME)/tasks_200.json --starts cold,policy $(PLATFORM) \
+		--policy out/policy-$(NAME)/warm_start --workers $(WORKERS) --backend $(BACKEND) --json out/policy-$(NAME)/benchmark.json --quiet
+else
 train: $(STAMP)
 	$(VENV)/bin/uvms-gym dataset --n $(POLICY_TASKS) --seed 1 --multistart-k 8 --workers 2 --out $(DATA).jsonl
 	$(VENV)/bin/uvms-gym train --algo td3 --bc-data $(DATA).jsonl --out out/policy-round0 --seed 0
@@ -70,6 +92,7 @@ train: $(STAMP)
 	$(VENV)/bin/uvms-gym dataset-relabel $(DATA)_merged.jsonl --out $(DATA)_relabel2.jsonl --policy out/policy-round2/warm_start
 	$(VENV)/bin/uvms-gym train --algo td3 --bc-data $(DATA)_relabel2.jsonl --out out/policy --seed 0
 	cp out/policy/warm_start.npz out/policy/warm_start.json out/policy/expert_memory.npz uvms_gym/data/policies/
+endif
 
 # Regenerate the README's warm-start, path and environment-speed results (about 10 minutes on 2
 # cores; run it on an otherwise idle machine, the tables report wall-clock medians).
