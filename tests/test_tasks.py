@@ -71,3 +71,78 @@ def test_hostile_task_files_give_one_line_errors(tmp_path, text, match):
     with pytest.raises(TaskFileError, match=match) as err:
         load_tasks(path)
     assert "\n" not in str(err.value)
+
+
+# ------------------------------------------------------------------------------ distribution files
+_BOX = {"x": [-0.6, -0.1], "y": [-0.4, 0.4], "z": [0.1, 0.3], "roll": [-0.5, 0.5], "pitch": [0, 0.2], "yaw": [-1, 1]}
+
+
+def _toml(table: dict) -> str:
+    return "[tasks]\n" + "".join(f"{k} = {json.dumps(v)}\n" for k, v in table.items())
+
+
+def test_a_distribution_file_is_sampled_within_its_box_and_weights(tmp_path):
+    from uvms_gym.tasks import get_distribution, load_distribution
+
+    path = tmp_path / "small.toml"
+    path.write_text(_toml({**_BOX, "w": [0.25, 1.0]}))
+    dist = load_distribution(path)
+    assert dist.name == "small" and dist.weights == (0.25, 1.0)
+    tasks = sample_tasks(200, seed=3, distribution=str(path))
+    poses = np.array([t.pose for t in tasks])
+    assert np.all(poses >= dist.bounds[:, 0]) and np.all(poses <= dist.bounds[:, 1])
+    assert {t.w for t in tasks} == {0.25, 1.0}
+    assert get_distribution(dist.to_dict()) == dist  # what datasets and cards record round-trips
+    # the default's values in a file give the default's tasks (the same sampler)
+    default = get_distribution("default").to_dict()
+    path.write_text(_toml({k: v for k, v in default.items() if k != "name"}))
+    a, b = sample_tasks(20, seed=9, distribution=path), sample_tasks(20, seed=9)
+    assert [t.to_dict() for t in a] == [t.to_dict() for t in b]
+
+
+@pytest.mark.parametrize(
+    ("edit", "message"),
+    [
+        (lambda t: t.pop("yaw"), "tasks.yaw: missing"),
+        (lambda t: t.update(w=[]), "tasks.w: expected a list of 1 to"),
+        (lambda t: t.update(w=[0.5, 1.5]), r"tasks.w\[1\]: expected a number in \[0, 1\]"),
+        (lambda t: t.update(w=0.5), "tasks.w: expected a list"),
+        (lambda t: t.update(x=[0.0, -1.0]), "tasks.x: low 0 > high -1"),
+        (lambda t: t.update(y=[0.0]), r"tasks.y: expected shape \(2,\)"),
+        (lambda t: t.update(z=["a", 1]), "tasks.z: expected 2 numbers"),
+        (lambda t: t.update(pitch=[-4.0, 0.0]), "tasks.pitch: an angle range must lie within"),
+        (lambda t: t.update(depth=[0, 1]), "tasks.depth: unknown key"),
+    ],
+)
+def test_a_bad_distribution_file_names_the_key(tmp_path, edit, message):
+    from uvms_gym.cli import main
+    from uvms_gym.tasks import DistributionError, load_distribution
+
+    table = {**_BOX, "w": [0.5]}
+    edit(table)
+    path = tmp_path / "bad.toml"
+    path.write_text(_toml(table))
+    with pytest.raises(DistributionError, match=message):
+        load_distribution(path)
+    assert main(["tasks", "--n", "2", "--distribution", str(path), "--out", str(tmp_path / "t.json")]) == 2
+
+
+def test_the_env_samples_the_distribution_and_normalises_to_its_box(tmp_path, spec):
+    import gymnasium as gym
+
+    import uvms_gym  # noqa: F401
+    from uvms_gym.tasks import load_distribution
+
+    path = tmp_path / "small.toml"
+    path.write_text(_toml({**_BOX, "w": [0.5]}))
+    dist = load_distribution(path)
+    env = gym.make("uvms_gym/HoverConfig-v1", spec=spec, distribution=str(path)).unwrapped
+    for seed in range(20):
+        obs, info = env.reset(seed=seed)
+        assert np.all(info["task_pose"] >= dist.bounds[:, 0]) and np.all(info["task_pose"] <= dist.bounds[:, 1])
+        assert info["task_w"] == 0.5
+    lo, hi = dist.bounds[:3, 0], dist.bounds[:3, 1]
+    for corner, expected in ((lo, -1.0), (hi, 1.0), ((lo + hi) / 2, 0.0)):
+        obs, info = env.reset(options={"pose": [*corner, 0, 0, 0]})
+        np.testing.assert_allclose(obs[:3], expected, atol=1e-6)  # the box's corners map to -1 / +1
+        assert not info["obs_clipped"]

@@ -128,7 +128,9 @@ class ConfigurationDecoder:
         pos = (task.pose[:3] - self.pos_mid) / self.pos_half
         R_d = rpy_to_matrix(task.pose[3:6])
         obs = np.concatenate([pos, R_d[:, 0], R_d[:, 1], [task.w], task.force_axis, task.moment_axis])
-        return np.clip(obs.astype(np.float32), OBS_LOW, OBS_HIGH), bool(np.any(np.abs(pos) > 1.0))
+        return np.clip(obs.astype(np.float32), OBS_LOW, OBS_HIGH), bool(
+            np.any(np.abs(pos) > 1.0 + 1e-9)
+        )  # (rounding at the box faces is not outside)
 
     def configuration(self, task: Task, a: np.ndarray) -> tuple[np.ndarray, np.ndarray, LevelState, np.ndarray]:
         """(eta, q, level statics at q, Rz(yaw)) of a validated action ``a`` for ``task``."""
