@@ -15,7 +15,13 @@ def models(spec):
     return CasadiModel(spec), numeric_model(spec), MujocoModel(spec, scene=None)
 
 
-def test_ee_at_zero_configuration(spec, models):
+@pytest.fixture(scope="module")
+def girona_models(girona):
+    return CasadiModel(girona), numeric_model(girona), MujocoModel(girona, scene=None)
+
+
+def test_ee_at_zero_configuration(girona, girona_models):
+    spec, models = girona, girona_models
     # thesis table 4.1 / eq. 4.2: with q = 0 the EE is straight below frame {3}, x_E pointing down
     for m in models:
         p, R = m.fk(np.zeros(6), np.zeros(4))
@@ -25,6 +31,7 @@ def test_ee_at_zero_configuration(spec, models):
     np.testing.assert_allclose(pts[-1][:2], pts[-2][:2], atol=1e-12)
 
 
+@pytest.mark.every_spec
 def test_three_models_agree_at_100_configurations(spec, models):
     reference = models[1]  # Pinocchio
     for eta, q in random_configurations(spec, 100, seed=1):
@@ -41,6 +48,7 @@ def test_three_models_agree_at_100_configurations(spec, models):
         np.testing.assert_allclose(m.tcm, spec.thrusters.tcm, atol=1e-12)
 
 
+@pytest.mark.every_spec
 def test_jacobian_matches_finite_differences(spec, models):
     rng = np.random.default_rng(2)
     h = 1e-6
@@ -52,6 +60,7 @@ def test_jacobian_matches_finite_differences(spec, models):
             np.testing.assert_allclose(m.jacobian(eta, q) @ zeta, twist_fd, atol=1e-6)
 
 
+@pytest.mark.every_spec
 def test_restoring_is_the_gradient_of_the_hydrostatic_potential(spec, models):
     # g . zeta = dU/dt along a motion with body velocity zeta (thesis eqs. 2.63-2.71)
     rng = np.random.default_rng(4)
@@ -64,8 +73,9 @@ def test_restoring_is_the_gradient_of_the_hydrostatic_potential(spec, models):
             assert abs(m.restoring(eta, q) @ zeta - dU) < 1e-5 * (1 + abs(dU))
 
 
-def test_restoring_at_rest_is_net_weight(spec, models):
+def test_restoring_at_rest_is_net_weight(girona, girona_models):
     # upright vehicle: heave row is -(W - B) of the whole system; no sway or roll load with q1 = 0
+    spec, models = girona, girona_models
     f = spec.fluid
     net = (spec.vehicle.mass + spec.arm.link_mass.sum()) - f.rho * (spec.vehicle.volume + spec.arm.link_volume.sum())
     for m in models:
@@ -75,13 +85,22 @@ def test_restoring_at_rest_is_net_weight(spec, models):
 
 
 @pytest.mark.parametrize("bad", [dict(eta=[0.0] * 5), dict(q=[0.0, np.nan, 0.0, 0.0]), dict(eta="abc")])
-def test_bad_configuration_is_rejected(spec, models, bad):
+def test_bad_configuration_is_rejected(girona_models, bad):
+    models = girona_models
     args = dict(eta=np.zeros(6), q=np.zeros(4)) | bad
     for m in models:
         with pytest.raises(ValueError, match="eta|q"):
             m.fk(args["eta"], args["q"])
 
 
+# Poses each shipped spec reaches (a user's spec, $UVMS_GYM_SPEC, is held at the first one).
+HOLD_POSES = {
+    "girona500_arm5e": (([0, 0, 0, 0, 0, 0], 0.9), ([-0.5, 0.3, 0.2, 0.4, 0.1, -0.3], 0.5)),
+    "bluerov2_heavy_alpha5": (([0, 0, 0, 0, 0, 0], 0.9), ([-0.3, 0.2, 0.1, 0.4, 0.1, -0.3], 0.5)),
+}
+
+
+@pytest.mark.every_spec
 def test_mujoco_holds_the_nlp_optimum_with_its_wrench(spec):
     # DESIGN sec. 7: the optimiser's thrusts and joint torques, with h_e applied at the EE, hold
     # the UVMS still in MuJoCo (hydrostatics applied explicitly): the statics are physics.
@@ -89,7 +108,7 @@ def test_mujoco_holds_the_nlp_optimum_with_its_wrench(spec):
 
     problem = HoverProblem(spec)
     sim = MujocoModel(spec, scene=None)
-    for pose, w in (([0, 0, 0, 0, 0, 0], 0.9), ([-0.5, 0.3, 0.2, 0.4, 0.1, -0.3], 0.5)):
+    for pose, w in HOLD_POSES.get(spec.name, (([0, 0, 0, 0, 0, 0], 0.9),)):
         sol = problem.solve(pose, w=w)
         assert sol.success, sol.message
         _, R_E = problem.numeric.fk(sol.eta, sol.q)

@@ -1,0 +1,35 @@
+"""Every shipped spec (and $UVMS_GYM_SPEC) solves, verifies and passes the environment checkers."""
+
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import uvms_gym.envs  # noqa: F401  (registers the ids)
+from uvms_gym.optim import HoverProblem
+
+
+@pytest.mark.every_spec
+def test_the_default_goal_solves_and_verifies(spec):
+    # the valve at the origin, EE x-axis into the panel: every shipped spec reaches it in the default scene
+    sol = HoverProblem(spec).solve([0, 0, 0, 0, 0, 0], w=0.9)
+    assert sol.success and sol.max_violation <= 1e-6, sol.message
+    assert sol.thrust.shape == (spec.n_thrusters,) and sol.q.shape == (spec.n_joints,)
+    assert sol.objective > 0
+
+
+@pytest.mark.every_spec
+def test_hover_config_passes_the_gymnasium_and_sb3_checkers(spec):
+    from gymnasium.utils.env_checker import check_env
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        e = gym.make("uvms_gym/HoverConfig-v1", spec=spec)
+        assert e.action_space.shape == (1 + spec.n_joints,)
+        check_env(e.unwrapped)
+        sb3_check_env(e.unwrapped)
+        _, info = e.reset(seed=0)
+        assert np.all(np.isfinite(e.step(e.action_space.sample())[0]))
+        e.close()

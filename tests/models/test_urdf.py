@@ -1,0 +1,235 @@
+"""URDF arms: parsing, the three models on a URDF arm, Pinocchio's own parse, and the shipped Alpha 5 DH vs its URDF."""
+
+import copy
+import sys
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from tests.conftest import random_configurations
+from uvms_gym.geometry import link_points
+from uvms_gym.models.casadi_model import CasadiModel
+from uvms_gym.models.mujoco_model import MujocoModel
+from uvms_gym.models.pinocchio_model import PinocchioModel
+from uvms_gym.spec import SpecError, spec_from_dict
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+DATA = Path(__file__).parent / "data"
+TOY_VOLUMES = {
+    "base_link": 2e-4,
+    "plate": 5e-5,
+    "l1": 3e-4,
+    "l2": 8e-4,
+    "l3": 4e-4,
+    "camera": 1e-4,
+    "l4": 2e-4,
+    "l5": 1e-4,
+    "tool": 4e-5,
+}
+
+
+def _shipped(name: str) -> dict:
+    return tomllib.loads((resources.files("uvms_gym") / "data" / f"{name}.toml").read_text())
+
+
+def _urdf_arm(data: dict, urdf: str, base: str, tip: str, volumes: dict, **extra) -> dict:
+    arm = data["arm"]
+    data["arm"] = {
+        "urdf": urdf,
+        "base_link": base,
+        "tip_link": tip,
+        "mount_translation": arm["mount_translation"],
+        "mount_rpy": arm["mount_rpy"],
+        "ee_translation": [0.0, 0.0, 0.0],
+        "ee_rpy": [0.0, -np.pi / 2, 0.0],
+        "link_volume": dict(volumes),
+        **extra,
+    }
+    return data
+
+
+@pytest.fixture(scope="module")
+def toy_raw() -> dict:
+    return _urdf_arm(
+        _shipped("girona500_arm5e"), "toy5_arm.urdf", "base_link", "tool", TOY_VOLUMES, joint_damping=[1.0] * 5
+    )
+
+
+@pytest.fixture(scope="module")
+def toy(toy_raw):
+    return spec_from_dict(toy_raw, source="toy", base_dir=DATA)
+
+
+@pytest.fixture(scope="module")
+def toy_models(toy):
+    return CasadiModel(toy), PinocchioModel(toy), MujocoModel(toy, scene=None)
+
+
+def test_toy_urdf_is_parsed_as_documented(toy):
+    ch = toy.arm.chain
+    assert toy.n_joints == 5 and ch.joint_names == ("j1", "j2", "j3", "j4", "j5")  # jaws ignored
+    np.testing.assert_allclose(ch.axis[2], [0.0, 0.6, 0.8])
+    np.testing.assert_array_equal(toy.arm.torque_limits, [12, 20, 15, 6, 4])  # URDF efforts
+    np.testing.assert_array_equal(toy.arm.joint_lower[4], -np.pi)  # continuous
+    # fixed links lumped: base + plate -> base body, l3 + camera, l5 + tool
+    assert ch.base_mass == pytest.approx(0.5) and ch.base_volume == pytest.approx(2.5e-4)
+    np.testing.assert_allclose(toy.arm.link_mass, [0.5, 1.2, 0.75, 0.3, 0.28])
+    np.testing.assert_allclose(toy.arm.link_volume, [3e-4, 8e-4, 5e-4, 2e-4, 1.4e-4])
+
+
+def test_three_models_agree_on_a_urdf_arm(toy, toy_models):
+    cm, pm, mm = toy_models
+    for eta, q in random_configurations(toy, 50, seed=21):
+        p_ref, R_ref = pm.fk(eta, q)
+        J_ref, g_ref = pm.jacobian(eta, q), pm.restoring(eta, q)
+        np.testing.assert_allclose(link_points(toy, eta, q)[-1], pm.frame_positions(eta, q, ["frame5"])[0], atol=1e-9)
+        st = pm.statics(eta, q)
+        np.testing.assert_allclose(st["g"], g_ref, atol=1e-9)
+        for m in (cm, mm):
+            p, R = m.fk(eta, q)
+            np.testing.assert_allclose(p, p_ref, atol=1e-9)
+            np.testing.assert_allclose(R, R_ref, atol=1e-9)
+            np.testing.assert_allclose(m.jacobian(eta, q), J_ref, atol=1e-9)
+            np.testing.assert_allclose(m.restoring(eta, q), g_ref, atol=1e-9)
+        _, links = cm.points_fun(eta, q)
+        np.testing.assert_allclose(np.asarray(links), link_points(toy, eta, q), atol=1e-9)
+
+
+def test_restoring_carries_the_base_and_fixed_link_masses(toy, toy_models):
+    # upright, heave row = -(net weight of everything), base body and lumped fixed links included
+    ch, f = toy.arm.chain, toy.fluid
+    mass = toy.vehicle.mass + toy.arm.link_mass.sum() + ch.base_mass
+    volume = toy.vehicle.volume + toy.arm.link_volume.sum() + ch.base_volume
+    assert toy.arm.link_mass.sum() + ch.base_mass == pytest.approx(
+        0.4 + 0.1 + 0.5 + 1.2 + 0.6 + 0.15 + 0.3 + 0.2 + 0.08
+    )
+    for m in toy_models:
+        g = m.restoring(np.zeros(6), np.array([0.3, -0.2, 0.5, 1.0, -0.7]))
+        assert g[2] == pytest.approx(-(mass - f.rho * volume) * f.g, abs=1e-9)
+
+
+def test_kinematics_match_pinocchios_own_urdf_parse(toy):
+    text = (DATA / "toy5_arm.urdf").read_text()
+    ref = pin.buildModelFromXML(text)  # fixed base at base_link; no meshes are loaded
+    rdata = ref.createData()
+    ours = PinocchioModel(toy)
+    T_V0 = np.eye(4)
+    T_V0[:3, :3] = pin.rpy.rpyToMatrix(toy.arm.mount_rpy)
+    T_V0[:3, 3] = toy.arm.mount_translation
+    rng = np.random.default_rng(5)
+    for _ in range(30):
+        q = rng.uniform(toy.arm.joint_lower, toy.arm.joint_upper)
+        qref = pin.neutral(ref)
+        for i, name in enumerate(toy.arm.chain.joint_names):
+            jid = ref.getJointId(name)
+            if ref.nqs[jid] == 2:  # a continuous joint: (cos q, sin q)
+                qref[ref.idx_qs[jid] : ref.idx_qs[jid] + 2] = np.cos(q[i]), np.sin(q[i])
+            else:
+                qref[ref.idx_qs[jid]] = q[i]
+        pin.framesForwardKinematics(ref, rdata, qref)
+        ours._update(np.zeros(6), q)
+        for k, link in enumerate(("l1", "l2", "l3", "l4", "l5")):
+            T_ref = T_V0 @ rdata.oMf[ref.getFrameId(link)].homogeneous
+            T_ours = ours.data.oMi[ours.model.getJointId(f"joint{k + 1}")].homogeneous
+            np.testing.assert_allclose(T_ours, T_ref, atol=1e-12)
+        T_tip = T_V0 @ rdata.oMf[ref.getFrameId("tool")].homogeneous
+        np.testing.assert_allclose(ours.data.oMf[ours.model.getFrameId("frame5")].homogeneous, T_tip, atol=1e-12)
+        # and the joint axes: Pinocchio's Jacobian of the tool origin (arm columns), both in {V} = {I}
+        J_ref = pin.computeFrameJacobian(ref, rdata, qref, ref.getFrameId("tool"), pin.LOCAL_WORLD_ALIGNED)
+        cols = [ref.idx_vs[ref.getJointId(n)] for n in toy.arm.chain.joint_names]
+        J_ours = pin.computeFrameJacobian(
+            ours.model,
+            ours.data,
+            ours.configuration(np.zeros(6), q),
+            ours.model.getFrameId("frame5"),
+            pin.LOCAL_WORLD_ALIGNED,
+        )[:, 6:]
+        R = T_V0[:3, :3]
+        np.testing.assert_allclose(J_ours[:3], R @ J_ref[:3, cols], atol=1e-12)
+        np.testing.assert_allclose(J_ours[3:], R @ J_ref[3:, cols], atol=1e-12)
+
+
+def test_shipped_alpha5_dh_matches_its_urdf():
+    # the shipped spec's DH arm (link_com, link_inertia, base body) is the Alpha 5 URDF, re-parametrised
+    import uvms_gym
+
+    dh = uvms_gym.load_spec("bluerov2_heavy_alpha5")
+    r2 = np.pi * 0.02**2
+    vols = {
+        "m3_inline_link": r2 * 0.150,
+        "base_link": r2 * 0.150 * 0.0001 / 0.341,
+        "m2_1_1_link": r2 * 0.033,
+        "m2_joint_link": r2 * 0.225,
+        "m2_1_2_link": r2 * 0.033,
+        "m1_link": r2 * 0.1,
+        "ee_base_link": r2 * 0.1 * 0.0001 / 0.2,
+    }
+    raw = _urdf_arm(
+        _shipped("bluerov2_heavy_alpha5"),
+        "alpha5_check.urdf",
+        "base_link",
+        "ee_base_link",
+        vols,
+        joint_damping=[0.5, 0.5, 0.5, 0.2],
+    )
+    urdf = spec_from_dict(raw, base_dir=DATA)
+    np.testing.assert_allclose(urdf.arm.joint_lower, dh.arm.joint_lower)
+    np.testing.assert_allclose(urdf.arm.joint_upper, dh.arm.joint_upper)
+    np.testing.assert_allclose(urdf.arm.torque_limits, dh.arm.torque_limits)
+    np.testing.assert_allclose(urdf.arm.link_volume, dh.arm.link_volume, rtol=1e-12)
+    a, b = PinocchioModel(dh), PinocchioModel(urdf)
+    for eta, q in random_configurations(dh, 40, seed=3):
+        pa, Ra = a.fk(eta, q)
+        pb, Rb = b.fk(eta, q)
+        np.testing.assert_allclose(pa, pb, atol=1e-12)
+        np.testing.assert_allclose(Ra, Rb, atol=1e-12)
+        np.testing.assert_allclose(a.jacobian(eta, q), b.jacobian(eta, q), atol=1e-12)
+        np.testing.assert_allclose(a.restoring(eta, q), b.restoring(eta, q), atol=1e-9)
+        # the inertias too: the joint-space mass matrices agree
+        Ma = pin.crba(a.model, a.data, a.configuration(eta, q))
+        Mb = pin.crba(b.model, b.data, b.configuration(eta, q))
+        np.testing.assert_allclose(np.triu(Ma), np.triu(Mb), atol=1e-12)
+
+
+@pytest.mark.parametrize(
+    "edit, match",
+    [
+        (lambda a: a["link_volume"].pop("l2"), r"arm.link_volume.l2: missing \(link 'l2' has mass 1.2 kg\)"),
+        (lambda a: a["link_volume"].update(jaw_left=1e-6), "arm.link_volume.jaw_left: no such link"),
+        (lambda a: a.update(tip_link="nowhere"), "tip_link: no link named 'nowhere'"),
+        (lambda a: a.update(tip_link="jaw_left"), "joint 'jaw_slide': a prismatic joint between"),
+        (lambda a: a.update(base_link="l3", tip_link="l1"), "tip_link: link 'l1' is not below base_link 'l3'"),
+        (lambda a: a.update(urdf="missing.urdf"), "arm.urdf: cannot read"),
+        (lambda a: a.update(dh=[[0, 0, 0, 0]]), "unknown key 'arm.dh' for a URDF arm"),
+        (lambda a: a.pop("joint_damping"), "missing required key 'arm.joint_damping'"),
+        (lambda a: a.update(joint_damping=[1.0] * 4), "arm.joint_damping: expected length 5"),
+        (lambda a: a.update(base_link=3), "arm.base_link: expected a non-empty string"),
+    ],
+)
+def test_bad_urdf_arm_names_the_element(toy_raw, edit, match):
+    raw = copy.deepcopy(toy_raw)
+    edit(raw["arm"])
+    with pytest.raises(SpecError, match=match):
+        spec_from_dict(raw, base_dir=DATA)
+
+
+def test_malformed_urdf_names_the_element(toy_raw, tmp_path):
+    text = (DATA / "toy5_arm.urdf").read_text()
+    for bad, match in (
+        (text.replace('<axis xyz="0 0.6 0.8"/>', '<axis xyz="0 0 0"/>'), "joint 'j3'.axis.xyz: zero-length"),
+        (text.replace('xyz="0.25 0 0"', 'xyz="0.25 zero 0"'), "joint 'j3'.origin.xyz: expected 3 numbers"),
+        (text.replace('<mass value="1.2"/>', '<mass value="-1"/>'), "link 'l2'.inertial.mass: must be non-negative"),
+        (text[:200], "not valid XML"),
+    ):
+        (tmp_path / "bad.urdf").write_text(bad)
+        raw = copy.deepcopy(toy_raw)
+        raw["arm"]["urdf"] = str(tmp_path / "bad.urdf")
+        with pytest.raises(SpecError, match=match):
+            spec_from_dict(raw)
