@@ -1,6 +1,7 @@
 """optim/solvers.py: the three solvers reach the same optimum; IPOPT instances are cached per problem."""
 
 import gc
+import weakref
 
 import numpy as np
 import pytest
@@ -36,14 +37,14 @@ def test_other_solvers_reach_the_ipopt_optimum(problem, optimum, solver):
 
 def test_ipopt_instances_are_this_modules_cache_and_go_with_the_problem(spec):
     problem = HoverProblem(spec)
-    problem.solve(GOAL)
-    problem.solve(GOAL)  # reuses the instance
-    cache = solvers_module._IPOPT_INSTANCES[problem]
-    assert len(cache) == 1 and not any("solver" in k for k in vars(problem))
-    n = len(solvers_module._IPOPT_INSTANCES)
-    del problem, cache
+    problem.solve(GOAL, solver="ipopt")
+    problem.solve(GOAL, solver="ipopt")  # reuses the instance
+    assert len(solvers_module._IPOPT_INSTANCES[problem]) == 1
+    assert not any("solver" in k for k in vars(problem))  # nothing written onto the problem
+    ref = weakref.ref(problem)
+    del problem
     gc.collect()
-    assert len(solvers_module._IPOPT_INSTANCES) == n - 1
+    assert ref() is None  # the cache does not keep a problem alive
 
 
 def test_sqp_is_rebuilt_for_every_solve(problem):
