@@ -438,6 +438,7 @@ def export_agent(model, algo: str, path: str | Path, card_extra: dict | None = N
     for i, (W, b) in enumerate(weights):
         arrays[f"W{i}"], arrays[f"b{i}"] = W, b
     npz = path.with_suffix(".npz")
+    npz.parent.mkdir(parents=True, exist_ok=True)
     np.savez(npz, **arrays)
     card = {
         "format": CARD_FORMAT,
