@@ -1,4 +1,4 @@
-"""CasADi functions compiled to C with the system's C compiler, cached on disk.
+"""CasADi functions compiled to C with the system's C compiler, cached on disk, and evaluated on buffers.
 
 CasADi's virtual machine evaluates the tracker's KKT functions in ~15-150 us; the same
 functions as generated C take ~4-12 us. :func:`compiled` generates C, compiles it once into a
@@ -30,8 +30,10 @@ from pathlib import Path
 from typing import TypeVar
 
 import casadi as ca
+import numpy as np
 
 __all__ = [
+    "Buffered",
     "compiled",
     "compiled_nlp",
     "cache_dir",
@@ -290,3 +292,26 @@ def compiled_nlp(name: str, nlp: dict, probe_opts: dict | None = None) -> str | 
         return path
 
     return _library(name, write, load)
+
+
+class Buffered:
+    """A CasADi Function evaluated in place on numpy buffers (no DM conversion per call)."""
+
+    def __init__(self, fun: ca.Function):
+        self.fun = fun
+        self.args = [np.zeros(fun.numel_in(i)) for i in range(fun.n_in())]
+        self.out = np.zeros(fun.numel_out(0))
+        self._buf, self._eval = fun.buffer()
+        for i, a in enumerate(self.args):
+            self._buf.set_arg(i, memoryview(a))
+        self._buf.set_res(0, memoryview(self.out))
+
+    def __call__(self, *args) -> np.ndarray:
+        for buf, a in zip(self.args, args, strict=True):
+            buf[:] = np.asarray(a, dtype=float).ravel()
+        self._eval()
+        return self.out.copy()
+
+    def evaluate(self) -> None:
+        """Evaluate on whatever ``args`` hold now; the result is in ``out`` (overwritten next time)."""
+        self._eval()

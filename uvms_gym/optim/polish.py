@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from ..codegen import compiled
+from ..codegen import Buffered, compiled
 
 __all__ = ["PolishResult", "InteriorPoint", "interior_point"]
 
@@ -49,24 +49,6 @@ class PolishResult:
     certified: bool  # a KKT point to TOL (see the module docstring); verification is the caller's
     reason: str  # why not, or "KKT point"
     kkt_error: float
-
-
-class _Buffered:
-    """A CasADi Function evaluated in place on numpy buffers."""
-
-    def __init__(self, fun: ca.Function):
-        self.args = [np.zeros(fun.numel_in(i)) for i in range(fun.n_in())]
-        self.out = np.zeros(fun.numel_out(0))
-        self._buf, self._eval = fun.buffer()
-        for i, a in enumerate(self.args):
-            self._buf.set_arg(i, memoryview(a))
-        self._buf.set_res(0, memoryview(self.out))
-
-    def __call__(self, *args) -> np.ndarray:
-        for buf, a in zip(self.args, args, strict=True):
-            buf[:] = a
-        self._eval()
-        return self.out
 
 
 class InteriorPoint:
@@ -126,11 +108,11 @@ class InteriorPoint:
         outs = [M, rhs, K + 1e4 * Je.T @ Je, Jc, c, ceq, r_d, grad, r_fixed]
         self._sizes = [(int(e.shape[0]), int(e.shape[1])) for e in outs]
         packed = ca.vertcat(*[ca.vec(ca.densify(e)) for e in outs])
-        self._step = _Buffered(compiled(ca.Function("uvms_ip_step", [x, P, y, v, sl, mu], [packed], {"cse": True})))
+        self._step = Buffered(compiled(ca.Function("uvms_ip_step", [x, P, y, v, sl, mu], [packed], {"cse": True})))
         theta = ca.sum1(ca.fabs(ceq)) + ca.sum1(ca.fabs(c - sl))
         merit = ca.vertcat(f - mu * ca.sum1(ca.log(sl)), theta)
-        self._merit = _Buffered(compiled(ca.Function("uvms_ip_merit", [x, P, sl, mu], [merit], {"cse": True})))
-        self._c0 = _Buffered(compiled(ca.Function("uvms_ip_c", [x, P], [ca.densify(c)])))
+        self._merit = Buffered(compiled(ca.Function("uvms_ip_merit", [x, P, sl, mu], [merit], {"cse": True})))
+        self._c0 = Buffered(compiled(ca.Function("uvms_ip_c", [x, P], [ca.densify(c)])))
 
     def _assemble(self, x, P, y, v, s, mu) -> list[np.ndarray]:
         flat = self._step(x, P, y, v, s, mu)

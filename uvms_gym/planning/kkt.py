@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from ..codegen import compiled
+from ..codegen import Buffered, compiled
 from ._chord import chord_library
 
 __all__ = [
@@ -48,29 +48,6 @@ TOL_COMPLEMENTARITY = 1e-7  # |multiplier| * slack below this is an interior-poi
 
 
 # ---------------------------------------------------------------------------------------- CasADi
-class _Buffered:
-    """A CasADi Function evaluated in place on numpy buffers (no DM conversion per call)."""
-
-    def __init__(self, fun: ca.Function):
-        self.fun = fun
-        self.args = [np.zeros(fun.numel_in(i)) for i in range(fun.n_in())]
-        self.out = np.zeros(fun.numel_out(0))
-        self._buf, self._eval = fun.buffer()
-        for i, a in enumerate(self.args):
-            self._buf.set_arg(i, memoryview(a))
-        self._buf.set_res(0, memoryview(self.out))
-
-    def __call__(self, *args) -> np.ndarray:
-        for buf, a in zip(self.args, args, strict=True):
-            buf[:] = np.asarray(a, dtype=float).ravel()
-        self._eval()
-        return self.out.copy()
-
-    def evaluate(self) -> None:
-        """Evaluate on whatever ``args`` hold now; the result is in ``out`` (overwritten next time)."""
-        self._eval()
-
-
 class KKTFunctions:
     """Compiled once per problem: one call returns every matrix of eqs. 3.79-3.81 at (x, P, lam_g).
 
@@ -99,10 +76,10 @@ class KKTFunctions:
         self.shapes = [e.shape for e in exprs]
         packed = ca.vertcat(*[ca.vec(ca.densify(e)) for e in exprs])
         self.kkt = ca.Function("uvms_kkt", [x, P, lam_g], [packed], ["x", "p", "lam_g"], ["kkt"], {"cse": True})
-        self._kkt = _Buffered(compiled(self.kkt))
+        self._kkt = Buffered(compiled(self.kkt))
         # Constraint values and objective gradient alone (no Hessian) for identifying the active set.
         self.primal = ca.Function("uvms_kkt_primal", [x, P], [ca.densify(ca.vertcat(g, ca.gradient(f, x)))])
-        self._primal = _Buffered(self.primal)
+        self._primal = Buffered(self.primal)
         # [grad L; g; x] with all multipliers as one input lam = [lam_g; lam_x] (~1/10 of the Hessian's
         # cost): the residual of the tracker's corrector, evaluated at every tracked step.
         lam = ca.SX.sym("lam", g.shape[0] + x.shape[0])
@@ -112,7 +89,7 @@ class KKTFunctions:
         )
         # One library holds the compiled residual and the C corrector loop (planning/_chord.py).
         self.chord = chord_library(self.residual_fun)
-        self.residual = _Buffered(self.chord.residual() if self.chord else compiled(self.residual_fun))
+        self.residual = Buffered(self.chord.residual() if self.chord else compiled(self.residual_fun))
         self.ng = g.shape[0]
 
     def __call__(self, x, P, lam_g) -> dict[str, np.ndarray]:
