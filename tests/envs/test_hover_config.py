@@ -19,10 +19,8 @@ ENV_ID = "uvms_gym/HoverConfig-v1"
 
 
 @pytest.fixture(scope="module")
-def env():
-    e = HoverConfigEnv()
-    yield e
-    e.close()
+def env(hover_env):
+    return hover_env  # tests/envs/conftest.py
 
 
 @pytest.fixture(scope="module")
