@@ -68,8 +68,6 @@ class NearestNeighbourStart:
         if str(path) == "default" or Path(path).suffix != ".npz":
             card_path = _policy_paths(path)[1]
             card = read_card(path)
-            if spec is not None:
-                check_spec(card, spec, f"nearest-neighbour memory of {card_path}")
             if "expert_memory" not in card:
                 raise PolicyLoadError(f"{card_path}: the policy card records no expert_memory hash")
             path = card_path.parent / card["expert_memory"]["file"]
@@ -90,6 +88,8 @@ class NearestNeighbourStart:
         obs, actions = arrays["obs"], arrays["actions"]
         if np.any(np.abs(actions) > 1.0):
             raise PolicyLoadError(f"{path}: unreadable memory: actions outside [-1, 1]")
+        if spec is not None and card is not None:  # (after the integrity checks)
+            check_spec(card, spec, f"nearest-neighbour memory of {card_path}")
         return cls(obs, actions, card=card)
 
     def save(self, path: str | Path) -> None:

@@ -542,8 +542,6 @@ class WarmStart:
                 path = policy_for_spec(spec)
         npz, card_path = _policy_paths(path)
         card = read_card(path)
-        if spec is not None:
-            check_spec(card, spec, f"policy {card_path}")
         raw = _read_bounded(npz, MAX_NPZ_BYTES, "policy weights file")
         digest = hashlib.sha256(raw).hexdigest()
         if card["weights_sha256"] != digest:
@@ -556,6 +554,8 @@ class WarmStart:
             expected[f"W{i}"], expected[f"b{i}"] = (sizes[i + 1], sizes[i]), (sizes[i + 1],)
         arrays = read_npz(raw, npz, expected, "weights")
         weights = [(arrays[f"W{i}"], arrays[f"b{i}"]) for i in range(len(sizes) - 1)]
+        if spec is not None:  # (after the integrity checks: a damaged file is reported as such first)
+            check_spec(card, spec, f"policy {card_path}")
         return cls(weights, card)
 
     def save(self, path: str | Path) -> Path:
