@@ -1,12 +1,14 @@
 """The closed loop: a seeded intervention, the friction limit, the push test, the configurations, the CLI."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from uvms_gym.cli import main
 from uvms_gym.control.intervention import Intervention, push_test, valve_sweep
+from uvms_gym.control.report import kind, render
 from uvms_gym.geometry import so3_log
 from uvms_gym.models.pinocchio_model import PinocchioModel
 
@@ -57,6 +59,8 @@ def test_sweep_schema_and_the_friction_limit(spec, optimal):
     assert "saturation" in high["stop_reasons"]  # the safe stop, not a crash into the panel
     assert out["summary"]["optimal"]["measured_margin"] == low["valve_friction"]
     json.dumps(out)  # serialisable as is
+    lines = render(out, "sweep.json", Path("."), None)  # the README block of `uvms-gym report`
+    assert kind(out) == "valve_sweep" and any(f"| {low['valve_friction']:.2f} | 100% |" in line for line in lines)
 
 
 def test_push_test_matches_the_lp(spec, optimal):

@@ -581,26 +581,36 @@ def valve_sweep(
     return {"rows": rows, "summary": summary, "meta": meta}
 
 
-def sweep_plot(out: dict, path: str | Path) -> None:
-    """Success rate against valve friction, one line per configuration, predicted margins marked."""
+def sweep_plot(out: dict, path: str | Path, extra: tuple[dict, ...] = ()) -> None:
+    """Success rate and peak thrust use against valve friction per configuration, predicted margins marked.
+
+    ``extra``: further sweeps (e.g. finer levels near the limit) whose rows join the same lines.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(6.4, 4.0))
-    colours = {"optimal": "tab:blue", "nominal": "tab:orange"}
-    for c in dict.fromkeys(r["configuration"] for r in out["rows"]):
-        rows = [r for r in out["rows"] if r["configuration"] == c]
-        col = colours.get(c)
-        ax.plot([r["valve_friction"] for r in rows], [r["success_rate"] for r in rows], "o-", color=col, label=c)
+    rows = [r for o in (out, *extra) for r in o["rows"]]
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(9.6, 3.8))
+    styles = {"optimal": ("tab:blue", "o", "-"), "nominal": ("tab:orange", "s", "--")}
+    for c in dict.fromkeys(r["configuration"] for r in rows):
+        mine = sorted((r for r in rows if r["configuration"] == c), key=lambda r: r["valve_friction"])
+        col, mk, ls = styles.get(c, (None, "^", ":"))
+        f = [r["valve_friction"] for r in mine]
+        ax.plot(f, [r["success_rate"] for r in mine], marker=mk, ls=ls, color=col, label=c, mfc="none")
+        bx.plot(f, [r["max_thrust_fraction"] for r in mine], marker=mk, ls=ls, color=col, label=c, mfc="none")
         s = out["summary"][c]
-        ax.axvline(s["predicted_margin"], color=col, ls="-", lw=0.8, alpha=0.6)
-        ax.axvline(s["predicted_margin_free"], color=col, ls="--", lw=0.8, alpha=0.6)
+        for axis in (ax, bx):
+            axis.axvline(s["predicted_margin"], color=col, ls="-", lw=0.8, alpha=0.5)
+            axis.axvline(s["predicted_margin_free"], color=col, ls=":", lw=1.2, alpha=0.7)
     ax.set_xlabel("valve dry friction (N m)")
     ax.set_ylabel("grasp-and-turn success rate")
     ax.set_ylim(-0.05, 1.05)
-    ax.set_title("Valve sweep (lines: predicted margin, solid level / dashed free attitude)", fontsize=9)
+    bx.set_xlabel("valve dry friction (N m)")
+    bx.set_ylabel("peak thrust / limit over the episodes")
+    bx.set_ylim(0, 1.05)
+    ax.set_title("vertical lines: predicted margin (solid level, dotted free attitude)", fontsize=8)
     ax.legend()
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()

@@ -4,7 +4,7 @@
 one command's output, or a bundle that names several (paths relative to the bundle)::
 
     {"closed_loop": {"intervene": ["intervene_optimal.json", "intervene_nominal.json"],
-                     "valve_sweep": "valve_sweep.json",
+                     "valve_sweep": ["valve_sweep.json", "valve_sweep_fine.json"],
                      "push_test": ["push_optimal.json", "push_nominal.json"]}}
 """
 
@@ -63,17 +63,23 @@ def sweep_table(out: dict) -> str:
         )
     lines += [
         "",
-        "| configuration | predicted margin, level | predicted, free attitude | measured margin (largest friction "
-        "turned in >= 50%) | measured / predicted level | min success at <= 0.8 x predicted |",
-        "|---|---:|---:|---:|---:|---:|",
+        "| configuration | predicted margin: level / free attitude | measured margin (largest friction turned in "
+        ">= 50%) | measured / predicted: level / free | min success at <= 0.8 x predicted: level / free |",
+        "|---|---:|---:|---:|---:|",
     ]
+
+    def low(c, margin):
+        vals = [
+            r["success_rate"] for r in out["rows"] if r["configuration"] == c and r["valve_friction"] <= 0.8 * margin
+        ]
+        return "n/a" if not vals or margin <= 0 else f"{100 * min(vals):.0f}%"
+
     for c in configs:
         s = out["summary"][c]
-        ratio = s["measured_over_predicted"]
-        low = s["min_success_at_or_below_0.8_predicted"]
         lines.append(
-            f"| {c} | {s['predicted_margin']:.2f} N m | {s['predicted_margin_free']:.2f} N m | "
-            f"{s['measured_margin']:.2f} N m | {_f(ratio)} | {'n/a' if low is None else f'{100 * low:.0f}%'} |"
+            f"| {c} | {s['predicted_margin']:.2f} / {s['predicted_margin_free']:.2f} N m | {s['measured_margin']:.2f} N m "
+            f"| {_f(s['measured_over_predicted'])} / {_f(s['measured_over_predicted_free'])} "
+            f"| {low(c, s['predicted_margin'])} / {low(c, s['predicted_margin_free'])} |"
         )
     episodes = out["rows"][0]["episodes"] if out["rows"] else 0
     return "\n".join(lines) + f"\n\n({episodes} episodes per cell, seeds {out['meta'].get('seed', 0)} onwards.)"
@@ -102,24 +108,32 @@ def push_table(outs: list[dict]) -> str:
 
 
 def push_plot(outs: list[dict], path: Path) -> None:
-    """EE angle error against the applied moment, tolerance and predictions marked."""
+    """EE angle error and thrust use against the applied moment; tolerance and predictions marked."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(9.6, 3.8))
+    styles = {"optimal": ("tab:blue", "-"), "nominal": ("tab:orange", "--")}
     for o in outs:
         cols = o["trace_columns"]
         tr = [dict(zip(cols, row, strict=True)) for row in o["trace"]]
-        line = ax.plot([r["moment_Nm"] for r in tr], [r["ee_angle_error_rad"] for r in tr], label=o["configuration"])
-        ax.axvline(o["predicted"], color=line[0].get_color(), ls="--", lw=0.8)
+        col, ls = styles.get(o["configuration"], (None, ":"))
+        m = [r["moment_Nm"] for r in tr]
+        ax.plot(m, [r["ee_angle_error_rad"] for r in tr], color=col, ls=ls, label=o["configuration"])
+        bx.plot(m, [r["thrust_fraction"] for r in tr], color=col, ls=ls, label=o["configuration"])
+        for axis in (ax, bx):
+            axis.axvline(o["predicted"], color=col, ls=ls, lw=0.8, alpha=0.6)
     ax.axhline(outs[0]["tolerance"]["angle_rad"], color="k", lw=0.8, ls=":", label="tolerance")
     ax.set_xlabel("applied moment about the valve axis (N m)")
     ax.set_ylabel("EE angle error (rad)")
     ax.set_ylim(0, 3 * outs[0]["tolerance"]["angle_rad"])
-    ax.set_title("Push test (dashed: the LP's prediction)", fontsize=9)
+    ax.set_title("push test (vertical lines: the LP's prediction)", fontsize=8)
     ax.legend()
+    bx.set_xlabel("applied moment about the valve axis (N m)")
+    bx.set_ylabel("thrust / limit")
+    bx.set_ylim(0, 1.05)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
@@ -147,8 +161,9 @@ def render(out: dict, json_path: str | Path, readme_dir: Path, plots_dir: str | 
         cmds = sorted({o.get("meta", {}).get("command") or "" for o in outs} - {""})
         if name == "intervene":
             lines += [intervene_table(outs), ""]
-        elif name == "valve_sweep":
-            lines += [sweep_table(outs[0]), ""]
+        elif name == "valve_sweep":  # the first is the main sweep; any others (e.g. finer levels) follow
+            for o in outs:
+                lines += [sweep_table(o), ""]
         else:
             lines += [push_table(outs), ""]
         lines += [f"`{c}`" + "  " for c in cmds] + [""]
@@ -157,7 +172,7 @@ def render(out: dict, json_path: str | Path, readme_dir: Path, plots_dir: str | 
             if name == "valve_sweep":
                 from .intervention import sweep_plot
 
-                sweep_plot(outs[0], target / "valve_sweep.png")
+                sweep_plot(outs[0], target / "valve_sweep.png", tuple(outs[1:]))
                 lines += [f"![Valve sweep]({plots_dir.rstrip('/')}/valve_sweep.png)", ""]
             elif name == "push_test":
                 push_plot(outs, target / "push_test.png")
