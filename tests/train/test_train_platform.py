@@ -86,3 +86,22 @@ def test_train_refuses_data_of_another_platform(platform, args, message, capsys)
     args = [a.format(d=d) for a in args]
     assert _train(d, *args, "--out", str(d / "refused")) == 2
     assert message in capsys.readouterr().err
+
+
+def test_dataset_rows_record_the_distribution_and_scene_and_refuse_others(platform, capsys):
+    from uvms_gym.train.dataset import load_dataset
+
+    d = platform
+    rows = load_dataset(d / "expert.jsonl", successful_only=False)
+    assert rows[0]["settings"]["distribution"] == load_distribution(d / "box.toml").to_dict()
+    assert "scene" not in rows[0]["settings"]  # the default scene is implied
+    argv = ["dataset", "--n", "6", "--seed", "2", "--multistart-k", "1", "--workers", "1", "--quiet"]
+    argv += ["--spec", str(d / "mine.toml"), "--out", str(d / "expert.jsonl")]
+    assert main(argv) == 2  # resumed with the default distribution
+    assert ', not "default"' in capsys.readouterr().err  # names the file's table, not the default
+    (d / "deep.toml").write_text('[scene]\nname = "deep"\nseabed_z = 3.0\n')
+    out = d / "deep.jsonl"
+    assert main([*argv[:-1], str(out), "--distribution", str(d / "box.toml"), "--scene", str(d / "deep.toml")]) == 0
+    assert load_dataset(out, successful_only=False)[0]["settings"]["scene"]["seabed_z"] == 3.0
+    resume = [*argv[:-1], str(out), "--distribution", str(d / "box.toml")]
+    assert main(resume) == 2 and "scene=" in capsys.readouterr().err  # the default scene is not the file's

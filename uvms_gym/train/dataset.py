@@ -136,8 +136,10 @@ def _settings_problem(s) -> str | None:
     for key in ("spec", "spec_hash"):
         if not isinstance(s.get(key), str):
             return f"settings.{key} must be a string, got {s.get(key)!r}"
+    if not (s.get("distribution") == "default" or isinstance(s.get("distribution"), dict)):
+        return f"settings.distribution must be 'default' or a [tasks] table, got {s.get('distribution')!r:.60}"
     try:
-        get_distribution(s.get("distribution"))
+        get_distribution(s["distribution"])
         if "scene" in s:
             scene_from_dict(s["scene"], "settings")
     except (ValueError, SceneError) as exc:
@@ -436,7 +438,7 @@ def build_dataset(
                     f"dataset: {out} was made by {old['made_by']}, not by dataset: pass --out a new file"
                 )
             raise DatasetError(
-                f"dataset: {out} was made with {_differences(old, settings)} "
+                f"dataset: {out} was made with {_differences(old, settings, list(dict.fromkeys([*old, *settings])))} "
                 "(rerun with its settings to resume, or pass --out a new file)"
             )
         done = {row["index"] for _, row in rows}
