@@ -117,8 +117,8 @@ class HoverConfigEnv(gym.Env):
 
     ## Starting State
 
-    ``reset`` draws a task from the default distribution with ``self.np_random`` (seed it with
-    ``reset(seed=...)``): EE position uniform in the default box, roll in [-pi/2, pi/2], pitch
+    ``reset`` draws a task from ``distribution`` with ``self.np_random`` (seed it with
+    ``reset(seed=...)``); the default one: EE position uniform in the default box, roll in [-pi/2, pi/2], pitch
     in [-pi/6, pi/6], yaw in [-pi/4, pi/4], w uniform in {0, 0.5, 0.9}, both axes the EE x axis.
     ``reset(options={...})`` sets the task instead; keys (all optional, missing ones are drawn
     or defaulted): ``"pose"`` (6 finite numbers, [x y z roll pitch yaw]), ``"w"`` (in [0, 1]),

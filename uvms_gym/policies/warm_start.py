@@ -11,6 +11,10 @@ Its input is the HoverConfig-v0 observation of a task and its output a HoverConf
 :meth:`WarmStart.start` turns that into a full NLP start vector through the environment's
 own decoding (vehicle position closed from the EE position, lam and thrusts from the exact
 fixed-configuration LP), so the policy, the env and the solver can never disagree on layout.
+
+A policy serves one platform: its card records the spec (name and :func:`~uvms_gym.spec.spec_hash`),
+the scene and the task distribution (whose box normalises the observation) it was trained for,
+and using it with another spec raises :class:`PolicyLoadError` naming both.
 """
 
 from __future__ import annotations
