@@ -31,6 +31,7 @@ __all__ = [
     "NumpyAgent",
     "SHIPPED_AGENT",
     "baselines",
+    "ship_agent",
 ]
 
 RL_ALGOS = ("ppo", "sac", "td3")
@@ -493,6 +494,41 @@ class NumpyAgent:
 
 
 # -------------------------------------------------------------------------------- baselines
+def _baseline_run(args: tuple) -> dict:
+    """One baseline run in a worker process (one torch thread: ``jobs`` runs share the CPU's cores)."""
+    import torch
+
+    torch.set_num_threads(1)
+    env_id, algo, steps, seed, run_dir, n_demos, eval_freq, eval_episodes = args
+    s = train(
+        env_id,
+        algo,
+        steps,
+        seed,
+        run_dir,
+        demos=n_demos,
+        eval_freq=eval_freq,
+        eval_episodes=eval_episodes,
+        progress_bar=False,
+    )
+    return s
+
+
+def _machine() -> dict:
+    import os
+    import platform
+
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {"cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version(), "system": platform.system()}
+
+
 def baselines(
     out: str | Path,
     algo: str = "ppo",
@@ -504,87 +540,161 @@ def baselines(
     heldout_episodes: int = 100,
     curves_json: str | Path | None = None,
     ship: str | Path | None = None,
+    jobs: int = 1,
+    command: str | None = None,
 ) -> dict:
-    """From-scratch and with-demos runs of ``algo`` per seed; the curves JSON; the best with-demos agent exported.
+    """From-scratch and with-demos runs of ``algo`` per seed; the curves JSON; the best agent exported.
 
-    The best agent (highest final-curve success, then return) is evaluated on ``heldout_episodes``
-    seeds from 100_000 (disjoint from training, demo and eval seeds) and exported pickle-free to
-    ``ship`` (a path stem, e.g. ``uvms_gym/data/policies/valveturn_v1``) with those numbers on its card.
+    ``jobs`` runs go in parallel (processes, one torch thread each). The best agent (highest
+    curve success, then return; its ``bc_model.zip`` when the best evaluation came before any RL
+    step, else the EvalCallback's ``best_model.zip``) is evaluated on ``heldout_episodes`` seeds
+    from 100_000 (disjoint from training, demo and eval seeds) and, with ``ship`` (a path stem,
+    e.g. ``uvms_gym/data/policies/valveturn_v1``), exported pickle-free with those numbers on its card.
     """
-    from stable_baselines3 import PPO, SAC, TD3
+    from concurrent.futures import ProcessPoolExecutor
+    from multiprocessing import get_context
 
     out = Path(out)
     env_id = "uvms_gym/ValveTurn-v1"
+    t0 = time.perf_counter()
+    tasks = [
+        (env_id, algo, steps, seed, str(out / f"{algo}_s{seed}_d{n_demos}"), n_demos, eval_freq, eval_episodes)
+        for seed in seeds
+        for n_demos in (0, demos)
+    ]
+    if jobs > 1:
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn")) as pool:
+            summaries = list(pool.map(_baseline_run, tasks))
+    else:
+        summaries = [_baseline_run(t) for t in tasks]
     runs, best = [], None
-    for seed in seeds:
-        for n_demos in (0, demos):
-            s = train(
-                env_id,
-                algo,
-                steps,
-                seed,
-                out / f"{algo}_s{seed}_d{n_demos}",
-                demos=n_demos,
-                eval_freq=eval_freq,
-                eval_episodes=eval_episodes,
-                progress_bar=False,
-            )
-            runs.append(
-                {
-                    "algo": algo,
-                    "seed": seed,
-                    "from_scratch": n_demos == 0,
-                    "demos": n_demos,
-                    "curve": s["curve"],
-                    "wall_time_s": s["wall_time_s"],
-                    "cpu_time_s": s["cpu_time_s"],
-                }
-            )
-            key = (s["best"]["success_rate"] or 0.0, s["best"]["mean_return"])
-            if best is None or key > best[0]:
-                best = (key, s, out / f"{algo}_s{seed}_d{n_demos}")
-    result = {"env": env_id, "steps_per_run": steps, "runs": runs}
+    for task, s in zip(tasks, summaries, strict=True):
+        runs.append(
+            {
+                "algo": algo,
+                "seed": s["seed"],
+                "from_scratch": s["demos"] == 0,
+                "demos": s["demos"],
+                "curve": s["curve"],
+                "wall_time_s": s["wall_time_s"],
+                "cpu_time_s": s["cpu_time_s"],
+            }
+        )
+        key = (s["best"]["success_rate"] or 0.0, s["best"]["mean_return"])
+        if best is None or key > best[0]:
+            best = (key, s, Path(task[4]))
+    result = {
+        "env": env_id,
+        "algo": algo,
+        "steps_per_run": steps,
+        "eval": {"freq_env_steps": eval_freq, "episodes": eval_episodes, "seeds_from": "10_000 + seed"},
+        "demos": demos,
+        "meta": {
+            "command": command or f"baselines(algo={algo!r}, steps={steps}, seeds={tuple(seeds)}, demos={demos})",
+            "machine": _machine(),
+            "jobs": jobs,
+            "wall_time_s": None,
+        },
+        "runs": runs,
+    }
     if best is not None:
         _, s, run_dir = best
-        cls = {"ppo": PPO, "sac": SAC, "td3": TD3}[algo]
-        bc_only = s["best"]["steps"] == 0  # the best evaluation came before any RL step
-        model_file = run_dir / ("bc_model.zip" if bc_only and s["demos"] else "best_model.zip")
+        bc_only = s["best"]["steps"] == 0 and s["demos"]  # the best evaluation came before any RL step
+        model_file = run_dir / ("bc_model.zip" if bc_only else "best_model.zip")
         if not model_file.is_file():
             model_file = run_dir / "model.zip"
-        model = cls.load(model_file, device="cpu")
-        held = _evaluate_model(model, env_id, heldout_episodes, 100_000, {})
-        result["best"] = {
-            "run": run_dir.name,
-            "model": str(model_file),
-            "heldout_seeds_from": 100_000,
-            "heldout_success_rate": held["success_rate"],
-            "heldout_mean_return": held["mean_return"],
-        }
-        if ship:
-            export_agent(
-                model,
-                algo,
-                ship,
-                {
-                    "env": env_id,
-                    "env_kwargs": {},
-                    "training": {
-                        "algo": algo,
-                        "rl_steps": steps,
-                        "seed": s["seed"],
-                        "demos": s["demos"],
-                        "wall_time_s": s["wall_time_s"],
-                        "cpu_time_s": s["cpu_time_s"],
-                    },
-                    "metrics": {
-                        "heldout_episodes": heldout_episodes,
-                        "heldout_seeds_from": 100_000,
-                        "success_rate": held["success_rate"],
-                        "mean_return": held["mean_return"],
-                    },
-                },
-            )
+        result["best"] = ship_agent(model_file, algo, s, heldout_episodes, ship)
+    result["meta"]["wall_time_s"] = round(time.perf_counter() - t0, 1)
     if curves_json:
         Path(curves_json).parent.mkdir(parents=True, exist_ok=True)
         Path(curves_json).write_text(json.dumps(result, indent=1), encoding="utf-8")
     return result
+
+
+def ship_agent(model_file: str | Path, algo: str, summary: dict, heldout_episodes: int = 100, ship=None) -> dict:
+    """Evaluate an SB3 model on ``heldout_episodes`` seeds from 100_000; with ``ship``, export it with that card."""
+    from stable_baselines3 import PPO, SAC, TD3
+
+    env_id = summary["env"]
+    model_file = Path(model_file)
+    model = {"ppo": PPO, "sac": SAC, "td3": TD3}[algo].load(model_file, device="cpu")
+    c0 = _cpu_seconds()
+    held = _evaluate_model(model, env_id, heldout_episodes, 100_000, summary.get("env_kwargs", {}))
+    rl_steps = 0 if model_file.name == "bc_model.zip" else summary["steps"]
+    out = {
+        "run": model_file.parent.name,
+        "model": model_file.name,
+        "rl_steps": rl_steps,
+        "heldout_seeds_from": 100_000,
+        "heldout_episodes": heldout_episodes,
+        "heldout_success_rate": held["success_rate"],
+        "heldout_mean_return": held["mean_return"],
+        "heldout_failures": [e["seed"] for e in held["episodes"] if not e["success"]],
+    }
+    if ship:
+        training = {
+            "algo": algo,
+            "model": model_file.name,
+            "rl_steps": rl_steps,
+            "run_steps": summary["steps"],
+            "seeds": {
+                "train": summary["seed"],
+                "demos_from": 20_000 + summary["seed"],
+                "eval_from": 10_000 + summary["seed"],
+            },
+            "demos": summary["demos"],
+            "bc": summary["hyperparams"].get("bc", {}) if summary["demos"] else None,
+            "hyperparams": {k: v for k, v in summary["hyperparams"].items() if k != "bc"},
+            "wall_time_s": summary["wall_time_s"],
+            "cpu_time_s": summary["cpu_time_s"],
+        }
+        metrics = {
+            "heldout_episodes": heldout_episodes,
+            "heldout_seeds_from": 100_000,
+            "success_rate": held["success_rate"],
+            "mean_return": held["mean_return"],
+            "eval_cpu_time_s": round(_cpu_seconds() - c0, 2),
+        }
+        export_agent(model, algo, ship, {"env": env_id, "env_kwargs": {}, "training": training, "metrics": metrics})
+        out["shipped"] = str(Path(ship).with_suffix(".json"))
+    return out
+
+
+def _main(argv: list[str] | None = None) -> int:
+    """``python -m uvms_gym.train.rl``: the baselines (curves JSON, shipped agent) from the command line."""
+    import argparse
+    import sys
+
+    p = argparse.ArgumentParser(prog="python -m uvms_gym.train.rl", description=baselines.__doc__)
+    p.add_argument("--out", required=True)
+    p.add_argument("--algo", choices=RL_ALGOS, default="ppo")
+    p.add_argument("--steps", type=int, default=20_000)
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    p.add_argument("--demos", type=int, default=20)
+    p.add_argument("--eval-freq", type=int, default=5000)
+    p.add_argument("--eval-episodes", type=int, default=10)
+    p.add_argument("--heldout-episodes", type=int, default=100)
+    p.add_argument("--curves-json")
+    p.add_argument("--ship", help="path stem of the exported best agent (.json card + .npz)")
+    p.add_argument("--jobs", type=int, default=1)
+    a = p.parse_args(argv)
+    res = baselines(
+        a.out,
+        a.algo,
+        a.steps,
+        tuple(a.seeds),
+        a.demos,
+        a.eval_freq,
+        a.eval_episodes,
+        a.heldout_episodes,
+        a.curves_json,
+        a.ship,
+        a.jobs,
+        command="python -m uvms_gym.train.rl " + " ".join(sys.argv[1:] if argv is None else argv),
+    )
+    print(json.dumps({"best": res.get("best"), "wall_time_s": res["meta"]["wall_time_s"]}))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(_main())
