@@ -73,6 +73,28 @@ def test_train_for_a_spec_file_records_the_platform_and_serves_only_it(platform,
     assert main([*bench, "--json", str(d / "b2.json"), "--quiet"]) == 2
 
 
+def test_a_policy_shipped_in_its_own_directory_serves_its_spec(platform, spec, monkeypatch):
+    # Shipping another platform's policy = copying its train output directory under data/policies/.
+    import shutil
+
+    from uvms_gym.policies import warm_start
+
+    d = platform
+    if not (d / "policy" / "warm_start.json").exists():
+        pytest.skip("needs the policy trained by the test above")
+    shipped = d / "shipped"
+    shutil.copytree(resources.files("uvms_gym") / "data" / "policies", shipped)
+    shutil.copytree(d / "policy", shipped / "mine", ignore=shutil.ignore_patterns("tb", "eval", "checkpoints"))
+    monkeypatch.setattr(warm_start, "_shipped_dir", lambda: shipped)
+    mine = load_spec(str(d / "mine.toml"))
+    task = sample_tasks(1, seed=0, distribution=d / "box.toml")[0]
+    for start in ("policy", "nearest"):
+        problem = HoverProblem(mine)
+        problem.solve(task.pose, start=start, w=task.w)
+        assert problem.provider(start).card["spec"]["name"] == "mine"
+    assert HoverProblem(spec).provider("policy").card["spec"]["name"] == spec.name  # the default's still
+
+
 @pytest.mark.parametrize(
     ("args", "message"),
     [

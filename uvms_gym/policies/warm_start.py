@@ -207,14 +207,16 @@ def _shipped_dir() -> Path:
 
 
 def policy_for_spec(spec: UVMSSpec) -> Path:
-    """The stem of the shipped policy trained for ``spec`` (``data/policies/*.json`` cards).
+    """The stem of the shipped policy trained for ``spec``: ``data/policies/warm_start`` (the default
+    spec's) or ``data/policies/<dir>/warm_start`` (another platform's: a ``train`` output directory's
+    ``warm_start.npz``, ``warm_start.json`` and ``expert_memory.npz`` copied there).
 
     Raises:
         PolicyLoadError: no shipped policy matches; the message names the spec and says how to train one.
     """
     want = spec_record(spec)
     default = _shipped_dir() / "warm_start"
-    cards = [default.with_suffix(".json")] + sorted(p for p in _shipped_dir().glob("*.json") if p.stem != default.stem)
+    cards = [default.with_suffix(".json"), *sorted(_shipped_dir().glob("*/warm_start.json"))]
     shipped = []
     for path in cards:
         try:
