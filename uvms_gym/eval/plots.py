@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["save_figure", "benchmark_plots", "path_plots"]
+__all__ = ["save_figure", "benchmark_plots", "path_plots", "rl_curve_plot"]
 
 
 def save_figure(fig, path: str | Path, dpi: int = 120) -> Path:
@@ -127,3 +127,49 @@ def path_plots(out: dict, directory: str | Path) -> list[Path]:
     ax.legend(fontsize=8)
     ax.set_title("Per-step time along reach-to-grasp paths")
     return [save_figure(fig, directory / "path_step_times.png")]
+
+
+def rl_curve_plot(out: dict, directory: str | Path) -> list[Path]:
+    """Evaluation success rate against env steps (an RL curves JSON): per-seed lines, mean and min-max band.
+
+    One colour per condition (algo, from scratch or with demos); seeds are the thin lines.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    groups: dict[str, list[dict]] = {}
+    for r in out["runs"]:
+        start = "from scratch" if r["from_scratch"] else f"with {r.get('demos', '?')} demos"
+        label = f"{r['algo'].upper()} {start}"
+        groups.setdefault(label, []).append(r)
+    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    for (label, runs), colour in zip(groups.items(), plt.rcParams["axes.prop_cycle"].by_key()["color"], strict=False):
+        for r in runs:
+            c = [p for p in r["curve"] if p["success_rate"] is not None]
+            ax.plot([p["steps"] for p in c], [100 * p["success_rate"] for p in c], color=colour, lw=0.7, alpha=0.45)
+        steps = sorted({p["steps"] for r in runs for p in r["curve"]})
+        table = {
+            t: [
+                100 * p["success_rate"]
+                for r in runs
+                for p in r["curve"]
+                if p["steps"] == t and p["success_rate"] is not None
+            ]
+            for t in steps
+        }
+        steps = [t for t in steps if len(table[t]) == len(runs)]  # where every seed has an evaluation
+        if steps:
+            lo, hi = [min(table[t]) for t in steps], [max(table[t]) for t in steps]
+            ax.fill_between(steps, lo, hi, color=colour, alpha=0.15, lw=0)
+            ax.plot(steps, [np.mean(table[t]) for t in steps], color=colour, lw=2, label=f"{label} ({len(runs)} seeds)")
+    ax.set_xlabel("env steps of RL (0: before RL, after behaviour cloning with demos)")
+    ax.set_ylabel("eval success [%]")
+    ax.set_ylim(-2, 102)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(f"{out.get('env', 'ValveTurn-v1')}: success rate (mean, min-max over seeds)")
+    return [save_figure(fig, directory / "learning_curves.png")]

@@ -140,6 +140,52 @@ def _closed_loop_lines(json_path: str | Path, readme: str | Path, plots_dir: str
     return render(out, json_path, Path(readme).parent, plots_dir) if isinstance(out, dict) else None
 
 
+def _rl_lines(json_path: str | Path, readme: str | Path, plots_dir: str | None) -> list[str] | None:
+    """The block for an RL curves JSON (``{"runs": [{"algo", "seed", "from_scratch", "curve"}]}``), else None."""
+    try:
+        out = json.loads(Path(json_path).read_text(encoding="utf-8"))
+    except (OSError, ValueError, RecursionError):
+        return None
+    runs = out.get("runs") if isinstance(out, dict) else None
+    if not isinstance(runs, list) or not runs or not all(isinstance(r, dict) and "curve" in r for r in runs):
+        return None
+    meta = out.get("meta", {})
+    machine = meta.get("machine", {})
+    where = f"{machine.get('cpu', '?')}, {machine.get('cores', '?')} cores" if isinstance(machine, dict) else machine
+    wall = meta.get("wall_time_s")
+    lines = [
+        f"Made by `{meta.get('command') or json_path}` on {where}"
+        + (f" ({wall / 60:.0f} min wall time, {meta.get('jobs', 1)} runs at a time)." if wall else "."),
+        "",
+        "| algo | start | seed | RL env steps | success before RL | best eval success | final eval success |",
+        "|---|---|---:|---:|---:|---:|---:|",
+    ]
+    for r in runs:
+        c = [p for p in r["curve"] if p.get("success_rate") is not None]
+        if not c:
+            continue
+        start = "from scratch" if r["from_scratch"] else f"{r.get('demos', '?')} demos (BC)"
+        lines.append(
+            f"| {r['algo']} | {start} | {r['seed']} | {c[-1]['steps']} | {_pct(c[0]['success_rate'])} "
+            f"| {_pct(max(p['success_rate'] for p in c))} | {_pct(c[-1]['success_rate'])} |"
+        )
+    ev = out.get("eval", {})
+    lines += ["", f"Eval: {ev.get('episodes', '?')} episodes every {ev.get('freq_env_steps', '?')} env steps."]
+    best = out.get("best")
+    if isinstance(best, dict) and "heldout_success_rate" in best:
+        lines.append(
+            f"Best run `{best.get('run')}` ({best.get('model')}): {_pct(best['heldout_success_rate'])} success over "
+            f"{best.get('heldout_episodes', '?')} held-out seeds from {best.get('heldout_seeds_from', '?')}."
+        )
+    lines.append("")
+    if plots_dir:
+        from .plots import rl_curve_plot
+
+        rl_curve_plot(out, Path(readme).parent / plots_dir)
+        lines += [f"![RL learning curves]({plots_dir.rstrip('/')}/learning_curves.png)", ""]
+    return lines
+
+
 def update_readme(
     json_path: str | Path, readme: str | Path = "README.md", plots_dir: str | None = None, block: str = "results"
 ) -> None:
@@ -152,6 +198,14 @@ def update_readme(
             raise ValueError(f"{readme}: no '{block}' block (add the lines '{begin}' and '{end}')")
         head, rest = text.split(begin, 1)
         Path(readme).write_text(head + "\n".join([begin, "", *closed_loop, end]) + rest.split(end, 1)[1], encoding="utf-8")
+        return
+    rl = _rl_lines(json_path, readme, plots_dir)
+    if rl is not None:
+        text = Path(readme).read_text(encoding="utf-8")
+        if begin not in text or end not in text:
+            raise ValueError(f"{readme}: no '{block}' block (add the lines '{begin}' and '{end}')")
+        head, rest = text.split(begin, 1)
+        Path(readme).write_text(head + "\n".join([begin, "", *rl, end]) + rest.split(end, 1)[1], encoding="utf-8")
         return
     out = load_results(json_path)
     is_paths = "paths" in out

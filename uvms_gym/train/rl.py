@@ -181,7 +181,8 @@ def _make_model(algo: str, venv, hp: dict, seed: int, log_dir: str | None):
     from stable_baselines3 import PPO, SAC, TD3
     from stable_baselines3.common.noise import NormalActionNoise
 
-    kwargs = {k: v for k, v in hp.items() if k not in ("n_timesteps", "policy", "bc", "noise_type", "noise_std")}
+    extensions = ("n_timesteps", "policy", "bc", "noise_type", "noise_std", "vf_warmup_steps")
+    kwargs = {k: v for k, v in hp.items() if k not in extensions}
     if algo == "td3":
         n = venv.action_space.shape[0]
         kwargs["action_noise"] = NormalActionNoise(np.zeros(n), float(hp.get("noise_std", 0.1)) * np.ones(n))
@@ -219,6 +220,39 @@ def _progress_callback(total: int):
             self.bar.close()
 
     return _Bar()
+
+
+def _critic_warmup_callback(steps: int):
+    """PPO: the actor (policy net, action net, log std) frozen for the updates of the first ``steps`` env steps.
+
+    A cloned actor with an untrained critic gets noise for advantages; the first updates then undo
+    the clone. With the actor frozen, those updates fit only the value function to the clone's returns.
+    """
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class _FreezeActor(BaseCallback):
+        def _set(self, flag: bool) -> None:
+            pol = self.model.policy
+            for mod in (pol.mlp_extractor.policy_net, pol.action_net):
+                for prm in mod.parameters():
+                    prm.requires_grad_(flag)
+            pol.log_std.requires_grad_(flag)
+            self.frozen = not flag
+
+        def _on_training_start(self) -> None:
+            self._set(False)
+
+        def _on_rollout_end(self) -> None:  # before the update of this rollout
+            if self.frozen and self.num_timesteps >= steps:
+                self._set(True)
+
+        def _on_step(self) -> bool:
+            return True
+
+        def _on_training_end(self) -> None:
+            self._set(True)
+
+    return _FreezeActor()
 
 
 def _evaluate_model(model, env_id: str, episodes: int, seed: int, env_kwargs: dict) -> dict:
@@ -315,6 +349,8 @@ def train(
             save_freq=max(1, checkpoint_freq // n_envs), save_path=str(out / "checkpoints"), name_prefix=algo
         ),
     ]
+    if algo == "ppo" and demos and int(hp.get("vf_warmup_steps", 0)) > 0:
+        callbacks.append(_critic_warmup_callback(int(hp["vf_warmup_steps"])))
     if progress_bar:
         callbacks.append(_progress_callback(steps))
     model.learn(total_timesteps=steps, callback=CallbackList(callbacks))
@@ -654,6 +690,7 @@ def ship_agent(model_file: str | Path, algo: str, summary: dict, heldout_episode
             "success_rate": held["success_rate"],
             "mean_return": held["mean_return"],
             "eval_cpu_time_s": round(_cpu_seconds() - c0, 2),
+            "failed_seeds": out["heldout_failures"],
         }
         export_agent(model, algo, ship, {"env": env_id, "env_kwargs": {}, "training": training, "metrics": metrics})
         out["shipped"] = str(Path(ship).with_suffix(".json"))
@@ -661,23 +698,36 @@ def ship_agent(model_file: str | Path, algo: str, summary: dict, heldout_episode
 
 
 def _main(argv: list[str] | None = None) -> int:
-    """``python -m uvms_gym.train.rl``: the baselines (curves JSON, shipped agent) from the command line."""
+    """``python -m uvms_gym.train.rl baselines|ship``: the curves JSON and the shipped agent from the command line."""
     import argparse
     import sys
 
-    p = argparse.ArgumentParser(prog="python -m uvms_gym.train.rl", description=baselines.__doc__)
-    p.add_argument("--out", required=True)
-    p.add_argument("--algo", choices=RL_ALGOS, default="ppo")
-    p.add_argument("--steps", type=int, default=20_000)
-    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-    p.add_argument("--demos", type=int, default=20)
-    p.add_argument("--eval-freq", type=int, default=5000)
-    p.add_argument("--eval-episodes", type=int, default=10)
-    p.add_argument("--heldout-episodes", type=int, default=100)
-    p.add_argument("--curves-json")
-    p.add_argument("--ship", help="path stem of the exported best agent (.json card + .npz)")
-    p.add_argument("--jobs", type=int, default=1)
+    argv = sys.argv[1:] if argv is None else argv
+    p = argparse.ArgumentParser(prog="python -m uvms_gym.train.rl")
+    sub = p.add_subparsers(dest="command", required=True)
+    b = sub.add_parser("baselines", help=baselines.__doc__.split("\n")[0])
+    b.add_argument("--out", required=True)
+    b.add_argument("--algo", choices=RL_ALGOS, default="ppo")
+    b.add_argument("--steps", type=int, default=20_000)
+    b.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    b.add_argument("--demos", type=int, default=20)
+    b.add_argument("--eval-freq", type=int, default=5000)
+    b.add_argument("--eval-episodes", type=int, default=10)
+    b.add_argument("--heldout-episodes", type=int, default=100)
+    b.add_argument("--curves-json")
+    b.add_argument("--ship", help="path stem of the exported best agent (.json card + .npz)")
+    b.add_argument("--jobs", type=int, default=1)
+    s = sub.add_parser("ship", help=ship_agent.__doc__.split("\n")[0])
+    s.add_argument("--model", required=True, help="an SB3 .zip inside an rl-train output directory (its summary.json)")
+    s.add_argument("--heldout-episodes", type=int, default=100)
+    s.add_argument("--out", required=True, help="path stem of the agent (.json card + .npz)")
     a = p.parse_args(argv)
+    if a.command == "ship":
+        model = Path(a.model)
+        summary = json.loads((model.parent / "summary.json").read_text(encoding="utf-8"))
+        res = ship_agent(model, summary["algo"], summary, a.heldout_episodes, a.out)
+        print(json.dumps({k: v for k, v in res.items() if k != "heldout_failures"}))
+        return 0
     res = baselines(
         a.out,
         a.algo,
@@ -690,7 +740,7 @@ def _main(argv: list[str] | None = None) -> int:
         a.curves_json,
         a.ship,
         a.jobs,
-        command="python -m uvms_gym.train.rl " + " ".join(sys.argv[1:] if argv is None else argv),
+        command="python -m uvms_gym.train.rl " + " ".join(argv),
     )
     print(json.dumps({"best": res.get("best"), "wall_time_s": res["meta"]["wall_time_s"]}))
     return 0
