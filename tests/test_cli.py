@@ -69,3 +69,32 @@ def test_build_reports_what_it_compiled(capsys):
     assert main(["build"]) == 0  # cached: seconds
     out = capsys.readouterr().out
     assert "C++ verification:" in out and ".so" in out and "NLP and tracker functions" in out
+
+
+def test_every_platform_command_takes_the_spec_and_the_platform_files():
+    # Item 1 of issue #16: the platform is an argument of every command that builds a problem.
+    from uvms_gym.cli import build_parser
+
+    parser = build_parser()
+    required = {
+        "dataset": ["--n", "1", "--out", "o"],
+        "train": [],
+        "tasks": ["--n", "1", "--out", "o"],
+        "benchmark": ["--tasks", "t", "--json", "o"],
+        "benchmark-paths": [],
+        "case-study": ["1"],
+        "demo": [],
+        "solve": ["--pose", "0", "0", "0", "0", "0", "0"],
+    }
+    for command, argv in required.items():
+        assert parser.parse_args([command, *argv, "--spec", "mine.toml"]).spec == "mine.toml", command
+    for command in ("dataset", "train", "benchmark", "solve"):
+        assert parser.parse_args([command, *required[command], "--scene", "s.toml"]).scene == "s.toml", command
+    for command in ("dataset", "train", "tasks"):
+        args = parser.parse_args([command, *required[command], "--distribution", "d.toml"])
+        assert args.distribution == "d.toml", command
+    for command in ("dataset", "benchmark"):
+        args = parser.parse_args([command, *required[command], "--backend", "ray", "--ray-address", "h:6379"])
+        assert (args.backend, args.ray_address) == ("ray", "h:6379"), command
+    for command in ("solve", "benchmark"):
+        assert parser.parse_args([command, *required[command], "--policy", "p"]).policy == "p", command
