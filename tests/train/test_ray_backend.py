@@ -25,6 +25,12 @@ pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="fi
 N, SEED, K = 12, 3, 1
 
 
+@pytest.fixture(autouse=True)
+def local_cluster(monkeypatch):
+    """A local 2-CPU cluster of the test's own, whatever RAY_ADDRESS the environment names."""
+    monkeypatch.delenv("RAY_ADDRESS", raising=False)
+
+
 def _content(rows: list[dict]) -> list[dict]:
     """Rows without their timing (the only field that may differ between runs)."""
     return [{k: v for k, v in r.items() if k != "time_s"} for r in sorted(rows, key=lambda r: r["index"])]
