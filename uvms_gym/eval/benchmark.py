@@ -51,7 +51,11 @@ _PROBLEMS: dict = {}
 
 def _problem(spec: UVMSSpec, solver_kwargs: tuple, providers: dict | None = None) -> HoverProblem:
     """One problem per spec content, solver settings and policy (cached per worker process)."""
-    key = (spec_hash(spec), solver_kwargs, tuple(sorted((k, id(v)) for k, v in (providers or {}).items())))
+    # (providers by their card's hash: each job carries its own unpickled copy)
+    tokens = tuple(
+        sorted((k, (getattr(v, "card", None) or {}).get("card_sha256", id(v))) for k, v in (providers or {}).items())
+    )
+    key = (spec_hash(spec), solver_kwargs, tokens)
     if key not in _PROBLEMS:
         _PROBLEMS[key] = HoverProblem(spec, **dict(solver_kwargs))
         _PROBLEMS[key].providers.update(providers or {})
