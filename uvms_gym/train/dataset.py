@@ -473,7 +473,8 @@ def ray_cluster(address: str | None = None, num_cpus: int = 2) -> Iterator:
     if address:
         ray.init(address=address, log_to_driver=False)
     else:
-        ray.init(num_cpus=max(1, int(num_cpus)), include_dashboard=False, log_to_driver=False)
+        # address="local": a new cluster, not one a `ray start` on this machine left behind
+        ray.init(address="local", num_cpus=max(1, int(num_cpus)), include_dashboard=False, log_to_driver=False)
     try:
         yield ray
     finally:
