@@ -45,7 +45,7 @@ from ..geometry import matrix_to_rpy, rot_x
 from ..models.pinocchio_model import PinocchioModel
 from ..optim.problem import HoverProblem, Solution
 from ..planning import ee_path, plan, quintic
-from ..spec import UVMSSpec, load_spec
+from ..spec import DEFAULT_SPEC, UVMSSpec, load_spec
 from .configurations import CONFIGURATIONS, GraspConfiguration, grasp_configuration, ik_configuration
 from .valve import set_valve_friction, stiffen_grasp
 from .whole_body import Setpoint, WholeBodyController
@@ -139,7 +139,7 @@ class Intervention:
 
     def __init__(
         self,
-        spec: UVMSSpec | str = "girona500_arm5e",
+        spec: UVMSSpec | str = DEFAULT_SPEC,
         configuration: str = "optimal",
         w: float = 1.0,
         options: InterventionOptions | None = None,
@@ -437,7 +437,7 @@ def _write_frames(frames: list, out: Path, fps: float) -> dict:
 
 
 def run_intervention(
-    spec: UVMSSpec | str = "girona500_arm5e",
+    spec: UVMSSpec | str = DEFAULT_SPEC,
     episodes: int = 10,
     seed: int = 0,
     configuration: str = "optimal",
@@ -497,7 +497,7 @@ def run_intervention(
 
 
 def valve_sweep(
-    spec: UVMSSpec | str = "girona500_arm5e",
+    spec: UVMSSpec | str = DEFAULT_SPEC,
     episodes: int = 10,
     seed: int = 0,
     frictions=None,
@@ -619,7 +619,7 @@ def sweep_plot(out: dict, path: str | Path, extra: tuple[dict, ...] = ()) -> Non
 
 
 def push_test(
-    spec: UVMSSpec | str = "girona500_arm5e",
+    spec: UVMSSpec | str = DEFAULT_SPEC,
     configuration: str = "optimal",
     w: float = 1.0,
     ramp_time: float = 40.0,

@@ -19,7 +19,7 @@ import numpy as np
 from gymnasium import spaces
 
 from ..models.rendering import CameraConfig, Renderer
-from ..spec import UVMSSpec, load_spec
+from ..spec import DEFAULT_SPEC, UVMSSpec, load_spec
 from ..validation import check_scalar, check_vector
 from ._valve_sim import ValveSim
 from .setpoint_controller import SetpointController
@@ -240,7 +240,7 @@ class ValveTurnEnv(gym.Env):
 
     def __init__(
         self,
-        spec: str | UVMSSpec = "girona500_arm5e",
+        spec: str | UVMSSpec = DEFAULT_SPEC,
         control: str = "torque",
         frame_skip: int = 20,
         target_angle: float = math.pi / 2,

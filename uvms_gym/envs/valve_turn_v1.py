@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from ..spec import UVMSSpec
+from ..spec import DEFAULT_SPEC, UVMSSpec
 from .valve_task import StepEvents, ValveTaskV1
 from .valve_turn import ValveTurnEnv
 
@@ -146,7 +146,7 @@ class ValveTurnV1Env(ValveTurnEnv):
 
     def __init__(
         self,
-        spec: str | UVMSSpec = "girona500_arm5e",
+        spec: str | UVMSSpec = DEFAULT_SPEC,
         control: str = "setpoint",
         frame_skip: int = 20,
         target_angle: float = math.pi / 2,

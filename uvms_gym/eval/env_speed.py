@@ -23,12 +23,12 @@ import time
 import mujoco
 import numpy as np
 
+from ..spec import DEFAULT_SPEC
+
 __all__ = ["hover_config_speed", "valve_turn_speed", "measure", "main"]
 
 
-def hover_config_speed(
-    n_tasks: int = 20, steps_per_task: int = 50, seed: int = 0, spec: str = "girona500_arm5e"
-) -> dict:
+def hover_config_speed(n_tasks: int = 20, steps_per_task: int = 50, seed: int = 0, spec: str = DEFAULT_SPEC) -> dict:
     """Median cold-solve time vs median HoverConfig step time over ``n_tasks`` default tasks.
 
     Per task: one cold IPOPT solve (wall time around :meth:`HoverProblem.solve`, the same
