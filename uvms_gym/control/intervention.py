@@ -46,6 +46,7 @@ from ..models.pinocchio_model import PinocchioModel
 from ..optim.problem import HoverProblem, Solution
 from ..planning import ee_path, plan, quintic
 from ..spec import DEFAULT_SPEC, UVMSSpec, load_spec
+from ..validation import wrap_angle
 from .configurations import CONFIGURATIONS, GraspConfiguration, grasp_configuration, ik_configuration
 from .valve import set_valve_friction, stiffen_grasp
 from .whole_body import Setpoint, WholeBodyController
@@ -128,10 +129,6 @@ class _Run:
 
 def _rpy_pose(p: np.ndarray, R: np.ndarray) -> np.ndarray:
     return np.concatenate([p, matrix_to_rpy(R)])
-
-
-def _wrap(a):
-    return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi
 
 
 class Intervention:
@@ -251,7 +248,7 @@ class Intervention:
         n_app = max(2, int(round(opt.approach_time / dt)))
         xs, app_stats = self.approach_plan(_rpy_pose(p_ee, R_ee), n_app)
         offset = np.concatenate([eta0, q0]) - xs[0]
-        offset[5] = _wrap(offset[5])
+        offset[5] = wrap_angle(float(offset[5]))
         fade = 1.0 - quintic(np.linspace(0.0, 1.0, n_app))
 
         # Approach, then wait at the path's end for the env's grasp.
@@ -319,7 +316,7 @@ class Intervention:
         xs, _ = self.turn_plan(p_g, R_g, axis_point, axis, span)
         eta, q, _ = sim.state()
         offset = np.concatenate([eta, q]) - xs[0]
-        offset[5] = _wrap(offset[5])
+        offset[5] = wrap_angle(float(offset[5]))
         thetas = np.linspace(0.0, span, len(xs))
         n_settle = max(1, int(round(opt.settle_time / dt)))
         fade = 1.0 - quintic(np.linspace(0.0, 1.0, n_settle))

@@ -24,6 +24,7 @@ import math
 
 import numpy as np
 
+from ..validation import wrap_angle
 from ._valve_sim import ValveSim
 
 __all__ = ["SetpointController"]
@@ -88,7 +89,7 @@ class SetpointController:
         sp = self.setpoint.tolist()
         x, y, z = d.qpos[vq : vq + 3].tolist()
         yaw = math.atan2(r10, r00)
-        out = [sp[0] - x, sp[1] - y, sp[2] - z, (sp[3] - yaw + math.pi) % (2.0 * math.pi) - math.pi]
+        out = [sp[0] - x, sp[1] - y, sp[2] - z, wrap_angle(sp[3] - yaw)]
         out += [s - qi for s, qi in zip(sp[4:], d.qpos[sim.qpos_joints].tolist(), strict=True)]
         return out
 
@@ -110,7 +111,7 @@ class SetpointController:
         sx = x + max(-lead, min(lead, sp[0] - x))
         sy = y + max(-lead, min(lead, sp[1] - y))
         sz = z + max(-lead, min(lead, sp[2] - z))
-        syaw = yaw + max(-ylead, min(ylead, (sp[3] - yaw + math.pi) % (2.0 * math.pi) - math.pi))
+        syaw = yaw + max(-ylead, min(ylead, wrap_angle(sp[3] - yaw)))
         sq = np.array(sp[4:]).clip(self.q_lo, self.q_hi)
         self.setpoint = np.array([sx, sy, sz, syaw, *sq.tolist()])
         # Attitude error: rotation vector of E = R^T Rz(yaw_sp) (roll and pitch set-points 0).

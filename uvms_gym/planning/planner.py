@@ -22,7 +22,7 @@ import numpy as np
 
 from ..optim.solution import Solution
 from ..statics import wrench_norm
-from ..validation import wrap_angle
+from ..validation import floats, wrap_angle
 from .kkt import TOL_MULT, constraint_name
 from .linearization import Linearization, linearize
 from .path import validate_poses
@@ -36,10 +36,6 @@ EXTRA_NEWTON = 4  # chord steps allowed beyond ``corrector`` before the KKT matr
 REFRESH_AFTER = 3  # chord steps beyond ``corrector`` after which the KKT matrix is refactorised
 TOL_PRIMAL = 1e-7  # active constraint residual (SI units; verification allows 1e-6) at which the corrector stops
 TOL_DUAL = 1e-6  # stationarity residual at which the corrector stops
-
-
-def _arr(a) -> list[float] | None:
-    return None if a is None else [float(v) for v in np.asarray(a).ravel()]
 
 
 @dataclass
@@ -68,12 +64,12 @@ class PlanStep:
     def to_dict(self) -> dict:
         mv = float(self.max_violation)
         return {
-            "pose": _arr(self.pose),
-            "eta": _arr(self.eta),
-            "q": _arr(self.q),
-            "lam": _arr(self.lam),
-            "thrust": _arr(self.thrust),
-            "joint_torque": _arr(self.joint_torque),
+            "pose": floats(self.pose),
+            "eta": floats(self.eta),
+            "q": floats(self.q),
+            "lam": floats(self.lam),
+            "thrust": floats(self.thrust),
+            "joint_torque": floats(self.joint_torque),
             "status": self.status,
             "exact_solve": bool(self.exact_solve),
             "time_s": float(self.time_s),

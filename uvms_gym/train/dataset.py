@@ -53,6 +53,7 @@ from ..tasks import (
     parse_tasks,
     sample_tasks,
 )
+from ..validation import floats
 
 try:
     import fcntl
@@ -331,10 +332,6 @@ def _problem(key: str, spec: UVMSSpec, scene: Scene = VALVE_PANEL) -> HoverProbl
     return _PROBLEM[key, scene]
 
 
-def _floats(a) -> list[float] | None:
-    return None if a is None else [float(v) for v in np.asarray(a).ravel()]
-
-
 def expert_solve(problem: HoverProblem, task: Task, k: int, seed: int, index: int, with_policy: bool = False) -> dict:
     """Best verified optimum over the cold start, ``k`` random starts (seeded by task index) and,
     with ``with_policy``, the current policy's start (a DAgger-like relabelling round)."""
@@ -355,13 +352,13 @@ def expert_solve(problem: HoverProblem, task: Task, k: int, seed: int, index: in
     if best is not None:
         row |= {
             "objective": best.objective,
-            "x": _floats(best.x),
-            "lam_x": _floats(best.lam_x),
-            "lam_g": _floats(best.lam_g),
-            "eta": _floats(best.eta),
-            "q": _floats(best.q),
-            "lam": _floats(best.lam),
-            "thrust": _floats(best.thrust),
+            "x": floats(best.x),
+            "lam_x": floats(best.lam_x),
+            "lam_g": floats(best.lam_g),
+            "eta": floats(best.eta),
+            "q": floats(best.q),
+            "lam": floats(best.lam),
+            "thrust": floats(best.thrust),
         }
     row["time_s"] = time.perf_counter() - t0
     return row
@@ -641,13 +638,13 @@ def relabel_dataset(
                 row |= {
                     "objective": sol.objective,
                     "best_objective": max(best, sol.objective),
-                    "x": _floats(sol.x),
-                    "lam_x": _floats(sol.lam_x),
-                    "lam_g": _floats(sol.lam_g),
-                    "eta": _floats(sol.eta),
-                    "q": _floats(sol.q),
-                    "lam": _floats(sol.lam),
-                    "thrust": _floats(sol.thrust),
+                    "x": floats(sol.x),
+                    "lam_x": floats(sol.lam_x),
+                    "lam_g": floats(sol.lam_g),
+                    "eta": floats(sol.eta),
+                    "q": floats(sol.q),
+                    "lam": floats(sol.lam),
+                    "thrust": floats(sol.thrust),
                 }
                 relabelled += 1
         written.append(row)
