@@ -31,7 +31,9 @@ def run_demo(spec: UVMSSpec, out: Path) -> None:
     for line in compare_cases(results):
         print(f"  {line}")
     print(f"\nJSON, plots and snapshots in {out}/case-1 and {out}/case-4")
-    print("\nwarm start: 20 tasks of the default distribution, cold start vs the shipped policy (IPOPT):")
+    print(
+        "\nwarm start: 20 tasks of the default distribution, cold IPOPT vs the shipped policy (certified auto route):"
+    )
     print(_warm_start_table(spec, n=20))
 
 
@@ -76,7 +78,7 @@ def _warm_start_table(spec: UVMSSpec, n: int) -> str:
     problem = HoverProblem(spec)
     stats: dict[str, list] = {"cold": [], "policy": []}
     for task in sample_tasks(n, seed=12345):
-        for start in stats:  # interleaved, so machine drift hits both alike
+        for start in stats:  # interleaved, so machine drift hits both alike (policy: solver "auto")
             sol = problem.solve(task.pose, start=start, w=task.w)
             stats[start].append((sol.success, sol.solve_time_s, sol.iterations, sol.objective))
     lines = ["  start   success  median time  median iterations"]
