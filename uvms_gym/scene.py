@@ -12,16 +12,10 @@ is a file, not code (``--scene FILE``; :func:`load_scene`).
 from __future__ import annotations
 
 import math
-import sys
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
-from .validation import check_scalar
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
+from .validation import check_scalar, read_toml_table
 
 __all__ = ["Scene", "SceneError", "VALVE_PANEL", "get_scene", "load_scene", "scene_from_dict"]
 
@@ -100,20 +94,7 @@ def load_scene(path: str | Path) -> Scene:
         SceneError: unreadable file, invalid TOML, no ``[scene]`` table, other top-level tables, or
             a bad field (named).
     """
-    try:
-        text = Path(path).read_text(encoding="utf-8")
-    except OSError as exc:
-        raise SceneError(f"cannot read scene file '{path}': {exc.strerror or exc}") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise SceneError(f"{path}: not valid TOML: {exc}") from None
-    if "scene" not in data:
-        raise SceneError(f"{path}: scene: missing [scene] table")
-    extra = sorted(set(data) - {"scene"})
-    if extra:
-        raise SceneError(f"{path}: {extra[0]}: unknown top-level key (a scene file holds one [scene] table)")
-    return scene_from_dict(data["scene"], str(path))
+    return scene_from_dict(read_toml_table(path, "scene", "scene", SceneError), str(path))
 
 
 def get_scene(scene: str | Path | Scene | None) -> Scene | None:

@@ -20,18 +20,12 @@ from __future__ import annotations
 
 import json
 import math
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from .validation import check_axis, check_vector, check_weight
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
+from .validation import check_axis, check_vector, check_weight, read_toml_table
 
 __all__ = [
     "Task",
@@ -143,21 +137,7 @@ def load_distribution(path: str | Path) -> TaskDistribution:
         DistributionError: unreadable file, invalid TOML, no ``[tasks]`` table, other top-level
             keys, or a bad field (named).
     """
-    try:
-        text = Path(path).read_text(encoding="utf-8")
-    except OSError as exc:
-        raise DistributionError(f"cannot read distribution file '{path}': {exc.strerror or exc}") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise DistributionError(f"{path}: not valid TOML: {exc}") from None
-    if "tasks" not in data:
-        raise DistributionError(f"{path}: tasks: missing [tasks] table")
-    extra = sorted(set(data) - {"tasks"})
-    if extra:
-        raise DistributionError(
-            f"{path}: {extra[0]}: unknown top-level key (a distribution file holds one [tasks] table)"
-        )
+    data = {"tasks": read_toml_table(path, "tasks", "distribution", DistributionError)}
     return distribution_from_dict(data["tasks"], str(path))
 
 

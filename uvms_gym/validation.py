@@ -11,8 +11,15 @@ from __future__ import annotations
 
 import math
 import numbers as _numbers
+import sys
+from pathlib import Path
 
 import numpy as np
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
 
 __all__ = [
     "TOLERANCE",
@@ -24,6 +31,7 @@ __all__ = [
     "check_weight",
     "wrap_angle",
     "floats",
+    "read_toml_table",
 ]
 
 
@@ -133,3 +141,24 @@ def wrap_angle(a: float) -> float:
 def floats(values) -> list[float]:
     """A numpy array (or None) as a JSON-ready list of Python floats (or None)."""
     return None if values is None else np.asarray(values, dtype=float).ravel().tolist()
+
+
+def read_toml_table(path, table: str, what: str, error: type[ValueError] = ValueError) -> dict:
+    """The one ``[table]`` of a TOML file (a scene, a task distribution), or ``error`` naming the problem.
+
+    ``what`` names the file's kind in the messages ("scene", "distribution").
+    """
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except OSError as exc:
+        raise error(f"cannot read {what} file '{path}': {exc.strerror or exc}") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise error(f"{path}: not valid TOML: {exc}") from None
+    if table not in data:
+        raise error(f"{path}: {table}: missing [{table}] table")
+    extra = sorted(set(data) - {table})
+    if extra:
+        raise error(f"{path}: {extra[0]}: unknown top-level key (a {what} file holds one [{table}] table)")
+    return data[table]
