@@ -144,7 +144,7 @@ def rl_curve_plot(out: dict, directory: str | Path) -> list[Path]:
     groups: dict[str, list[dict]] = {}
     for r in out["runs"]:
         start = "from scratch" if r["from_scratch"] else f"with {r.get('demos', '?')} demos"
-        label = f"{r['algo'].upper()} {start}"
+        label = f"{r['algo'].upper()} {start}" + (f" ({r['variant']})" if r.get("variant") else "")
         groups.setdefault(label, []).append(r)
     fig, ax = plt.subplots(figsize=(6.4, 4.0))
     for (label, runs), colour in zip(groups.items(), plt.rcParams["axes.prop_cycle"].by_key()["color"], strict=False):

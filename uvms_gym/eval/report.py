@@ -165,6 +165,7 @@ def _rl_lines(json_path: str | Path, readme: str | Path, plots_dir: str | None) 
         if not c:
             continue
         start = "from scratch" if r["from_scratch"] else f"{r.get('demos', '?')} demos (BC)"
+        start += f" ({r['variant']})" if r.get("variant") else ""
         lines.append(
             f"| {r['algo']} | {start} | {r['seed']} | {c[-1]['steps']} | {_pct(c[0]['success_rate'])} "
             f"| {_pct(max(p['success_rate'] for p in c))} | {_pct(c[-1]['success_rate'])} |"

@@ -32,6 +32,7 @@ __all__ = [
     "SHIPPED_AGENT",
     "baselines",
     "ship_agent",
+    "select_best",
 ]
 
 RL_ALGOS = ("ppo", "sac", "td3")
@@ -535,7 +536,7 @@ def _baseline_run(args: tuple) -> dict:
     import torch
 
     torch.set_num_threads(1)
-    env_id, algo, steps, seed, run_dir, n_demos, eval_freq, eval_episodes = args
+    env_id, algo, steps, seed, run_dir, n_demos, eval_freq, eval_episodes, *hp = args
     s = train(
         env_id,
         algo,
@@ -543,6 +544,7 @@ def _baseline_run(args: tuple) -> dict:
         seed,
         run_dir,
         demos=n_demos,
+        hyperparams=hp[0] if hp else None,
         eval_freq=eval_freq,
         eval_episodes=eval_episodes,
         progress_bar=False,
@@ -578,14 +580,18 @@ def baselines(
     ship: str | Path | None = None,
     jobs: int = 1,
     command: str | None = None,
+    conditions: list[tuple] | None = None,
 ) -> dict:
     """From-scratch and with-demos runs of ``algo`` per seed; the curves JSON; the best agent exported.
 
-    ``jobs`` runs go in parallel (processes, one torch thread each). The best agent (highest
-    curve success, then return; its ``bc_model.zip`` when the best evaluation came before any RL
-    step, else the EvalCallback's ``best_model.zip``) is evaluated on ``heldout_episodes`` seeds
-    from 100_000 (disjoint from training, demo and eval seeds) and, with ``ship`` (a path stem,
-    e.g. ``uvms_gym/data/policies/valveturn_v1``), exported pickle-free with those numbers on its card.
+    ``conditions``: (demos, hyperparameter YAML or None for the default[, env steps instead of
+    ``steps``]) per run of each seed; default ``[(0, None), (demos, None)]``. ``jobs`` runs go in
+    parallel (processes, one torch thread each). The best agent (:func:`select_best`: highest
+    curve success, ties by 100 validation seeds; its ``bc_model.zip`` when the best evaluation came
+    before any RL step, else the EvalCallback's ``best_model.zip``) is evaluated on
+    ``heldout_episodes`` seeds from 100_000 (disjoint from training, demo, eval and validation
+    seeds) and, with ``ship`` (a path stem, e.g. ``uvms_gym/data/policies/valveturn_v1``),
+    exported pickle-free with those numbers on its card.
     """
     from concurrent.futures import ProcessPoolExecutor
     from multiprocessing import get_context
@@ -593,17 +599,30 @@ def baselines(
     out = Path(out)
     env_id = "uvms_gym/ValveTurn-v1"
     t0 = time.perf_counter()
+    conditions = [
+        (c[0], c[1], c[2] if len(c) > 2 and c[2] else steps) for c in conditions or [(0, None), (demos, None)]
+    ]
     tasks = [
-        (env_id, algo, steps, seed, str(out / f"{algo}_s{seed}_d{n_demos}"), n_demos, eval_freq, eval_episodes)
+        (
+            env_id,
+            algo,
+            n_steps,
+            seed,
+            str(out / (f"{algo}_s{seed}_d{n_demos}" + (f"_{Path(hp).stem}" if hp else ""))),
+            n_demos,
+            eval_freq,
+            eval_episodes,
+            hp,
+        )
         for seed in seeds
-        for n_demos in (0, demos)
+        for n_demos, hp, n_steps in conditions
     ]
     if jobs > 1:
         with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn")) as pool:
             summaries = list(pool.map(_baseline_run, tasks))
     else:
         summaries = [_baseline_run(t) for t in tasks]
-    runs, best = [], None
+    runs, candidates = [], []
     for task, s in zip(tasks, summaries, strict=True):
         runs.append(
             {
@@ -611,20 +630,23 @@ def baselines(
                 "seed": s["seed"],
                 "from_scratch": s["demos"] == 0,
                 "demos": s["demos"],
+                "steps": s["steps"],
+                "hyperparams_file": Path(task[8]).name if task[8] else f"valveturn_{algo}.yml",
+                "variant": Path(task[8]).stem if task[8] else None,
+                "hyperparams": s["hyperparams"],
                 "curve": s["curve"],
                 "wall_time_s": s["wall_time_s"],
                 "cpu_time_s": s["cpu_time_s"],
             }
         )
-        key = (s["best"]["success_rate"] or 0.0, s["best"]["mean_return"])
-        if best is None or key > best[0]:
-            best = (key, s, Path(task[4]))
+        candidates.append((s, Path(task[4])))
     result = {
         "env": env_id,
         "algo": algo,
         "steps_per_run": steps,
         "eval": {"freq_env_steps": eval_freq, "episodes": eval_episodes, "seeds_from": "10_000 + seed"},
         "demos": demos,
+        "conditions": [[n, Path(hp).name if hp else None, n_steps] for n, hp, n_steps in conditions],
         "meta": {
             "command": command or f"baselines(algo={algo!r}, steps={steps}, seeds={tuple(seeds)}, demos={demos})",
             "machine": _machine(),
@@ -633,18 +655,60 @@ def baselines(
         },
         "runs": runs,
     }
-    if best is not None:
-        _, s, run_dir = best
-        bc_only = s["best"]["steps"] == 0 and s["demos"]  # the best evaluation came before any RL step
-        model_file = run_dir / ("bc_model.zip" if bc_only else "best_model.zip")
-        if not model_file.is_file():
-            model_file = run_dir / "model.zip"
+    if candidates:
+        s, model_file, selection = select_best(candidates, algo)
+        result["selection"] = selection
         result["best"] = ship_agent(model_file, algo, s, heldout_episodes, ship)
     result["meta"]["wall_time_s"] = round(time.perf_counter() - t0, 1)
     if curves_json:
         Path(curves_json).parent.mkdir(parents=True, exist_ok=True)
         Path(curves_json).write_text(json.dumps(result, indent=1), encoding="utf-8")
     return result
+
+
+VALIDATION_SEEDS_FROM = 50_000  # model selection; the held-out report uses seeds from 100_000
+
+
+def _best_model_file(s: dict, run_dir: Path) -> Path:
+    bc_only = s["best"]["steps"] == 0 and s["demos"]  # the best evaluation came before any RL step
+    model_file = run_dir / ("bc_model.zip" if bc_only else "best_model.zip")
+    return model_file if model_file.is_file() else run_dir / "model.zip"
+
+
+def select_best(candidates: list[tuple[dict, Path]], algo: str, validation_episodes: int = 100):
+    """The run (summary, run dir) whose best model to ship: highest eval-curve success; ties by validation.
+
+    The curve's evaluations are ``eval_episodes`` (10) episodes, so several runs tie at the top;
+    each tied run's model then plays ``validation_episodes`` seeds from ``VALIDATION_SEEDS_FROM``
+    (disjoint from training, demo, eval and held-out seeds) and the highest success, then return,
+    wins. Returns (summary, model file, a record of the selection).
+    """
+    from stable_baselines3 import PPO, SAC, TD3
+
+    top = max(s["best"]["success_rate"] or 0.0 for s, _ in candidates)
+    tied = [(s, d) for s, d in candidates if (s["best"]["success_rate"] or 0.0) == top]
+    record = {"rule": "eval-curve success, ties by validation", "curve_success": top, "tied": []}
+    if len(tied) == 1:
+        s, d = tied[0]
+        record["tied"].append({"run": d.name, "model": _best_model_file(s, d).name})
+        return s, _best_model_file(s, d), record
+    scored = []
+    for s, d in tied:
+        f = _best_model_file(s, d)
+        model = {"ppo": PPO, "sac": SAC, "td3": TD3}[algo].load(f, device="cpu")
+        v = _evaluate_model(model, s["env"], validation_episodes, VALIDATION_SEEDS_FROM, s.get("env_kwargs", {}))
+        record["tied"].append(
+            {
+                "run": d.name,
+                "model": f.name,
+                "validation_success": v["success_rate"],
+                "validation_return": v["mean_return"],
+            }
+        )
+        scored.append(((v["success_rate"], v["mean_return"]), s, f))
+    record.update(validation_episodes=validation_episodes, validation_seeds_from=VALIDATION_SEEDS_FROM)
+    _, s, f = max(scored, key=lambda x: x[0])
+    return s, f, record
 
 
 def ship_agent(model_file: str | Path, algo: str, summary: dict, heldout_episodes: int = 100, ship=None) -> dict:
@@ -656,7 +720,11 @@ def ship_agent(model_file: str | Path, algo: str, summary: dict, heldout_episode
     model = {"ppo": PPO, "sac": SAC, "td3": TD3}[algo].load(model_file, device="cpu")
     c0 = _cpu_seconds()
     held = _evaluate_model(model, env_id, heldout_episodes, 100_000, summary.get("env_kwargs", {}))
-    rl_steps = 0 if model_file.name == "bc_model.zip" else summary["steps"]
+    rl_steps = summary["steps"]
+    if model_file.name == "bc_model.zip":
+        rl_steps = 0
+    elif model_file.name == "best_model.zip" and len(summary["curve"]) > 1:  # EvalCallback: the first best return
+        rl_steps = max(summary["curve"][1:], key=lambda c: c["mean_return"])["steps"]
     out = {
         "run": model_file.parent.name,
         "model": model_file.name,
@@ -697,6 +765,13 @@ def ship_agent(model_file: str | Path, algo: str, summary: dict, heldout_episode
     return out
 
 
+def _condition(text: str) -> tuple[int, str | None, int | None]:
+    parts = text.split(":")
+    if not 1 <= len(parts) <= 3 or not parts[0].isdigit() or (len(parts) == 3 and not parts[2].isdigit()):
+        raise SystemExit(f"--condition: expected DEMOS[:YAML[:STEPS]], got {text!r}")
+    return int(parts[0]), (parts[1] or None) if len(parts) > 1 else None, int(parts[2]) if len(parts) == 3 else None
+
+
 def _main(argv: list[str] | None = None) -> int:
     """``python -m uvms_gym.train.rl baselines|ship``: the curves JSON and the shipped agent from the command line."""
     import argparse
@@ -717,6 +792,12 @@ def _main(argv: list[str] | None = None) -> int:
     b.add_argument("--curves-json")
     b.add_argument("--ship", help="path stem of the exported best agent (.json card + .npz)")
     b.add_argument("--jobs", type=int, default=1)
+    b.add_argument(
+        "--condition",
+        action="append",
+        metavar="DEMOS[:YAML[:STEPS]]",
+        help="a run per seed with DEMOS demos (a hyperparameter YAML, its env steps); repeatable; default: 0, --demos",
+    )
     s = sub.add_parser("ship", help=ship_agent.__doc__.split("\n")[0])
     s.add_argument("--model", required=True, help="an SB3 .zip inside an rl-train output directory (its summary.json)")
     s.add_argument("--heldout-episodes", type=int, default=100)
@@ -741,6 +822,7 @@ def _main(argv: list[str] | None = None) -> int:
         a.ship,
         a.jobs,
         command="python -m uvms_gym.train.rl " + " ".join(argv),
+        conditions=[_condition(c) for c in a.condition or []],
     )
     print(json.dumps({"best": res.get("best"), "wall_time_s": res["meta"]["wall_time_s"]}))
     return 0

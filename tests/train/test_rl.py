@@ -82,10 +82,74 @@ def test_expert_evaluation_succeeds():
     assert out["success_rate"] == 1.0 and out["mean_return"] > 20
 
 
-def test_shipped_agent_loads_without_unpickling_and_succeeds():
-    try:
-        agent = NumpyAgent.load("shipped")
-    except ValueError as exc:
-        pytest.skip(f"no shipped agent in this checkout ({exc})")
-    out = evaluate(agent, episodes=3, seed=123)
-    assert out["success_rate"] >= 2 / 3
+def _no_unpickling(monkeypatch):
+    import pickle
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("the shipped agent must load without unpickling")
+
+    for name in ("load", "loads", "Unpickler"):
+        monkeypatch.setattr(pickle, name, refuse)
+
+
+def test_shipped_agent_loads_without_unpickling_and_succeeds(monkeypatch):
+    _no_unpickling(monkeypatch)
+    agent = NumpyAgent.load("shipped")
+    card = agent.card
+    assert card["env"] == "uvms_gym/ValveTurn-v1" and card["algo"] in ("ppo", "sac", "td3")
+    assert card["metrics"]["heldout_episodes"] == 100 and card["metrics"]["success_rate"] >= 0.9
+    assert {"rl_steps", "seeds", "cpu_time_s", "demos"} <= set(card["training"])
+    seed = card["metrics"]["heldout_seeds_from"]  # one short seeded held-out episode
+    failures = set(card["metrics"].get("failed_seeds", []))
+    seed = next(s for s in range(seed, seed + 100) if s not in failures)
+    out = evaluate(agent, episodes=1, seed=seed)
+    assert out["success_rate"] == 1.0 and out["episodes"][0]["length"] < 300
+
+
+def test_shipped_agent_refuses_tampered_files(tmp_path):
+    from importlib import resources
+
+    src = resources.files("uvms_gym") / "data" / "policies"
+    for name in ("valveturn_v1.json", "valveturn_v1.npz"):
+        (tmp_path / name).write_bytes((src / name).read_bytes())
+    card = tmp_path / "valveturn_v1.json"
+    assert NumpyAgent.load(card).card["card_sha256"] == NumpyAgent.load("shipped").card["card_sha256"]
+    raw = bytearray((tmp_path / "valveturn_v1.npz").read_bytes())
+    raw[len(raw) // 2] ^= 0x10
+    (tmp_path / "valveturn_v1.npz").write_bytes(bytes(raw))
+    with pytest.raises(ValueError, match="weights_sha256"):
+        NumpyAgent.load(card)
+    (tmp_path / "valveturn_v1.npz").write_bytes((src / "valveturn_v1.npz").read_bytes())
+    edited = json.loads(card.read_text())
+    edited["metrics"]["heldout_episodes"] += 900  # a card claiming more evaluation than was done
+    card.write_text(json.dumps(edited))
+    with pytest.raises(ValueError, match="card_sha256"):
+        NumpyAgent.load(card)
+
+
+def test_rl_eval_shipped(tmp_path, capsys):
+    report = tmp_path / "eval.json"
+    seed = NumpyAgent.load("shipped").card["metrics"]["heldout_seeds_from"]
+    assert main(["rl-eval", "--agent", "shipped", "--episodes", "1", "--seed", str(seed), "--json", str(report)]) == 0
+    assert json.loads(report.read_text())["episodes"][0]["seed"] == seed
+    capsys.readouterr()
+
+
+def test_report_block_and_learning_curve_figure(tmp_path):
+    from uvms_gym.eval.report import markers, update_readme
+
+    curve = [{"steps": t, "success_rate": r, "mean_return": 10 * r} for t, r in ((0, 0.0), (100, 0.5), (200, 0.6))]
+    runs = [
+        {"algo": "ppo", "seed": s, "from_scratch": d == 0, "demos": d, "curve": curve} for s in (0, 1) for d in (0, 5)
+    ]
+    data = {"env": "uvms_gym/ValveTurn-v1", "meta": {"command": "make rl-baselines", "wall_time_s": 60}, "runs": runs}
+    (tmp_path / "c.json").write_text(json.dumps(data))
+    readme = tmp_path / "README.md"
+    begin, end = markers("rl")
+    readme.write_text(f"a\n{begin}\nold\n{end}\nb\n")
+    update_readme(tmp_path / "c.json", readme, "figs", block="rl")
+    text = readme.read_text()
+    assert "old" not in text and "make rl-baselines" in text and "| ppo | 5 demos (BC) | 1 | 200 |" in text
+    assert (
+        "![RL learning curves](figs/learning_curves.png)" in text and (tmp_path / "figs/learning_curves.png").is_file()
+    )
