@@ -110,8 +110,8 @@ results: $(STAMP)
 	$(UG) report --json docs/results/warm_200_compiled.json --readme README.md --block warm-compiled
 	$(UG) report --json docs/results/paths_50_compiled.json --readme README.md --block paths-compiled
 
-# ValveTurn-v1 RL baselines and the shipped agent (uvms_gym.train.rl; about 45 minutes on 2 cores,
-# 2 runs at a time): PPO, seeds 0-2, from scratch and with 20 expert demos (behaviour cloning, then
+# ValveTurn-v1 RL baselines and the shipped agent (uvms_gym.train.rl; about 25 minutes on 2 shared
+# cores, 2 runs at a time): PPO, seeds 0-2, from scratch and with 20 expert demos (behaviour cloning, then
 # valveturn_ppo.yml), 120k env steps each; with 100 demos and valveturn_ppo_finetune.yml (lower
 # learning rate, clip 0.05, target KL, critic warm-up), 60k. Curves -> docs/results/rl_valveturn.json,
 # the README's `rl` block and docs/figures/rl/learning_curves.png. The best run's model by its eval

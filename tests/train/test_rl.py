@@ -153,3 +153,26 @@ def test_report_block_and_learning_curve_figure(tmp_path):
     assert (
         "![RL learning curves](figs/learning_curves.png)" in text and (tmp_path / "figs/learning_curves.png").is_file()
     )
+
+
+def test_ppo_critic_warmup_keeps_the_clone(tmp_path):
+    """valveturn_ppo_finetune.yml: during vf_warmup_steps only the critic learns; the cloned actor is untouched."""
+    from importlib import resources
+
+    from stable_baselines3 import PPO
+
+    from uvms_gym.train.rl import train
+
+    yml = resources.files("uvms_gym") / "train" / "hyperparams" / "valveturn_ppo_finetune.yml"
+    hp = load_rl_hyperparams("ppo", "uvms_gym/ValveTurn-v1", str(yml))
+    assert hp["vf_warmup_steps"] > hp["n_steps"] and hp["learning_rate"] < 3e-4
+    s = train(
+        "uvms_gym/ValveTurn-v1", "ppo", 300, 0, tmp_path, demos=2, hyperparams=str(yml), eval_freq=10**6,
+        eval_episodes=1, progress_bar=False,
+    )  # fmt: skip
+    assert s["steps"] == 300 and s["demos"] == 2
+    before = PPO.load(tmp_path / "bc_model.zip", device="cpu").policy.state_dict()
+    after = PPO.load(tmp_path / "model.zip", device="cpu").policy.state_dict()
+    for k in before:
+        same = bool((before[k] == after[k]).all())
+        assert same == (not k.startswith(("mlp_extractor.value_net", "value_net"))), k
