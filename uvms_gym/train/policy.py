@@ -95,7 +95,8 @@ def _deterministic(model, algo: str, obs_t):
     return model.policy.action_net(latent).clamp(-1.0, 1.0)
 
 
-def _behaviour_clone(model, algo, obs, acts, epochs, batch_size, lr, seed) -> list[float]:
+def behaviour_clone(model, algo, obs, acts, epochs, batch_size, lr, seed) -> list[float]:
+    """Fit the SB3 actor's deterministic action to ``acts`` (MSE, Adam); the per-epoch losses."""
     import torch
 
     params = model.actor.parameters() if algo in ("td3", "sac") else model.policy.parameters()
@@ -120,19 +121,19 @@ def _behaviour_clone(model, algo, obs, acts, epochs, batch_size, lr, seed) -> li
 
 
 def _make_model(algo: str, env, hp: dict, seed: int, log_dir: str | None):
+    """An SB3 model from rl-zoo3-style hyperparameters (``bc``, ``noise_*`` and ``vf_warmup_steps`` are ours)."""
+    import torch.nn as nn
     from stable_baselines3 import PPO, SAC, TD3
     from stable_baselines3.common.noise import NormalActionNoise
 
-    kwargs = {k: v for k, v in hp.items() if k not in ("n_timesteps", "policy", "bc", "noise_type", "noise_std")}
+    extensions = ("n_timesteps", "policy", "bc", "noise_type", "noise_std", "vf_warmup_steps")
+    kwargs = {k: v for k, v in hp.items() if k not in extensions}
     if algo == "td3":
         n = env.action_space.shape[0]
-        kwargs["action_noise"] = NormalActionNoise(np.zeros(n), hp.get("noise_std", 0.1) * np.ones(n))
+        kwargs["action_noise"] = NormalActionNoise(np.zeros(n), float(hp.get("noise_std", 0.1)) * np.ones(n))
+    # ReLU everywhere (SB3's default for TD3/SAC): the exported numpy actor (export_actor) assumes it.
+    kwargs["policy_kwargs"] = dict(kwargs.get("policy_kwargs", {}), activation_fn=nn.ReLU)
     cls = {"td3": TD3, "sac": SAC, "ppo": PPO}[algo]
-    if algo == "ppo":
-        kwargs.setdefault("policy_kwargs", {})
-        import torch.nn as nn
-
-        kwargs["policy_kwargs"] = dict(kwargs["policy_kwargs"], activation_fn=nn.ReLU)
     return cls(
         hp.get("policy", "MlpPolicy"), env, seed=seed, device="cpu", tensorboard_log=log_dir, verbose=0, **kwargs
     )
@@ -255,7 +256,7 @@ def train_policy(
         train_rows, val_rows = rows[:-n_val], rows[-n_val:]
         obs, acts, rewards = expert_arrays(train_rows, base_env)
         bc = hp.get("bc", {})
-        losses = _behaviour_clone(
+        losses = behaviour_clone(
             model,
             algo,
             obs,

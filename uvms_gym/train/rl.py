@@ -19,6 +19,9 @@ from pathlib import Path
 
 import numpy as np
 
+from ..policies.warm_start import card_sha256
+from .policy import _make_model, behaviour_clone
+
 __all__ = [
     "RL_ALGOS",
     "SetpointExpert",
@@ -126,39 +129,19 @@ def collect_demos(env_id: str, episodes: int, seed: int, env_kwargs: dict | None
 
 
 # ------------------------------------------------------------------------------------ train
-def _deterministic(model, algo: str, obs_t):
-    if algo == "td3":
-        return model.actor(obs_t)
-    if algo == "sac":
-        return model.actor(obs_t, deterministic=True)
-    latent = model.policy.mlp_extractor.forward_actor(
-        model.policy.extract_features(obs_t, model.policy.pi_features_extractor)
-    )
-    return model.policy.action_net(latent).clamp(-1.0, 1.0)
-
-
 def _behaviour_clone(model, algo: str, obs, acts, bc: dict, seed: int) -> float:
     """MSE of the deterministic actor to the expert's actions; returns the final epoch's loss."""
-    import torch
-
-    params = model.actor.parameters() if algo in ("td3", "sac") else model.policy.parameters()
-    opt = torch.optim.Adam(params, lr=float(bc.get("learning_rate", 1e-3)))
-    gen = torch.Generator().manual_seed(seed)
-    X, Y = torch.as_tensor(obs), torch.as_tensor(acts)
-    batch, loss_mean = int(bc.get("batch_size", 256)), float("nan")
-    for _ in range(int(bc.get("epochs", 50))):
-        perm, total = torch.randperm(len(X), generator=gen), 0.0
-        for i in range(0, len(X), batch):
-            idx = perm[i : i + batch]
-            loss = torch.mean((_deterministic(model, algo, X[idx]) - Y[idx]) ** 2)
-            opt.zero_grad()
-            loss.backward()
-            opt.step()
-            total += float(loss.detach()) * len(idx)
-        loss_mean = total / len(X)
-    if algo == "td3":
-        model.actor_target.load_state_dict(model.actor.state_dict())
-    return loss_mean
+    losses = behaviour_clone(
+        model,
+        algo,
+        obs,
+        acts,
+        int(bc.get("epochs", 50)),
+        int(bc.get("batch_size", 256)),
+        float(bc.get("learning_rate", 1e-3)),
+        seed,
+    )
+    return losses[-1] if losses else float("nan")
 
 
 def _fill_replay_buffer(model, demos: dict, n_envs: int) -> int:
@@ -175,24 +158,6 @@ def _fill_replay_buffer(model, demos: dict, n_envs: int) -> int:
             [{} for _ in range(n_envs)],
         )
     return n
-
-
-def _make_model(algo: str, venv, hp: dict, seed: int, log_dir: str | None):
-    import torch.nn as nn
-    from stable_baselines3 import PPO, SAC, TD3
-    from stable_baselines3.common.noise import NormalActionNoise
-
-    extensions = ("n_timesteps", "policy", "bc", "noise_type", "noise_std", "vf_warmup_steps")
-    kwargs = {k: v for k, v in hp.items() if k not in extensions}
-    if algo == "td3":
-        n = venv.action_space.shape[0]
-        kwargs["action_noise"] = NormalActionNoise(np.zeros(n), float(hp.get("noise_std", 0.1)) * np.ones(n))
-    # ReLU everywhere: the exported numpy actor (export_actor) assumes it.
-    kwargs["policy_kwargs"] = dict(kwargs.get("policy_kwargs", {}), activation_fn=nn.ReLU)
-    cls = {"ppo": PPO, "sac": SAC, "td3": TD3}[algo]
-    return cls(
-        hp.get("policy", "MlpPolicy"), venv, seed=seed, device="cpu", tensorboard_log=log_dir, verbose=0, **kwargs
-    )
 
 
 def _make_env(env_id: str, **env_kwargs):
@@ -461,11 +426,6 @@ def _resolve_agent(agent, env):
 
 
 # ----------------------------------------------------------------------------------- export
-def _card_sha256(card: dict) -> str:
-    body = {k: v for k, v in card.items() if k != "card_sha256"}
-    return hashlib.sha256(json.dumps(body, sort_keys=True, separators=(",", ":")).encode("utf-8")).hexdigest()
-
-
 def export_agent(model, algo: str, path: str | Path, card_extra: dict | None = None) -> Path:
     """Write ``path``.npz (layer weights W0, b0, W1, ...) and ``path``.json (card with both SHA-256); returns the card path."""
     from .policy import export_actor
@@ -486,7 +446,7 @@ def export_agent(model, algo: str, path: str | Path, card_extra: dict | None = N
         "weights_sha256": hashlib.sha256(npz.read_bytes()).hexdigest(),
         **(card_extra or {}),
     }
-    card["card_sha256"] = _card_sha256(card)
+    card["card_sha256"] = card_sha256(card)
     card_path = path.with_suffix(".json")
     card_path.write_text(json.dumps(card, indent=1, sort_keys=True), encoding="utf-8")
     return card_path
@@ -508,7 +468,7 @@ class NumpyAgent:
         card = json.loads(path.read_text(encoding="utf-8"))
         if not isinstance(card, dict) or card.get("format") != CARD_FORMAT:
             raise ValueError(f"agent: {path} is not a {CARD_FORMAT} card")
-        if _card_sha256(card) != card.get("card_sha256"):
+        if card_sha256(card) != card.get("card_sha256"):
             raise ValueError(f"agent: {path}: the card does not match its card_sha256 (edited or corrupted)")
         npz = path.with_name(card["weights_file"])
         raw = npz.read_bytes()
