@@ -104,7 +104,10 @@ results: $(STAMP)
 	$(PY) -m uvms_gym.eval.env_speed --tasks 20 --json docs/results/env_speed.json
 	$(UG) report --json docs/results/warm_200.json --readme README.md --plots docs/figures/warm --block warm
 	$(UG) report --json docs/results/paths_50.json --readme README.md --plots docs/figures/paths --block paths
-	$(UG) benchmark --tasks docs/results/tasks_200.json --starts cold,policy,nearest --solvers ipopt --workers 1 \
+	$(UG) benchmark --tasks docs/results/tasks_200.json --starts cold,policy,nearest --solvers ipopt,auto --workers 1 \
+		--repeat 3 --json docs/results/auto_200.json --quiet
+	$(UG) report --json docs/results/auto_200.json --readme README.md --plots docs/figures/auto --block auto
+	$(UG) benchmark --tasks docs/results/tasks_200.json --starts cold,policy,nearest --solvers ipopt,auto --workers 1 \
 		--compiled --repeat 3 --json docs/results/warm_200_compiled.json --quiet
 	$(UG) benchmark-paths --n 50 --seed 0 --steps 50 --compiled --json docs/results/paths_50_compiled.json --quiet
 	$(UG) report --json docs/results/warm_200_compiled.json --readme README.md --block warm-compiled
