@@ -2,7 +2,6 @@
 and a cache that heals itself when a library in it is damaged."""
 
 import json
-import logging
 import os
 import subprocess
 import sys
@@ -12,6 +11,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
+from tests.cache_helpers import codegen_warnings, replace_bytes
 from uvms_gym import codegen
 
 
@@ -125,17 +125,6 @@ def _only_library(cache, pattern="uvms_test_fun_*.so") -> Path:
     return lib
 
 
-def _replace(lib: Path, data: bytes) -> None:
-    """Overwrite ``lib`` by a rename, as a bad copy or a sync tool would."""
-    tmp = lib.with_name(lib.name + ".damage")
-    tmp.write_bytes(data)
-    os.replace(tmp, lib)
-
-
-def _warnings(caplog) -> list[str]:
-    return [r.getMessage() for r in caplog.records if r.name == "uvms_gym.codegen" and r.levelno >= logging.WARNING]
-
-
 def _solve(nlp_or_path):
     solver = ca.nlpsol("t", "ipopt", nlp_or_path, {"ipopt.print_level": 0, "print_time": False})
     res = solver(x0=[-1.0, 2.0], p=10.0, lbg=-1.0, ubg=1.0)
@@ -164,12 +153,12 @@ def test_a_truncated_library_is_rebuilt_not_loaded(cache):
 def test_a_garbage_library_is_rebuilt_with_one_warning(cache, caplog):
     assert _probe(cache)[0] == 0
     lib = _only_library(cache)
-    _replace(lib, b"not a shared library\n" * 400)
+    replace_bytes(lib, b"not a shared library\n" * 400)
     fun = _function()
     fast = codegen.compiled(fun)
     assert fast.is_a("External")
     np.testing.assert_array_equal(np.asarray(fast(_X, _P)), np.asarray(fun(_X, _P)))
-    (warning,) = _warnings(caplog)
+    (warning,) = codegen_warnings(caplog)
     assert lib.name in warning and "rebuilt" in warning
     assert lib.read_bytes()[:4] == b"\x7fELF"
 
@@ -185,7 +174,7 @@ def test_a_library_without_its_hash_record_is_rebuilt(cache, caplog):
     fast = codegen.compiled(fun)
     assert fast.is_a("External")
     np.testing.assert_array_equal(np.asarray(fast(_X, _P)), np.asarray(fun(_X, _P)))
-    (warning,) = _warnings(caplog)
+    (warning,) = codegen_warnings(caplog)
     assert "no hash record" in warning and "rebuilt" in warning
     assert lib.stat().st_ino != inode and record.is_file()  # replaced, not trusted
 
@@ -198,7 +187,7 @@ def test_a_library_that_never_loads_falls_back_once_and_is_not_kept(cache, monke
     monkeypatch.setenv("CC", str(fake))
     fun = _function("uvms_test_never_loads")
     assert codegen.compiled(fun) is fun
-    (warning,) = _warnings(caplog)
+    (warning,) = codegen_warnings(caplog)
     assert "loading" in warning and "virtual machine" in warning
     assert not list((cache / "codegen").glob("*.so"))  # nothing left for the next process to load
 
@@ -208,10 +197,10 @@ def test_a_garbage_nlp_library_is_rebuilt(cache, caplog):
     code, out, err = _probe(cache, "nlp")
     assert code == 0, err
     path = Path(out["path"])
-    _replace(path, b"\x7fELF" + b"\0" * 4000)
+    replace_bytes(path, b"\x7fELF" + b"\0" * 4000)
     again = codegen.compiled_nlp("uvms_test_nlp", _tiny_nlp())
     assert again == str(path)
-    (warning,) = _warnings(caplog)
+    (warning,) = codegen_warnings(caplog)
     assert path.name in warning and "rebuilt" in warning
     x, iters = _solve(again)
     x_ref, iters_ref = _solve(_tiny_nlp())
@@ -226,11 +215,11 @@ def test_hover_problem_checks_its_nlp_library_before_every_solver(spec, cache, c
     problem = HoverProblem(spec, compiled=True)
     problem.nlp = _tiny_nlp()  # stands in for the hovering NLP: compiled in a second rather than ten
     path = problem.nlp_source()
-    assert isinstance(path, str) and not _warnings(caplog)
-    _replace(Path(path), b"garbage" * 1000)  # damaged after the problem compiled it
+    assert isinstance(path, str) and not codegen_warnings(caplog)
+    replace_bytes(Path(path), b"garbage" * 1000)  # damaged after the problem compiled it
     again = problem.nlp_source()
     assert again == path and Path(again).read_bytes()[:4] == b"\x7fELF"
-    (warning,) = _warnings(caplog)
+    (warning,) = codegen_warnings(caplog)
     assert "rebuilt" in warning
     x, iters = _solve(again)
     x_ref, iters_ref = _solve(_tiny_nlp())
@@ -245,11 +234,11 @@ def test_a_garbage_chord_library_is_rebuilt(cache, caplog):
     code, out, err = _probe(cache, "chord")
     assert code == 0 and out["chord"], err
     lib = _only_library(cache, "uvms_test_residual_chord_*.so")
-    _replace(lib, b"\x7fELF" + b"garbage" * 500)
+    replace_bytes(lib, b"\x7fELF" + b"garbage" * 500)
     residual = _tiny_residual()
     chord = chord_library(residual)
     assert chord is not None
-    (warning,) = _warnings(caplog)
+    (warning,) = codegen_warnings(caplog)
     assert lib.name in warning and "rebuilt" in warning
     z, P, lam = [0.4, -0.3], [0.2], [1.5]
     np.testing.assert_array_equal(np.asarray(chord.residual()(z, P, lam)), np.asarray(residual(z, P, lam)))

@@ -6,16 +6,15 @@ of the kernel already built in the user's cache; they never damage the user's ca
 """
 
 import hashlib
-import logging
 import os
 import shutil
 import subprocess
 import sys
-from pathlib import Path
 from types import SimpleNamespace
 
 import pytest
 
+from tests.cache_helpers import codegen_warnings, replace_bytes
 from tests.test_codegen import _function, _tiny_nlp
 from uvms_gym import codegen
 from uvms_gym.optim import _fastverify
@@ -48,24 +47,13 @@ def stub_kernel(tmp_path, monkeypatch):
     return tmp_path
 
 
-def _replace(lib: Path, data: bytes) -> None:
-    """Overwrite by a rename: this process may have the old file mapped."""
-    tmp = lib.with_name(lib.name + ".damage")
-    tmp.write_bytes(data)
-    os.replace(tmp, lib)
-
-
-def _warnings(caplog) -> list[str]:
-    return [r.getMessage() for r in caplog.records if r.name == "uvms_gym.codegen" and r.levelno >= logging.WARNING]
-
-
 def test_a_damaged_kernel_is_not_loaded_and_build_repairs_it(stub_kernel, caplog):
     path = _fastverify.build()
-    _replace(path, b"not a shared library\n" * 200)
+    replace_bytes(path, b"not a shared library\n" * 200)
     assert not _fastverify.available()  # the Python checks stand in
-    (warning,) = _warnings(caplog)
+    (warning,) = codegen_warnings(caplog)
     assert path.name in warning and "uvms-gym build" in warning
-    assert not _fastverify.available() and len(_warnings(caplog)) == 1  # once per process
+    assert not _fastverify.available() and len(codegen_warnings(caplog)) == 1  # once per process
     assert _fastverify.build() == path  # rebuilt, not returned as it was
     assert path.read_bytes()[:4] == b"\x7fELF" and codegen.check_library(path) is None
     assert _fastverify.available()
@@ -115,8 +103,8 @@ def test_build_command_reports_and_repairs_damaged_libraries(stub_kernel, monkey
     (kernel,) = root.glob("uvms_verify_ext_*.so")
     (nlp,) = root.glob("uvms_hover_nlp_*.so")
     (fun,) = root.glob("uvms_test_fun_*.so")
-    _replace(kernel, kernel.read_bytes()[:1000])
-    _replace(nlp, b"garbage" * 100)
+    replace_bytes(kernel, kernel.read_bytes()[:1000])
+    replace_bytes(nlp, b"garbage" * 100)
     fun.with_name(fun.name + ".sha256").unlink(missing_ok=True)
     stale = root / "uvms_other_0123456789abcdef.so"  # damaged, and nothing here builds it
     stale.write_bytes(b"garbage")
