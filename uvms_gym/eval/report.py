@@ -198,7 +198,9 @@ def update_readme(
         if begin not in text or end not in text:
             raise ValueError(f"{readme}: no '{block}' block (add the lines '{begin}' and '{end}')")
         head, rest = text.split(begin, 1)
-        Path(readme).write_text(head + "\n".join([begin, "", *closed_loop, end]) + rest.split(end, 1)[1], encoding="utf-8")
+        Path(readme).write_text(
+            head + "\n".join([begin, "", *closed_loop, end]) + rest.split(end, 1)[1], encoding="utf-8"
+        )
         return
     rl = _rl_lines(json_path, readme, plots_dir)
     if rl is not None:
