@@ -604,6 +604,9 @@ def main(argv: list[str] | None = None) -> int:
             if isinstance(value, str):  # (--json is a flag on some commands, a path on others)
                 _check_output(flag, value, kind)
         return args.func(args)
+    except BrokenPipeError:  # the reader went away (`uvms-gym spec | head`): stop quietly, as Unix tools do
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
     except (CLIError, SpecError, ValueError, OSError) as exc:
         print(f"uvms-gym: error: {exc}", file=sys.stderr)
         return 2
