@@ -64,3 +64,13 @@ def test_the_problem_and_the_env_use_the_scene_of_the_file(tmp_path, spec):
     assert info["seabed_violation"] > 0.0
     with pytest.raises(ValueError, match="scene: unknown scene 'nowhere'"):
         gym.make("uvms_gym/HoverConfig-v1", spec=spec, scene="nowhere")
+
+
+def test_shipped_scenes_resolve_by_name():
+    from uvms_gym.scene import get_scene, scene_names
+
+    assert {"valve_panel", "bluerov2_heavy_alpha5"} <= set(scene_names())
+    small = get_scene("bluerov2_heavy_alpha5")
+    assert small.name == "bluerov2_heavy_alpha5" and small.seabed_z < get_scene("valve_panel").seabed_z
+    with pytest.raises(ValueError, match="scene: unknown scene 'nope'"):
+        get_scene("nope")

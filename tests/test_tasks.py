@@ -146,3 +146,13 @@ def test_the_env_samples_the_distribution_and_normalises_to_its_box(tmp_path, sp
         obs, info = env.reset(options={"pose": [*corner, 0, 0, 0]})
         np.testing.assert_allclose(obs[:3], expected, atol=1e-6)  # the box's corners map to -1 / +1
         assert not info["obs_clipped"]
+
+
+def test_shipped_distributions_resolve_by_name():
+    from uvms_gym.tasks import distribution_names, get_distribution, sample_tasks
+
+    assert {"default", "bluerov2_heavy_alpha5"} <= set(distribution_names())
+    dist = get_distribution("bluerov2_heavy_alpha5")
+    assert dist.name == "bluerov2_heavy_alpha5" and not dist.is_default
+    poses = np.array([t.pose for t in sample_tasks(50, 0, "bluerov2_heavy_alpha5")])
+    assert np.all(poses >= dist.bounds[:, 0]) and np.all(poses <= dist.bounds[:, 1])

@@ -6,7 +6,8 @@ Clearances are hull-to-plane distances the optimiser must keep.
 
 A scene can also be a TOML file whose ``[scene]`` table holds :class:`Scene`'s fields (missing
 ones keep their defaults): a platform of another size needs another panel and seabed, and that
-is a file, not code (``--scene FILE``; :func:`load_scene`).
+is a file, not code (``--scene FILE``; :func:`load_scene`). Scenes shipped in
+``uvms_gym/data/scenes/`` resolve by name (``--scene bluerov2_heavy_alpha5``).
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from pathlib import Path
 
 from .validation import check_scalar, read_toml_table
 
-__all__ = ["Scene", "SceneError", "VALVE_PANEL", "get_scene", "load_scene", "scene_from_dict"]
+__all__ = ["Scene", "SceneError", "VALVE_PANEL", "get_scene", "load_scene", "scene_from_dict", "scene_names"]
 
 
 class SceneError(ValueError):
@@ -97,12 +98,29 @@ def load_scene(path: str | Path) -> Scene:
     return scene_from_dict(read_toml_table(path, "scene", "scene", SceneError), str(path))
 
 
+def _shipped() -> dict[str, Path]:
+    """The scene files shipped in ``uvms_gym/data/scenes/`` by stem (one per platform, e.g. the BlueROV2's)."""
+    folder = Path(__file__).with_name("data") / "scenes"
+    return {p.stem: p for p in sorted(folder.glob("*.toml"))}
+
+
+def scene_names() -> list[str]:
+    """Every scene name :func:`get_scene` resolves: the default and the shipped files."""
+    return sorted({*_SCENES, *_shipped()})
+
+
 def get_scene(scene: str | Path | Scene | None) -> Scene | None:
-    """Resolve a scene name (``"valve_panel"``), a TOML path, a :class:`Scene`, or ``None`` (open water)."""
+    """Resolve a scene name (``"valve_panel"`` or a shipped file's stem, see :func:`scene_names`),
+    a TOML path, a :class:`Scene`, or ``None`` (open water)."""
     if scene is None or isinstance(scene, Scene):
         return scene
     if isinstance(scene, Path) or (isinstance(scene, str) and (scene.endswith(".toml") or Path(scene).is_file())):
         return load_scene(scene)
-    if scene not in _SCENES:
-        raise ValueError(f"scene: unknown scene '{scene}' (expected one of {sorted(_SCENES)}, a TOML file or None)")
-    return _SCENES[scene]
+    if not isinstance(scene, str):
+        raise ValueError(f"scene: expected a name, a TOML path, a Scene or None, got {type(scene).__name__}")
+    if scene in _SCENES:
+        return _SCENES[scene]
+    shipped = _shipped()
+    if scene in shipped:
+        return load_scene(shipped[scene])
+    raise ValueError(f"scene: unknown scene '{scene}' (expected one of {scene_names()}, a TOML file or None)")

@@ -37,6 +37,7 @@ __all__ = [
     "DEFAULT_DISTRIBUTION",
     "POSE_KEYS",
     "get_distribution",
+    "distribution_names",
     "load_distribution",
     "sample_tasks",
     "load_tasks",
@@ -145,14 +146,28 @@ DEFAULT_DISTRIBUTION = TaskDistribution(name="default", bounds=DEFAULT_BOUNDS.co
 DEFAULT_DISTRIBUTION.bounds.setflags(write=False)
 
 
+def _shipped() -> dict[str, Path]:
+    """The distribution files shipped in ``uvms_gym/data/distributions/`` by stem."""
+    folder = Path(__file__).with_name("data") / "distributions"
+    return {p.stem: p for p in sorted(folder.glob("*.toml"))}
+
+
+def distribution_names() -> list[str]:
+    """Every name :func:`get_distribution` resolves: ``"default"`` and the shipped files' stems."""
+    return sorted({"default", *_shipped()})
+
+
 def get_distribution(distribution: str | Path | dict | TaskDistribution = "default") -> TaskDistribution:
-    """Resolve ``"default"``, a TOML path, a recorded table (``to_dict()``) or a distribution."""
+    """Resolve ``"default"``, a shipped distribution's name (:func:`distribution_names`, e.g.
+    ``"bluerov2_heavy_alpha5"``), a TOML path, a recorded table (``to_dict()``) or a distribution."""
     if isinstance(distribution, TaskDistribution):
         return distribution
     if isinstance(distribution, dict):
         return distribution_from_dict(distribution, "distribution")
     if isinstance(distribution, str) and distribution == "default":
         return DEFAULT_DISTRIBUTION
+    if isinstance(distribution, str) and not distribution.endswith(".toml") and distribution in _shipped():
+        return load_distribution(_shipped()[distribution])
     if isinstance(distribution, (str, Path)):
         return load_distribution(distribution)
     raise DistributionError(f"distribution: expected 'default', a TOML path or a table, got {distribution!r:.60}")

@@ -293,3 +293,20 @@ def test_a_rendering_env_copies_without_its_renderer():
     assert c._renderer is None and c.render().shape == (48, 64, 3)
     c.close()
     e.close()
+
+
+def test_scene_argument_sizes_the_panel_and_survives_pickle():
+    import pickle
+
+    env = gym.make("uvms_gym/ValveTurn-v1", spec="bluerov2_heavy_alpha5", scene="bluerov2_heavy_alpha5")
+    sim = env.unwrapped.sim
+    assert sim.scene.name == "bluerov2_heavy_alpha5"
+    env.reset(seed=3)
+    clone = pickle.loads(pickle.dumps(env.unwrapped))
+    assert clone.sim.scene == sim.scene
+    a = np.full(env.action_space.shape, 0.3, dtype=np.float32)
+    o1, *_ = env.unwrapped.step(a)
+    o2, *_ = clone.step(a)
+    np.testing.assert_array_equal(o1, o2)
+    with pytest.raises(ValueError, match="^scene: unknown scene 'nope'"):
+        gym.make("uvms_gym/ValveTurn-v1", scene="nope")

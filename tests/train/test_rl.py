@@ -82,6 +82,15 @@ def test_expert_evaluation_succeeds():
     assert out["success_rate"] == 1.0 and out["mean_return"] > 20
 
 
+@pytest.mark.parametrize("scene", ["bluerov2_heavy_alpha5", "valve_panel"])
+def test_expert_turns_the_valve_on_the_second_platform(scene):
+    """Its wrist turns the valve the other way round (turn_sign -1) and its roll is actuated."""
+    kwargs = {"spec": "bluerov2_heavy_alpha5", "scene": scene}
+    assert make_expert(gym.make("uvms_gym/ValveTurn-v1", **kwargs).unwrapped).turn_sign == -1.0
+    out = evaluate("expert", episodes=3, seed=7, env_kwargs=kwargs)
+    assert out["success_rate"] == 1.0 and out["mean_return"] > 20
+
+
 def _no_unpickling(monkeypatch):
     import pickle
 

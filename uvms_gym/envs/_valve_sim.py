@@ -1,4 +1,4 @@
-"""The MuJoCo model behind ValveTurn-v0: the valve-panel scene plus a grasp weld.
+"""The MuJoCo model behind ValveTurn: a valve-panel scene (any :class:`~uvms_gym.scene.Scene`) plus a grasp weld.
 
 :class:`ValveSim` is a :class:`~uvms_gym.models.mujoco_model.MujocoModel` (same bodies, joints,
 actuators, hydrostatics, damping and current; all its queries work) compiled from
@@ -22,6 +22,7 @@ import mujoco
 import numpy as np
 
 from ..models.mujoco_model import MujocoModel
+from ..scene import Scene
 from ..spec import UVMSSpec
 
 __all__ = ["ValveSim", "HULL_GEOMS"]
@@ -32,7 +33,7 @@ HULL_GEOMS = ("hull_port", "hull_starboard", "hull_lower")
 class ValveSim(MujocoModel):
     """Valve-panel MuJoCo model with a runtime grasp weld (see the module docstring)."""
 
-    def __init__(self, spec: UVMSSpec, timestep: float = 0.002):
+    def __init__(self, spec: UVMSSpec, timestep: float = 0.002, scene: str | Scene = "valve_panel"):
         n = spec.n_joints
 
         def add_grasp(ms: mujoco.MjSpec) -> None:
@@ -50,7 +51,9 @@ class ValveSim(MujocoModel):
             weld.data = data
             ms.add_exclude(bodyname1=f"link{n}", bodyname2="valve")
 
-        super().__init__(spec, scene="valve_panel", timestep=timestep, customize=add_grasp)
+        if scene is None:
+            raise ValueError("scene: ValveSim needs a valve panel scene, got None")
+        super().__init__(spec, scene=scene, timestep=timestep, customize=add_grasp)
         model = self.model
 
         def _id(obj, name: str) -> int:

@@ -7,8 +7,16 @@ command once per env step (zero-order hold over the env's ``frame_skip``):
 * vehicle: PD on the pose error in the body frame (position R^T (p_sp - p); attitude the rotation
   vector of R^T Rz(yaw_sp), i.e. roll and pitch set-points 0) plus compensation of the restoring
   force g_v, allocated by the pseudo-inverse of the TCM and clipped to the thrust limits (roll
-  stays passive);
+  stays passive unless the thrusters can make a pure roll moment, as the BlueROV2 Heavy's can:
+  then it gets pitch's gains);
 * joints: PD on the joint error plus gravity/buoyancy compensation g_m, clipped to the motor limits.
+
+Every gain pair is scaled per degree of freedom so that the loop stays stable under the
+zero-order hold of ``hold`` seconds on any platform (:func:`hold_scale`: each DOF's sampled loop,
+with its inertia and damping, and then the coupled loop of all of them, must contract by
+``RHO_MAX`` per hold). The Girona500-tuned reference gains pass unscaled on the default spec
+(radii <= 0.951 per DOF and 0.952 coupled there; roll has no gain); a light vehicle or arm gets them scaled down (the BlueROV2's Alpha 5 wrist ~10x:
+unscaled, its sampled loops have radii 2-13 and the arm oscillates into its torque limits).
 
 The set-point is clipped to the joint limits and to within ``lead`` (0.3 m) / ``yaw_lead``
 (0.5 rad) of the current vehicle pose, so a policy cannot wind it up arbitrarily far.
@@ -22,12 +30,50 @@ from __future__ import annotations
 
 import math
 
+import mujoco
 import numpy as np
+from scipy.linalg import expm
 
 from ..validation import wrap_angle
 from ._valve_sim import ValveSim
 
-__all__ = ["SetpointController"]
+__all__ = ["SetpointController", "RHO_MAX", "hold_scale", "hold_spectral_radius"]
+
+
+RHO_MAX = 0.97  # per-hold contraction a DOF's sampled loop must reach: errors shrink >= 3% per hold
+
+
+def hold_spectral_radius(inertia, damping, hold: float, kp, kd) -> float:
+    """Spectral radius of a sampled PD loop: M v' = -C v + u, u = -Kp q_k - Kd v_k held for T.
+
+    ``inertia`` is M (k x k, or a scalar for one DOF), ``damping`` the diagonal of C, ``kp`` and
+    ``kd`` the diagonal gains. The exact zero-order-hold discretisation (the matrix exponential of
+    the augmented system), so stiff DOFs (a light wrist, I / c << T) and heavy ones are treated
+    alike; < 1 means stable.
+    """
+    M = np.atleast_2d(np.asarray(inertia, float))
+    k = M.shape[0]
+    m_inv = np.linalg.inv(M)
+    a = np.zeros((3 * k, 3 * k))
+    a[:k, k : 2 * k] = np.eye(k)
+    a[k : 2 * k, k : 2 * k] = -m_inv * np.atleast_1d(np.asarray(damping, float))[None, :]
+    a[k : 2 * k, 2 * k :] = m_inv
+    e = expm(a * hold)
+    gain = np.hstack([np.diag(np.atleast_1d(kp)), np.diag(np.atleast_1d(kd))])
+    return float(np.max(np.abs(np.linalg.eigvals(e[: 2 * k, : 2 * k] - e[: 2 * k, 2 * k :] @ gain))))
+
+
+def hold_scale(inertia, damping, hold: float, kp, kd) -> float:
+    """The largest factor s in {1, 0.8, 0.8^2, ...} with ``hold_spectral_radius`` of (s kp, s kd) <=
+    ``RHO_MAX``; where none reaches it, the one with the smallest radius."""
+    grid = 0.8 ** np.arange(40)
+    radii = []
+    for s in grid:
+        r = hold_spectral_radius(inertia, damping, hold, s * np.asarray(kp), s * np.asarray(kd))
+        if r <= RHO_MAX:
+            return float(s)
+        radii.append(r)
+    return float(grid[int(np.argmin(radii))])
 
 
 class SetpointController:
@@ -38,8 +84,14 @@ class SetpointController:
         step: max set-point change per env step for a unit action: m (x, y, z), rad (yaw), rad (joints).
         lead: m, max distance of the position set-point from the vehicle, per axis.
         yaw_lead: rad, max yaw set-point offset from the vehicle yaw.
+        hold: s, how long each command is held (the env's ``dt``); each DOF's (kp, kd) is scaled
+            by :func:`hold_scale` with its inertia (the joint-space mass matrix's diagonal, added
+            mass included) and joint damping at the sim's configuration when the controller is
+            built (the env builds it at the start configuration), first per DOF, then for the
+            coupled loop (the inertia block of every DOF with a gain; hydrodynamic damping and
+            the configuration's change are not modelled).
 
-    Gains: vehicle Kp = [450, 450, 450] N/m and [0, 160, 160] N m/rad (roll, pitch, yaw), Kd = [500,
+    Reference gains (``KP_VEHICLE`` ...; tuned on the Girona500, where no bound is active): vehicle Kp = [450, 450, 450] N/m and [0, 160, 160] N m/rad (roll, pitch, yaw), Kd = [500,
     500, 500] N s/m and [0, 150, 150] N m s/rad; joints Kp = 40 N m/rad and Kd = 4 N m s/rad, the
     last two joints [20, 10] and [0.5, 0] (the light wrist joints rely on their joint damping; the
     gains keep the loop stable under the 40 ms hold of the default env rate).
@@ -49,7 +101,9 @@ class SetpointController:
     KP_VEHICLE = np.array([450.0, 450.0, 450.0, 0.0, 160.0, 160.0])
     KD_VEHICLE = np.array([500.0, 500.0, 500.0, 0.0, 150.0, 150.0])
 
-    def __init__(self, sim: ValveSim, step=(0.02, 0.04, 0.08), lead: float = 0.3, yaw_lead: float = 0.5):
+    def __init__(
+        self, sim: ValveSim, step=(0.02, 0.04, 0.08), lead: float = 0.3, yaw_lead: float = 0.5, hold: float = 0.04
+    ):
         spec = sim.spec
         self.sim = sim
         n, self.p = spec.n_joints, spec.n_thrusters
@@ -63,6 +117,33 @@ class SetpointController:
         self.kd_q = np.full(n, 4.0)
         if n >= 2:
             self.kp_q[-2:], self.kd_q[-2:] = [20.0, 10.0], [0.5, 0.0]
+        if not (math.isfinite(hold) and hold > 0):
+            raise ValueError(f"hold: expected a positive number of seconds, got {hold!r}")
+        m = sim.model
+        scratch = mujoco.MjData(m)
+        scratch.qpos[:] = sim.data.qpos
+        mujoco.mj_forward(m, scratch)
+        M = np.zeros((m.nv, m.nv))
+        mujoco.mj_fullM(m, scratch, M)
+        dofs = np.r_[np.arange(sim.dof_vehicle, sim.dof_vehicle + 6), sim.dof_joints]
+        inertia, damping = M[np.ix_(dofs, dofs)], m.dof_damping[dofs]
+        kp_v, kd_v = self.KP_VEHICLE.copy(), self.KD_VEHICLE.copy()
+        e_roll = np.eye(6)[3]
+        if np.linalg.norm(spec.thrusters.tcm @ (self.S_pinv @ e_roll) - e_roll) < 1e-6:
+            kp_v[3], kd_v[3] = (
+                kp_v[4],
+                kd_v[4],
+            )  # roll actuated (the TCM makes a pure roll moment): held level like pitch
+        kp, kd = np.r_[kp_v, self.kp_q], np.r_[kd_v, self.kd_q]
+        # Each DOF alone, then the coupled loop of all DOFs with a gain (the arm's inertia couples
+        # its joints and the vehicle): a common factor until the whole sampled loop contracts too.
+        scale = np.array([hold_scale(inertia[i, i], damping[i], hold, kp[i], kd[i]) for i in range(len(dofs))])
+        on = np.flatnonzero((kp > 0) | (kd > 0))
+        scale *= hold_scale(inertia[np.ix_(on, on)], damping[on], hold, (kp * scale)[on], (kd * scale)[on])
+        self.gain_scale = scale  # per DOF [surge .. yaw, q1 .. qn]: 1 where the reference gains are kept
+        kp, kd = kp * scale, kd * scale
+        self.kp_vehicle, self.kd_vehicle = kp[:6], kd[:6]
+        self.kp_q, self.kd_q = kp[6:], kd[6:]
         self.step_size = np.concatenate([np.full(3, step[0]), [step[1]], np.full(n, step[2])])
         self.setpoint = np.zeros(4 + n)
         self._err_buf, self._vel_buf, self._ctrl_buf = np.zeros(6), np.zeros(6), np.zeros(self.p + n)
@@ -135,7 +216,7 @@ class SetpointController:
         vel = self._vel_buf
         vel[:3] = d.qvel[vd : vd + 3] @ R  # body velocity v1 = R^T qvel[:3]
         vel[3:] = d.qvel[vd + 3 : vd + 6]
-        tau_v = g[:6] + self.KP_VEHICLE * err - self.KD_VEHICLE * vel
+        tau_v = g[:6] + self.kp_vehicle * err - self.kd_vehicle * vel
         ctrl = self._ctrl_buf
         ctrl[: self.p] = self.S_pinv @ tau_v
         ctrl[self.p :] = g[6:] + self.kp_q * (sq - d.qpos[sim.qpos_joints]) - self.kd_q * d.qvel[sim.dof_joints]

@@ -19,6 +19,7 @@ import numpy as np
 from gymnasium import spaces
 
 from ..models.rendering import CameraConfig, Renderer
+from ..scene import VALVE_PANEL, Scene, get_scene
 from ..spec import DEFAULT_SPEC, UVMSSpec, load_spec
 from ..validation import check_scalar, check_vector
 from ._valve_sim import ValveSim
@@ -56,16 +57,19 @@ def _display_available() -> bool:
 
 def _start_configuration(spec: UVMSSpec, sim: ValveSim, handle: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """A level hovering configuration with the EE at the handle, pointing into the panel (+x)."""
-    if spec.name in DEFAULT_START:
+    if spec.name in DEFAULT_START and sim.scene == VALVE_PANEL:
         eta, q = DEFAULT_START[spec.name]
         p, R = sim.fk(eta, q)
         if np.linalg.norm(p - handle) < 1e-3 and R[0, 0] > 0.999:  # still valid for this (possibly edited) spec
             return eta.copy(), q.copy()
     from ..optim.problem import HoverProblem  # only for other specs
 
-    sol = HoverProblem(spec).solve(np.concatenate([handle, np.zeros(3)]), w=0.9)
+    sol = HoverProblem(spec, scene=sim.scene).solve(np.concatenate([handle, np.zeros(3)]), w=0.9)
     if not sol.success:
-        raise RuntimeError(f"ValveTurnEnv: no hovering configuration with the EE at the valve for spec '{spec.name}'")
+        raise RuntimeError(
+            f"ValveTurnEnv: no hovering configuration with the EE at the valve for spec '{spec.name}' "
+            f"in scene '{sim.scene.name}' ({sol.message})"
+        )
     return sol.eta.copy(), sol.q.copy()
 
 
@@ -205,6 +209,8 @@ class ValveTurnEnv(gym.Env):
     | ``observe_current`` | True | include the true current in the observation (False: the agent must cope unseen) |
     | ``setpoint_step`` | (0.02, 0.04, 0.08) | max set-point change per step: m (x, y, z), rad (yaw), rad (joints) |
     | reward weights | see Rewards | ``turn_weight``, ``distance_weight``, ``effort_weight``, ``saturation_weight``, ``grasp_bonus``, ``success_bonus``, ``failure_penalty`` |
+    | ``workspace`` | ((-4, 0.15), (-3, 3), (-2.5, 1.7)) | m, the vehicle-position box in {I} that ends an episode when left |
+    | ``scene`` | ``"valve_panel"`` | a shipped scene name (e.g. ``"bluerov2_heavy_alpha5"``), a scene TOML path or a :class:`~uvms_gym.scene.Scene`: panel, seabed, clearances and the valve's friction and damping |
     | ``render_mode`` | None | ``"rgb_array"`` (offscreen; headless needs MUJOCO_GL=osmesa or egl) or ``"human"`` (passive viewer, needs a display) |
     | ``width``, ``height``, ``camera`` | 640, 480, ``"overview"`` | image size and MuJoCo camera (``"overview"``, ``"side"``, ``"wide"``) |
 
@@ -223,6 +229,9 @@ class ValveTurnEnv(gym.Env):
 
     ## Version History
 
+    * v0 (revision, same id): ``scene`` argument; set-point gains bounded per DOF by the
+      zero-order-hold limits of :class:`~uvms_gym.envs.setpoint_controller.SetpointController`
+      (identical gains, hence identical dynamics, for the default spec and scene).
     * v0: initial version. Kept registered and unchanged for reproducibility; new work should
       use ``uvms_gym/ValveTurn-v1`` (:class:`~uvms_gym.envs.valve_turn_v1.ValveTurnV1Env`:
       a reward that never pays for crashing, the set-point offset observed, ``is_success``).
@@ -259,6 +268,7 @@ class ValveTurnEnv(gym.Env):
         success_bonus: float = V0_WEIGHTS["success_bonus"],
         failure_penalty: float = V0_WEIGHTS["failure_penalty"],
         workspace: tuple = ((-4.0, 0.15), (-3.0, 3.0), (-2.5, 1.7)),
+        scene: str | Scene = "valve_panel",
         render_mode: str | None = None,
         width: int = 640,
         height: int = 480,
@@ -304,7 +314,13 @@ class ValveTurnEnv(gym.Env):
         self.render_mode = render_mode
         self.width, self.height, self.camera = int(width), int(height), str(camera)
 
-        self.sim = ValveSim(self.spec_uvms)
+        try:
+            scene_obj = get_scene(scene)
+        except (ValueError, OSError) as exc:
+            raise ValueError(str(exc) if str(exc).startswith("scene") else f"scene: {exc}") from None
+        if scene_obj is None:
+            raise ValueError("scene: ValveTurn needs a valve panel scene, got None")
+        self.sim = ValveSim(self.spec_uvms, scene=scene_obj)
         sim = self.sim
         self.n, self.p = self.spec_uvms.n_joints, self.spec_uvms.n_thrusters
         self.dt = float(sim.model.opt.timestep) * self.frame_skip
@@ -325,7 +341,8 @@ class ValveTurnEnv(gym.Env):
             workspace=box,
             weights={k: float(v) for k, v in weights.items()},
         )
-        self.controller = SetpointController(sim, step)
+        sim.set_state(*start)  # the controller's gain bounds use the inertia at the start configuration
+        self.controller = SetpointController(sim, step, hold=self.dt)
 
         nu = self.p + self.n
         self.action_space = spaces.Box(

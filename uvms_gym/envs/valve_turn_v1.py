@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 
+from ..scene import Scene
 from ..spec import DEFAULT_SPEC, UVMSSpec
 from .valve_task import StepEvents, ValveTaskV1
 from .valve_turn import ValveTurnEnv
@@ -133,6 +134,11 @@ class ValveTurnV1Env(ValveTurnEnv):
 
     ## Version History
 
+    * v1 (revision, same id): ``scene`` argument (a shipped scene name, a TOML path or a
+      :class:`~uvms_gym.scene.Scene`); set-point gains bounded per DOF by the zero-order-hold
+      limits of :class:`~uvms_gym.envs.setpoint_controller.SetpointController`, so a light
+      platform (the BlueROV2's Alpha 5 arm) no longer oscillates. Gains, and so the dynamics,
+      are identical for the default spec and scene.
     * v1: potential-based reward (no pay for crashing: every failing episode returns less than
       holding still for the full horizon; v0's per-step -d_EE made a crash at -10 cheaper than
       hovering at about -200); the set-point offset in the observation (v0's set-point was
@@ -165,6 +171,7 @@ class ValveTurnV1Env(ValveTurnEnv):
         success_bonus: float = V1_WEIGHTS["success_bonus"],
         failure_penalty: float = V1_WEIGHTS["failure_penalty"],
         workspace: tuple = ((-4.0, 0.15), (-3.0, 3.0), (-2.5, 1.7)),
+        scene: str | Scene = "valve_panel",
         render_mode: str | None = None,
         width: int = 640,
         height: int = 480,

@@ -48,8 +48,10 @@ class SetpointExpert:
 
     Not grasped: move the position set-point to vehicle + (handle - EE), the EE then lands on the
     handle; grasped: hold the position and lead the last joint's set-point ``turn_margin`` rad
-    past the remaining valve-angle error (the gripper's last joint turns the valve). The yaw
-    set-point is pulled back to the current yaw. Any n joints.
+    past the remaining valve-angle error (the gripper's last joint turns the valve, in the
+    direction given by its axis against the valve's hinge at the start configuration: +1 on the
+    Girona500, -1 on the BlueROV2's Alpha 5). The yaw set-point is pulled back to the current
+    yaw. Any n joints.
     """
 
     def __init__(self, env, turn_margin: float = 0.1):
@@ -63,6 +65,7 @@ class SetpointExpert:
         self.i_he = 15 + 2 * n  # handle minus EE; then valve sin, cos, rate, angle error, grasp flag
         self.i_sp = self.i_he + 8  # set-point offset (4 + n)
         self.turn_margin = float(turn_margin)
+        self.turn_sign = _turn_sign(u)
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         obs = np.asarray(obs, dtype=float)
@@ -75,9 +78,34 @@ class SetpointExpert:
         else:
             e = obs[i_he + 6] * math.pi
             a[:3] = -off[:3] / self.step[:3]
-            a[3 + n] = (e + math.copysign(self.turn_margin, e) - off_q[-1]) / self.step[3 + n]
+            lead = self.turn_sign * (e + math.copysign(self.turn_margin, e))
+            a[3 + n] = (lead - off_q[-1]) / self.step[3 + n]
         a[3] = -off[3] / self.step[3]
         return np.clip(a, -1.0, 1.0).astype(np.float32)
+
+
+def _turn_sign(env) -> float:
+    """+1 when turning the last joint positively turns the valve positively (axes aligned at the
+    task's start configuration), else -1."""
+    import mujoco
+
+    sim, task = env.sim, env.task
+    m = sim.model
+    d = mujoco.MjData(m)
+    d.qpos[:] = sim.data.qpos
+    d.qpos[sim.qpos_joints] = task.start_q
+    mujoco.mj_kinematics(m, d)
+    last = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"joint{env.n}")
+    valve = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "valve")
+    # The vehicle's attitude at the start is level with the start yaw; only the axes' directions matter.
+    d.qpos[sim.qpos_vehicle + 3 : sim.qpos_vehicle + 7] = [
+        math.cos(task.start_eta[5] / 2),
+        0.0,
+        0.0,
+        math.sin(task.start_eta[5] / 2),
+    ]
+    mujoco.mj_kinematics(m, d)
+    return 1.0 if float(d.xaxis[last] @ d.xaxis[valve]) >= 0.0 else -1.0
 
 
 def make_expert(env) -> SetpointExpert:
