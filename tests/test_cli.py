@@ -88,13 +88,13 @@ def test_every_platform_command_takes_the_spec_and_the_platform_files():
     }
     for command, argv in required.items():
         assert parser.parse_args([command, *argv, "--spec", "mine.toml"]).spec == "mine.toml", command
-    for command in ("dataset", "train", "benchmark", "solve"):
+    for command in ("dataset", "train", "benchmark", "benchmark-paths", "solve"):
         assert parser.parse_args([command, *required[command], "--scene", "s.toml"]).scene == "s.toml", command
-    for command in ("dataset", "train", "tasks"):
+    for command in ("dataset", "train", "tasks", "benchmark-paths"):
         args = parser.parse_args([command, *required[command], "--distribution", "d.toml"])
         assert args.distribution == "d.toml", command
     for command in ("dataset", "benchmark"):
         args = parser.parse_args([command, *required[command], "--backend", "ray", "--ray-address", "h:6379"])
         assert (args.backend, args.ray_address) == ("ray", "h:6379"), command
-    for command in ("solve", "benchmark"):
+    for command in ("solve", "benchmark", "benchmark-paths"):
         assert parser.parse_args([command, *required[command], "--policy", "p"]).policy == "p", command

@@ -191,6 +191,9 @@ def _cmd_benchmark_paths(args) -> int:
             with_policy=not args.no_policy,
             progress=bar.update,
             compiled=args.compiled,
+            scene=_scene(args),
+            distribution=args.distribution or "default",
+            policy=args.policy,
         )
     out["meta"]["command"] = "uvms-gym " + " ".join(sys.argv[1:]) if sys.argv[1:2] == ["benchmark-paths"] else ""
     if args.json:
@@ -441,6 +444,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-policy", action="store_true", help="skip the policy-seeded tracker")
     p.add_argument("--compiled", action="store_true", help="exact solves on the NLP compiled to C")
     p.add_argument("--spec", default=DEFAULT_SPEC)
+    p.add_argument("--policy", help="trained policy (stem or .json) seeding the policy tracker")
+    _add_platform(p, distribution=True)
     p.add_argument("--json", help="output JSON")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_cmd_benchmark_paths, outputs={"json": "file"})

@@ -101,6 +101,19 @@ def test_path_benchmark_smoke(tmp_path, capsys):
     assert abs(row["max_gap"]) <= 5e-3
 
 
+def test_path_benchmark_follows_the_platform(tmp_path, capsys):
+    out = tmp_path / "paths.json"
+    argv = ["benchmark-paths", "--n", "1", "--steps", "5", "--no-cases", "--quiet", "--spec", "bluerov2_heavy_alpha5"]
+    argv += ["--scene", "bluerov2_heavy_alpha5", "--distribution", "bluerov2_heavy_alpha5", "--json", str(out)]
+    assert main(argv) == 0
+    meta = json.loads(out.read_text())["meta"]
+    assert (meta["spec"], meta["scene"], meta["distribution"]) == ("bluerov2_heavy_alpha5",) * 3
+    # another platform's policy is refused with a one-line error naming both specs (exit 2)
+    assert main([*argv[:-2], "--policy", "uvms_gym/data/policies/warm_start"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "girona500_arm5e" in err and "bluerov2_heavy_alpha5" in err
+
+
 def test_path_report_block(tmp_path):
     out = tmp_path / "paths.json"
     assert (

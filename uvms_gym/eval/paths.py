@@ -14,17 +14,17 @@ import numpy as np
 from ..optim import HoverProblem
 from ..planning import ee_path, plan
 from ..spec import DEFAULT_SPEC, load_spec
-from ..tasks import sample_tasks
+from ..tasks import get_distribution, sample_tasks
 from .case_studies import CASES, first_solution
 
 __all__ = ["random_paths", "run_path_benchmark"]
 
 
-def random_paths(n: int, seed: int = 0, n_steps: int = 50) -> list[tuple[np.ndarray, float]]:
-    """``n`` reach-to-grasp paths: from 2-4 m behind a default-distribution goal pose to the goal."""
+def random_paths(n: int, seed: int = 0, n_steps: int = 50, distribution="default") -> list[tuple[np.ndarray, float]]:
+    """``n`` reach-to-grasp paths: from 2-4 m behind a goal pose drawn from ``distribution`` to the goal."""
     rng = np.random.default_rng([seed, 101])
     paths = []
-    for task in sample_tasks(n, seed=seed):
+    for task in sample_tasks(n, seed=seed, distribution=distribution):
         start = task.pose.copy()
         start[:3] += [-rng.uniform(2.0, 4.0), rng.uniform(-1.5, 1.5), rng.uniform(-1.0, 0.5)]
         start[3:] += rng.uniform(-0.3, 0.3, 3)
@@ -80,19 +80,29 @@ def run_path_benchmark(
     with_policy: bool = True,
     progress: Callable[[int], None] | None = None,
     compiled: bool = False,
+    scene="valve_panel",
+    distribution="default",
+    policy: str | None = None,
 ) -> dict:
     """Case-study paths (1, 2; w = 0.9) and ``n`` random paths; per-path rows and a summary.
 
-    ``compiled``: the exact (re-)solves run IPOPT on the compiled NLP.
+    ``compiled``: the exact (re-)solves run IPOPT on the compiled NLP. ``scene`` and
+    ``distribution`` (names, TOML paths or objects) size the problem and the random paths' goals;
+    ``policy`` (a trained policy's stem or card) seeds the policy tracker instead of the spec's
+    shipped one, refused (``PolicyLoadError``) when it was trained for another spec.
     """
-    problem = HoverProblem(load_spec(spec), compiled=compiled)
+    problem = HoverProblem(load_spec(spec) if isinstance(spec, str) else spec, compiled=compiled, scene=scene)
+    if policy is not None and with_policy:
+        from ..policies import WarmStart
+
+        problem.policy = WarmStart.load(policy, spec=problem.spec)
     rows = []
     if include_cases:
         for number in (1, 2):
             case = CASES[number]
             poses = ee_path(case.start_pose, case.goal_pose, n=100)
             rows.append({"path": f"case-{number}"} | _compare(problem, poses, case.w, None, with_policy))
-    for i, (poses, w) in enumerate(random_paths(n, seed=seed, n_steps=n_steps)):
+    for i, (poses, w) in enumerate(random_paths(n, seed=seed, n_steps=n_steps, distribution=distribution)):
         rows.append({"path": f"random-{i}"} | _compare(problem, poses, w, None, with_policy))
         if progress:
             progress(1)
@@ -104,6 +114,10 @@ def run_path_benchmark(
         "seed": seed,
         "n_steps": n_steps,
         "compiled": bool(compiled),
+        "spec": problem.spec.name,
+        "scene": problem.scene.name if problem.scene is not None else None,
+        "distribution": get_distribution(distribution).name,
+        "policy": policy,
         "machine": f"{platform.machine()} {os.cpu_count()} cores",
     }
     return {"paths": rows, "summary": summarize_paths(rows), "meta": meta}
