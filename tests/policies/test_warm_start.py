@@ -148,3 +148,29 @@ def test_decoding_an_optimum_recovers_its_wrench(spec, env):
         assert c @ lam >= sol.objective * (1 - 1e-6)
         checked += 1
     assert checked >= 4
+
+
+def test_policy_start_is_the_decoded_prediction(spec):
+    # WarmStart.start (the start="policy" route) is, bit for bit, the MLP formula on the task's
+    # observation decoded through the full path (configuration, then the banded LP) and packed.
+    from uvms_gym.optim.starts import START_SLACK, pack
+    from uvms_gym.tasks import Task
+
+    problem = HoverProblem(spec)
+    policy = problem.provider("policy")
+    dec = policy.decoder(spec, problem.numeric)
+    rng = np.random.default_rng(8)
+    for task in sample_tasks(25, seed=8):
+        fa, ma = rng.normal(size=3), rng.normal(size=3)
+        task = Task(task.pose, float(rng.uniform()), fa / np.linalg.norm(fa), ma / np.linalg.norm(ma))
+        obs = dec.observation(task)[0]
+        h = (obs.astype(np.float64) - policy.obs_mean) / policy.obs_std
+        for W, b in policy.weights[:-1]:
+            h = np.maximum(h @ W.T + b, 0.0)
+        W, b = policy.weights[-1]
+        a = np.tanh(h @ W.T + b)
+        assert np.array_equal(policy.predict(obs), a)
+        eta, q, st, _ = dec.configuration(task, np.clip(a, -1.0, 1.0))
+        res = dec.wrench(task, eta, q, st, START_SLACK)
+        want = pack(problem, eta, q, res.lam, np.clip(res.thrust, dec.u_lo, dec.u_hi))
+        assert np.array_equal(policy.start(problem, task), want)

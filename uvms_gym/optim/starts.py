@@ -126,21 +126,41 @@ class ConfigurationDecoder:
         """The task's observation (float32, clipped to [OBS_LOW, OBS_HIGH]) and whether its
         position lay outside the task box (and was clipped)."""
         pos = (task.pose[:3] - self.pos_mid) / self.pos_half
-        R_d = rpy_to_matrix(task.pose[3:6])
-        obs = np.concatenate([pos, R_d[:, 0], R_d[:, 1], [task.w], task.force_axis, task.moment_axis])
-        return np.clip(obs.astype(np.float32), OBS_LOW, OBS_HIGH), bool(
+        return self.observe(task, pos), bool(
             np.any(np.abs(pos) > 1.0 + 1e-9)
         )  # (rounding at the box faces is not outside)
 
-    def configuration(self, task: Task, a: np.ndarray) -> tuple[np.ndarray, np.ndarray, LevelState, np.ndarray]:
-        """(eta, q, level statics at q, Rz(yaw)) of a validated action ``a`` for ``task``."""
+    def observe(self, task: Task, pos=None) -> np.ndarray:
+        """The observation alone (``observation(task)[0]``); ``pos``: its normalised position, if known."""
+        buf = np.empty(16)
+        if pos is None:
+            np.divide(np.subtract(task.pose[:3], self.pos_mid, out=buf[:3]), self.pos_half, out=buf[:3])
+        else:
+            buf[:3] = pos
+        R_d = rpy_to_matrix(task.pose[3:6])
+        buf[3:6], buf[6:9], buf[9] = R_d[:, 0], R_d[:, 1], task.w
+        buf[10:13], buf[13:16] = task.force_axis, task.moment_axis
+        return np.clip(buf.astype(np.float32), OBS_LOW, OBS_HIGH)
+
+    def _joints(self, task: Task, a: np.ndarray) -> tuple[float, np.ndarray]:
+        """(vehicle yaw, joint angles) of a validated action ``a`` for ``task``."""
         yaw = wrap_angle(float(task.pose[5]) + self.yaw_range * float(a[0]))
-        q = self.q_lo + 0.5 * (a[1:] + 1.0) * (self.q_hi - self.q_lo)
-        st = self.statics.at(q)
+        return yaw, self.q_lo + 0.5 * (a[1:] + 1.0) * (self.q_hi - self.q_lo)
+
+    @staticmethod
+    def _vehicle(task: Task, yaw: float, p_E: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(eta, Rz(yaw)): the level vehicle at ``yaw`` whose EE (at ``p_E`` in {V}) is at the task's position."""
         Rz = rot_z(yaw)
         eta = np.zeros(6)
-        eta[:3] = task.pose[:3] - Rz @ st.p_E
+        eta[:3] = task.pose[:3] - Rz @ p_E
         eta[5] = yaw
+        return eta, Rz
+
+    def configuration(self, task: Task, a: np.ndarray) -> tuple[np.ndarray, np.ndarray, LevelState, np.ndarray]:
+        """(eta, q, level statics at q, Rz(yaw)) of a validated action ``a`` for ``task``."""
+        yaw, q = self._joints(task, a)
+        st = self.statics.at(q)
+        eta, Rz = self._vehicle(task, yaw, st.p_E)
         return eta, q, st, Rz
 
     def wrench(self, task: Task, eta, q, st: LevelState, slack: float = 0.0) -> WrenchResult:
@@ -150,10 +170,18 @@ class ConfigurationDecoder:
         return self.lp.solve(st.g, E, task.w, model=self.numeric, eta=eta, q=q, axes=axes, slack=slack)
 
     def decode(self, task: Task, a: np.ndarray, slack: float = 0.0):
-        """(eta, q, lam, thrust) of a validated action: the configuration, and the LP's wrench and thrusts."""
-        eta, q, st, _ = self.configuration(task, a)
-        res = self.wrench(task, eta, q, st, slack)
-        return eta, q, res.lam.copy(), np.clip(res.thrust, self.u_lo, self.u_hi)
+        """(eta, q, lam, thrust) of a validated action: the configuration, and the LP's wrench and thrusts.
+
+        The same numbers as :meth:`configuration` and :meth:`wrench` give, through their lean forms
+        (:meth:`LevelStatics.statics`, :meth:`WrenchLP.lam_thrust`: no frame origins or LP diagnostics).
+        """
+        yaw, q = self._joints(task, a)
+        p_E, R_E, J, g = self.statics.statics(q)
+        eta, _ = self._vehicle(task, yaw, p_E)
+        E = wrench_map(J, R_E, task.force_axis, task.moment_axis)  # thesis eq. 3.22
+        axes = (task.force_axis, task.moment_axis)
+        lam, thrust = self.lp.lam_thrust(g, E, task.w, model=self.numeric, eta=eta, q=q, axes=axes, slack=slack)
+        return eta, q, lam.copy(), np.clip(thrust, self.u_lo, self.u_hi)
 
     def action(self, task: Task, eta, q) -> np.ndarray:
         """The action whose configuration has the yaw of ``eta`` and the joint angles ``q`` (clipped)."""

@@ -614,7 +614,7 @@ class WarmStart:
     def start(self, problem, task: Task) -> np.ndarray:
         """A full start vector for ``problem`` (its own layout) at ``task``."""
         dec = self.decoder(problem.spec, problem.numeric)
-        return dec.start(problem, task, self.predict(dec.observation(task)[0]))
+        return dec.start(problem, task, self.predict(dec.observe(task)))
 
     def inference_time(self, n: int = 2000) -> float:
         """Median seconds per single-observation forward pass (measured)."""

@@ -85,6 +85,12 @@ class LevelStatics:
         return self._m.getFrameId(name)
 
     def at(self, q: np.ndarray) -> LevelState:
+        p_E, R_E, J, g = self.statics(q)
+        origins = np.array([self._d.oMf[f].translation for f in self._origins])
+        return LevelState(p_E=p_E, R_E=R_E, J=J, g=g, origins=origins)
+
+    def statics(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(p_E, R_E, J, g) of :meth:`at` (the same numbers) without the frame origins: what a start needs."""
         m, d = self._m, self._d
         qpin = self._qpin.copy()
         qpin[7:] = q
@@ -95,9 +101,8 @@ class LevelStatics:
         g_buoy = sum(b * pin.getFrameJacobian(m, d, f, _LWA)[2] for b, f in zip(self._buoy, self._cb, strict=True))
         oMe = d.oMf[self._ee]
         p_E, R_E = oMe.translation.copy(), oMe.rotation.copy()
-        origins = np.array([d.oMf[f].translation for f in self._origins])
         g = pin.computeGeneralizedGravity(m, d, qpin) + g_buoy
-        return LevelState(p_E=p_E, R_E=R_E, J=J, g=g, origins=origins)
+        return p_E, R_E, J, g
 
 
 @dataclass(frozen=True)
@@ -138,6 +143,13 @@ class WrenchLP:
         self._lo = np.concatenate([self._u_min, -self._t, [0.0, 0.0]])
         self._hi = np.concatenate([self._u_max, self._t, [_LAM_MAX, _LAM_MAX]])
         self._tol = _FEAS_TOL * (1.0 + np.maximum(np.abs(self._lo), np.abs(self._hi)))
+        self._pairs: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # np.triu_indices(k, 1), per row count
+        self._bands: dict[float, tuple] = {}  # slack -> the strip's (lo, hi, tol) rows (see _band_rows)
+        k = self._N.shape[0]
+        # The strip's rows [M; C] and [base; N^T g_v] in one buffer (the lam rows fixed, as in _M)
+        self._MC = np.zeros((p + n + 2 + k, 2))
+        self._MC[p + n : p + n + 2] = np.eye(2)
+        self._bC = np.zeros(p + n + 2 + k)
 
     def solve(
         self, g: np.ndarray, E: np.ndarray, w: float, model=None, eta=None, q=None, axes=None, slack: float = 0.0
@@ -163,35 +175,71 @@ class WrenchLP:
             fw = max_wrench(model, eta, q, w=w, norm=self.norm, force_axis=axes[0], moment_axis=axes[1])
             thrust = fw.thrust if fw.thrust is not None else np.clip(u0, self._u_min, self._u_max)
             return WrenchResult(fw.objective, fw.lam, thrust, fw.joint_torque, fw.feasible, *diag)
+        lam, Uq, C = self._optimum(g, E, w, u0, Ng, slack)
+        if lam is None:
+            return WrenchResult(0.0, np.zeros(2), u0, g_m.copy(), False, *diag)
+        E_m = E[6:]
+        # Within the band only: the exact rows may still be off (a start, not an LP answer).
+        feasible = slack <= 0.0 or bool(np.all(np.abs(Ng + C @ lam) <= _FEAS_TOL * (1.0 + np.abs(Ng))))
+        return WrenchResult(wrench_norm(lam, w, self.norm), lam, u0 + Uq @ lam, g_m + E_m @ lam, feasible, *diag)
 
+    def lam_thrust(
+        self, g: np.ndarray, E: np.ndarray, w: float, model=None, eta=None, q=None, axes=None, slack: float = 0.0
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(``lam``, ``thrust``) of :meth:`solve` with the same arguments (the same numbers), without
+        its diagnostics: all a decoded start needs."""
+        if self.redundant:
+            res = self.solve(g, E, w, model, eta, q, axes, slack)
+            return res.lam, res.thrust
+        g_v = g[:6]
+        u0 = self._S_pinv @ g_v
+        lam, Uq, _ = self._optimum(g, E, w, u0, self._N @ g_v, slack)
+        if lam is None:
+            return np.zeros(2), u0
+        return lam, u0 + Uq @ lam
+
+    def _optimum(self, g, E, w, u0, Ng, slack) -> tuple[np.ndarray | None, np.ndarray, np.ndarray]:
+        """(the maximiser lam >= 0 or None if the LP is empty, Uq, C) for thrusters without redundancy."""
+        g_m = g[6:]
         E_v, E_m = E[:6], E[6:]
         Uq = self._S_pinv @ E_v  # u = u0 + Uq lam
         # Two-sided rows lo <= base + M lam <= hi: thrusts, joint torques, 0 <= lam <= _LAM_MAX.
         p, n = self._p, self._n
-        M, base = self._M, self._base
-        M[:p], M[p : p + n] = Uq, E_m
-        base[:p], base[p : p + n] = u0, g_m
         C = self._N @ E_v  # the unactuated rows: C lam = -N^T g_v
         if slack > 0.0 and len(Ng):
-            vertices = self._strip_vertices(M, base, C, -Ng, np.full(len(Ng), float(slack)))
+            # _strip_vertices(M, base, C, -Ng, band) on rows kept in one buffer: the same numbers
+            MC, bC = self._MC, self._bC
+            MC[:p], MC[p : p + n], MC[p + n + 2 :] = Uq, E_m, C
+            bC[:p], bC[p : p + n], bC[p + n + 2 :] = u0, g_m, Ng
+            pts = self._polygon_vertices(MC, bC, *self._band_rows(float(slack)))
+            vertices = pts if len(pts) else None
         else:
+            M, base = self._M, self._base
+            M[:p], M[p : p + n] = Uq, E_m
+            base[:p], base[p : p + n] = u0, g_m
             vertices = self._vertices(M, base, C, -Ng)
         if vertices is None:
-            return WrenchResult(0.0, np.zeros(2), u0, g_m.copy(), False, *diag)
+            return None, Uq, C
         if len(vertices) == 1:
             lam = vertices[0]
         else:
             values = [wrench_norm(v, w, self.norm) for v in vertices]
             lam = vertices[values.index(max(values))]
-        lam = np.maximum(lam, 0.0)
-        # Within the band only: the exact rows may still be off (a start, not an LP answer).
-        feasible = slack <= 0.0 or bool(np.all(np.abs(Ng + C @ lam) <= _FEAS_TOL * (1.0 + np.abs(Ng))))
-        return WrenchResult(wrench_norm(lam, w, self.norm), lam, u0 + Uq @ lam, g_m + E_m @ lam, feasible, *diag)
+        return np.maximum(lam, 0.0), Uq, C
 
-    def _inside(self, M, base, pts, lo=None, hi=None) -> np.ndarray:
+    def _band_rows(self, slack: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(lo, hi, tol) of the strip's rows for a band of half-width ``slack`` (cached per value)."""
+        rows = self._bands.get(slack)
+        if rows is None:
+            band = np.full(self._N.shape[0], slack)
+            lo, hi = np.concatenate([self._lo, -band]), np.concatenate([self._hi, band])
+            rows = self._bands[slack] = (lo, hi, _FEAS_TOL * (1.0 + np.maximum(np.abs(lo), np.abs(hi))))
+        return rows
+
+    def _inside(self, M, base, pts, lo=None, hi=None, tol=None) -> np.ndarray:
         if lo is None:
             lo, hi, tol = self._lo, self._hi, self._tol
-        else:
+        elif tol is None:
             tol = _FEAS_TOL * (1.0 + np.maximum(np.abs(lo), np.abs(hi)))
         vals = pts @ M.T + base
         return ((vals >= lo - tol) & (vals <= hi + tol)).all(axis=-1)
@@ -253,16 +301,31 @@ class WrenchLP:
         pts = self._polygon_vertices(*rows, np.concatenate([self._lo, -band]), np.concatenate([self._hi, band]))
         return pts if len(pts) else None
 
-    def _polygon_vertices(self, M, base, lo=None, hi=None) -> np.ndarray:
+    def _polygon_vertices(self, M, base, lo=None, hi=None, tol=None) -> np.ndarray:
         """Vertices of the polygon {lo <= base + M lam <= hi} (default: the LP's own rows): feasible
-        pairwise intersections of its edges."""
-        lo, hi = (self._lo, self._hi) if lo is None else (lo, hi)
-        A = np.vstack([M, -M])
-        b = np.concatenate([hi - base, base - lo])
-        i, j = np.triu_indices(A.shape[0], k=1)
-        a1, a2 = A[i], A[j]
-        det = a1[:, 0] * a2[:, 1] - a1[:, 1] * a2[:, 0]
+        pairwise intersections of its edges (``tol``: the rows' tolerance, computed if not given)."""
+        if lo is None:
+            lo, hi, tol = self._lo, self._hi, self._tol
+        # the edges a . lam = b: rows of A = [M; -M], b = [hi - base; base - lo]
+        r = M.shape[0]
+        A = np.empty((2 * r, 2))
+        A[:r] = M
+        np.negative(M, out=A[r:])
+        b = np.empty(2 * r)
+        np.subtract(hi, base, out=b[:r])
+        np.subtract(base, lo, out=b[r:])
+        pairs = self._pairs.get(2 * r)
+        if pairs is None:
+            pairs = self._pairs[2 * r] = np.triu_indices(2 * r, k=1)
+        i, j = pairs
+        Ax, Ay = A[:, 0], A[:, 1]
+        a1x, a1y, a2x, a2y = Ax[i], Ay[i], Ax[j], Ay[j]
+        det = a1x * a2y - a1y * a2x
         ok = np.abs(det) > 1e-12
-        a1, a2, b1, b2, det = a1[ok], a2[ok], b[i][ok], b[j][ok], det[ok]
-        pts = np.column_stack([(b1 * a2[:, 1] - b2 * a1[:, 1]) / det, (a1[:, 0] * b2 - a2[:, 0] * b1) / det])
-        return pts[self._inside(M, base, pts, lo, hi)]
+        i, j = i[ok], j[ok]
+        a1x, a1y, a2x, a2y, det = a1x[ok], a1y[ok], a2x[ok], a2y[ok], det[ok]
+        b1, b2 = b[i], b[j]
+        pts = np.empty((det.size, 2))
+        pts[:, 0] = (b1 * a2y - b2 * a1y) / det
+        pts[:, 1] = (a1x * b2 - a2x * b1) / det
+        return pts[self._inside(M, base, pts, lo, hi, tol)]
