@@ -13,6 +13,7 @@ makes |lam| smooth; the default actuator model is the exact thrust allocation.
 
 from __future__ import annotations
 
+import math
 import time
 
 import casadi as ca
@@ -27,7 +28,7 @@ from ..statics import ACTUATORS, NORMS, box_limits, wrench_norm
 from ..tasks import Task
 from ..validation import check_axis, check_vector, check_weight, wrap_angle
 from . import auto, starts
-from .reach import arm_reach, hull_reach_bound, unreachable_reason
+from .reach import arm_reach, cached_tilt_range, hull_reach_bound, unreachable_reason
 from .solution import Solution
 from .solvers import SOLVERS, SolverOutput, run_solver
 from .verify import VerificationReport, verify_configuration
@@ -43,6 +44,16 @@ def _vee_skew(M):
 def _smooth_max_below(a, b, eps: float):
     """A smooth lower bound of max(a, b), within eps / 2 of it, whose gradient never vanishes."""
     return 0.5 * (a + b + ca.sqrt((a - b) ** 2 + eps**2)) - 0.5 * eps
+
+
+def _z_row(roll, pitch) -> tuple:
+    """``rpy_to_matrix([roll, pitch, yaw])[2, :]`` (equal for any yaw, up to the sign of a zero).
+
+    Row 2 of Rz Ry Rx is [-sin p, cos p sin r, cos p cos r]: every other term of its matrix products
+    is an exact zero, so each entry is the one product (or sine) the matrix holds.
+    """
+    cp = np.cos(pitch)
+    return -np.sin(pitch), cp * np.sin(roll), cp * np.cos(roll)
 
 
 class HoverProblem:
@@ -93,6 +104,7 @@ class HoverProblem:
         self.compiled = bool(compiled)
         self._nlp_library: str | None = None
         self.providers: dict[str, starts.StartProvider] = {}  # named starts, built on first use
+        self._reach: tuple | None = None  # _reach_limits(), made on first use
 
     def variant(self, **changes) -> HoverProblem:
         """The same problem with some constructor arguments changed (e.g. ``norm="l1"``)."""
@@ -428,8 +440,35 @@ class HoverProblem:
         )
 
     def _unreachable_reason(self, pose) -> str:
-        """Why ``pose`` is provably infeasible for this problem ("" if no cheap proof applies)."""
-        return unreachable_reason(self.spec, self.scene, self.fix_roll_pitch, pose)
+        """Why ``pose`` is provably infeasible for this problem ("" if no cheap proof applies).
+
+        :func:`~uvms_gym.optim.reach.unreachable_reason`'s tests on its numbers (the panel plane, the
+        deepest EE the seabed clearance allows, the certified tilt range), computed once per problem;
+        it words the proof when one applies.
+        """
+        if self._reach is None:
+            self._reach = self._reach_limits()
+        panel_x, depth, bounds = self._reach
+        if pose[0] > panel_x or pose[2] > depth:
+            return unreachable_reason(self.spec, self.scene, self.fix_roll_pitch, pose)
+        for v, (lo, hi) in zip(_z_row(pose[3], pose[4]), bounds, strict=True):
+            if v < lo or v > hi:  # (tilt_violation's test)
+                return unreachable_reason(self.spec, self.scene, self.fix_roll_pitch, pose)
+        return ""
+
+    def _reach_limits(self) -> tuple[float, float, list]:
+        """(panel plane x, deepest EE z, tilt_violation's [lo, hi] per column of R_d[2, :]) of
+        unreachable_reason's proofs (inf, inf without a scene)."""
+        spec, sc = self.spec, self.scene
+        panel_x = depth = math.inf
+        if sc is not None:
+            panel_x = sc.panel_x
+            z_max = sc.seabed_z - sc.seabed_clearance - hull_reach_bound(spec, self.fix_roll_pitch)
+            depth = z_max + arm_reach(spec)  # (as unreachable_reason sums them)
+        veh = spec.vehicle
+        limits = ((0.0, 0.0), (0.0, 0.0)) if self.fix_roll_pitch else (veh.roll_limits, veh.pitch_limits)
+        tilt = cached_tilt_range(spec, *limits)
+        return panel_x, depth, [(tilt[j, 0] - 1e-9, tilt[j, 1] + 1e-9) for j in range(3)]
 
     def _unreachable(self, pose, w, solver, elapsed, reason: str) -> Solution:
         x = self.cold_start()
