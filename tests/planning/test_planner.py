@@ -118,8 +118,10 @@ def test_problem_variant_keeps_the_settings(problem):
 
 def test_start_is_passed_through(problem, case1_path):
     first = problem.solve(case1_path[0], w=0.9)
-    res = plan(problem, case1_path[:3], method="resolve", start=first)
-    assert res.success and res.steps[0].iterations <= 5
+    res = plan(problem, case1_path[:3], method="resolve", start=first, solver="ipopt")
+    assert res.success and res.steps[0].iterations <= 5  # IPOPT's primal-dual warm start
+    res = plan(problem, case1_path[:3], method="resolve", start=first)  # auto: the interior point, primal only
+    assert res.success and res.steps[0].route == "interior" and res.steps[0].iterations <= 8
     res = plan(problem, case1_path[:3], method="sensitivity", start=first.x)
     assert res.success
 

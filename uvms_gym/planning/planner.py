@@ -8,6 +8,11 @@
   multiplier changes sign, the prediction fails verification or the sensitivities are degenerate.
   Beyond the thesis, an optional corrector takes one Newton step on the active-set KKT system.
 
+Exact solves (the first pose and every re-solve) run ``solver="auto"`` by default
+(:mod:`uvms_gym.optim.auto`): the certified small interior point from the same start, IPOPT from
+that start (and its duals) when it cannot certify; ``PlanStep.route`` says which produced the
+point. ``solver="ipopt"`` (or "sqp", "slsqp") runs that solver alone (IPOPT was the default before).
+
 Every step's status and violation come from the independent Pinocchio verification, so a
 predicted step is "success" only if it really holds (violation <= 1e-6).
 """
@@ -20,7 +25,9 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from ..optim import auto
 from ..optim.solution import Solution
+from ..optim.solvers import SOLVERS
 from ..statics import wrench_norm
 from ..validation import floats, wrap_angle
 from .kkt import TOL_MULT, constraint_name
@@ -56,6 +63,9 @@ class PlanStep:
     note: str = ""  # why an exact solve was made, or what failed
     iterations: int = 0  # NLP solver iterations (0 for a tracked step)
     newton_steps: int = 0  # corrector steps of a tracked step (residual evaluations minus one)
+    # solver "auto": the path that produced an exact step's point ("interior", "ipopt"); "" for a
+    # tracked step, another solver, or a pose proven infeasible before any solve
+    route: str = ""
 
     @property
     def success(self) -> bool:
@@ -78,6 +88,7 @@ class PlanStep:
             "note": self.note,
             "iterations": int(self.iterations),
             "newton_steps": int(self.newton_steps),
+            "route": self.route,
         }
 
 
@@ -163,6 +174,7 @@ def _step_from_solution(sol: Solution, pose, w, norm, elapsed, note) -> PlanStep
         max_violation=float(sol.max_violation),
         note=note if sol.success else (f"{note}; " if note else "") + (sol.message or "exact solve failed"),
         iterations=int(sol.iterations),
+        route=auto.route(sol),
     )
 
 
@@ -209,7 +221,7 @@ def plan(
     start="cold",
     w: float | None = None,
     corrector: bool | int = True,
-    solver: str = "ipopt",
+    solver: str = "auto",
     max_iter: int = 500,
 ) -> Plan:
     """Plan hovering configurations along a sequence of EE poses.
@@ -227,15 +239,19 @@ def plan(
             With the corrector on, steps continue until the KKT residual is below ``TOL_PRIMAL`` /
             ``TOL_DUAL``: up to ``EXTRA_NEWTON`` more with the factorised matrix, then as many again
             after refactorising at the current point, before falling back to an exact re-solve.
-        solver: NLP solver of the exact solves ("ipopt", "sqp", "slsqp").
-        max_iter: iteration limit of each exact solve.
+        solver: NLP solver of the exact solves (the first pose and every re-solve): "auto" (the
+            certified interior point from each start, else IPOPT from it:
+            :mod:`uvms_gym.optim.auto`; each step's ``route`` says which), "ipopt", "sqp" or "slsqp".
+        max_iter: iteration limit of each exact solve (of IPOPT's part of an "auto" solve).
 
     Raises:
-        ValueError: bad poses, method, w or corrector.
+        ValueError: bad poses, method, w, corrector or solver.
     """
     poses = validate_poses(poses)
     if method not in METHODS:
         raise ValueError(f"method: expected one of {METHODS}, got {method!r}")
+    if solver not in SOLVERS:
+        raise ValueError(f"solver: expected one of {SOLVERS}, got {solver!r}")
     w = problem.w if w is None else problem.check_w(w)
     if isinstance(corrector, bool):
         n_corr = int(corrector)
