@@ -410,14 +410,15 @@ class HoverProblem:
         eta, q, lam = x[self.idx["eta"]], x[self.idx["q"]], x[self.idx["lam"]]
         thrust = x[self.idx["u"]].copy() if self.actuators == "allocation" else None
         report = self.verify_point(eta, q, lam, pose, thrust, a_f, a_mu)
-        if out.converged and report.ok:
+        ok = report.ok
+        if out.converged and ok:
             status = "success"
         elif out.infeasible:
             status = "infeasible"
         else:
             status = "failed"
         message = out.message
-        if out.converged and not report.ok:
+        if out.converged and not ok:
             message = f"solver converged but verification failed: {report.worst}"
         return Solution(
             status=status,
