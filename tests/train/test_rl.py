@@ -151,6 +151,8 @@ def test_report_block_and_learning_curve_figure(tmp_path):
     runs = [
         {"algo": "ppo", "seed": s, "from_scratch": d == 0, "demos": d, "curve": curve} for s in (0, 1) for d in (0, 5)
     ]
+    runs[0] = runs[0] | {"curve": [*curve, {"steps": 300, "success_rate": 0.85}, {"steps": 400, "success_rate": 0.7}]}
+    runs[0] |= {"eval_episodes": 20, "wall_time_s": 3000}
     data = {"env": "uvms_gym/ValveTurn-v1", "meta": {"command": "make rl-baselines", "wall_time_s": 60}, "runs": runs}
     (tmp_path / "c.json").write_text(json.dumps(data))
     readme = tmp_path / "README.md"
@@ -159,6 +161,9 @@ def test_report_block_and_learning_curve_figure(tmp_path):
     update_readme(tmp_path / "c.json", readme, "figs", block="rl")
     text = readme.read_text()
     assert "old" not in text and "make rl-baselines" in text and "| ppo | 5 demos (BC) | 1 | 200 |" in text
+    # the first evaluation at >= 80%, the run's own eval size and its wall time
+    assert "| ppo | from scratch | 0 | 400 | 0.0% | 85.0% | 70.0% | 300 steps | 20 | 50 min |" in text
+    assert "| ppo | from scratch | 1 | 200 | 0.0% | 60.0% | 60.0% | never | ? | ? |" in text
     assert (
         "![RL learning curves](figs/learning_curves.png)" in text and (tmp_path / "figs/learning_curves.png").is_file()
     )

@@ -157,20 +157,26 @@ def _rl_lines(json_path: str | Path, readme: str | Path, plots_dir: str | None) 
         f"Made by `{meta.get('command') or json_path}` on {where}"
         + (f" ({wall / 60:.0f} min wall time, {meta.get('jobs', 1)} runs at a time)." if wall else "."),
         "",
-        "| algo | start | seed | RL env steps | success before RL | best eval success | final eval success |",
-        "|---|---|---:|---:|---:|---:|---:|",
+        "| algo | start | seed | RL env steps | success before RL | best eval success | final eval success "
+        "| first eval >= 80% at | eval episodes | wall time |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
+    ev = out.get("eval", {})
     for r in runs:
         c = [p for p in r["curve"] if p.get("success_rate") is not None]
         if not c:
             continue
         start = "from scratch" if r["from_scratch"] else f"{r.get('demos', '?')} demos (BC)"
         start += f" ({r['variant']})" if r.get("variant") else ""
+        first80 = next((p["steps"] for p in c if p["success_rate"] >= 0.8), None)
+        wall = r.get("wall_time_s")
         lines.append(
             f"| {r['algo']} | {start} | {r['seed']} | {c[-1]['steps']} | {_pct(c[0]['success_rate'])} "
-            f"| {_pct(max(p['success_rate'] for p in c))} | {_pct(c[-1]['success_rate'])} |"
+            f"| {_pct(max(p['success_rate'] for p in c))} | {_pct(c[-1]['success_rate'])} "
+            f"| {'never' if first80 is None else f'{first80:,} steps'} "
+            f"| {r.get('eval_episodes', ev.get('episodes', '?'))} "
+            f"| {'?' if wall is None else f'{wall / 60:.0f} min'} |"
         )
-    ev = out.get("eval", {})
     lines += ["", f"Eval: {ev.get('episodes', '?')} episodes every {ev.get('freq_env_steps', '?')} env steps."]
     best = out.get("best")
     if isinstance(best, dict) and "heldout_success_rate" in best:
