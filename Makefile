@@ -113,21 +113,29 @@ results: $(STAMP)
 	$(UG) report --json docs/results/warm_200_compiled.json --readme README.md --block warm-compiled
 	$(UG) report --json docs/results/paths_50_compiled.json --readme README.md --block paths-compiled
 
-# ValveTurn-v1 RL baselines and the shipped agent (uvms_gym.train.rl; about 25 minutes on 2 shared
-# cores, 2 runs at a time): PPO, seeds 0-2, from scratch and with 20 expert demos (behaviour cloning, then
-# valveturn_ppo.yml), 120k env steps each; with 100 demos and valveturn_ppo_finetune.yml (lower
-# learning rate, clip 0.05, target KL, critic warm-up), 60k. Curves -> docs/results/rl_valveturn.json,
-# the README's `rl` block and docs/figures/rl/learning_curves.png. The best run's model by its eval
-# curve is evaluated on 100 held-out seeds (from 100000) and exported pickle-free to
-# uvms_gym/data/policies/valveturn_v1.{json,npz}; rl-eval re-measures the shipped agent.
+# ValveTurn-v1 RL baselines and the shipped agent (uvms_gym.train.rl; about 2 hours on 2 cores):
+#   1. PPO from scratch (valveturn_ppo.yml), seeds 0-2, 1M env steps each, 3 runs at a time,
+#      evaluated every 25k steps on 20 episodes (~80 min);
+#   2. PPO with 20 expert demos (behaviour cloning, then valveturn_ppo.yml), 120k env steps, and with
+#      100 demos and valveturn_ppo_finetune.yml (lower learning rate, clip 0.05, target KL, critic
+#      warm-up), 60k; seeds 0-2, evaluated every 10k steps on 10 episodes (~35 min).
+# Curves -> docs/results/rl_valveturn.json (both merged), the README's `rl` block and
+# docs/figures/rl/learning_curves.png. The best run of step 2 by its eval curve is evaluated on 100
+# held-out seeds (from 100000) and exported pickle-free to uvms_gym/data/policies/valveturn_v1.{json,npz}
+# (step 1's best is evaluated the same way and recorded as best_of_first); rl-eval re-measures the
+# shipped agent.
+RL_STEPS_SCRATCH ?= 1000000
 RL_STEPS_BASELINE ?= 120000
 RL_STEPS_FINETUNE ?= 60000
 .PHONY: rl-baselines
 rl-baselines: $(STAMP)
-	$(PY) -m uvms_gym.train.rl baselines --out out/rl --steps $(RL_STEPS_BASELINE) --seeds 0 1 2 --jobs 2 \
-		--condition 0 --condition 20 \
+	$(PY) -m uvms_gym.train.rl baselines --out out/rl/scratch --steps $(RL_STEPS_SCRATCH) --seeds 0 1 2 --jobs 3 \
+		--condition 0 --eval-freq 25000 --eval-episodes 20 --heldout-episodes 100 --curves-json out/rl/scratch.json
+	$(PY) -m uvms_gym.train.rl baselines --out out/rl/demos --steps $(RL_STEPS_BASELINE) --seeds 0 1 2 --jobs 2 \
+		--condition 20 \
 		--condition 100:uvms_gym/train/hyperparams/valveturn_ppo_finetune.yml:$(RL_STEPS_FINETUNE) \
 		--eval-freq 10000 --eval-episodes 10 --heldout-episodes 100 \
-		--curves-json docs/results/rl_valveturn.json --ship uvms_gym/data/policies/valveturn_v1
+		--curves-json out/rl/demos.json --ship uvms_gym/data/policies/valveturn_v1
+	$(PY) -m uvms_gym.train.rl merge out/rl/scratch.json out/rl/demos.json --out docs/results/rl_valveturn.json
 	$(UG) report --json docs/results/rl_valveturn.json --readme README.md --plots docs/figures/rl --block rl
 	$(UG) rl-eval --agent shipped --episodes 100 --seed 100000 --json out/rl/shipped_eval.json

@@ -190,3 +190,25 @@ def test_ppo_critic_warmup_keeps_the_clone(tmp_path):
     for k in before:
         same = bool((before[k] == after[k]).all())
         assert same == (not k.startswith(("mlp_extractor.value_net", "value_net"))), k
+
+
+def test_merge_keeps_both_runs_with_their_eval_settings_and_the_second_ship(tmp_path):
+    from uvms_gym.train.rl import merge_curves
+
+    def doc(n_demos, freq, episodes, best):
+        run = {"algo": "ppo", "seed": 0, "from_scratch": n_demos == 0, "demos": n_demos, "curve": []}
+        return {
+            "runs": [run],
+            "conditions": [[n_demos, None, 10]],
+            "eval": {"freq_env_steps": freq, "episodes": episodes, "seeds_from": "10_000 + seed"},
+            "meta": {"command": f"c{n_demos}", "wall_time_s": 10.0},
+            "best": {"run": best},
+        }
+
+    (tmp_path / "a.json").write_text(json.dumps(doc(0, 25000, 20, "scratch")))
+    (tmp_path / "b.json").write_text(json.dumps(doc(20, 10000, 10, "demos")))
+    m = merge_curves(tmp_path / "a.json", tmp_path / "b.json", tmp_path / "m.json")
+    assert [(r["demos"], r["eval_freq"], r["eval_episodes"]) for r in m["runs"]] == [(0, 25000, 20), (20, 10000, 10)]
+    assert m["best"]["run"] == "demos" and m["best_of_first"]["run"] == "scratch"
+    assert m["meta"]["wall_time_s"] == 20.0 and len(m["meta"]["made_by"]) == 2
+    assert json.loads((tmp_path / "m.json").read_text()) == m

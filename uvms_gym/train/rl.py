@@ -623,6 +623,8 @@ def baselines(
                 "variant": Path(task[8]).stem if task[8] else None,
                 "hyperparams": s["hyperparams"],
                 "curve": s["curve"],
+                "eval_freq": eval_freq,
+                "eval_episodes": eval_episodes,
                 "wall_time_s": s["wall_time_s"],
                 "cpu_time_s": s["cpu_time_s"],
             }
@@ -652,6 +654,34 @@ def baselines(
         Path(curves_json).parent.mkdir(parents=True, exist_ok=True)
         Path(curves_json).write_text(json.dumps(result, indent=1), encoding="utf-8")
     return result
+
+
+def merge_curves(first: str | Path, second: str | Path, out: str | Path) -> dict:
+    """One curves JSON from two :func:`baselines` runs made with different settings (e.g. 1M-step
+    runs from scratch and short runs with demonstrations): the runs of both, each with its own
+    eval settings; ``second``'s selection and shipped agent; ``first``'s best under
+    ``"best_of_first"``; both commands in ``meta.made_by``."""
+    a, b = (json.loads(Path(p).read_text(encoding="utf-8")) for p in (first, second))
+    for doc in (a, b):
+        for r in doc["runs"]:
+            r.setdefault("eval_freq", doc["eval"]["freq_env_steps"])
+            r.setdefault("eval_episodes", doc["eval"]["episodes"])
+    merged = dict(b)
+    merged["runs"] = a["runs"] + b["runs"]
+    merged["conditions"] = a["conditions"] + b["conditions"]
+    merged["eval"] = {
+        "freq_env_steps": "per run (eval_freq)",
+        "episodes": "per run",
+        "seeds_from": b["eval"]["seeds_from"],
+    }
+    if "best" in a:
+        merged["best_of_first"] = a["best"]
+    made_by = [f"{d['meta']['command']}  # {d['meta']['wall_time_s']} s" for d in (a, b)]
+    wall = sum(d["meta"]["wall_time_s"] or 0.0 for d in (a, b))
+    merged["meta"] = {**b["meta"], "command": "make rl-baselines", "made_by": made_by, "wall_time_s": round(wall, 1)}
+    Path(out).parent.mkdir(parents=True, exist_ok=True)
+    Path(out).write_text(json.dumps(merged, indent=1), encoding="utf-8")
+    return merged
 
 
 VALIDATION_SEEDS_FROM = 50_000  # model selection; the held-out report uses seeds from 100_000
@@ -790,7 +820,15 @@ def _main(argv: list[str] | None = None) -> int:
     s.add_argument("--model", required=True, help="an SB3 .zip inside an rl-train output directory (its summary.json)")
     s.add_argument("--heldout-episodes", type=int, default=100)
     s.add_argument("--out", required=True, help="path stem of the agent (.json card + .npz)")
+    mg = sub.add_parser("merge", help=merge_curves.__doc__.split("\n")[0])
+    mg.add_argument("first")
+    mg.add_argument("second")
+    mg.add_argument("--out", required=True)
     a = p.parse_args(argv)
+    if a.command == "merge":
+        res = merge_curves(a.first, a.second, a.out)
+        print(f"{a.out}: {len(res['runs'])} runs")
+        return 0
     if a.command == "ship":
         model = Path(a.model)
         summary = json.loads((model.parent / "summary.json").read_text(encoding="utf-8"))
