@@ -4,9 +4,25 @@ IPOPT costs ~0.65 ms per call plus ~0.45 ms per iteration on this 17-variable NL
 overhead around a tiny linear system. :class:`InteriorPoint` runs the same kind of method (a
 log-barrier on the inequalities with slacks, Newton steps on the perturbed KKT conditions,
 fraction-to-the-boundary, a backtracking l1 merit line search, IPOPT's monotone barrier update)
-in numpy on one compiled CasADi function (f, g, grad f, J_g and the Lagrangian Hessian in one
-call). From the learned start it converges in about as many iterations as IPOPT does, at
-~0.1 ms each.
+on three CasADi functions of the problem (the whole Newton system, f, g, grad f, J_g and the
+Lagrangian Hessian in one call; the merit; the inequalities). From the learned start it converges
+in about as many iterations as IPOPT does (median 10).
+
+What runs where: the whole solve loop is C (``_ip_loop.c``, compiled together with the CasADi C
+of those three functions into one library through :mod:`uvms_gym.codegen`'s checked cache): one
+ctypes call per solve, with every buffer allocated once per :class:`InteriorPoint`. Without a C
+compiler, with ``UVMS_GYM_CODEGEN=0``, or if that library fails to build or load, the same
+algorithm runs in numpy around the compiled functions (:meth:`InteriorPoint._solve_numpy`, the
+reference the C mirrors step for step; :attr:`InteriorPoint.native` says which). Both give the same
+:class:`PolishResult`: same verdict and iteration count, points equal up to the rounding of their
+dense solvers (~1e-9 relative; the numpy loop is equally sensitive to a 1e-15 change of its start).
+Measured side by side (2 cores shared with other jobs, so two runs, medians): on 50 policy starts
+of the default distribution the C loop takes 0.19-0.24 ms per solve (~0.02 ms per iteration), the
+numpy loop 1.35-2.0 ms (0.13-0.21 ms per iteration). On tasks_200's first 60 tasks,
+``solve(start="policy", solver="auto")`` takes ~0.55 ms end to end (its largest part is now the
+policy's start) against 12-15 ms for a cold IPOPT solve on the compiled NLP (20-25 ms uncompiled), i.e.
+0.036-0.046 of it (0.12-0.17 with the numpy loop). The first build of the library (~26k lines of
+generated C) takes ~7 s, once per problem structure.
 
 What it certifies (:attr:`PolishResult.certified`): a first-order KKT point of the NLP, as
 IPOPT's ``Solve_Succeeded`` does: every equality and inequality row and every bound holds (bounds
@@ -22,20 +38,31 @@ The KKT system of an NLP belongs to the NLP, so this lives in the optim layer an
 
 from __future__ import annotations
 
+import ctypes
+import os
 import weakref
 from dataclasses import dataclass
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
-from ..codegen import Buffered, compiled
+from ..codegen import Buffered, _library, compiled
 
-__all__ = ["PolishResult", "InteriorPoint", "interior_point"]
+__all__ = ["PolishResult", "InteriorPoint", "interior_point", "REASONS"]
 
 TOL = 1e-9  # KKT error at which a point is certified (IPOPT's tol here)
 MU_INIT = 1e-2  # measured from the policy start: 10 median iterations (1e-3: 12, 1e-4: 14, 1e-1: 10)
 MAX_ITER = 30  # a good start converges in ~10; beyond this the fallback is cheaper
 BOUND_PUSH = 1e-2  # relative push of the start off its bounds (IPOPT's default)
+# PolishResult.reason by code (the C loop returns the code: IPL_* in _ip_loop.c, same order)
+REASONS = ("KKT point", "non-finite evaluation", "singular KKT matrix", "no KKT point after {max_iter} iterations")
+REASON_KKT, REASON_NON_FINITE, REASON_SINGULAR, REASON_MAX_ITER = range(len(REASONS))
+LOOP_SOURCE = Path(__file__).with_name("_ip_loop.c")
+
+
+def _reason(code: int, max_iter: int) -> str:
+    return REASONS[code].format(max_iter=max_iter)
 
 
 @dataclass
@@ -63,7 +90,7 @@ class InteriorPoint:
         x, P, f, g = (problem.nlp[k] for k in ("x", "p", "f", "g"))
         nx, ng = x.shape[0], g.shape[0]
         lbx, ubx, lbg, ubg = problem.lbx, problem.ubx, problem.lbg, problem.ubg
-        self.nx, self.ng = nx, ng
+        self.nx, self.ng, self.n_p = nx, ng, P.numel()
         self.lbx, self.ubx = lbx.copy(), ubx.copy()
         self.fixed = lbx == ubx
         self.free = np.flatnonzero(~self.fixed)
@@ -108,11 +135,41 @@ class InteriorPoint:
         outs = [M, rhs, K + 1e4 * Je.T @ Je, Jc, c, ceq, r_d, grad, r_fixed]
         self._sizes = [(int(e.shape[0]), int(e.shape[1])) for e in outs]
         packed = ca.vertcat(*[ca.vec(ca.densify(e)) for e in outs])
-        self._step = Buffered(compiled(ca.Function("uvms_ip_step", [x, P, y, v, sl, mu], [packed], {"cse": True})))
         theta = ca.sum1(ca.fabs(ceq)) + ca.sum1(ca.fabs(c - sl))
         merit = ca.vertcat(f - mu * ca.sum1(ca.log(sl)), theta)
-        self._merit = Buffered(compiled(ca.Function("uvms_ip_merit", [x, P, sl, mu], [merit], {"cse": True})))
-        self._c0 = Buffered(compiled(ca.Function("uvms_ip_c", [x, P], [ca.densify(c)])))
+        # (name, inputs, output, options); "uvms_ip_*" for the numpy loop, "uvms_ipl_*" inside the C loop
+        self._defs = [
+            ("step", [x, P, y, v, sl, mu], packed, {"cse": True}),
+            ("merit", [x, P, sl, mu], merit, {"cse": True}),
+            ("c", [x, P], ca.densify(c), {}),
+        ]
+        self._numpy_funs = None  # (step, merit, c0), compiled on the numpy loop's first use
+        self._native = _NativeLoop.build(self)  # None: the numpy loop
+
+    @property
+    def native(self) -> bool:
+        """Whether :meth:`solve` runs the C loop (else the numpy loop)."""
+        return self._native is not None
+
+    def _functions(self, prefix: str) -> list[ca.Function]:
+        return [ca.Function(f"{prefix}_{name}", args, [out], opts) for name, args, out, opts in self._defs]
+
+    @property
+    def _step(self) -> Buffered:
+        return self._numpy()[0]
+
+    @property
+    def _merit(self) -> Buffered:
+        return self._numpy()[1]
+
+    @property
+    def _c0(self) -> Buffered:
+        return self._numpy()[2]
+
+    def _numpy(self) -> tuple[Buffered, Buffered, Buffered]:
+        if self._numpy_funs is None:
+            self._numpy_funs = tuple(Buffered(compiled(f)) for f in self._functions("uvms_ip"))
+        return self._numpy_funs
 
     def _assemble(self, x, P, y, v, s, mu) -> list[np.ndarray]:
         flat = self._step(x, P, y, v, s, mu)
@@ -125,7 +182,15 @@ class InteriorPoint:
 
     # ------------------------------------------------------------------ the method
     def solve(self, x0, P, tol: float = TOL, mu_init: float = MU_INIT, max_iter: int = MAX_ITER) -> PolishResult:
-        """Run from x0 (a primal start) at parameters P; see the module docstring for the verdict."""
+        """Run from x0 (a primal start) at parameters P; see the module docstring for the verdict.
+
+        The C loop when it is built (:attr:`native`), else the same algorithm in numpy."""
+        if self._native is not None:
+            return self._native.solve(x0, P, tol, mu_init, max_iter)
+        return self._solve_numpy(x0, P, tol, mu_init, max_iter)
+
+    def _solve_numpy(self, x0, P, tol: float = TOL, mu_init: float = MU_INIT, max_iter: int = MAX_ITER) -> PolishResult:
+        """The loop in numpy around the compiled functions (the reference; ``_ip_loop.c`` mirrors it)."""
         Fr, n, m = self.free, self.n, self.m
         x = np.clip(np.asarray(x0, float), self.lbx, self.ubx)
         x[self.fixed] = self.lbx[self.fixed]
@@ -146,14 +211,14 @@ class InteriorPoint:
         for it in range(max_iter + 1):
             M, rhs, Kaug, Jc, c, ceq, r_d, grad, r_fixed = self._assemble(x, P, y, v, s, mu)
             if not np.all(np.isfinite(M)):
-                return self._result(x, y, v, it, False, "non-finite evaluation", np.inf)
+                return self._result(x, y, v, it, False, REASONS[REASON_NON_FINITE], np.inf)
             s_d = max(100.0, (np.abs(y).sum() + v.sum()) / (m + v.size)) / 100.0
             e_d = np.abs(r_d).max() / s_d
             primal = max(np.abs(ceq).max(initial=0.0), np.abs(c - s).max())
             sv = s * v
             err = max(e_d, primal, sv.max() / s_d)
             if err <= tol:
-                return self._result(x, y, v, it, True, "KKT point", err, r_fixed)
+                return self._result(x, y, v, it, True, REASONS[REASON_KKT], err, r_fixed)
             if it == max_iter:
                 break
             while mu > tol / 10 and max(e_d, primal, np.abs(sv - mu).max() / s_d) <= 10 * mu:
@@ -174,7 +239,7 @@ class InteriorPoint:
                 try:
                     sol = np.linalg.solve(M, rhs)
                 except np.linalg.LinAlgError:
-                    return self._result(x, y, v, it, False, "singular KKT matrix", err)
+                    return self._result(x, y, v, it, False, REASONS[REASON_SINGULAR], err)
             dx_f, y_new = sol[:n], sol[n:]
             ds = Jc @ dx_f + (c - s)
             dv = mu / s - v - (v / s) * ds
@@ -201,7 +266,7 @@ class InteriorPoint:
             y = y + alpha * (y_new - y)
             v = v + a_d * dv
             v = np.clip(v, mu / (1e10 * s), 1e10 * mu / s)  # IPOPT's kappa_Sigma safeguard
-        return self._result(x, y, v, max_iter, False, f"no KKT point after {max_iter} iterations", err)
+        return self._result(x, y, v, max_iter, False, _reason(REASON_MAX_ITER, max_iter), err)
 
     def _result(self, x, y, v, it, ok, reason, err, r_fixed=None) -> PolishResult:
         # bounds hold exactly (as IPOPT's with bound_relax_factor 0): the slack's last ~1e-10 is clipped
@@ -231,6 +296,65 @@ def _max_step(z: np.ndarray, dz: np.ndarray, tau: float) -> float:
     if not np.any(neg):
         return 1.0
     return float(min(1.0, np.min(-tau * z[neg] / dz[neg])))
+
+
+class _NativeLoop:
+    """:meth:`InteriorPoint.solve` as one call of ``_ip_loop.c``, compiled together with the CasADi C
+    of the problem's step, merit and constraint functions; every buffer is allocated here, once."""
+
+    def __init__(self, lib: ctypes.CDLL, ip: InteriorPoint):
+        self.lib, self.nx, self.ng = lib, ip.nx, ip.ng
+        ints = [ip.nx, ip.ng, ip.n, ip.m, ip.mi, int(ip.fixed.sum())]
+        ints += [*ip.free, *np.flatnonzero(ip.fixed), *ip.eq, *ip.rows]
+        self.dims = np.array(ints, dtype=np.int64)
+        self.data = np.concatenate([ip.lbx, ip.ubx, ip.bnd, ip.sgn]).astype(float)
+        nw, niw = ctypes.c_longlong(), ctypes.c_longlong()
+        lib.uvms_ipl_work.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
+        lib.uvms_ipl_work(self.dims.ctypes.data, ctypes.byref(nw), ctypes.byref(niw))
+        self.w, self.iw = np.zeros(nw.value), np.zeros(niw.value, dtype=np.int64)
+        self.x0, self.P = np.zeros(ip.nx), np.zeros(ip.n_p)
+        self.out = np.zeros(2 * ip.nx + ip.ng + 2)  # x, lam_x, lam_g, kkt_error, iterations
+        fn = lib.uvms_ipl_solve
+        fn.argtypes = [ctypes.c_void_p] * 4 + [ctypes.c_double, ctypes.c_double, ctypes.c_longlong, ctypes.c_double]
+        fn.argtypes += [ctypes.c_void_p] * 3
+        fn.restype = ctypes.c_int
+        self._fn = fn
+        self._ptr = [a.ctypes.data for a in (self.dims, self.data, self.x0, self.P, self.out, self.w, self.iw)]
+
+    @classmethod
+    def build(cls, ip: InteriorPoint) -> _NativeLoop | None:
+        """The compiled loop of ``ip``'s problem (from the checked cache), or None (no compiler,
+        ``UVMS_GYM_CODEGEN=0``, or it failed to build or load: then one warning)."""
+        funs = ip._functions("uvms_ipl")
+
+        def write(tmp: str) -> Path:
+            cg = ca.CodeGenerator("uvms_ip_loop.c", {"with_header": False})
+            for f in funs:
+                cg.add(f)
+            cg.generate(tmp + os.sep)
+            path = Path(tmp) / "uvms_ip_loop.c"
+            with open(path, "a", encoding="utf-8") as out:
+                out.write("\n" + LOOP_SOURCE.read_text(encoding="utf-8"))
+            return path
+
+        def load(path: str) -> ctypes.CDLL:
+            lib = ctypes.CDLL(path)
+            lib.uvms_ipl_solve, lib.uvms_ipl_work  # noqa: B018 (AttributeError if either is missing)
+            return lib
+
+        lib = _library("uvms_ip_loop", write, load, fallback="the numpy loop")
+        return None if lib is None else cls(lib, ip)
+
+    def solve(self, x0, P, tol: float, mu_init: float, max_iter: int) -> PolishResult:
+        self.x0[:] = x0
+        self.P[:] = np.asarray(P, dtype=float).ravel()
+        d, dat, x, p, out, w, iw = self._ptr
+        code = self._fn(d, dat, x, p, tol, mu_init, int(max_iter), BOUND_PUSH, out, w, iw)
+        o, nx, ng = self.out, self.nx, self.ng
+        lam_x, lam_g = o[nx : 2 * nx].copy(), o[2 * nx : 2 * nx + ng].copy()
+        return PolishResult(
+            o[:nx].copy(), lam_x, lam_g, int(o[-1]), code == REASON_KKT, _reason(code, max_iter), float(o[-2])
+        )
 
 
 _INSTANCES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
