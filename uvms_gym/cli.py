@@ -140,7 +140,7 @@ def _cmd_benchmark(args) -> int:
     from tqdm import tqdm
 
     from .eval.benchmark import run_benchmark
-    from .eval.report import results_table
+    from .eval.report import floor_line, results_table
     from .tasks import load_tasks
 
     tasks = load_tasks(args.tasks)
@@ -162,11 +162,14 @@ def _cmd_benchmark(args) -> int:
             backend=args.backend,
             ray_address=args.ray_address,
             scene=_scene(args),
+            floor=args.floor,
         )
     out["meta"]["command"] = "uvms-gym " + " ".join(sys.argv[1:]) if sys.argv[1:2] == ["benchmark"] else ""
     Path(args.json).parent.mkdir(parents=True, exist_ok=True)
     Path(args.json).write_text(json.dumps(out, indent=1) + "\n", encoding="utf-8")
     print(results_table(out))
+    if "floor" in out:
+        print(floor_line(out))
     if args.plots:
         from .eval.plots import benchmark_plots
 
@@ -432,6 +435,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--repeat", type=int, default=1, help="runs per single solve; the fastest is timed")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--policy", help="trained policy (stem or .json) for the policy/nearest starts")
+    p.add_argument(
+        "--floor",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="measure the physical floor (one verification + one KKT solve at the optima) after the runs; "
+        "default: when --solvers include auto",
+    )
     _add_platform(p)
     _add_backend(p)
     p.set_defaults(func=_cmd_benchmark, outputs={"json": "file", "plots": "dir"})

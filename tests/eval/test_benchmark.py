@@ -171,3 +171,24 @@ def test_auto_rows_record_their_path_and_the_summary_breaks_them_down():
     assert out["summary"]["policy/ipopt"]["routes"] == {}
     for key in ("iterations_histogram", "time_histogram_ms"):
         assert sum(s[key]["counts"]) == s["n"] and len(s[key]["counts"]) == len(s[key]["edges"])
+
+
+def test_a_run_with_auto_measures_the_physical_floor_on_its_optima(tmp_path, capsys):
+    tasks = tmp_path / "tasks.json"
+    assert main(["tasks", "--n", "3", "--seed", "1", "--out", str(tasks)]) == 0
+    res = tmp_path / "bench.json"
+    argv = ["benchmark", "--tasks", str(tasks), "--solvers", "ipopt,auto", "--starts", "policy", "--quiet"]
+    assert main([*argv, "--json", str(res)]) == 0
+    data = json.loads(res.read_text())
+    f = data["floor"]
+    ok = [r["task"] for r in data["results"] if r["success"] and r["solver"] == "auto"]
+    assert f["source"] == "policy/auto" and f["tasks"] == ok and f["n"] == len(ok) >= 1
+    assert 0 < f["verify_s"] < f["total_s"] and 0 < f["kkt_s"] < f["total_s"]
+    assert "Physical floor" in capsys.readouterr().out
+    # off with --no-floor, and by default without an auto solver
+    assert main([*argv, "--no-floor", "--json", str(res)]) == 0
+    assert "floor" not in json.loads(res.read_text())
+    one = sample_tasks(1, seed=1)
+    assert "floor" not in run_benchmark(one, starts=("cold",), solvers=("ipopt",))
+    # asked for without auto: the first pair with a success
+    assert run_benchmark(one, starts=("cold",), solvers=("ipopt",), floor=True)["floor"]["source"] == "cold/ipopt"

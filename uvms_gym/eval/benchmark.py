@@ -21,6 +21,18 @@ Output schema (``run_benchmark`` and ``uvms-gym benchmark --json OUT``)::
      "meta": {"n_tasks": int, "starts": [...], "solvers": [...], "multistart_k": int,
               "seed": int, "workers": int, "repeat": int, "spec": str, "machine": str}}
 
+``floor`` (only when computed: by default when ``solvers`` include ``auto``) is the physical floor
+of :mod:`uvms_gym.eval.floor` (one verification plus one KKT solve at the optimum) over the
+optima of the successful rows of one start/solver pair, ``source``: ``policy/auto``, else the
+first other ``<start>/auto`` with a success, else (``floor=True`` without ``auto``) the first pair
+with one. Those tasks are solved again in the calling process after the timed runs (the solves
+are deterministic) to get their optima with multipliers; the floor's keys are
+:func:`~uvms_gym.eval.floor.physical_floor`'s plus ``source`` and ``tasks`` (their indices)::
+
+    "floor": {"source": str, "tasks": [int], "n": int, "repeat": int, "verify_s": float,
+              "kkt_s": float, "total_s": float, "verify_times_s": [n], "kkt_times_s": [n],
+              "kkt_size": int, "fast_verifier": bool}
+
 ``solvable_success_rate`` is the success rate on the tasks that some start solved.
 ``median_gap`` is the median relative objective gap to the best verified objective any start
 found for that task (successful solves only); ``within_1pct`` the fraction of tasks whose
@@ -153,6 +165,7 @@ def run_benchmark(
     backend: str = "process",
     ray_address: str | None = None,
     scene="valve_panel",
+    floor: bool | None = None,
 ) -> dict:
     """Solve every task from every start with every solver; see the module docstring for the schema.
 
@@ -161,6 +174,7 @@ def run_benchmark(
     the ``policy`` and ``nearest`` starts (default: the shipped one for ``spec``; either is refused
     if trained for another spec). ``backend``: ``"process"`` or ``"ray"`` (``ray_address`` or
     ``RAY_ADDRESS``, else a local cluster of ``workers`` CPUs; tasks retried on worker failure).
+    ``floor``: add the physical floor (module docstring); default: when ``solvers`` include ``auto``.
     """
     from ..scene import get_scene
     from ..train.dataset import run_jobs
@@ -182,6 +196,7 @@ def run_benchmark(
         if "nearest" in starts:
             providers["nearest"] = NearestNeighbourStart.load(policy, spec=spec_obj)
     indexed = list(enumerate(tasks))
+    problem_kwargs = (("compiled", bool(compiled)), ("scene", scene_obj))
     chunk = max(1, min(8, len(indexed) // max(1, 4 * workers) or 1))
     jobs = [
         (
@@ -191,7 +206,7 @@ def run_benchmark(
             tuple(solvers),
             multistart_k,
             seed,
-            (("compiled", bool(compiled)), ("scene", scene_obj)),
+            problem_kwargs,
             int(repeat),
             providers,
         )
@@ -203,7 +218,7 @@ def run_benchmark(
         if progress:
             progress(len({r["task"] for r in out}))
     rows.sort(key=lambda r: (r["task"], starts.index(r["start"]), solvers.index(r["solver"])))
-    return {
+    out = {
         "results": rows,
         "summary": summarize(rows),
         "meta": {
@@ -223,6 +238,43 @@ def run_benchmark(
             "machine": f"{platform.machine()} {os.cpu_count()} cores, {platform.python_implementation()} {platform.python_version()}",
         },
     }
+    if ("auto" in solvers) if floor is None else floor:  # after the timed runs, never inside them
+        problem = _problem(spec_obj, problem_kwargs, providers)
+        found = _floor(problem, rows, indexed, starts, solvers, multistart_k, seed)
+        if found is not None:
+            out["floor"] = found
+    return out
+
+
+def _floor_source(rows: list[dict], starts: Sequence[str], solvers: Sequence[str]) -> str | None:
+    """The start/solver pair whose optima the floor is measured on (module docstring), or None."""
+    ok = {f"{r['start']}/{r['solver']}" for r in rows if r["success"]}
+    keys = ["policy/auto"] + [f"{s}/auto" for s in starts]
+    if "auto" not in solvers:
+        keys += [f"{s}/{v}" for s in starts for v in solvers]
+    return next((k for k in keys if k in ok), None)
+
+
+def _floor(problem, rows, indexed, starts, solvers, k: int, seed: int) -> dict | None:
+    """The physical floor on the optima of the source pair's successful rows, solved again here."""
+    from .floor import physical_floor
+
+    key = _floor_source(rows, starts, solvers)
+    if key is None:
+        return None
+    start, solver = key.split("/")
+    sols, tasks, which = [], [], []
+    for r in rows:
+        if r["success"] and (r["start"], r["solver"]) == (start, solver):
+            task = indexed[r["task"]][1]
+            sol, _ = _solve_one(problem, task, start, solver, k, seed, r["task"])
+            if sol.success:
+                sols.append(sol)
+                tasks.append(task)
+                which.append(r["task"])
+    if not sols:
+        return None
+    return {"source": key, "tasks": which} | physical_floor(problem, sols, tasks)
 
 
 def summarize(rows: list[dict]) -> dict:
