@@ -193,13 +193,19 @@ def _rl_lines(json_path: str | Path, readme: str | Path, plots_dir: str | None) 
             f"| {r.get('eval_episodes', ev.get('episodes', '?'))} "
             f"| {'?' if wall is None else f'{wall / 60:.0f} min'} |"
         )
-    lines += ["", f"Eval: {ev.get('episodes', '?')} episodes every {ev.get('freq_env_steps', '?')} env steps."]
-    best = out.get("best")
-    if isinstance(best, dict) and "heldout_success_rate" in best:
-        lines.append(
-            f"Best run `{best.get('run')}` ({best.get('model')}): {_pct(best['heldout_success_rate'])} success over "
-            f"{best.get('heldout_episodes', '?')} held-out seeds from {best.get('heldout_seeds_from', '?')}."
-        )
+    freqs = sorted({r["eval_freq"] for r in runs if isinstance(r.get("eval_freq"), int)})
+    if freqs:
+        lines += ["", f"Eval: deterministic policy, every {' or '.join(f'{f:,}' for f in freqs)} env steps (per run)."]
+    else:
+        lines += ["", f"Eval: {ev.get('episodes', '?')} episodes every {ev.get('freq_env_steps', '?')} env steps."]
+    for key, what in (("best", "Best run"), ("best_of_first", "Best run from scratch")):
+        best = out.get(key)
+        if isinstance(best, dict) and "heldout_success_rate" in best:
+            lines.append(
+                f"{what} `{best.get('run')}` ({best.get('model')}): {_pct(best['heldout_success_rate'])} success over "
+                f"{best.get('heldout_episodes', '?')} held-out seeds from {best.get('heldout_seeds_from', '?')}"
+                + (" (shipped)." if best.get("shipped") else ".")
+            )
     lines.append("")
     if plots_dir:
         from .plots import rl_curve_plot
