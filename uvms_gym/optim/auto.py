@@ -15,11 +15,13 @@ A solution says which path produced it: ``solution.solver`` is ``"auto"`` and ``
 Its iterations and time include every path tried.
 
 Measured (docs/results/auto_200.json, tasks_200, --repeat 3): from the policy's start the interior
-point certified all 186 tasks not proven infeasible (median 10 iterations, IPOPT from the same
-start 9), each with the same objective IPOPT reaches from that start. Of the other candidates of
-issue #17, the active-set Newton presolve certified ~125/200 (docs/notes/policy-presolve.md);
-the tracker's continuation from memory, a predicted active set and CasADi's SQP were not built or
-re-measured here.
+point (its loop in C, :mod:`uvms_gym.optim.polish`) certified all 186 tasks not proven infeasible
+(median 10 iterations, IPOPT from the same start 9), each with the same objective IPOPT reaches
+from that start, in a median 0.5 ms against cold IPOPT's 22 ms. The planners' exact solves use this
+route by default. Of the other candidates of issue #17, the active-set Newton presolve certified
+~125/200 (docs/notes/policy-presolve.md); the tracker's continuation from memory, a predicted
+active set and CasADi's SQP were not built: with the C loop the interior point costs about as much
+as the policy's inference and decoding, so none of them could buy more than ~2x.
 """
 
 from __future__ import annotations
