@@ -11,6 +11,7 @@ with unit axes e_f = I_R_E a_f and e_mu = I_R_E a_mu fixed in the EE frame (thes
 from __future__ import annotations
 
 from dataclasses import dataclass
+from itertools import combinations
 
 import numpy as np
 from scipy.optimize import linprog
@@ -32,6 +33,7 @@ __all__ = [
     "wrench_map",
     "FixedWrench",
     "max_wrench",
+    "ZonotopeLP",
 ]
 
 NORMS = ("l1", "l2", "linf")
@@ -128,8 +130,14 @@ def max_wrench(
         A_eq = b_eq = None
         bounds = [(0, None)] * 2
     nz = len(bounds)
+    zlp = ZonotopeLP.of(spec) if actuators == "allocation" else None
+    fast = zlp.at(g, E) if zlp is not None else None
 
     def best_along(direction) -> np.ndarray | None:
+        if fast is not None:
+            z = fast.best_along(direction)
+            if z is not None:
+                return z
         c = np.zeros(nz)
         c[:2] = -np.asarray(direction, float)
         return _lp(c, A_ub, b_ub, A_eq, b_eq, bounds)
@@ -148,6 +156,169 @@ def max_wrench(
     torque = g[6:] + E[6:] @ lam
     thrust = z[2:] if actuators == "allocation" else None
     return FixedWrench(wrench_norm(lam, w, norm), lam, thrust, torque, feasible=True)
+
+
+_Z_TOL = 1e-10  # relative: a polygon vertex must satisfy every row to this (rounding only)
+_Z_LAM_MAX = 1e6  # a box that keeps the lam polygon bounded; an optimum on it goes to linprog
+
+
+class ZonotopeLP:
+    """The allocation LP of :func:`max_wrench` in closed form for redundant thrusters of full rank.
+
+    With S (6 x p, rank 6, p > 6) the wrenches S u over the thrust box form a zonotope whose
+    facets (normals n_k orthogonal to 5 independent columns, half-widths h_k = sum_i r_i |n_k s_i|
+    about the centre c) depend on the spec only. The LP's feasible lam are then a polygon:
+    |n_k (g_v + E_v lam - c)| <= h_k, the joint-torque rows and lam >= 0, whose vertices are
+    enumerated exactly; a linear objective peaks at one. The thrusts at the optimal lam come from
+    the active facets (their non-parallel columns sit at a bound) and a minimum-norm solve for
+    the rest. ``best_along`` returns None whenever this is not conclusive (empty polygon,
+    optimum on the artificial lam box, thrusts not recovered in the box): the caller then asks
+    linprog, so infeasible and unbounded LPs are reported by linprog exactly as before.
+    """
+
+    _cache: dict = {}
+
+    @classmethod
+    def of(cls, spec: UVMSSpec) -> ZonotopeLP | None:
+        """The (cached) solver for ``spec``, or None when its thrusters are not redundant of rank 6."""
+        S, lo, hi, t = spec.thrusters.tcm, spec.thrusters.u_min, spec.thrusters.u_max, spec.arm.torque_limits
+        key = (S.tobytes(), lo.tobytes(), hi.tobytes(), t.tobytes(), S.shape)
+        if key not in cls._cache:
+            ok = S.shape[0] == 6 and S.shape[1] > 6 and np.linalg.matrix_rank(S) == 6
+            cls._cache[key] = cls(S, lo, hi, t) if ok else None
+        return cls._cache[key]
+
+    def __init__(self, S, u_min, u_max, t):
+        self.S, self.u_min, self.u_max, self.t = S, np.asarray(u_min, float), np.asarray(u_max, float), t
+        p = S.shape[1]
+        self.mid, self.rad = 0.5 * (self.u_min + self.u_max), 0.5 * (self.u_max - self.u_min)
+        self.c = S @ self.mid
+        normals = []
+        for sub in combinations(range(p), 5):
+            _, s, Vt = np.linalg.svd(S[:, sub].T)
+            if s[-1] <= 1e-9 * s[0]:
+                continue
+            nk = Vt[-1]
+            nk = nk * np.sign(nk[np.argmax(np.abs(nk) > 1e-12)])
+            if not any(abs(abs(nk @ m) - 1.0) < 1e-12 for m in normals):
+                normals.append(nk)
+        self.Nf = np.array(normals)  # (F, 6) unit facet normals
+        self.NS = self.Nf @ S  # n_k . s_i
+        self.NS[np.abs(self.NS) < 1e-12] = 0.0
+        self.h = np.abs(self.NS) @ self.rad
+        F, n = len(normals), len(t)
+        self._F, self._n = F, n
+        # two-sided rows lo <= base + M lam <= hi: facets, joint torques, lam
+        self.lo = np.concatenate([-self.h, -t, [0.0, 0.0]])
+        self.hi = np.concatenate([self.h, t, [_Z_LAM_MAX, _Z_LAM_MAX]])
+        self.tol = _Z_TOL * (1.0 + np.maximum(np.abs(self.lo), np.abs(self.hi)))
+        r = F + n + 2
+        self.pairs = np.triu_indices(2 * r, k=1)
+
+    def at(self, g, E) -> _ZonotopePolygon:
+        return _ZonotopePolygon(self, np.asarray(g, float), np.asarray(E, float))
+
+
+class _ZonotopePolygon:
+    """The feasible lam polygon of one configuration (vertices computed on first use)."""
+
+    def __init__(self, zlp: ZonotopeLP, g, E):
+        self.z, self.g, self.E = zlp, g, E
+        self._pts = None
+
+    def vertices(self) -> np.ndarray:
+        if self._pts is None:
+            z, g, E = self.z, self.g, self.E
+            F, n = z._F, z._n
+            M = np.zeros((F + n + 2, 2))
+            base = np.zeros(F + n + 2)
+            M[:F], base[:F] = z.Nf @ E[:6], z.Nf @ (g[:6] - z.c)
+            M[F : F + n], base[F : F + n] = E[6:], g[6:]
+            M[F + n :] = np.eye(2)
+            A = np.vstack([M, -M])
+            b = np.concatenate([z.hi - base, base - z.lo])
+            i, j = z.pairs
+            det = A[i, 0] * A[j, 1] - A[i, 1] * A[j, 0]
+            scale = np.hypot(A[i, 0], A[i, 1]) * np.hypot(A[j, 0], A[j, 1])
+            ok = np.abs(det) > 1e-12 * np.maximum(scale, 1e-300)
+            i, j, det = i[ok], j[ok], det[ok]
+            pts = np.empty((det.size, 2))
+            pts[:, 0] = (b[i] * A[j, 1] - b[j] * A[i, 1]) / det
+            pts[:, 1] = (A[i, 0] * b[j] - A[j, 0] * b[i]) / det
+            vals = pts @ M.T + base
+            inside = ((vals >= z.lo - z.tol) & (vals <= z.hi + z.tol)).all(axis=1)
+            self._pts = pts[inside]
+        return self._pts
+
+    def best_along(self, direction) -> np.ndarray | None:
+        """z = [lam, u] maximising direction . lam, or None (not conclusive: ask linprog)."""
+        pts = self.vertices()
+        if not len(pts):
+            return None
+        lam = pts[int(np.argmax(pts @ np.asarray(direction, float)))]
+        if lam.max() >= 0.5 * _Z_LAM_MAX:
+            return None
+        lam = np.maximum(lam, 0.0)
+        u = self.thrust(lam)
+        return None if u is None else np.concatenate([lam, u])
+
+    def thrust(self, lam) -> np.ndarray | None:
+        """Thrusts u in the box with S u = g_v + E_v lam (None if not found to 1e-9)."""
+        z = self.z
+        x = self.g[:6] + self.E[:6] @ lam
+        y = z.Nf @ (x - z.c)
+        v = np.zeros(len(z.mid))  # u = mid + rad * v, |v| <= 1
+        fixed = np.zeros(len(z.mid), bool)
+        for k in np.flatnonzero(np.abs(y) >= z.h - _Z_TOL * (1.0 + z.h)):
+            cols = z.NS[k] != 0.0
+            v[cols] = np.sign(z.NS[k, cols]) * np.sign(y[k])
+            fixed |= cols
+        free = ~fixed
+        rhs = x - z.c - z.S[:, fixed] @ (z.rad[fixed] * v[fixed])
+        if free.any():
+            A = z.S[:, free] * z.rad[free]
+            vf = np.linalg.lstsq(A, rhs, rcond=None)[0]
+            if np.abs(vf).max() > 1.0:
+                vf = _into_box(vf, A)
+                if vf is None:
+                    return None
+            v[free] = vf
+        if np.abs(v).max() > 1.0 + 1e-12:
+            return None
+        u = np.clip(z.mid + z.rad * v, z.u_min, z.u_max)
+        if np.abs(z.S @ u - x).max() > 1e-9 * (1.0 + np.abs(x).max()):
+            return None
+        return u
+
+
+def _into_box(v0, A) -> np.ndarray | None:
+    """A point of {v0 + Z y} (Z: a basis of A's null space, at most 2 columns) in [-1, 1]^m: the
+    centre of that segment or polygon (None if it is empty or has more dimensions)."""
+    _, s, Vt = np.linalg.svd(A)
+    rank = int(np.sum(s > 1e-10 * max(1.0, s[0])))
+    Z = Vt[rank:].T
+    k = Z.shape[1]
+    tol = 1e-12
+    if k == 1:
+        zc = Z[:, 0]
+        steep = np.abs(zc) > 1e-12
+        if np.any(np.abs(v0[~steep]) > 1.0 + tol):
+            return None
+        s1, s2 = (-1.0 - v0[steep]) / zc[steep], (1.0 - v0[steep]) / zc[steep]
+        a, b = np.minimum(s1, s2).max(), np.maximum(s1, s2).min()
+        return v0 + 0.5 * (a + b) * zc if a <= b + tol else None
+    if k != 2:
+        return None
+    # the polygon |v0 + Z y| <= 1 in y: rows a . y <= b
+    Ar = np.vstack([Z, -Z])
+    b = np.concatenate([1.0 - v0, 1.0 + v0])
+    i, j = np.triu_indices(len(b), k=1)
+    det = Ar[i, 0] * Ar[j, 1] - Ar[i, 1] * Ar[j, 0]
+    ok = np.abs(det) > 1e-12
+    i, j, det = i[ok], j[ok], det[ok]
+    y = np.column_stack([(b[i] * Ar[j, 1] - b[j] * Ar[i, 1]) / det, (Ar[i, 0] * b[j] - Ar[j, 0] * b[i]) / det])
+    y = y[(y @ Ar.T <= b + tol).all(axis=1)]
+    return v0 + Z @ y.mean(axis=0) if len(y) else None
 
 
 def _pareto_vertices(best_along, tol: float = 1e-9) -> list[np.ndarray]:
