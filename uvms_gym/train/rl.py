@@ -91,20 +91,14 @@ def _turn_sign(env) -> float:
 
     sim, task = env.sim, env.task
     m = sim.model
-    d = mujoco.MjData(m)
+    d = mujoco.MjData(m)  # a scratch copy: the env's own state is not touched
     d.qpos[:] = sim.data.qpos
     d.qpos[sim.qpos_joints] = task.start_q
+    yaw = task.start_eta[5]  # level at the start yaw; only the axes' directions matter
+    d.qpos[sim.qpos_vehicle + 3 : sim.qpos_vehicle + 7] = [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
     mujoco.mj_kinematics(m, d)
     last = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"joint{env.n}")
     valve = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "valve")
-    # The vehicle's attitude at the start is level with the start yaw; only the axes' directions matter.
-    d.qpos[sim.qpos_vehicle + 3 : sim.qpos_vehicle + 7] = [
-        math.cos(task.start_eta[5] / 2),
-        0.0,
-        0.0,
-        math.sin(task.start_eta[5] / 2),
-    ]
-    mujoco.mj_kinematics(m, d)
     return 1.0 if float(d.xaxis[last] @ d.xaxis[valve]) >= 0.0 else -1.0
 
 
