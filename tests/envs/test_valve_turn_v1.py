@@ -303,10 +303,15 @@ def test_scene_argument_sizes_the_panel_and_survives_pickle():
     assert sim.scene.name == "bluerov2_heavy_alpha5"
     env.reset(seed=3)
     clone = pickle.loads(pickle.dumps(env.unwrapped))
-    assert clone.sim.scene == sim.scene
+    twin = copy.deepcopy(env.unwrapped)
+    assert clone.sim.scene == sim.scene == twin.sim.scene
+    np.testing.assert_array_equal(clone.controller.kp_q, env.unwrapped.controller.kp_q)  # scaled gains travel
     a = np.full(env.action_space.shape, 0.3, dtype=np.float32)
-    o1, *_ = env.unwrapped.step(a)
-    o2, *_ = clone.step(a)
-    np.testing.assert_array_equal(o1, o2)
+    for _ in range(5):
+        o1, *_ = env.unwrapped.step(a)
+        o2, *_ = clone.step(a)
+        o3, *_ = twin.step(a)
+        np.testing.assert_array_equal(o1, o2)
+        np.testing.assert_array_equal(o1, o3)
     with pytest.raises(ValueError, match="^scene: unknown scene 'nope'"):
         gym.make("uvms_gym/ValveTurn-v1", scene="nope")
