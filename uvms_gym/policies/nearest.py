@@ -10,10 +10,12 @@ unpickles nothing (see :meth:`NearestNeighbourStart.load`).
 from __future__ import annotations
 
 import hashlib
+import io
 from pathlib import Path
 
 import numpy as np
 
+from ..fileio import atomic_write
 from ..spec import UVMSSpec, load_spec
 from ..tasks import Task
 from .warm_start import (
@@ -93,7 +95,11 @@ class NearestNeighbourStart:
         return cls(obs, actions, card=card)
 
     def save(self, path: str | Path) -> None:
-        np.savez_compressed(path, obs=self.obs.astype(np.float32), actions=self.actions.astype(np.float32))
+        """Write the memory as a compressed ``.npz`` (float32), atomically (``.npz`` added as numpy does)."""
+        buf = io.BytesIO()
+        np.savez_compressed(buf, obs=self.obs.astype(np.float32), actions=self.actions.astype(np.float32))
+        path = Path(path)
+        atomic_write(path if path.suffix == ".npz" else path.with_name(path.name + ".npz"), buf.getvalue())
 
     @property
     def nbytes(self) -> int:

@@ -20,8 +20,10 @@ and using it with another spec raises :class:`PolicyLoadError` naming both.
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 import math
+import os
 import re
 import time
 import zipfile
@@ -31,6 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..fileio import atomic_write, read_bytes
 from ..optim.starts import START_SLACK, ConfigurationDecoder
 from ..scene import SceneError, scene_from_dict
 from ..spec import UVMSSpec, load_spec, spec_hash
@@ -43,7 +46,10 @@ __all__ = [
     "START_SLACK",
     "card_sha256",
     "check_spec",
+    "check_file_name",
+    "check_layers",
     "mlp_forward",
+    "parse_card_json",
     "policy_for_spec",
     "spec_record",
     "read_card",
@@ -70,6 +76,7 @@ MAX_WIDTH = 4096
 MAX_PARAMETERS = 1 << 22  # floats over all layers
 MAX_MEMBER_ELEMENTS = 1 << 24  # floats in one stored array (the memory: rows x columns)
 MIN_OBS_STD = 1e-8
+MAX_JSON_DEPTH = 32  # a card is 4 levels deep; deeper nesting is refused before anything walks it
 _DTYPES = (np.dtype("<f4"), np.dtype("<f8"))
 _CARD_REQUIRED = ("format", "architecture", "weights_sha256", "card_sha256")
 _CARD_OPTIONAL = (
@@ -106,10 +113,6 @@ def mlp_forward(
 
 
 # ------------------------------------------------------------------------------ hashing
-def _sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
 def card_sha256(card: dict) -> str:
     """SHA-256 (hex) of a card's canonical JSON (sorted keys, compact), without ``card_sha256``.
 
@@ -162,6 +165,73 @@ def _parse_json_object(raw: bytes) -> dict:
     if not isinstance(data, dict):
         raise ValueError(f"expected a JSON object, got {type(data).__name__}")
     return data
+
+
+def _too_deep(value, limit: int) -> bool:
+    """Whether a parsed JSON value nests more than ``limit`` containers (walked without recursion)."""
+    stack = [(value, 1)]
+    while stack:
+        v, depth = stack.pop()
+        if isinstance(v, (dict, list)):
+            if depth > limit:
+                return True
+            stack.extend((x, depth + 1) for x in (v.values() if isinstance(v, dict) else v))
+    return False
+
+
+def parse_card_json(raw: bytes, path, what: str = "card") -> dict:
+    """A card's bytes as a JSON object: UTF-8, no duplicate keys, at most :data:`MAX_JSON_DEPTH` levels.
+
+    Shared by every card reader (warm-start policies, RL agents), so a deep or malformed card gives
+    the same one-line :class:`PolicyLoadError` (never ``RecursionError``) whichever file it is.
+    """
+    try:
+        card = _parse_json_object(raw)
+    except RecursionError:
+        raise PolicyLoadError(f"{path}: unreadable {what} (nested deeper than {MAX_JSON_DEPTH} levels)") from None
+    except (UnicodeDecodeError, ValueError) as exc:
+        raise PolicyLoadError(f"{path}: unreadable {what} ({exc})") from None
+    if _too_deep(card, MAX_JSON_DEPTH):
+        raise PolicyLoadError(f"{path}: unreadable {what} (nested deeper than {MAX_JSON_DEPTH} levels)")
+    return card
+
+
+def check_file_name(value, field: str) -> str:
+    """A plain file name beside the card (no directory part, no ``..``, no NUL), or PolicyLoadError naming ``field``."""
+    if (
+        not isinstance(value, str)
+        or not value
+        or value in (".", "..")
+        or "\x00" in value
+        or "/" in value
+        or "\\" in value
+        or Path(value).name != value
+        or len(value) > 255
+    ):
+        raise PolicyLoadError(f"{field}: expected a file name beside the card, got {value!r}")
+    return value
+
+
+def check_layers(sizes, field: str = "architecture.layers") -> list[int]:
+    """Layer widths (input, hidden..., output) within :data:`MAX_LAYERS`, :data:`MAX_WIDTH` and
+    :data:`MAX_PARAMETERS`, or PolicyLoadError naming ``field`` (and the index)."""
+    if not isinstance(sizes, list) or not 2 <= len(sizes) <= MAX_LAYERS + 1:
+        raise PolicyLoadError(f"{field}: expected a list of 2 to {MAX_LAYERS + 1} sizes, got {sizes!r}")
+    for i, size in enumerate(sizes):
+        if not _is_int(size) or not 1 <= size <= MAX_WIDTH:
+            raise PolicyLoadError(f"{field}[{i}]: expected an integer in [1, {MAX_WIDTH}], got {size!r}")
+    n_params = sum(sizes[i + 1] * (sizes[i] + 1) for i in range(len(sizes) - 1))
+    if n_params > MAX_PARAMETERS:
+        raise PolicyLoadError(f"{field}: {n_params} parameters, more than the limit {MAX_PARAMETERS}")
+    return sizes
+
+
+def check_activations(arch: dict, field: str = "architecture") -> None:
+    """The hidden activation and output squashing are ones :func:`mlp_forward` knows."""
+    if arch["activation"] not in _ACTIVATIONS:
+        raise PolicyLoadError(f"{field}.activation: expected one of {sorted(_ACTIVATIONS)}, got {arch['activation']!r}")
+    if arch["output"] not in _OUTPUTS:
+        raise PolicyLoadError(f"{field}.output: expected one of {sorted(_OUTPUTS)}, got {arch['output']!r}")
 
 
 def decoder_for(spec: UVMSSpec, env_kwargs: dict, numeric=None, card: dict | None = None) -> ConfigurationDecoder:
@@ -243,6 +313,24 @@ def _env_parameters() -> set[str]:
     return {p for p in inspect.signature(HoverConfigEnv.__init__).parameters if p != "self"}
 
 
+def _check_decoder_kwargs(kwargs: dict) -> None:
+    """The env settings the decoder uses, in the ranges the env and decoder accept: checked when the
+    card is loaded, not first when a solve decodes a start."""
+    from ..statics import NORMS
+    from ..validation import check_scalar
+
+    if "norm" in kwargs and kwargs["norm"] not in NORMS:
+        raise PolicyLoadError(f"env_kwargs.norm: expected one of {NORMS}, got {kwargs['norm']!r}")
+    if "yaw_range" in kwargs:
+        v = kwargs["yaw_range"]
+        if not (_is_number(v) and 0 < v <= math.pi):
+            raise PolicyLoadError(f"env_kwargs.yaw_range: expected a number in (0, pi], got {v!r}")
+        try:
+            check_scalar(v, "env_kwargs.yaw_range", 1e-9, math.pi)
+        except ValueError as exc:
+            raise PolicyLoadError(str(exc)) from None
+
+
 def validate_card(card) -> None:
     """Check every field of a card (types, sizes, finite values, positive scales).
 
@@ -271,21 +359,8 @@ def validate_card(card) -> None:
     arch = card["architecture"]
     if not isinstance(arch, dict) or set(arch) != {"layers", "activation", "output"}:
         raise PolicyLoadError("architecture: expected an object with exactly 'layers', 'activation', 'output'")
-    layers = arch["layers"]
-    if not isinstance(layers, list) or not 2 <= len(layers) <= MAX_LAYERS + 1:
-        raise PolicyLoadError(f"architecture.layers: expected a list of 2 to {MAX_LAYERS + 1} sizes, got {layers!r}")
-    for i, size in enumerate(layers):
-        if not _is_int(size) or not 1 <= size <= MAX_WIDTH:
-            raise PolicyLoadError(f"architecture.layers[{i}]: expected an integer in [1, {MAX_WIDTH}], got {size!r}")
-    n_params = sum(layers[i + 1] * (layers[i] + 1) for i in range(len(layers) - 1))
-    if n_params > MAX_PARAMETERS:
-        raise PolicyLoadError(f"architecture.layers: {n_params} parameters, more than the limit {MAX_PARAMETERS}")
-    if arch["activation"] not in _ACTIVATIONS:
-        raise PolicyLoadError(
-            f"architecture.activation: expected one of {sorted(_ACTIVATIONS)}, got {arch['activation']!r}"
-        )
-    if arch["output"] not in _OUTPUTS:
-        raise PolicyLoadError(f"architecture.output: expected one of {sorted(_OUTPUTS)}, got {arch['output']!r}")
+    layers = check_layers(arch["layers"])
+    check_activations(arch)
 
     if "env" in card and not (isinstance(card["env"], str) and _ENV_ID.fullmatch(card["env"])):
         raise PolicyLoadError(f"env: expected a uvms_gym/HoverConfig-v<N> id, got {card['env']!r}")
@@ -300,6 +375,7 @@ def validate_card(card) -> None:
                     raise PolicyLoadError(f"env_kwargs.{k}: not a HoverConfigEnv argument (expected {sorted(allowed)})")
                 if not (v is None or isinstance(v, (str, bool)) or _is_number(v)):
                     raise PolicyLoadError(f"env_kwargs.{k}: expected a string, number, boolean or null, got {v!r}")
+            _check_decoder_kwargs(kwargs)
     for key, size in (("inputs", layers[0]), ("outputs", layers[-1])):
         if key not in card:
             continue
@@ -365,15 +441,16 @@ def _policy_paths(path) -> tuple[Path, Path]:
 
 
 def _read_bounded(path: Path, limit: int, what: str) -> bytes:
-    if not path.is_file():
-        raise PolicyLoadError(f"{what} missing: {path}")
+    """The bytes of a regular file of at most ``limit`` bytes (a FIFO or device is refused unread)."""
     try:
-        size = path.stat().st_size
-        if size > limit:
-            raise PolicyLoadError(f"{path}: {size} bytes, more than the {limit} a {what} may have")
-        return path.read_bytes()
+        st = os.stat(path)
+    except FileNotFoundError:
+        raise PolicyLoadError(f"{what} missing: {path}") from None
     except OSError as exc:
-        raise PolicyLoadError(f"{path}: unreadable {what} ({exc})") from None
+        raise PolicyLoadError(f"{path}: unreadable {what} ({exc.strerror or exc})") from None
+    if st.st_size > limit:
+        raise PolicyLoadError(f"{path}: {st.st_size} bytes, more than the {limit} a {what} may have")
+    return read_bytes(path, limit, what, PolicyLoadError)
 
 
 def read_card(path="default") -> dict:
@@ -385,10 +462,7 @@ def read_card(path="default") -> dict:
     """
     _, card_path = _policy_paths(path)
     raw = _read_bounded(card_path, MAX_CARD_BYTES, "policy card")
-    try:
-        card = _parse_json_object(raw)
-    except (UnicodeDecodeError, ValueError, RecursionError) as exc:
-        raise PolicyLoadError(f"{card_path}: unreadable card ({exc})") from None
+    card = parse_card_json(raw, card_path)
     try:
         validate_card(card)
     except PolicyLoadError as exc:
@@ -439,7 +513,6 @@ def read_npz(raw: bytes, path: Path, expected: dict, what: str) -> dict[str, np.
     Raises:
         PolicyLoadError: naming the member and the problem.
     """
-    import io
 
     def bad(msg: str) -> PolicyLoadError:
         return PolicyLoadError(f"{path}: unreadable {what}: {msg}")
@@ -581,11 +654,13 @@ class WarmStart:
         for i, (W, b) in enumerate(self.weights):
             arrays[f"W{i}"], arrays[f"b{i}"] = W.astype(np.float32), b.astype(np.float32)
         npz = base.with_suffix(".npz")
-        np.savez_compressed(npz, **arrays)
-        card["weights_sha256"] = _sha256(npz)
+        buf = io.BytesIO()
+        np.savez_compressed(buf, **arrays)
+        atomic_write(npz, buf.getvalue())
+        card["weights_sha256"] = hashlib.sha256(buf.getvalue()).hexdigest()
         card["card_sha256"] = card_sha256(card)
         self.card = card
-        base.with_suffix(".json").write_text(json.dumps(card, indent=1, allow_nan=False) + "\n", encoding="utf-8")
+        atomic_write(base.with_suffix(".json"), json.dumps(card, indent=1, allow_nan=False) + "\n")
         return npz
 
     # -------------------------------------------------------------------------- inference

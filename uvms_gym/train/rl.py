@@ -4,22 +4,46 @@
   env's action space, built from the env's static parameters, reading nothing but the
   observation), implemented for ValveTurn-v1's set-point mode. That a policy of the observation
   alone succeeds is the v1 observation's Markov property in practice.
+* Agent files are read without unpickling: an agent card (:class:`NumpyAgent`, the recommended
+  format) is validated field by field and hashed; an SB3 ``.zip`` (:func:`load_sb3_agent`) is read
+  as JSON and a ``weights_only`` tensor state dict, and its model rebuilt from known settings, so a
+  crafted file can at worst be refused, never run code.
 """
 
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 import math
+import re
 import resource
 import time
+import zipfile
+import zlib
 from functools import partial
 from importlib import resources
 from pathlib import Path
 
 import numpy as np
 
-from ..policies.warm_start import card_sha256
+from ..fileio import MAX_CONFIG_BYTES, MAX_RESULTS_BYTES, atomic_open, atomic_write, read_bytes, read_text
+from ..policies.warm_start import (
+    MAX_LAYERS,
+    MAX_NPZ_BYTES,
+    PolicyLoadError,
+    _is_int,
+    _is_number,
+    _is_sha256,
+    _non_finite,
+    _read_bounded,
+    card_sha256,
+    check_activations,
+    check_file_name,
+    check_layers,
+    parse_card_json,
+    read_npz,
+)
 from .policy import _make_model, behaviour_clone
 
 __all__ = [
@@ -31,6 +55,8 @@ __all__ = [
     "train",
     "evaluate",
     "export_agent",
+    "load_sb3_agent",
+    "validate_agent_card",
     "NumpyAgent",
     "SHIPPED_AGENT",
     "baselines",
@@ -115,7 +141,7 @@ def load_rl_hyperparams(algo: str, env_id: str, path: str | Path | None = None) 
     if algo not in RL_ALGOS:
         raise ValueError(f"algo: expected one of {RL_ALGOS}, got {algo!r}")
     if path:
-        text = Path(path).read_text(encoding="utf-8")
+        text = read_text(path, MAX_CONFIG_BYTES, "hyperparameters")
     else:
         text = (resources.files("uvms_gym") / "train" / "hyperparams" / f"valveturn_{algo}.yml").read_text("utf-8")
     data = yaml.safe_load(text)
@@ -280,6 +306,7 @@ def train(
     import uvms_gym.envs  # noqa: F401  (registers the ids in this process; workers import it through the entry point)
 
     for name, value, low in (
+        ("seed", seed, 0),
         ("steps", steps, 1),
         ("n_envs", n_envs, 1),
         ("demos", demos, 0),
@@ -318,7 +345,7 @@ def train(
         bc_loss = _behaviour_clone(model, algo, data["obs"], data["action"], hp.get("bc", {}), seed)
         if algo in ("sac", "td3"):
             n_buffer = _fill_replay_buffer(model, data, n_envs)
-        model.save(out / "bc_model.zip")  # the policy before any RL step (curve point 0)
+        _save_model(model, out / "bc_model.zip")  # the policy before any RL step (curve point 0)
     curve = []
     first = _evaluate_model(model, env_id, eval_episodes, eval_seed, env_kwargs)
     curve.append({"steps": 0, "success_rate": first["success_rate"], "mean_return": first["mean_return"]})
@@ -342,13 +369,13 @@ def train(
     if progress_bar:
         callbacks.append(_progress_callback(steps))
     model.learn(total_timesteps=steps, callback=CallbackList(callbacks))
-    model.save(out / "model.zip")
+    _save_model(model, out / "model.zip")
     venv.close()
     eval_env.close()
 
     evals = out / "evaluations.npz"
     if evals.is_file():
-        with np.load(evals, allow_pickle=False) as ev:
+        with np.load(io.BytesIO(read_bytes(evals, MAX_RESULTS_BYTES, "evaluations")), allow_pickle=False) as ev:
             succ = ev["successes"] if "successes" in ev.files and len(ev["successes"]) else None
             for i, (t, res) in enumerate(zip(ev["timesteps"], ev["results"], strict=True)):
                 rate = float(np.mean(succ[i])) if succ is not None else None
@@ -372,17 +399,42 @@ def train(
         "curve": curve,
         "best": best,
     }
-    (out / "summary.json").write_text(json.dumps(summary, indent=1), encoding="utf-8")
+    atomic_write(out / "summary.json", json.dumps(summary, indent=1))
     return summary
 
 
+def _save_model(model, path: Path) -> None:
+    """``model.save`` through an atomic write: a crash leaves the previous file, never half a zip."""
+    with atomic_open(path, "wb") as fh:
+        model.save(fh)
+
+
 # ------------------------------------------------------------------------------- evaluation
+def _check_env_id(env_id) -> None:
+    """A registered Gymnasium id, or one ValueError naming ``env`` (not gymnasium's traceback)."""
+    import gymnasium as gym
+
+    import uvms_gym.envs  # noqa: F401
+
+    if not isinstance(env_id, str):
+        raise ValueError(f"env: expected a registered environment id, got {env_id!r}")
+    try:
+        gym.spec(env_id)
+    except gym.error.Error as exc:
+        raise ValueError(f"env: unknown environment id {env_id!r} ({exc})") from None
+
+
 def evaluate(agent, env_id: str = "uvms_gym/ValveTurn-v1", episodes: int = 100, seed: int = 0, env_kwargs=None) -> dict:
     """Seeded episodes (seeds ``seed`` .. ``seed + episodes - 1``, registration TimeLimit): success rate and returns.
 
     ``agent``: a callable ``obs -> action``; ``"expert"``; ``"shipped"``; a path to an agent card
-    (``.json``, numpy, no unpickling) or to an SB3 ``.zip`` (SB3's own format, which unpickles:
-    only load files you trust).
+    (``.json``: numpy weights, validated and hashed) or to an SB3 ``.zip`` (read without
+    unpickling by :func:`load_sb3_agent`). An agent whose input or output size differs from the
+    env's is refused before the first episode.
+
+    Raises:
+        ValueError: an unknown ``env``, a negative or non-integer ``seed`` or ``episodes``, or a bad
+            agent file (:class:`PolicyLoadError`, naming the file and the field).
     """
     import gymnasium as gym
 
@@ -390,8 +442,16 @@ def evaluate(agent, env_id: str = "uvms_gym/ValveTurn-v1", episodes: int = 100, 
 
     if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
         raise ValueError(f"episodes: expected a positive integer, got {episodes!r}")
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed: expected a non-negative integer, got {seed!r}")
+    seed = int(seed)
+    _check_env_id(env_id)
     env = gym.make(env_id, **(env_kwargs or {}))
-    policy = _resolve_agent(agent, env)
+    try:
+        policy = _resolve_agent(agent, env)
+    except BaseException:
+        env.close()
+        raise
     rows = []
     for i in range(episodes):
         obs, info = env.reset(seed=seed + i)
@@ -428,28 +488,435 @@ def _resolve_agent(agent, env):
     if agent == "expert":
         return make_expert(env)
     if agent == "shipped":
-        return NumpyAgent.load("shipped")
+        return NumpyAgent.load("shipped", env=env)
+    if not isinstance(agent, (str, Path)):
+        raise ValueError(f"agent: expected 'shipped', 'expert', an agent card (.json) or an SB3 .zip, got {agent!r}")
     path = Path(agent)
     if path.suffix == ".json":
-        return NumpyAgent.load(path)
-    if path.suffix == ".zip" and path.is_file():
-        from stable_baselines3 import PPO, SAC, TD3
-
-        for cls in (PPO, SAC, TD3):
-            try:
-                model = cls.load(path, device="cpu")
-                break
-            except (KeyError, ValueError, TypeError, AttributeError):
-                continue
-        else:
-            raise ValueError(f"agent: {path} is not a PPO, SAC or TD3 model")
+        return NumpyAgent.load(path, env=env)
+    if path.suffix == ".zip":
+        model = load_sb3_agent(path, env)
         return lambda obs: model.predict(obs, deterministic=True)[0]
     raise ValueError(f"agent: expected 'shipped', 'expert', an agent card (.json) or an SB3 .zip, got {agent!r}")
 
 
+def _box_size(space, what: str, env) -> int:
+    shape = getattr(space, "shape", None)
+    if not shape or len(shape) != 1:
+        raise ValueError(f"env: {_env_name(env)} has a {what} space of shape {shape}, an agent needs a flat Box")
+    return int(shape[0])
+
+
+def _env_name(env) -> str:
+    spec = getattr(env, "spec", None)
+    return repr(spec.id) if spec is not None else type(env.unwrapped).__name__
+
+
+def _check_sizes(path, n_in: int, n_out: int, env, field: str) -> None:
+    """Refuse an agent whose input / output widths are not the env's observation / action sizes."""
+    want_in = _box_size(env.observation_space, "observation", env)
+    want_out = _box_size(env.action_space, "action", env)
+    if n_in != want_in:
+        raise PolicyLoadError(
+            f"agent: {path}: {field}: the agent takes {n_in} inputs, env {_env_name(env)} gives {want_in} observations"
+        )
+    if n_out != want_out:
+        raise PolicyLoadError(
+            f"agent: {path}: {field}: the agent gives {n_out} actions, env {_env_name(env)} takes {want_out}"
+        )
+
+
+# ------------------------------------------------------------------------- SB3 zips, pickle-free
+MAX_SB3_ZIP_BYTES = 64 << 20  # the archive (a 64x64 PPO model is ~0.1 MB)
+MAX_SB3_MEMBERS = 64
+MAX_SB3_DATA_BYTES = MAX_CONFIG_BYTES  # the ``data`` JSON, uncompressed
+MAX_SB3_POLICY_BYTES = MAX_NPZ_BYTES  # ``policy.pth``, uncompressed
+MAX_SB3_TENSORS = 256
+# SB3 writes a non-JSON value as {":type:", ":serialized:" (base64 cloudpickle), readable fields};
+# only the readable ``str()`` of an activation class is read, against this list.
+_SB3_ACTIVATIONS = {
+    "<class 'torch.nn.modules.activation.ReLU'>": "ReLU",
+    "<class 'torch.nn.modules.activation.Tanh'>": "Tanh",
+    "<class 'torch.nn.modules.activation.ELU'>": "ELU",
+    "<class 'torch.nn.modules.activation.LeakyReLU'>": "LeakyReLU",
+}
+_SB3_DEFAULT_ACTIVATION = {"ppo": "Tanh", "sac": "ReLU", "td3": "ReLU"}  # SB3's defaults per algorithm
+# policy_kwargs the rebuilt MlpPolicy honours (anything else cannot be reproduced without unpickling).
+_SB3_POLICY_KWARGS = {
+    "net_arch",  # (taken from the weights' shapes)
+    "activation_fn",
+    "log_std_init",  # (the weights hold log_std)
+    "ortho_init",  # (initialisation only)
+    "share_features_extractor",
+    "normalize_images",
+    "n_critics",  # (taken from the weights)
+    "use_sde",
+    "squash_output",
+    "optimizer_class",  # (training only)
+    "optimizer_kwargs",
+    "features_extractor_class",
+    "features_extractor_kwargs",
+}
+_FLATTEN = "<class 'stable_baselines3.common.torch_layers.FlattenExtractor'>"
+
+
+def _sb3_members(path: Path) -> dict[str, bytes]:
+    """``data`` and ``policy.pth`` of an SB3 zip, each size-capped before it is decompressed."""
+
+    def bad(msg: str) -> PolicyLoadError:
+        return PolicyLoadError(f"agent: {path}: {msg}")
+
+    raw = read_bytes(path, MAX_SB3_ZIP_BYTES, "agent", PolicyLoadError)
+    caps = {"data": MAX_SB3_DATA_BYTES, "policy.pth": MAX_SB3_POLICY_BYTES}
+    try:
+        archive = zipfile.ZipFile(io.BytesIO(raw))
+    except (zipfile.BadZipFile, zipfile.LargeZipFile, zlib.error, EOFError, OSError, ValueError) as exc:
+        raise bad(f"not an SB3 model (zip) archive ({exc})") from None
+    out = {}
+    with archive:
+        infos = archive.infolist()
+        names = [i.filename for i in infos]
+        if len(infos) > MAX_SB3_MEMBERS:
+            raise bad(f"{len(infos)} archive members, more than the {MAX_SB3_MEMBERS} an SB3 model has")
+        for name in caps:
+            if names.count(name) != 1:
+                raise bad(f"expected one {name!r} member (an SB3 model's), found {names.count(name)}")
+        for info in infos:
+            if info.filename not in caps:
+                continue
+            if info.flag_bits & 0x1:
+                raise bad(f"member {info.filename!r} is encrypted")
+            if info.compress_type not in (zipfile.ZIP_STORED, zipfile.ZIP_DEFLATED):
+                raise bad(f"member {info.filename!r} uses an unsupported compression ({info.compress_type})")
+            cap = caps[info.filename]
+            if info.file_size > cap:
+                raise bad(f"member {info.filename!r} declares {info.file_size} bytes, more than the limit {cap}")
+            try:
+                with archive.open(info) as fh:
+                    data = fh.read(cap + 1)  # never more than the cap, whatever the header claims
+            except (zipfile.BadZipFile, zlib.error, EOFError, OSError, ValueError, NotImplementedError) as exc:
+                raise bad(f"member {info.filename!r}: corrupted data ({exc})") from None
+            if len(data) > cap:
+                raise bad(f"member {info.filename!r} inflates to more than the limit {cap}")
+            out[info.filename] = data
+    return out
+
+
+def _sb3_state_dict(raw: bytes, path: Path) -> dict:
+    """``policy.pth`` as tensors, through ``torch.load(weights_only=True)`` (no arbitrary unpickling)."""
+    import torch
+
+    try:
+        state = torch.load(io.BytesIO(raw), weights_only=True, map_location="cpu")
+    except Exception as exc:  # noqa: BLE001  (untrusted bytes: any failure is a refusal)
+        msg = str(exc).strip().splitlines()[0][:200] if str(exc).strip() else type(exc).__name__
+        raise PolicyLoadError(f"agent: {path}: policy.pth: not a plain tensor state dict ({msg})") from None
+    if not isinstance(state, dict) or not 1 <= len(state) <= MAX_SB3_TENSORS:
+        raise PolicyLoadError(f"agent: {path}: policy.pth: expected a state dict of 1 to {MAX_SB3_TENSORS} tensors")
+    for key, t in state.items():
+        if not isinstance(key, str) or not isinstance(t, torch.Tensor):
+            raise PolicyLoadError(f"agent: {path}: policy.pth: entry {key!r} is not a named tensor")
+        if t.dtype not in (torch.float32, torch.float64):
+            raise PolicyLoadError(f"agent: {path}: policy.pth[{key!r}]: dtype {t.dtype}, expected float32 or float64")
+        if t.dim() > 2:
+            raise PolicyLoadError(f"agent: {path}: policy.pth[{key!r}]: {t.dim()} dimensions, expected at most 2")
+        if not bool(torch.isfinite(t).all()):
+            raise PolicyLoadError(f"agent: {path}: policy.pth[{key!r}]: non-finite values")
+    return state
+
+
+def _sb3_mlp(state: dict, prefix: str, path: Path) -> list[tuple[int, int]]:
+    """The (out, in) shapes of the Linear layers ``prefix.<i>.weight`` (in index order)."""
+    pat = re.compile(re.escape(prefix) + r"\.(\d+)\.weight")
+    idx = sorted(int(m.group(1)) for k in state if (m := pat.fullmatch(k)))
+    shapes = []
+    for i in idx:
+        w, b = state[f"{prefix}.{i}.weight"], state.get(f"{prefix}.{i}.bias")
+        if w.dim() != 2 or b is None or tuple(b.shape) != (w.shape[0],):
+            raise PolicyLoadError(f"agent: {path}: policy.pth: {prefix}.{i} is not a Linear layer")
+        shapes.append((int(w.shape[0]), int(w.shape[1])))
+    if len(shapes) > MAX_LAYERS:
+        raise PolicyLoadError(f"agent: {path}: policy.pth: {prefix} has {len(shapes)} layers, more than {MAX_LAYERS}")
+    for (_, n_in), (n_out, _) in zip(shapes[1:], shapes[:-1], strict=True):
+        if n_in != n_out:
+            raise PolicyLoadError(f"agent: {path}: policy.pth: {prefix}'s layer sizes do not chain")
+    return shapes
+
+
+def _sb3_architecture(state: dict, path: Path) -> tuple[str, int, int, dict, int]:
+    """(algo, obs size, action size, net_arch, n_critics) from the state dict's keys and shapes."""
+
+    def linear(key: str) -> tuple[int, int]:
+        w, b = state.get(f"{key}.weight"), state.get(f"{key}.bias")
+        if w is None or w.dim() != 2 or b is None or tuple(b.shape) != (w.shape[0],):
+            raise PolicyLoadError(f"agent: {path}: policy.pth: {key} is not a Linear layer")
+        return int(w.shape[0]), int(w.shape[1])
+
+    def critics(n_obs: int, n_act: int) -> tuple[list[int], int]:
+        n = 0
+        while f"critic.qf{n}.0.weight" in state:
+            n += 1
+        if not 1 <= n <= 8:
+            raise PolicyLoadError(f"agent: {path}: policy.pth: expected 1 to 8 critics (critic.qf<i>), found {n}")
+        qf = _sb3_mlp(state, "critic.qf0", path)
+        if len(qf) < 1 or qf[0][1] != n_obs + n_act or qf[-1][0] != 1:
+            raise PolicyLoadError(f"agent: {path}: policy.pth: critic.qf0 does not map obs + action to one value")
+        return [o for o, _ in qf[:-1]], n
+
+    if "action_net.weight" in state:
+        n_act, last = linear("action_net")
+        pi = _sb3_mlp(state, "mlp_extractor.policy_net", path)
+        vf = _sb3_mlp(state, "mlp_extractor.value_net", path)
+        n_obs = pi[0][1] if pi else last
+        if (pi[-1][0] if pi else n_obs) != last:
+            raise PolicyLoadError(f"agent: {path}: policy.pth: action_net does not follow the policy network")
+        log_std = state.get("log_std")
+        if log_std is None or tuple(log_std.shape) != (n_act,):
+            raise PolicyLoadError(f"agent: {path}: policy.pth: log_std: expected shape ({n_act},) (no gSDE)")
+        return "ppo", n_obs, n_act, {"pi": [o for o, _ in pi], "vf": [o for o, _ in vf]}, 0
+    if "actor.latent_pi.0.weight" in state or "actor.log_std.weight" in state:
+        pi = _sb3_mlp(state, "actor.latent_pi", path)
+        n_act, last = linear("actor.mu")
+        n_obs = pi[0][1] if pi else last
+        if (pi[-1][0] if pi else n_obs) != last:
+            raise PolicyLoadError(f"agent: {path}: policy.pth: actor.mu does not follow actor.latent_pi")
+        qf, n = critics(n_obs, n_act)
+        return "sac", n_obs, n_act, {"pi": [o for o, _ in pi], "qf": qf}, n
+    if "actor.mu.0.weight" in state:
+        mu = _sb3_mlp(state, "actor.mu", path)
+        n_obs, n_act = mu[0][1], mu[-1][0]
+        qf, n = critics(n_obs, n_act)
+        return "td3", n_obs, n_act, {"pi": [o for o, _ in mu[:-1]], "qf": qf}, n
+    raise PolicyLoadError(f"agent: {path}: policy.pth holds no PPO, SAC or TD3 MlpPolicy (keys {sorted(state)[:6]}...)")
+
+
+def _sb3_policy_kwargs(data: dict, algo: str, path: Path) -> dict:
+    """The policy settings the rebuilt model needs, from ``data``'s readable fields only."""
+    import torch.nn as nn
+
+    pk = data.get("policy_kwargs", {})
+    if pk is None:
+        pk = {}
+    if not isinstance(pk, dict):
+        raise PolicyLoadError(f"agent: {path}: data.policy_kwargs: expected an object")
+    pk = {k: v for k, v in pk.items() if not k.startswith(":")}  # (":serialized:" is never decoded)
+    for k in pk:
+        if k not in _SB3_POLICY_KWARGS:
+            raise PolicyLoadError(
+                f"agent: {path}: data.policy_kwargs.{k}: not reproducible without unpickling "
+                f"(supported: {sorted(_SB3_POLICY_KWARGS)})"
+            )
+    act = pk.get("activation_fn")
+    if act is None:
+        name = _SB3_DEFAULT_ACTIVATION[algo]
+    elif act in _SB3_ACTIVATIONS:
+        name = _SB3_ACTIVATIONS[act]
+    else:
+        raise PolicyLoadError(
+            f"agent: {path}: data.policy_kwargs.activation_fn: expected one of {sorted(_SB3_ACTIVATIONS)}, got {act!r}"
+        )
+    out: dict = {"activation_fn": getattr(nn, name)}
+    for k in ("use_sde", "squash_output"):
+        if pk.get(k, False) is not False or (k == "use_sde" and data.get("use_sde", False) is not False):
+            raise PolicyLoadError(f"agent: {path}: data.policy_kwargs.{k}: only False is supported (no gSDE)")
+    for k in ("share_features_extractor", "normalize_images"):
+        if k in pk:
+            if not isinstance(pk[k], bool):
+                raise PolicyLoadError(f"agent: {path}: data.policy_kwargs.{k}: expected true or false")
+            out[k] = pk[k]
+    fe = pk.get("features_extractor_class")
+    if fe is not None and fe != _FLATTEN:
+        raise PolicyLoadError(f"agent: {path}: data.policy_kwargs.features_extractor_class: only FlattenExtractor")
+    if pk.get("features_extractor_kwargs") not in (None, {}):
+        raise PolicyLoadError(f"agent: {path}: data.policy_kwargs.features_extractor_kwargs: expected none")
+    return out
+
+
+def _spaces_env(env):
+    """A stand-in env with ``env``'s spaces: the model is rebuilt without touching the evaluation env."""
+    import gymnasium as gym
+
+    class _SpacesEnv(gym.Env):
+        observation_space, action_space = env.observation_space, env.action_space
+
+        def reset(self, *, seed=None, options=None):
+            raise RuntimeError("a spaces-only env")
+
+        def step(self, action):
+            raise RuntimeError("a spaces-only env")
+
+    return _SpacesEnv()
+
+
+def load_sb3_agent(path: str | Path, env, algo: str | None = None):
+    """An SB3 PPO / SAC / TD3 ``MlpPolicy`` model from its ``.zip``, read without unpickling anything.
+
+    SB3's own ``load`` unpickles the zip's ``data`` entry (and so runs any code a crafted file
+    carries). Here the archive's members are size-capped; ``data`` is read as plain JSON and only
+    its readable fields are used (the activation's class name against an allowlist; its
+    ``:serialized:`` pickles are never decoded); ``policy.pth`` goes through
+    ``torch.load(weights_only=True)``. The algorithm and layer sizes are inferred from the state
+    dict's keys and shapes and checked against ``env``'s observation and action sizes; a fresh
+    model is then built with those settings and the weights loaded strictly, so ``predict`` is
+    SB3's own, bit for bit. ``algo``, when given, must be the one found.
+
+    Raises:
+        PolicyLoadError: (a ValueError) naming the file and what is wrong with it.
+    """
+    from stable_baselines3 import PPO, SAC, TD3
+
+    path = Path(path)
+    members = _sb3_members(path)
+    try:
+        data = parse_card_json(members["data"], f"agent: {path}: data", "SB3 data entry")
+    except PolicyLoadError as exc:
+        raise PolicyLoadError(str(exc)) from None
+    state = _sb3_state_dict(members["policy.pth"], path)
+    found, n_obs, n_act, net_arch, n_critics = _sb3_architecture(state, path)
+    if algo is not None and algo != found:
+        raise PolicyLoadError(f"agent: {path}: a {found.upper()} model, expected {algo.upper()}")
+    _check_sizes(path, n_obs, n_act, env, "policy.pth")
+    policy_kwargs = dict(_sb3_policy_kwargs(data, found, path), net_arch=net_arch)
+    extra: dict = {}
+    if found in ("sac", "td3"):
+        policy_kwargs["n_critics"] = n_critics
+        extra["buffer_size"] = 1  # (no replay memory for a model that only predicts)
+    cls = {"ppo": PPO, "sac": SAC, "td3": TD3}[found]
+    model = cls("MlpPolicy", _spaces_env(env), policy_kwargs=policy_kwargs, device="cpu", verbose=0, **extra)
+    try:
+        model.policy.load_state_dict(state, strict=True)
+    except (RuntimeError, KeyError, ValueError) as exc:
+        first = str(exc).strip().splitlines()
+        raise PolicyLoadError(
+            f"agent: {path}: policy.pth does not fit a {found.upper()} MlpPolicy ({first[-1].strip()[:200] if first else exc})"
+        ) from None
+    model.policy.set_training_mode(False)
+    return model
+
+
 # ----------------------------------------------------------------------------------- export
+AGENT_REQUIRED = ("format", "algo", "architecture", "weights_file", "weights_sha256", "card_sha256")
+AGENT_OPTIONAL = ("env", "env_kwargs", "training", "metrics")
+_AGENT_OUTPUT = {"ppo": "clip", "sac": "tanh", "td3": "tanh"}  # what export_actor writes per algorithm
+
+
+def _env_parameters(env_id: str) -> set[str] | None:
+    """The keyword parameters of a registered env's class (None when it takes ``**kwargs``)."""
+    import inspect
+
+    import gymnasium as gym
+
+    entry = gym.spec(env_id).entry_point
+    if isinstance(entry, str):
+        from gymnasium.envs.registration import load_env_creator
+
+        entry = load_env_creator(entry)
+    params = inspect.signature(entry).parameters
+    if any(p.kind is p.VAR_KEYWORD for p in params.values()):
+        return None
+    return {k for k in params if k != "self"}
+
+
+def _json_value_ok(v, depth: int = 0) -> bool:
+    if v is None or isinstance(v, (str, bool)) or _is_number(v):
+        return True
+    return isinstance(v, list) and depth < 3 and all(_json_value_ok(x, depth + 1) for x in v)
+
+
+def validate_agent_card(card) -> list[int]:
+    """Check every field of an agent card (as :func:`~uvms_gym.policies.warm_start.validate_card`
+    checks a warm-start card); returns the layer widths (input, hidden..., output).
+
+    Raises:
+        PolicyLoadError: the message names the field (``architecture.layers[1]: ...``).
+    """
+    if not isinstance(card, dict):
+        raise PolicyLoadError(f"the card must be a JSON object, got {type(card).__name__}")
+    if card.get("format") != CARD_FORMAT:
+        raise PolicyLoadError(f"format: unknown {card.get('format')!r}, expected {CARD_FORMAT!r}")
+    for key in card:
+        if key not in AGENT_REQUIRED and key not in AGENT_OPTIONAL:
+            raise PolicyLoadError(f"unknown card field {key!r} (expected {sorted([*AGENT_REQUIRED, *AGENT_OPTIONAL])})")
+    for key in AGENT_REQUIRED:
+        if key not in card:
+            raise PolicyLoadError(f"missing card field {key!r}")
+    for key in ("weights_sha256", "card_sha256"):
+        if not _is_sha256(card[key]):
+            raise PolicyLoadError(f"{key}: expected a SHA-256 hex digest, got {card[key]!r}")
+    where = _non_finite(card, "")
+    if where:
+        raise PolicyLoadError(f"{where}: non-finite number (NaN or infinity)")
+    algo = card["algo"]
+    if algo not in RL_ALGOS:
+        raise PolicyLoadError(f"algo: expected one of {RL_ALGOS}, got {algo!r}")
+    check_file_name(card["weights_file"], "weights_file")
+    if not card["weights_file"].endswith(".npz"):
+        raise PolicyLoadError(f"weights_file: expected an .npz file name, got {card['weights_file']!r}")
+
+    arch = card["architecture"]
+    if not isinstance(arch, dict) or set(arch) != {"layers", "activation", "output"}:
+        raise PolicyLoadError("architecture: expected an object with exactly 'layers', 'activation', 'output'")
+    layers = arch["layers"]
+    if not isinstance(layers, list) or not 1 <= len(layers) <= MAX_LAYERS:
+        raise PolicyLoadError(f"architecture.layers: expected a list of 1 to {MAX_LAYERS} [out, in] shapes")
+    for i, shape in enumerate(layers):
+        if not (isinstance(shape, list) and len(shape) == 2 and all(_is_int(n) for n in shape)):
+            raise PolicyLoadError(f"architecture.layers[{i}]: expected an [out, in] pair of integers, got {shape!r}")
+        if i and shape[1] != layers[i - 1][0]:
+            raise PolicyLoadError(
+                f"architecture.layers[{i}]: takes {shape[1]} inputs, the layer before gives {layers[i - 1][0]}"
+            )
+    sizes = check_layers([layers[0][1]] + [shape[0] for shape in layers])
+    check_activations(arch)
+    if arch["output"] != _AGENT_OUTPUT[algo]:
+        raise PolicyLoadError(
+            f"architecture.output: a {algo} actor's is {_AGENT_OUTPUT[algo]!r}, got {arch['output']!r}"
+        )
+
+    for key in ("training", "metrics"):
+        if key in card and not isinstance(card[key], dict):
+            raise PolicyLoadError(f"{key}: expected an object, got {type(card[key]).__name__}")
+    if "env" in card:
+        try:
+            _check_env_id(card["env"])
+        except ValueError as exc:
+            raise PolicyLoadError(str(exc)) from None
+    if "env_kwargs" in card:
+        kwargs = card["env_kwargs"]
+        if not isinstance(kwargs, dict):
+            raise PolicyLoadError(f"env_kwargs: expected an object, got {type(kwargs).__name__}")
+        if kwargs and "env" not in card:
+            raise PolicyLoadError("env_kwargs: given without the env they are for ('env')")
+        allowed = _env_parameters(card["env"]) if kwargs else None
+        for k, v in kwargs.items():
+            if allowed is not None and k not in allowed:
+                raise PolicyLoadError(f"env_kwargs.{k}: not an argument of {card['env']} (expected {sorted(allowed)})")
+            if k == "render_mode" and v is not None:
+                raise PolicyLoadError(f"env_kwargs.render_mode: a card may not ask for rendering, got {v!r}")
+            if not _json_value_ok(v):
+                raise PolicyLoadError(f"env_kwargs.{k}: expected a string, number, boolean, null or list, got {v!r}")
+    return sizes
+
+
+def _check_env_kwargs(card: dict, path: Path) -> None:
+    """Out-of-range settings are refused now, naming ``env_kwargs``: the env's own checks run on them."""
+    import gymnasium as gym
+
+    kwargs = card.get("env_kwargs") or {}
+    if not kwargs:
+        return
+    try:
+        gym.make(card["env"], **kwargs).close()
+    except (ValueError, TypeError, KeyError, OSError) as exc:
+        raise PolicyLoadError(f"agent: {path}: env_kwargs: {str(exc).strip().splitlines()[0][:300]}") from None
+
+
 def export_agent(model, algo: str, path: str | Path, card_extra: dict | None = None) -> Path:
-    """Write ``path``.npz (layer weights W0, b0, W1, ...) and ``path``.json (card with both SHA-256); returns the card path."""
+    """Write ``path``.npz (layer weights W0, b0, W1, ...) and ``path``.json (card with both SHA-256); returns the card path.
+
+    The card is validated (:func:`validate_agent_card`) before anything is written, and both files
+    are written atomically, so what is written is what :meth:`NumpyAgent.load` accepts.
+    """
     from .policy import export_actor
 
     weights, act, out_fn = export_actor(model, algo)
@@ -458,19 +925,26 @@ def export_agent(model, algo: str, path: str | Path, card_extra: dict | None = N
     for i, (W, b) in enumerate(weights):
         arrays[f"W{i}"], arrays[f"b{i}"] = W, b
     npz = path.with_suffix(".npz")
-    npz.parent.mkdir(parents=True, exist_ok=True)
-    np.savez(npz, **arrays)
+    buf = io.BytesIO()
+    np.savez(buf, **arrays)
+    raw = buf.getvalue()
     card = {
         "format": CARD_FORMAT,
         "algo": algo,
         "architecture": {"layers": [list(W.shape) for W, _ in weights], "activation": act, "output": out_fn},
         "weights_file": npz.name,
-        "weights_sha256": hashlib.sha256(npz.read_bytes()).hexdigest(),
+        "weights_sha256": hashlib.sha256(raw).hexdigest(),
         **(card_extra or {}),
     }
     card["card_sha256"] = card_sha256(card)
+    try:
+        validate_agent_card(card)
+    except PolicyLoadError as exc:
+        raise ValueError(f"cannot export the agent: card {exc}") from None
+    npz.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write(npz, raw)
     card_path = path.with_suffix(".json")
-    card_path.write_text(json.dumps(card, indent=1, sort_keys=True), encoding="utf-8")
+    atomic_write(card_path, json.dumps(card, indent=1, sort_keys=True))
     return card_path
 
 
@@ -481,26 +955,42 @@ class NumpyAgent:
         self.weights, self.card = weights, card
 
     @classmethod
-    def load(cls, path: str | Path = "shipped") -> NumpyAgent:
+    def load(cls, path: str | Path = "shipped", env=None) -> NumpyAgent:
+        """Load an agent card (``.json``) and its weights, or the ``"shipped"`` one.
+
+        Nothing is trusted before it is checked: the card's size and nesting, every field
+        (:func:`validate_agent_card`), its own SHA-256; the weights file's size and SHA-256, and
+        each array's declared dtype (float32 / float64 only) and shape before it is read
+        (:func:`~uvms_gym.policies.warm_start.read_npz`); the card's ``env_kwargs`` through the
+        env's own range checks. With ``env``, the input and output widths must be its
+        observation and action sizes. Nothing is unpickled.
+
+        Raises:
+            PolicyLoadError: (a ValueError) naming the file and the field or problem.
+        """
         if str(path) == "shipped":
             path = Path(str(resources.files("uvms_gym") / "data" / "policies" / f"{SHIPPED_AGENT}.json"))
         path = Path(path)
-        if not path.is_file():
-            raise ValueError(f"agent: no agent card at {path}")
-        card = json.loads(path.read_text(encoding="utf-8"))
-        if not isinstance(card, dict) or card.get("format") != CARD_FORMAT:
-            raise ValueError(f"agent: {path} is not a {CARD_FORMAT} card")
-        if card_sha256(card) != card.get("card_sha256"):
-            raise ValueError(f"agent: {path}: the card does not match its card_sha256 (edited or corrupted)")
+        raw = _read_bounded(path, MAX_CONFIG_BYTES, "agent card")
+        card = parse_card_json(raw, f"agent: {path}", "agent card")
+        try:
+            sizes = validate_agent_card(card)
+        except PolicyLoadError as exc:
+            raise PolicyLoadError(f"agent: {path}: {exc}") from None
+        if card_sha256(card) != card["card_sha256"]:
+            raise PolicyLoadError(f"agent: {path}: the card does not match its card_sha256 (edited or corrupted)")
         npz = path.with_name(card["weights_file"])
-        raw = npz.read_bytes()
+        raw = _read_bounded(npz, MAX_NPZ_BYTES, "agent weights file")
         if hashlib.sha256(raw).hexdigest() != card["weights_sha256"]:
-            raise ValueError(f"agent: {npz}: the weights do not match the card's weights_sha256")
-        with np.load(npz, allow_pickle=False) as z:
-            layers = card["architecture"]["layers"]
-            weights = [(z[f"W{i}"].astype(float), z[f"b{i}"].astype(float)) for i in range(len(layers))]
-        if [list(W.shape) for W, _ in weights] != layers:
-            raise ValueError(f"agent: {npz}: layer shapes differ from the card's architecture")
+            raise PolicyLoadError(f"agent: {npz}: the weights do not match the card's weights_sha256")
+        expected = {}
+        for i in range(len(sizes) - 1):
+            expected[f"W{i}"], expected[f"b{i}"] = (sizes[i + 1], sizes[i]), (sizes[i + 1],)
+        arrays = read_npz(raw, npz, expected, "agent weights")
+        weights = [(arrays[f"W{i}"], arrays[f"b{i}"]) for i in range(len(sizes) - 1)]
+        _check_env_kwargs(card, path)
+        if env is not None:
+            _check_sizes(path, sizes[0], sizes[-1], env, "architecture.layers")
         return cls(weights, card)
 
     def __call__(self, obs) -> np.ndarray:
@@ -540,7 +1030,7 @@ def _machine() -> dict:
 
     cpu = platform.processor() or platform.machine()
     try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
+        for line in read_text("/proc/cpuinfo", MAX_CONFIG_BYTES, "cpuinfo", OSError).splitlines():
             if line.startswith("model name"):
                 cpu = line.split(":", 1)[1].strip()
                 break
@@ -646,7 +1136,7 @@ def baselines(
     result["meta"]["wall_time_s"] = round(time.perf_counter() - t0, 1)
     if curves_json:
         Path(curves_json).parent.mkdir(parents=True, exist_ok=True)
-        Path(curves_json).write_text(json.dumps(result, indent=1), encoding="utf-8")
+        atomic_write(curves_json, json.dumps(result, indent=1))
     return result
 
 
@@ -655,7 +1145,7 @@ def merge_curves(first: str | Path, second: str | Path, out: str | Path) -> dict
     runs from scratch and short runs with demonstrations): the runs of both, each with its own
     eval settings; ``second``'s selection and shipped agent; ``first``'s best under
     ``"best_of_first"``; both commands in ``meta.made_by``."""
-    a, b = (json.loads(Path(p).read_text(encoding="utf-8")) for p in (first, second))
+    a, b = (json.loads(read_text(p, MAX_RESULTS_BYTES, "curves JSON")) for p in (first, second))
     for doc in (a, b):
         for r in doc["runs"]:
             r.setdefault("eval_freq", doc["eval"]["freq_env_steps"])
@@ -674,7 +1164,7 @@ def merge_curves(first: str | Path, second: str | Path, out: str | Path) -> dict
     wall = sum(d["meta"]["wall_time_s"] or 0.0 for d in (a, b))
     merged["meta"] = {**b["meta"], "command": "make rl-baselines", "made_by": made_by, "wall_time_s": round(wall, 1)}
     Path(out).parent.mkdir(parents=True, exist_ok=True)
-    Path(out).write_text(json.dumps(merged, indent=1), encoding="utf-8")
+    atomic_write(out, json.dumps(merged, indent=1))
     return merged
 
 
@@ -695,8 +1185,6 @@ def select_best(candidates: list[tuple[dict, Path]], algo: str, validation_episo
     (disjoint from training, demo, eval and held-out seeds) and the highest success, then return,
     wins. Returns (summary, model file, a record of the selection).
     """
-    from stable_baselines3 import PPO, SAC, TD3
-
     top = max(s["best"]["success_rate"] or 0.0 for s, _ in candidates)
     tied = [(s, d) for s, d in candidates if (s["best"]["success_rate"] or 0.0) == top]
     record = {"rule": "eval-curve success, ties by validation", "curve_success": top, "tied": []}
@@ -707,7 +1195,7 @@ def select_best(candidates: list[tuple[dict, Path]], algo: str, validation_episo
     scored = []
     for s, d in tied:
         f = _best_model_file(s, d)
-        model = {"ppo": PPO, "sac": SAC, "td3": TD3}[algo].load(f, device="cpu")
+        model = _load_run_model(f, s, algo)
         v = _evaluate_model(model, s["env"], validation_episodes, VALIDATION_SEEDS_FROM, s.get("env_kwargs", {}))
         record["tied"].append(
             {
@@ -723,13 +1211,20 @@ def select_best(candidates: list[tuple[dict, Path]], algo: str, validation_episo
     return s, f, record
 
 
+def _load_run_model(model_file: Path, summary: dict, algo: str):
+    """A run's SB3 model rebuilt pickle-free (:func:`load_sb3_agent`) for the env its summary names."""
+    env = _make_env(summary["env"], **summary.get("env_kwargs", {}))
+    try:
+        return load_sb3_agent(model_file, env, algo)
+    finally:
+        env.close()
+
+
 def ship_agent(model_file: str | Path, algo: str, summary: dict, heldout_episodes: int = 100, ship=None) -> dict:
     """Evaluate an SB3 model on ``heldout_episodes`` seeds from 100_000; with ``ship``, export it with that card."""
-    from stable_baselines3 import PPO, SAC, TD3
-
     env_id = summary["env"]
     model_file = Path(model_file)
-    model = {"ppo": PPO, "sac": SAC, "td3": TD3}[algo].load(model_file, device="cpu")
+    model = _load_run_model(model_file, summary, algo)
     c0 = _cpu_seconds()
     held = _evaluate_model(model, env_id, heldout_episodes, 100_000, summary.get("env_kwargs", {}))
     rl_steps = summary["steps"]
@@ -825,7 +1320,7 @@ def _main(argv: list[str] | None = None) -> int:
         return 0
     if a.command == "ship":
         model = Path(a.model)
-        summary = json.loads((model.parent / "summary.json").read_text(encoding="utf-8"))
+        summary = json.loads(read_text(model.parent / "summary.json", MAX_RESULTS_BYTES, "summary"))
         res = ship_agent(model, summary["algo"], summary, a.heldout_episodes, a.out)
         print(json.dumps({k: v for k, v in res.items() if k != "heldout_failures"}))
         return 0
