@@ -89,7 +89,8 @@ def scene_from_dict(data, source: str = "scene") -> Scene:
 
 
 def load_scene(path: str | Path) -> Scene:
-    """Read a scene TOML file (a ``[scene]`` table of :class:`Scene`'s fields).
+    """Read a scene TOML file (a ``[scene]`` table of :class:`Scene`'s fields): a regular file of at
+    most ``fileio.MAX_CONFIG_BYTES`` (a FIFO or ``/dev/zero`` is refused before anything is read).
 
     Raises:
         SceneError: unreadable file, invalid TOML, no ``[scene]`` table, other top-level tables, or
@@ -123,4 +124,6 @@ def get_scene(scene: str | Path | Scene | None) -> Scene | None:
     shipped = _shipped()
     if scene in shipped:
         return load_scene(shipped[scene])
+    if Path(scene).exists():  # a FIFO, a device, a directory: load_scene says it is not a regular file
+        return load_scene(scene)
     raise ValueError(f"scene: unknown scene '{scene}' (expected one of {scene_names()}, a TOML file or None)")

@@ -2,7 +2,8 @@
 
 A spec is a TOML file (see ``uvms_gym/data/girona500_arm5e.toml``). ``load_spec`` checks
 every key and shape and raises :class:`SpecError` naming the offending key, so that a typo
-in a user's file never reaches CasADi, Pinocchio or MuJoCo.
+in a user's file never reaches CasADi, Pinocchio or MuJoCo. Files (the spec, an arm's URDF) are
+read through :mod:`uvms_gym.fileio`: regular files of at most ``MAX_CONFIG_BYTES`` only.
 """
 
 from __future__ import annotations
@@ -11,7 +12,6 @@ import dataclasses
 import hashlib
 import json
 import math
-import sys
 from dataclasses import dataclass, field
 from functools import cached_property
 from importlib import resources
@@ -19,13 +19,9 @@ from pathlib import Path
 
 import numpy as np
 
+from .fileio import MAX_CONFIG_BYTES, read_text
 from .urdf import UrdfError, parse_urdf
-from .validation import as_numbers
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
+from .validation import MAX_MAGNITUDE, as_numbers, check_inertia, parse_toml
 
 __all__ = [
     "DEFAULT_SPEC",
@@ -111,8 +107,16 @@ _URDF_ARM: dict[str, tuple] = {
 }
 _URDF_OPTIONAL = {"joint_lower", "joint_upper", "torque_limits", "link_radius"}
 _DEFAULT_LINK_RADIUS = 0.03  # m, visual capsules of a URDF arm without link_radius
-# No physical quantity of a UVMS (m, kg, N, N m, kg m^2, ...) comes near this; larger is a typo.
-MAX_MAGNITUDE = 1e6
+# MAX_MAGNITUDE (from .validation): no physical quantity of a UVMS comes near it; larger is a typo.
+# The lightest arm body, as a fraction of the vehicle's mass, and the smallest principal moment of a
+# moving arm body's inertia, as a fraction of the vehicle's inertia scale (vehicle.mass x the
+# smallest hull extent squared): a body 1e-9 of the vehicle's mass and ~1/30 of its size. Real arm
+# bodies sit 3-6 orders above both (ECA 5E links on the Girona500: 6e-3 and 1e-5; the Alpha 5's on
+# the BlueROV2: 1e-2 and 3e-5). Below them a body adds nothing the statics can resolve, and a joint
+# whose bodies have no inertia makes the dynamics' mass matrix singular (MuJoCo then refuses the
+# model, seconds later and without naming the field).
+MIN_MASS_RATIO = 1e-9
+MIN_INERTIA_RATIO = 1e-12
 # Thrusters are given either as positions + directions or as a TCM.
 _OPTIONAL = (
     {("thrusters", "positions"), ("thrusters", "directions"), ("thrusters", "tcm")}
@@ -412,8 +416,9 @@ def _as_array(section: str, key: str, value, shape: tuple, dims: dict[str, int])
     return arr
 
 
-def _urdf_arm(table: dict, base_dir: Path | None) -> tuple[dict, Chain]:
-    """The ``[arm]`` table of a URDF arm: its spec keys and the chain parsed from the file."""
+def _urdf_arm(table: dict, base_dir: Path | None) -> tuple[dict, Chain, list[str]]:
+    """The ``[arm]`` table of a URDF arm: its spec keys, the chain parsed from the file and a label
+    per moving body (for the messages of :func:`_check_bodies`)."""
     for key in table:
         if key not in _URDF_ARM and key not in _URDF_KEYS and key != "link_volume":
             raise SpecError(
@@ -431,9 +436,9 @@ def _urdf_arm(table: dict, base_dir: Path | None) -> tuple[dict, Chain]:
     if not path.is_absolute():
         path = (base_dir if base_dir is not None else Path.cwd()) / path
     try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise SpecError(f"arm.urdf: cannot read '{path}': {exc.strerror}") from None
+        text = read_text(path, MAX_CONFIG_BYTES, "URDF file", SpecError)
+    except SpecError as exc:
+        raise SpecError(f"arm.urdf: {exc}") from None
     try:
         parsed = parse_urdf(text, table["base_link"], table["tip_link"], source=path.name)
     except UrdfError as exc:
@@ -506,7 +511,10 @@ def _urdf_arm(table: dict, base_dir: Path | None) -> tuple[dict, Chain]:
         base_cob=base_c,
         joint_names=parsed.joint_names,
     )
-    return ar, chain
+    labels = [
+        f"link '{b.links[0]}' (moved by joint '{j}')" for b, j in zip(parsed.bodies, parsed.joint_names, strict=True)
+    ]
+    return ar, chain, labels
 
 
 def spec_from_dict(data: dict, source: str = "", base_dir: str | Path | None = None) -> UVMSSpec:
@@ -528,6 +536,7 @@ def spec_from_dict(data: dict, source: str = "", base_dir: str | Path | None = N
 
     values: dict[str, dict[str, np.ndarray]] = {}
     urdf_chain: Chain | None = None
+    urdf_labels: list[str] = []
     for section, keys in _SCHEMA.items():
         table = data.get(section)
         if table is None:
@@ -535,7 +544,7 @@ def spec_from_dict(data: dict, source: str = "", base_dir: str | Path | None = N
         if not isinstance(table, dict):
             raise SpecError(f"'{section}' must be a table")
         if section == "arm" and _URDF_KEYS & set(table):
-            values["arm"], urdf_chain = _urdf_arm(table, None if base_dir is None else Path(base_dir))
+            values["arm"], urdf_chain, urdf_labels = _urdf_arm(table, None if base_dir is None else Path(base_dir))
             continue
         for key in table:
             if key not in keys:
@@ -601,6 +610,7 @@ def spec_from_dict(data: dict, source: str = "", base_dir: str | Path | None = N
         raise SpecError(f"arm.joint_damping: must be non-negative, got {ar['joint_damping'].tolist()}")
     if urdf_chain is None:
         _check_dh_links(ar)
+    _check_bodies(ve, ar, urdf_chain, urdf_labels)
 
     return UVMSSpec(
         name=data["name"],
@@ -625,7 +635,7 @@ def _check_dh_links(ar: dict) -> None:
     for key in ("cg_fraction", "cb_fraction"):
         if key in ar and np.any((ar[key] < 0) | (ar[key] > 1)):
             raise SpecError(f"arm.{key}: fractions must lie in [0, 1], got {ar[key].tolist()}")
-    inertias = [("link_inertia", v) for v in ar.get("link_inertia", [])]
+    inertias = [(f"link_inertia[{i}]", v) for i, v in enumerate(ar.get("link_inertia", []))]
     base = [k for k in ("base_mass", "base_com", "base_inertia", "base_volume") if k in ar]
     if base and len(base) != 4:
         missing = sorted({"base_mass", "base_com", "base_inertia", "base_volume"} - set(base))[0]
@@ -635,8 +645,44 @@ def _check_dh_links(ar: dict) -> None:
             raise SpecError("arm.base_mass: base_mass and base_volume must be non-negative")
         inertias.append(("base_inertia", ar["base_inertia"]))
     for key, v in inertias:
-        if np.min(np.linalg.eigvalsh(_inertia6(v))) < -1e-12:
-            raise SpecError(f"arm.{key}: not positive semi-definite: {np.asarray(v).tolist()}")
+        check_inertia(_inertia6(v), f"arm.{key}", error=SpecError)  # PSD, A + B >= C (floors: _check_bodies)
+
+
+def _check_bodies(ve: dict, ar: dict, urdf_chain: Chain | None, urdf_labels: list[str]) -> None:
+    """Every inertia a rigid body can have, and arm bodies not vanishingly light or thin against the
+    vehicle (:data:`MIN_MASS_RATIO`, :data:`MIN_INERTIA_RATIO`): what MuJoCo would refuse only after
+    the models are built, refused here naming the field."""
+    check_inertia(np.diag(ve["inertia"]), "vehicle.inertia", error=SpecError)
+    m_floor = MIN_MASS_RATIO * ve["mass"]
+    i_floor = MIN_INERTIA_RATIO * ve["mass"] * float(np.min(ve["hull_max"] - ve["hull_min"])) ** 2
+    m_note = f"{MIN_MASS_RATIO:g} x vehicle.mass"
+    i_note = f"{MIN_INERTIA_RATIO:g} x vehicle.mass x the smallest vehicle.hull extent^2"
+    if urdf_chain is None:
+        names = [f"arm.link_mass[{i}]" for i in range(ar["link_mass"].shape[0])]
+        inertias = None if "link_inertia" not in ar else [_inertia6(v) for v in ar["link_inertia"]]
+        base_name, base_mass = "arm.base_mass", ar.get("base_mass", 0.0)
+    else:
+        names = [f"arm.urdf: {label}" for label in urdf_labels]
+        inertias = list(urdf_chain.inertia)
+        base_name, base_mass = "arm.urdf: the base body (links fixed to base_link)", urdf_chain.base_mass
+    for i, m in enumerate(ar["link_mass"]):
+        if m < m_floor:
+            raise SpecError(f"{names[i]}: mass {m:.3g} kg is below {m_floor:.3g} kg ({m_note})")
+    if 0 < base_mass < m_floor:
+        raise SpecError(f"{base_name}: mass {base_mass:.3g} kg is below {m_floor:.3g} kg ({m_note}; 0 is no body)")
+    if inertias is not None:
+        for i, inertia in enumerate(inertias):
+            name = f"arm.link_inertia[{i}]" if urdf_chain is None else f"{names[i]}: inertia"
+            check_inertia(inertia, name, floor=i_floor, floor_note=i_note, error=SpecError)
+        return
+    # DH links without link_inertia are solid cylinders (spheres when short) of link_radius: every
+    # principal moment is at least m r^2 / 4 (the cylinder's transverse m (3 r^2 + L^2) / 12).
+    for i, (m, r) in enumerate(zip(ar["link_mass"], ar["link_radius"], strict=True)):
+        if 0.25 * m * r**2 < i_floor:
+            raise SpecError(
+                f"arm.link_radius[{i}]: {r:.3g} m makes link {i + 1}'s solid-cylinder inertia nearly singular"
+                f" (m r^2 / 4 = {0.25 * m * r**2:.3g} kg m^2 is below {i_floor:.3g}, {i_note})"
+            )
 
 
 def load_spec(name_or_path: str | Path = DEFAULT_SPEC) -> UVMSSpec:
@@ -658,16 +704,10 @@ def load_spec(name_or_path: str | Path = DEFAULT_SPEC) -> UVMSSpec:
         text, source = shipped.read_text(encoding="utf-8"), f"uvms_gym/data/{name_or_path}.toml"
         base_dir = Path(str(resources.files("uvms_gym") / "data"))
     else:
-        try:
-            text, source = path.read_text(encoding="utf-8"), str(path)
-            base_dir = path.resolve().parent
-        except OSError as exc:
-            raise SpecError(f"cannot read spec file '{path}': {exc.strerror}") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise SpecError(f"{source}: not valid TOML: {exc}") from None
-    return spec_from_dict(data, source=source, base_dir=base_dir)
+        # a regular file of at most MAX_CONFIG_BYTES: /dev/zero or a FIFO is refused at once
+        text, source = read_text(path, MAX_CONFIG_BYTES, "spec file", SpecError), str(path)
+        base_dir = path.resolve().parent
+    return spec_from_dict(parse_toml(text, source, SpecError), source=source, base_dir=base_dir)
 
 
 # ------------------------------------------------------------------------------ identity

@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .fileio import MAX_TASKS_BYTES, atomic_write, read_text
 from .validation import check_axis, check_vector, check_weight, read_toml_table
 
 __all__ = [
@@ -132,7 +133,8 @@ def distribution_from_dict(data, source: str = "distribution") -> TaskDistributi
 
 
 def load_distribution(path: str | Path) -> TaskDistribution:
-    """Read a task-distribution TOML file (one ``[tasks]`` table; see the module docstring).
+    """Read a task-distribution TOML file (one ``[tasks]`` table; see the module docstring): a regular
+    file of at most ``fileio.MAX_CONFIG_BYTES``.
 
     Raises:
         DistributionError: unreadable file, invalid TOML, no ``[tasks]`` table, other top-level
@@ -246,11 +248,9 @@ def parse_tasks(data) -> list[Task]:
 
 
 def load_tasks(path: str | Path) -> list[Task]:
-    """Read and validate a task file; errors name the entry index and the problem."""
-    try:
-        text = Path(path).read_text(encoding="utf-8")
-    except OSError as exc:
-        raise TaskFileError(f"cannot read task file '{path}': {exc.strerror}") from None
+    """Read and validate a task file (a regular file of at most ``fileio.MAX_TASKS_BYTES``); errors name
+    the entry index and the problem."""
+    text = read_text(path, MAX_TASKS_BYTES, "task file", TaskFileError)  # regular files only, capped
     try:
         data = json.loads(text)
     except (ValueError, RecursionError) as exc:  # also integers beyond 4300 digits, 100k-deep nesting
@@ -259,4 +259,5 @@ def load_tasks(path: str | Path) -> list[Task]:
 
 
 def save_tasks(tasks: list[Task], path: str | Path) -> None:
-    Path(path).write_text(json.dumps([t.to_dict() for t in tasks], indent=1) + "\n", encoding="utf-8")
+    """Write a task file atomically (``fileio.atomic_write``): never half a file, never through a symlink."""
+    atomic_write(path, json.dumps([t.to_dict() for t in tasks], indent=1) + "\n")

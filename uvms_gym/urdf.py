@@ -12,21 +12,30 @@ The chain runs from ``base_link`` to ``tip_link``:
 * links beyond ``tip_link`` or off the path (grippers, sensors), mimic and prismatic joints there,
   and every ``visual`` / ``collision`` / mesh path are ignored.
 
-Errors are :class:`UrdfError` with a one-line message naming the element.
+Errors are :class:`UrdfError` with a one-line message naming the element. The parser is no laxer
+than urdfdom's: duplicate link or joint names are refused (the last would silently win), and a
+number is a plain decimal (``1_2``, ``nan``, ``inf`` or ``0x1p3``, which Python's ``float`` takes,
+are refused). Every number is held to the spec's magnitude bound
+(:data:`uvms_gym.validation.MAX_MAGNITUDE`) and every inertia to the triangle inequality.
 """
 
 from __future__ import annotations
 
 import math
+import re
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 
 import numpy as np
 
+from .validation import MAX_MAGNITUDE, check_inertia
+
 __all__ = ["UrdfError", "UrdfBody", "UrdfChain", "parse_urdf", "origin_transform"]
 
 _MOVING = ("revolute", "continuous")
 _KNOWN = ("revolute", "continuous", "fixed", "prismatic", "floating", "planar")
+# A decimal number as urdfdom reads one (istream >> double): no digit separators, nan, inf or hex.
+_DECIMAL = re.compile(r"[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
 
 
 class UrdfError(ValueError):
@@ -73,18 +82,25 @@ def _rpy(r: float, p: float, y: float) -> np.ndarray:
     return rz @ ry @ rx
 
 
+def _count(count: int, kind: str = "") -> str:
+    return f"a {kind}number" if count == 1 else f"{count} {kind}numbers"
+
+
 def _numbers(text: str | None, count: int, where: str, default: list[float] | None = None) -> list[float]:
     if text is None:
         if default is None:
             raise UrdfError(f"{where}: missing")
         return list(default)
     parts = text.split()
-    try:
-        values = [float(v) for v in parts]
-    except ValueError:
-        raise UrdfError(f"{where}: expected {count} numbers, got {text!r}") from None
+    bad = next((v for v in parts if not _DECIMAL.fullmatch(v)), None)
+    if bad is not None:
+        raise UrdfError(f"{where}: expected {_count(count)}, got {text!r} ({bad!r} is not a decimal number)")
+    values = [float(v) for v in parts]
     if len(values) != count or not all(math.isfinite(v) for v in values):
-        raise UrdfError(f"{where}: expected {count} finite numbers, got {text!r}")
+        raise UrdfError(f"{where}: expected {_count(count, 'finite ')}, got {text!r}")
+    if any(abs(v) > MAX_MAGNITUDE for v in values):
+        # the spec's own bound: a URDF length or mass of 1e8 overflows the models just as a TOML one does
+        raise UrdfError(f"{where}: magnitude above {MAX_MAGNITUDE:g} (SI units) in {text!r}")
     return values
 
 
@@ -119,8 +135,7 @@ def _inertial(link: ET.Element, name: str) -> tuple[float, np.ndarray, np.ndarra
     keys = ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")
     v = {k: _numbers(I_el.get(k), 1, f"{where}.inertia.{k}", [0.0])[0] for k in keys}
     local = np.array([[v["ixx"], v["ixy"], v["ixz"]], [v["ixy"], v["iyy"], v["iyz"]], [v["ixz"], v["iyz"], v["izz"]]])
-    if np.min(np.linalg.eigvalsh(local)) < -1e-12:
-        raise UrdfError(f"{where}.inertia: not positive semi-definite")
+    check_inertia(local, f"{where}.inertia", error=UrdfError)  # PSD and A + B >= C; zero is a point mass
     R = T[:3, :3]
     return mass, T[:3, 3].copy(), R @ local @ R.T
 
@@ -165,10 +180,19 @@ def parse_urdf(text: str, base_link: str, tip_link: str, source: str = "urdf") -
         name = link.get("name")
         if not name:
             raise UrdfError(f"{source}: a <link> without a name")
+        if name in links:
+            raise UrdfError(f"link '{name}': two <link>s named '{name}' in {source} (a link name must be unique)")
         links[name] = link
     parent_joint: dict[str, ET.Element] = {}
+    joint_names: set[str] = set()
     for joint in root.findall("joint"):
         name = joint.get("name") or "?"
+        if joint.get("name"):
+            if name in joint_names:
+                raise UrdfError(
+                    f"joint '{name}': two <joint>s named '{name}' in {source} (a joint name must be unique)"
+                )
+            joint_names.add(name)
         parent, child = joint.find("parent"), joint.find("child")
         if parent is None or child is None or not parent.get("link") or not child.get("link"):
             raise UrdfError(f"joint '{name}': needs <parent link=...> and <child link=...>")

@@ -5,6 +5,7 @@ float arrays here, or refused with a ``ValueError`` whose message starts with th
 field, so that nothing malformed reaches CasADi, Pinocchio or MuJoCo. Booleans and strings are
 not numbers (``True`` or ``"148.5"`` are refused, although numpy would convert them), integers
 too large for a float are refused rather than overflowing, and so are non-finite values.
+Input files are read through :mod:`uvms_gym.fileio` (regular files only, size-capped).
 """
 
 from __future__ import annotations
@@ -12,9 +13,10 @@ from __future__ import annotations
 import math
 import numbers as _numbers
 import sys
-from pathlib import Path
 
 import numpy as np
+
+from .fileio import MAX_CONFIG_BYTES, read_text
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -23,6 +25,7 @@ else:  # pragma: no cover
 
 __all__ = [
     "TOLERANCE",
+    "MAX_MAGNITUDE",
     "as_numbers",
     "check_vector",
     "check_configuration",
@@ -31,6 +34,8 @@ __all__ = [
     "check_weight",
     "wrap_angle",
     "floats",
+    "check_inertia",
+    "parse_toml",
     "read_toml_table",
 ]
 
@@ -38,6 +43,13 @@ __all__ = [
 # The violation (SI units: m, rad, N, N m) below which a constraint counts as met: what every
 # reported success is verified to, and what the fast statics hold their equality rows to.
 TOLERANCE = 1e-6
+# No physical quantity of a UVMS (m, kg, N, N m, kg m^2, ...) comes near this; larger is a typo. Spec
+# TOML numbers and URDF numbers alike are held to it.
+MAX_MAGNITUDE = 1e6
+# Relative slack of the triangle inequality A + B >= C on principal moments: rounding, not physics
+# (a thin rod or a flat plate sits on the boundary and must not fall off it by an ulp).
+_TRIANGLE_SLACK = 1e-9
+_MAX_TOML_DEPTH = 32  # as as_numbers' nesting bound
 
 
 def _is_number(x) -> bool:
@@ -77,7 +89,10 @@ def as_numbers(value, name: str, expected: str = "numbers") -> np.ndarray:
 
 
 def _short(x, limit: int = 60) -> str:
-    text = repr(x)
+    try:
+        text = repr(x)
+    except RecursionError:  # a container nested beyond the recursion limit
+        return f"a {type(x).__name__} nested too deeply"
     return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
@@ -143,19 +158,70 @@ def floats(values) -> list[float]:
     return None if values is None else np.asarray(values, dtype=float).ravel().tolist()
 
 
+def check_inertia(
+    inertia, name: str, floor: float = 0.0, floor_note: str = "", error: type[ValueError] = ValueError
+) -> np.ndarray:
+    """The ascending principal moments of a 3x3 inertia about a centre of mass, or ``error`` naming ``name``.
+
+    Every rigid body's inertia is positive semi-definite and its principal moments satisfy the
+    triangle inequality A + B >= C (equality is a flat plate or a thin rod); MuJoCo refuses a body
+    that breaks it. ``floor`` > 0 (a moving body) also asks every moment to reach ``floor``: a zero
+    or singular inertia there leaves a joint with no inertia, a singular mass matrix. ``floor_note``
+    says where the floor comes from.
+    """
+    matrix = np.asarray(inertia, dtype=float)
+    moments = np.linalg.eigvalsh(0.5 * (matrix + matrix.T))
+    if moments[0] < -1e-12:
+        raise error(f"{name}: not positive semi-definite (principal moments {_g(moments)})")
+    a, b, c = moments
+    if a + b < c * (1.0 - _TRIANGLE_SLACK):
+        raise error(
+            f"{name}: principal moments {_g(moments)} break the triangle inequality A + B >= C"
+            " (no rigid body has this inertia)"
+        )
+    if floor > 0 and a < floor:
+        kind = "singular" if a <= 0 else "nearly singular"
+        note = f" ({floor_note})" if floor_note else ""
+        raise error(f"{name}: {kind}, smallest principal moment {a:.3g} kg m^2 is below {floor:.3g}{note}")
+    return moments
+
+
+def _g(values) -> str:
+    return "[" + ", ".join(f"{float(v):.4g}" for v in values) + "]"
+
+
+def parse_toml(text: str, source: str, error: type[ValueError] = ValueError) -> dict:
+    """``tomllib.loads(text)``, or one-line ``error`` naming ``source`` for anything it refuses.
+
+    Beyond malformed TOML that is arrays or inline tables nested deeper than tomllib's recursion
+    can go (RecursionError), integers beyond Python's 4300 digits (a plain ValueError), and tables
+    or arrays nested more than 32 deep (no config file nests more than 4; deeper is an attack).
+    """
+    try:
+        data = tomllib.loads(text)
+    except RecursionError:
+        raise error(f"{source}: not valid TOML: arrays or inline tables nested too deeply") from None
+    except ValueError as exc:  # tomllib.TOMLDecodeError is one
+        message = " ".join(str(exc).split()) or type(exc).__name__
+        raise error(f"{source}: not valid TOML: {message[:200]}") from None
+    stack = [(data, 0)]
+    while stack:  # dotted keys (a.a.a... = 1) nest tables without recursion: 3000 deep breaks repr()
+        value, depth = stack.pop()
+        if isinstance(value, (dict, list)):
+            if depth >= _MAX_TOML_DEPTH:
+                raise error(f"{source}: tables or arrays nested more than {_MAX_TOML_DEPTH} deep")
+            stack.extend((v, depth + 1) for v in (value.values() if isinstance(value, dict) else value))
+    return data
+
+
 def read_toml_table(path, table: str, what: str, error: type[ValueError] = ValueError) -> dict:
     """The one ``[table]`` of a TOML file (a scene, a task distribution), or ``error`` naming the problem.
 
-    ``what`` names the file's kind in the messages ("scene", "distribution").
+    ``what`` names the file's kind in the messages ("scene", "distribution"). The file must be a
+    regular file of at most ``fileio.MAX_CONFIG_BYTES`` (a FIFO or ``/dev/zero`` is refused at once).
     """
-    try:
-        text = Path(path).read_text(encoding="utf-8")
-    except OSError as exc:
-        raise error(f"cannot read {what} file '{path}': {exc.strerror or exc}") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise error(f"{path}: not valid TOML: {exc}") from None
+    text = read_text(path, MAX_CONFIG_BYTES, f"{what} file", error)
+    data = parse_toml(text, str(path), error)
     if table not in data:
         raise error(f"{path}: {table}: missing [{table}] table")
     extra = sorted(set(data) - {table})
