@@ -179,10 +179,17 @@ def test_a_library_without_its_hash_record_is_rebuilt(cache, caplog):
     assert lib.stat().st_ino != inode and record.is_file()  # replaced, not trusted
 
 
+_FAKE_CC = r"""#!/bin/sh
+for a in "$@"; do case "$a" in *.c) src="$a";; esac; done
+while [ "$1" != "-o" ]; do shift; done
+{ printf 'not a library '; grep -o 'UVMS_GYM_CACHE_KEY=[^"]*' "$src" | tr -d '\n'; printf '\000'; } > "$2"
+"""
+
+
 @needs_cc
 def test_a_library_that_never_loads_falls_back_once_and_is_not_kept(cache, monkeypatch, caplog, tmp_path):
-    fake = tmp_path / "fake-cc"  # "compiles" every source into garbage
-    fake.write_text('#!/bin/sh\nwhile [ "$1" != "-o" ]; do shift; done\nprintf "not a library" > "$2"\n')
+    fake = tmp_path / "fake-cc"  # "compiles" every source into garbage that carries its key, so it passes the checks
+    fake.write_text(_FAKE_CC)
     fake.chmod(0o755)
     monkeypatch.setenv("CC", str(fake))
     fun = _function("uvms_test_never_loads")
@@ -196,10 +203,12 @@ def test_a_library_that_never_loads_falls_back_once_and_is_not_kept(cache, monke
 def test_a_garbage_nlp_library_is_rebuilt(cache, caplog):
     code, out, err = _probe(cache, "nlp")
     assert code == 0, err
-    path = Path(out["path"])
+    path = _only_library(cache, "uvms_test_nlp_*.so")
+    assert Path(out["path"]).name.endswith(path.name)  # the probe's private copy of the cached library
     replace_bytes(path, b"\x7fELF" + b"\0" * 4000)
     again = codegen.compiled_nlp("uvms_test_nlp", _tiny_nlp())
-    assert again == str(path)
+    assert again is not None and Path(again).read_bytes() == path.read_bytes()  # the rebuilt library's bytes
+    assert path.read_bytes()[:4] == b"\x7fELF" and codegen.check_library(path) is None
     (warning,) = codegen_warnings(caplog)
     assert path.name in warning and "rebuilt" in warning
     x, iters = _solve(again)
@@ -209,22 +218,29 @@ def test_a_garbage_nlp_library_is_rebuilt(cache, caplog):
 
 
 @needs_cc
-def test_hover_problem_checks_its_nlp_library_before_every_solver(spec, cache, caplog):
+def test_hover_problem_keeps_its_checked_nlp_library_when_the_cache_is_damaged(spec, cache, caplog):
     from uvms_gym.optim import HoverProblem
 
     problem = HoverProblem(spec, compiled=True)
     problem.nlp = _tiny_nlp()  # stands in for the hovering NLP: compiled in a second rather than ten
     path = problem.nlp_source()
     assert isinstance(path, str) and not codegen_warnings(caplog)
-    replace_bytes(Path(path), b"garbage" * 1000)  # damaged after the problem compiled it
+    lib = _only_library(cache, "uvms_hover_nlp_*.so")
+    good = lib.read_bytes()
+    assert Path(path).read_bytes() == good and Path(path).resolve() != lib.resolve()  # a private copy is loaded
+    replace_bytes(lib, b"garbage" * 1000)  # damaged after the problem compiled it
     again = problem.nlp_source()
-    assert again == path and Path(again).read_bytes()[:4] == b"\x7fELF"
-    (warning,) = codegen_warnings(caplog)
-    assert "rebuilt" in warning
+    assert again == path and Path(again).read_bytes() == good  # what the solver loads is what was checked
+    assert not codegen_warnings(caplog)
     x, iters = _solve(again)
     x_ref, iters_ref = _solve(_tiny_nlp())
     assert iters == iters_ref
     np.testing.assert_allclose(x, x_ref, atol=1e-12)
+    other = HoverProblem(spec, compiled=True)  # a new problem checks the cache again, and repairs it
+    other.nlp = _tiny_nlp()
+    assert Path(other.nlp_source()).read_bytes() == lib.read_bytes() and lib.read_bytes()[:4] == b"\x7fELF"
+    (warning,) = codegen_warnings(caplog)
+    assert lib.name in warning and "rebuilt" in warning
 
 
 @needs_cc

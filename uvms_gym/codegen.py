@@ -2,26 +2,44 @@
 
 CasADi's virtual machine evaluates the tracker's KKT functions in ~15-150 us; the same
 functions as generated C take ~4-12 us. :func:`compiled` generates C, compiles it once into a
-shared library (kept in ``$UVMS_GYM_CACHE`` or ``~/.cache/uvms_gym/codegen``, keyed by a hash of
-the source, so a changed model never loads a stale library) and loads it with
+shared library (kept in ``$UVMS_GYM_CACHE/codegen`` or ``~/.cache/uvms_gym/codegen``, named by a
+hash of the source, so a changed model never loads a stale library) and loads it with
 ``casadi.external``. Without a C compiler, or with ``UVMS_GYM_CODEGEN=0``, the function is
 returned unchanged: results are identical either way, only slower.
 
-The cache heals itself. A library is written atomically (compiled to a temporary file, fsynced,
-renamed into place) and then its SHA-256 goes into ``<library>.sha256``. Every cached library is
-opened through :func:`open_library` (``ctypes.CDLL``, ``casadi.external``, ``casadi.nlpsol``), which
-first checks the content against that record: a truncated or overwritten library, or one without a
-record, is never handed to the dynamic loader (a truncated ELF file kills the process with SIGBUS
-there). Such a library is rebuilt; if it still does not load, the caller's fallback (CasADi's
-virtual machine, the Python checks) is used, with one warning either way.
+The cache heals itself. A library is written atomically (compiled in a private directory, written
+through ``mkstemp`` in the cache, fsynced, renamed into place), and then ``<library>.sha256``
+records its SHA-256 and its *key*: the name and source hash it was built for, which the library
+also carries in its own bytes. Every cached library is opened through :func:`open_library`
+(``ctypes.CDLL``, ``casadi.external``, ``casadi.nlpsol``), which reads it once, checks those bytes
+against the record and the expected key, and hands the dynamic loader a sealed in-memory copy of
+exactly those bytes (a private copy where there is no ``memfd_create``): the bytes loaded are the
+bytes hashed, whatever happens to the cache meanwhile. A truncated or overwritten library (a
+truncated ELF file kills the process with SIGBUS in the loader), one without a record, or a genuine
+library under another key (its functions have other shapes: CasADi aborts) is never loaded but
+rebuilt; if it still does not load, the caller's fallback (CasADi's virtual machine, the Python
+checks) is used, with one warning either way.
+
+The cache is trusted only if nobody else can write it, as ssh, pip and gnupg do. It is created
+0700 whatever the umask, and its libraries and records 0600. A cache directory owned by another
+user, or group- or world-writable, is refused as a whole (one warning; this process builds in a
+private temporary directory instead), and a library or record in it owned by another user, or
+group- or world-writable, is refused and rebuilt, never loaded: a record proves integrity, not
+authorship, and anyone who can write the cache could plant a library with a matching record.
 """
 
 from __future__ import annotations
 
+import atexit
+import contextlib
+import errno
+import fcntl
 import hashlib
 import logging
 import os
+import re
 import shutil
+import stat
 import subprocess
 import tempfile
 import uuid
@@ -37,8 +55,10 @@ __all__ = [
     "compiled",
     "compiled_nlp",
     "cache_dir",
+    "library_dir",
     "compiler",
     "build_library",
+    "library_key",
     "library_path",
     "hash_record",
     "check_library",
@@ -48,24 +68,109 @@ __all__ = [
     "discard_library",
     "DamagedLibrary",
     "NOT_BUILT",
+    "MAX_LIBRARY_BYTES",
 ]
 
 _log = logging.getLogger(__name__)
 FLAGS = ("-O1", "-fPIC", "-shared")  # -O1: ~2x faster code than -O0 at a fraction of -O2's compile time
 NOT_BUILT = "not built"  # check_library's verdict on a library that is simply not there
+MAX_LIBRARY_BYTES = 512 * 2**20  # a cached library (the C++ kernel is ~2 MB); a larger file is refused unread
+_MAX_RECORD_BYTES = 4096
+_KEY_MARK = b"UVMS_GYM_CACHE_KEY="  # the key a library carries in its own bytes (see _key_source)
 T = TypeVar("T")
 
 
 class DamagedLibrary(OSError):
-    """A cached library that failed its content check (it is not opened); ``why`` says how."""
+    """A cached library that failed its check (it is not opened); ``why`` says how."""
 
     def __init__(self, lib: Path, why: str):
         super().__init__(f"{Path(lib).name}: {why}")
         self.lib, self.why = Path(lib), why
 
 
+# ---------------------------------------------------------------- where the cache is, and whether to trust it
+
+
 def cache_dir() -> Path:
+    """The configured build cache (``$UVMS_GYM_CACHE/codegen``, else ``~/.cache/uvms_gym/codegen``);
+    :func:`library_dir` says whether this process uses it."""
     return Path(os.environ.get("UVMS_GYM_CACHE", Path.home() / ".cache" / "uvms_gym")) / "codegen"
+
+
+def _untrusted(st: os.stat_result) -> str | None:
+    """Why a file or directory with status ``st`` may have been written by someone else, or None.
+
+    Trusted: owned by this user (or root, who can write anything anyway) and writable by nobody else."""
+    if not hasattr(os, "geteuid"):
+        return None
+    me = os.geteuid()
+    if st.st_uid not in (me, 0):
+        return f"owned by uid {st.st_uid}, not by this user (uid {me})"
+    bits = st.st_mode & 0o022
+    if bits:
+        who = {0o020: "group-writable", 0o002: "world-writable"}.get(bits, "group- and world-writable")
+        return f"{who} (mode {stat.S_IMODE(st.st_mode):04o})"
+    return None
+
+
+_OWNED: list[tuple[int, Path]] = []  # temporary directories this process made, removed when it exits
+_PRIVATE: dict[str, Path] = {}  # a refused cache -> this process's private build directory
+
+
+@atexit.register
+def _remove_owned() -> None:
+    for pid, path in _OWNED:
+        if pid == os.getpid():  # not a forked child's inherited copy: the parent removes it
+            shutil.rmtree(path, ignore_errors=True)
+
+
+def _private_tempdir(prefix: str) -> Path:
+    path = Path(tempfile.mkdtemp(prefix=prefix))  # 0700, exclusively created, in a sticky /tmp
+    _OWNED.append((os.getpid(), path))
+    return path
+
+
+def _make_dirs(path: Path) -> None:
+    """Create ``path`` and its missing parents exactly 0700 (``mkdir``'s mode is cut by the umask, and a
+    umask such as 0777 would leave a directory even its owner cannot use, so each is chmod-ed)."""
+    missing = []
+    while not path.exists() and path != path.parent:
+        missing.append(path)
+        path = path.parent
+    for d in reversed(missing):
+        try:
+            os.mkdir(d, 0o700)
+        except FileExistsError:  # another process made it meanwhile; the checks judge it
+            continue
+        os.chmod(d, 0o700)
+
+
+def library_dir(create: bool = False) -> Path:
+    """Where this process builds and loads libraries: :func:`cache_dir` (created 0700 when ``create``)
+    if nobody else can write it; otherwise, after one warning, a private temporary directory that
+    lives as long as the process (nothing in a cache others can write is ever loaded)."""
+    root = cache_dir()
+    private = _PRIVATE.get(str(root))
+    if private is not None:
+        return private
+    if create:
+        _make_dirs(root)
+    try:
+        why = _untrusted(os.stat(root))
+    except OSError:  # not there (yet): nothing to load, and what is built is checked when loaded
+        return root
+    if why is None:
+        return root
+    private = _PRIVATE[str(root)] = _private_tempdir("uvms_gym_codegen_")
+    _log.warning(
+        "build cache %s is %s: not trusted, nothing in it is loaded; this process builds in %s instead "
+        "(make the cache yours alone, e.g. chmod 700 %s, or set UVMS_GYM_CACHE to a directory only you can write)",
+        root,
+        why,
+        private,
+        root,
+    )
+    return private
 
 
 def compiler() -> str | None:
@@ -78,55 +183,215 @@ def compiler() -> str | None:
     return None
 
 
+# ---------------------------------------------------------------- names, keys and records
+
+
+def library_key(name: str, source: bytes, command: tuple[str, ...]) -> str:
+    """What the library built from ``source`` with ``command`` (flags and libraries) is for:
+    ``name:<SHA-256 of source and command>``. Its file name holds the first 16 hex digits; its
+    hash record and its own bytes hold all of it."""
+    return f"{name}:{hashlib.sha256(source + ' '.join(command).encode()).hexdigest()}"
+
+
 def library_path(name: str, source: bytes, command: tuple[str, ...]) -> Path:
     """Where the library built from ``source`` with ``command`` (flags and libraries) is cached."""
-    digest = hashlib.sha256(source + " ".join(command).encode()).hexdigest()[:16]
-    return cache_dir() / f"{name}_{digest}.so"
+    digest = library_key(name, source, command).rsplit(":", 1)[1]
+    return library_dir() / f"{name}_{digest[:16]}.so"
 
 
 def hash_record(lib: Path) -> Path:
-    """The file holding ``lib``'s SHA-256 (``sha256sum`` format), written after the library."""
+    """The file holding ``lib``'s SHA-256 (first line, ``sha256sum`` format) and its key
+    (``key <name>:<hash>``), written after the library."""
     lib = Path(lib)
     return lib.with_name(lib.name + ".sha256")
 
 
-def _sha256(path: Path) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            digest.update(chunk)
-    return digest.hexdigest()
+def _key_source(key: str) -> bytes:
+    """C (or C++) appended to a library's source so that the library's bytes carry its key."""
+    return (
+        "\n/* uvms_gym: the key this library is built for, checked in its bytes before it is loaded */\n"
+        f'static const char uvms_gym_cache_key[] __attribute__((used)) = "{_KEY_MARK.decode()}{key}";\n'
+    ).encode()
 
 
-def check_library(lib: Path) -> str | None:
-    """None when ``lib`` holds exactly the bytes recorded when it was built, else why not
-    (:data:`NOT_BUILT` when there is no library). Reads the file; never loads it."""
-    lib = Path(lib)
-    if not lib.is_file():
-        return NOT_BUILT
+def _key_of_name(lib: Path, key: str) -> bool:
+    """Whether ``key`` is the one ``lib``'s file name (``<name>_<16 hex digits>.so``) stands for."""
+    m = re.fullmatch(r"(.+)_([0-9a-f]{16})\.so", lib.name)
+    name, _, digest = key.rpartition(":")
+    return bool(m) and name == m[1] and re.fullmatch(r"[0-9a-f]{64}", digest) is not None and digest.startswith(m[2])
+
+
+_O_NOFOLLOW = getattr(os, "O_NOFOLLOW", 0)
+_O_CLOEXEC = getattr(os, "O_CLOEXEC", 0)
+_O_DIRECTORY = getattr(os, "O_DIRECTORY", 0)
+
+
+def _read_trusted(dir_fd: int, name: str, limit: int, what: str) -> bytes:
+    """The bytes of the regular file ``name`` in the directory ``dir_fd``, read through one descriptor
+    whose owner and mode are checked first. Raises FileNotFoundError, or ValueError saying why not."""
     try:
-        recorded = hash_record(lib).read_text(encoding="ascii").split()
-    except FileNotFoundError:
-        return "no hash record"
-    except (OSError, UnicodeDecodeError):
-        return "unreadable hash record"
-    try:
-        actual = _sha256(lib)
+        fd = os.open(name, os.O_RDONLY | _O_NOFOLLOW | _O_CLOEXEC | getattr(os, "O_NONBLOCK", 0), dir_fd=dir_fd)
     except OSError as exc:
-        return f"unreadable ({exc.strerror or exc})"
-    if not recorded or recorded[0] != actual:
-        return "truncated or overwritten since it was built (content differs from its hash record)"
+        if exc.errno == errno.ENOENT:
+            raise
+        if exc.errno == errno.ELOOP:
+            raise ValueError(f"{what} is a symbolic link: not trusted, not loaded") from None
+        raise ValueError(f"{what} is unreadable ({exc.strerror or exc})") from None
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            raise ValueError(f"{what} is not a regular file: not loaded")
+        why = _untrusted(st)
+        if why is not None:
+            raise ValueError(f"{what} is {why}: not trusted, not loaded")
+        if st.st_size > limit:
+            raise ValueError(f"{what} is larger than {limit} bytes: not loaded")
+        chunks, total = [], 0
+        while True:
+            chunk = os.read(fd, min(1 << 22, limit + 1 - total))
+            if not chunk:
+                return b"".join(chunks)
+            chunks.append(chunk)
+            total += len(chunk)
+            if total > limit:
+                raise ValueError(f"{what} is larger than {limit} bytes: not loaded")
+    except OSError as exc:
+        raise ValueError(f"{what} is unreadable ({exc.strerror or exc})") from None
+    finally:
+        os.close(fd)
+
+
+def _short(key: str) -> str:
+    name, _, digest = key.rpartition(":")
+    return f"{name}:{digest[:16]}" if name else key[:40]
+
+
+def _checked_bytes(lib: Path, key: str | None) -> tuple[bytes, str]:
+    """(bytes, SHA-256) of ``lib`` once they pass every check; raises :class:`DamagedLibrary` naming the
+    first that fails. Directory, library and record are each checked on the descriptor they are read
+    through, so a file swapped in meanwhile is either what is checked or not read at all. ``key``: the
+    expected key (:func:`library_key`); None accepts the key ``lib``'s file name stands for."""
+    try:
+        dir_fd = os.open(lib.parent, os.O_RDONLY | _O_DIRECTORY | _O_CLOEXEC)
+    except FileNotFoundError:
+        raise DamagedLibrary(lib, NOT_BUILT) from None
+    except OSError as exc:
+        raise DamagedLibrary(lib, f"its directory is unreadable ({exc.strerror or exc})") from None
+    try:
+        why = _untrusted(os.fstat(dir_fd))
+        if why is not None:
+            raise DamagedLibrary(lib, f"its directory {lib.parent} is {why}: not trusted, not loaded")
+        try:
+            data = _read_trusted(dir_fd, lib.name, MAX_LIBRARY_BYTES, "the library")
+        except FileNotFoundError:
+            raise DamagedLibrary(lib, NOT_BUILT) from None
+        try:
+            record = _read_trusted(dir_fd, hash_record(lib).name, _MAX_RECORD_BYTES, "its hash record")
+        except FileNotFoundError:
+            raise DamagedLibrary(lib, "no hash record") from None
+    except ValueError as exc:
+        raise DamagedLibrary(lib, str(exc)) from None
+    finally:
+        os.close(dir_fd)
+    try:
+        lines = record.decode("ascii").splitlines()
+    except UnicodeDecodeError:
+        raise DamagedLibrary(lib, "unreadable hash record") from None
+    digest = hashlib.sha256(data).hexdigest()
+    if not lines or not lines[0].split() or lines[0].split()[0] != digest:
+        raise DamagedLibrary(lib, "truncated or overwritten since it was built (content differs from its hash record)")
+    recorded = next((ln.split(None, 1)[1].strip() for ln in lines[1:] if ln.startswith("key ")), None)
+    if recorded is None:
+        raise DamagedLibrary(lib, "no key in its hash record (built by an older version)")
+    if (recorded != key) if key is not None else not _key_of_name(lib, recorded):
+        expected = _short(key) if key is not None else f"the key of its name {lib.name}"
+        raise DamagedLibrary(lib, f"built for another key ({_short(recorded)}, expected {expected}): not loaded")
+    if _KEY_MARK + recorded.encode() + b"\0" not in data:
+        raise DamagedLibrary(lib, "its bytes do not carry the key of its hash record (a library built for another key)")
+    return data, digest
+
+
+# ---------------------------------------------------------------- what the loader gets: exactly the bytes checked
+
+_COPIES: dict[str, str] = {}  # SHA-256 -> this process's loadable copy of those bytes
+
+
+def _memfd_flags() -> int | None:
+    """memfd_create flags for an executable sealed copy, or None where memfds cannot be mapped
+    executable (no memfd_create, no /proc, or vm.memfd_noexec = 2)."""
+    if not hasattr(os, "memfd_create") or not os.path.isdir(f"/proc/{os.getpid()}/fd"):
+        return None
+    flags = os.MFD_CLOEXEC | os.MFD_ALLOW_SEALING
+    try:
+        with open("/proc/sys/vm/memfd_noexec", encoding="ascii") as f:
+            if f.read().strip() == "2":
+                return None
+        flags |= getattr(os, "MFD_EXEC", 0x0010)  # a kernel with the sysctl knows the flag
+    except OSError:
+        pass
+    return flags
+
+
+def _load_dir() -> Path:
+    path = next((p for pid, p in _OWNED if pid == os.getpid() and p.name.startswith("uvms_gym_load_")), None)
+    return path if path is not None and path.is_dir() else _private_tempdir("uvms_gym_load_")
+
+
+def _loadable(name: str, data: bytes, digest: str) -> str:
+    """A path the dynamic loader can open that holds exactly ``data`` for the life of this process.
+
+    On Linux: a sealed memfd (nobody, this process included, can change it), reached through a
+    symbolic link ``<private dir>/<unique>_<name>`` (CasADi wants a ``.so`` name; a unique name keeps
+    the loader from handing back another library already loaded under the same one). Elsewhere: a
+    0600 copy in a private 0700 directory. Made once per content; removed when the process exits."""
+    path = _COPIES.get(digest)
+    if path is not None and os.path.exists(path):
+        return path
+    dest = _load_dir() / f"{uuid.uuid4().hex[:12]}_{name}"
+    flags = _memfd_flags()
+    fd = None
+    if flags is not None:
+        with contextlib.suppress(OSError):
+            fd = os.memfd_create(name, flags)
+    if fd is not None:
+        view = memoryview(data)
+        while view:
+            view = view[os.write(fd, view) :]
+        seals = ("F_SEAL_SEAL", "F_SEAL_SHRINK", "F_SEAL_GROW", "F_SEAL_WRITE")
+        with contextlib.suppress(OSError, AttributeError):
+            fcntl.fcntl(fd, fcntl.F_ADD_SEALS, sum(getattr(fcntl, s) for s in seals))
+        os.symlink(f"/proc/{os.getpid()}/fd/{fd}", dest)  # the fd stays open: the copy lives with the process
+    else:
+        out = os.open(dest, os.O_WRONLY | os.O_CREAT | os.O_EXCL | _O_NOFOLLOW | _O_CLOEXEC, 0o600)
+        with os.fdopen(out, "wb") as fh:
+            fh.write(data)
+    _COPIES[digest] = str(dest)
+    return str(dest)
+
+
+def check_library(lib: Path, key: str | None = None) -> str | None:
+    """None when ``lib`` is trusted and holds exactly the bytes recorded when it was built for
+    ``key`` (None: the key its file name stands for), else why not (:data:`NOT_BUILT` when there is
+    no library). Reads the files; never loads them. A loadable copy :func:`open_library` made in
+    this process passes while it exists (nothing can change it)."""
+    lib = Path(lib)
+    if str(lib) in _COPIES.values():
+        return None if os.path.exists(lib) else NOT_BUILT
+    try:
+        _checked_bytes(lib, key)
+    except DamagedLibrary as exc:
+        return exc.why
     return None
 
 
-def open_library(lib: Path, opener: Callable[[str], T]) -> T:
-    """``opener(path)`` once ``lib`` has passed :func:`check_library`: the one place a cached library
+def open_library(lib: Path, opener: Callable[[str], T], key: str | None = None) -> T:
+    """``opener(path)``, where ``path`` holds exactly the bytes of ``lib`` that passed
+    :func:`check_library` (a private copy, never ``lib`` itself): the one place a cached library
     reaches the dynamic loader (``ctypes.CDLL``, ``casadi.external``, ``casadi.nlpsol``). Raises
     :class:`DamagedLibrary` instead when it fails the check, or whatever ``opener`` raises."""
-    why = check_library(lib)
-    if why is not None:
-        raise DamagedLibrary(lib, why)
-    return opener(str(lib))
+    lib = Path(lib)
+    data, digest = _checked_bytes(lib, key)
+    return opener(_loadable(lib.name, data, digest))
 
 
 def _reason(exc: BaseException) -> str:
@@ -136,12 +401,12 @@ def _reason(exc: BaseException) -> str:
     return (codes or lines or [type(exc).__name__])[-1 if codes else 0]
 
 
-def load_prebuilt(lib: Path, opener: Callable[[str], T], fallback: str) -> T | None:
-    """``open_library(lib, opener)`` for a library this process does not rebuild (the C++ kernel,
-    a minute to compile); None, after one warning naming ``fallback``, if it fails the check or
-    will not load."""
+def load_prebuilt(lib: Path, opener: Callable[[str], T], fallback: str, key: str | None = None) -> T | None:
+    """``open_library(lib, opener, key)`` for a library this process does not rebuild (the C++
+    kernel, a minute to compile); None, after one warning naming ``fallback``, if it fails the check
+    or will not load."""
     try:
-        return open_library(lib, opener)
+        return open_library(lib, opener, key)
     except (OSError, RuntimeError, AttributeError) as exc:
         why = exc.why if isinstance(exc, DamagedLibrary) else f"it does not load: {_reason(exc)}"
         _log.warning("cached %s: %s; using %s", Path(lib).name, why, fallback)
@@ -149,8 +414,8 @@ def load_prebuilt(lib: Path, opener: Callable[[str], T], fallback: str) -> T | N
 
 
 def damaged_libraries() -> list[tuple[Path, str]]:
-    """Every library in the cache that fails :func:`check_library`, with why."""
-    root = cache_dir()
+    """Every library in the cache (:func:`library_dir`) that fails :func:`check_library`, with why."""
+    root = library_dir()
     found = ((lib, check_library(lib)) for lib in sorted(root.glob("*.so"))) if root.is_dir() else ()
     return [(lib, why) for lib, why in found if why is not None and why != NOT_BUILT]
 
@@ -160,6 +425,9 @@ def discard_library(lib: Path) -> None:
     lib = Path(lib)
     lib.unlink(missing_ok=True)
     hash_record(lib).unlink(missing_ok=True)
+
+
+# ---------------------------------------------------------------- building
 
 
 def _fsync_dir(path: Path) -> None:
@@ -175,48 +443,57 @@ def _fsync_dir(path: Path) -> None:
         os.close(fd)
 
 
-def _publish(tmp: Path, dest: Path) -> None:
-    """Make the complete file ``tmp`` appear as ``dest`` in one step: fsync, rename, fsync the directory."""
-    fd = os.open(tmp, os.O_RDONLY)
+def _publish(dest: Path, data: bytes) -> None:
+    """Make ``data`` appear as ``dest`` in one step: written through ``mkstemp`` in ``dest``'s directory
+    (exclusive creation, never a symlink, mode 0600 whatever the umask), fsynced, renamed over ``dest``.
+    (:func:`uvms_gym.fileio.atomic_write` gives the file 0666 less the umask: under umask 000 that is
+    a world-writable library, which the checks above rightly refuse.)"""
+    fd, tmp = tempfile.mkstemp(prefix=f".{dest.name}.", suffix=".tmp", dir=dest.parent)
     try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-    os.replace(tmp, dest)
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, dest)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
     _fsync_dir(dest.parent)
 
 
-def _compile(lib: Path, src: Path, cc: str, flags: tuple[str, ...], libs: tuple[str, ...]) -> None:
-    """Compile ``src`` into ``lib`` (atomically), then write its hash record and check it."""
-    lib.parent.mkdir(parents=True, exist_ok=True)
-    tag = f"{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp"  # unique per process and call: parallel builds never clash
-    out, record = lib.with_name(f"{lib.stem}.{tag}"), hash_record(lib)
-    record_tmp = record.with_name(f"{record.name}.{tag}")
-    try:
+def _compile(lib: Path, src: Path, cc: str, flags: tuple[str, ...], libs: tuple[str, ...], key: str) -> None:
+    """Compile ``src`` (with ``key`` embedded) in a private directory, then publish the library and its
+    hash record (the library first: a reader never finds a record without its library)."""
+    _make_dirs(lib.parent)
+    with tempfile.TemporaryDirectory(prefix="uvms_gym_cc_") as work:
+        keyed = Path(work) / src.name
+        keyed.write_bytes(src.read_bytes() + _key_source(key))
+        out = Path(work) / lib.name
         try:
-            subprocess.run([cc, *flags, str(src), "-o", str(out), *libs], check=True, capture_output=True, timeout=900)
+            subprocess.run(
+                [cc, *flags, str(keyed), "-o", str(out), *libs], check=True, capture_output=True, timeout=900
+            )
         except subprocess.CalledProcessError as exc:
             tail = exc.stderr.decode(errors="replace").strip().splitlines()[-3:]
             raise subprocess.SubprocessError(f"{cc} failed on {src.name}: " + " | ".join(tail)) from None
-        digest = _sha256(out)
-        _publish(out, lib)
-        record_tmp.write_text(f"{digest}  {lib.name}\n", encoding="ascii")
-        _publish(record_tmp, record)
-    finally:
-        out.unlink(missing_ok=True)
-        record_tmp.unlink(missing_ok=True)
-    why = check_library(lib)
-    if why is not None:
-        raise OSError(f"{lib.name} fails its check right after building: {why}")
+        data = out.read_bytes()
+    _publish(lib, data)
+    _publish(hash_record(lib), f"{hashlib.sha256(data).hexdigest()}  {lib.name}\nkey {key}\n".encode("ascii"))
 
 
 def build_library(name: str, src: Path, cc: str, flags: tuple[str, ...], libs: tuple[str, ...] = ()) -> Path:
     """The cached library compiled from ``src``: compiled (again) unless it passes
-    :func:`check_library`, so a damaged one is rebuilt; what is returned has passed the check.
-    Raises OSError or subprocess.SubprocessError on failure."""
-    lib = library_path(name, src.read_bytes(), (*flags, *libs))
-    if check_library(lib) is not None:
-        _compile(lib, src, cc, flags, libs)
+    :func:`check_library`, so a damaged or untrusted one is rebuilt; what is returned has passed the
+    check. Raises OSError or subprocess.SubprocessError on failure."""
+    source = src.read_bytes()
+    key = library_key(name, source, (*flags, *libs))
+    lib = library_path(name, source, (*flags, *libs))
+    if check_library(lib, key) is not None:
+        _compile(lib, src, cc, flags, libs, key)
+        why = check_library(lib, key)
+        if why is not None:
+            raise OSError(f"{lib.name} fails its check right after building: {why}")
     return lib
 
 
@@ -235,19 +512,27 @@ def _library(
     with tempfile.TemporaryDirectory(prefix="uvms_gym_cg_") as tmp:
         try:
             src = Path(write_source(tmp))
-            lib = library_path(name, src.read_bytes(), FLAGS)
-            for _ in range(2):
-                why = check_library(lib)
-                if why is not None:
-                    if why != NOT_BUILT:
-                        trouble.append(f"cached {lib.name}: {why}")
-                    _compile(lib, src, cc, FLAGS, ())
+            source = src.read_bytes()
+            key = library_key(name, source, FLAGS)
+            lib = library_path(name, source, FLAGS)
+            built = False
+            for attempt in range(3):  # at most two builds
                 try:
-                    result = open_library(lib, opener)
+                    result = open_library(lib, opener, key)
                     break
+                except DamagedLibrary as exc:
+                    if built:  # what the compiler made fails the check: nothing to gain from another build
+                        trouble.append(f"{lib.name} fails its check right after building ({exc.why})")
+                        discard_library(lib)
+                        break
+                    if exc.why != NOT_BUILT:
+                        trouble.append(f"cached {lib.name}: {exc.why}")
                 except (OSError, RuntimeError, AttributeError) as exc:
                     trouble.append(f"loading {lib.name} failed ({_reason(exc)})")
                     discard_library(lib)  # never left to be loaded again
+                if attempt < 2:
+                    _compile(lib, src, cc, FLAGS, (), key)
+                    built = True
         except (OSError, subprocess.SubprocessError) as exc:
             trouble.append(f"codegen of {name} failed ({exc})")
     if trouble:
@@ -272,8 +557,9 @@ def compiled(fun: ca.Function) -> ca.Function:
 def compiled_nlp(name: str, nlp: dict, probe_opts: dict | None = None) -> str | None:
     """Path of a compiled library of ``nlp``'s functions (f, g, their derivatives, the Lagrangian
     Hessian) for ``casadi.nlpsol(name, plugin, path, opts)``, or None (then pass ``nlp`` itself).
-    The library has passed its check and loaded into an IPOPT solver; check it again
-    (:func:`check_library`) before handing the path to ``nlpsol`` later."""
+    The path is this process's sealed copy of the bytes that passed the check (:func:`open_library`)
+    and loaded into an IPOPT solver; it stays valid, and passes :func:`check_library`, for the life
+    of the process, whatever happens to the cache."""
     opts = probe_opts or {"ipopt.print_level": 0, "print_time": False}
 
     def write(tmp: str) -> Path:

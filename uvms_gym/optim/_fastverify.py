@@ -7,9 +7,10 @@ the Python ones) and the same checks in C++. It needs a C++ compiler and the hea
 wheels carry (Pinocchio's and Boost's in ``pin``'s dependencies, Eigen's in ``cmeel-eigen``); it
 is compiled only on request (``uvms-gym build``, run by ``make``), never on import, and without
 it :func:`~uvms_gym.optim.verify.verify_configuration` uses the Python checks, which the tests
-hold it to. ``UVMS_GYM_FAST_VERIFY=0`` turns it off. A cached kernel that fails its content check
-(:mod:`uvms_gym.codegen`) is never loaded: the Python checks stand in, with one warning, until
-``uvms-gym build`` rebuilds it.
+hold it to. ``UVMS_GYM_FAST_VERIFY=0`` turns it off. A cached kernel that fails its checks
+(:mod:`uvms_gym.codegen`: its content, its key, and that nobody else can have written it) is never
+loaded: the Python checks stand in, with one warning, until ``uvms-gym build`` rebuilds it. What is
+loaded is a private copy of the bytes that passed, so a kernel swapped in after the check never runs.
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from ..codegen import build_library, library_path, load_prebuilt
+from ..codegen import build_library, library_key, library_path, load_prebuilt
 
 __all__ = ["FastVerifier", "build", "available", "fast_verifier"]
 
@@ -101,11 +102,19 @@ def build() -> Path:
 
 def _library_file() -> Path | None:
     """The built kernel, if it is in the cache (nothing is compiled or checked here)."""
+    found = _library_and_key()
+    return None if found is None else found[0]
+
+
+def _library_and_key() -> tuple[Path, str] | None:
+    """The built kernel and the key it must have been built for (:func:`~uvms_gym.codegen.library_key`),
+    if it is in the cache this process trusts (:func:`~uvms_gym.codegen.library_dir`)."""
     _, flags, libs, missing = _command()
     if missing:
         return None
-    path = library_path(_NAME, _source(), (*flags, *libs))
-    return path if path.exists() else None
+    source, command = _source(), (*flags, *libs)
+    path = library_path(_NAME, source, command)
+    return (path, library_key(_NAME, source, command)) if path.exists() else None
 
 
 def _bind(path: str) -> ctypes.CDLL:
@@ -138,9 +147,9 @@ def _load() -> ctypes.CDLL | None:
     the cached library fails its check or will not load: it is never rebuilt here, only by
     :func:`build`."""
     if not _LIB:
-        path = _library_file() if _enabled() else None
+        found = _library_and_key() if _enabled() else None
         fallback = "the Python checks (`uvms-gym build` rebuilds it)"
-        _LIB.append(None if path is None else load_prebuilt(path, _bind, fallback))
+        _LIB.append(None if found is None else load_prebuilt(found[0], _bind, fallback, key=found[1]))
     return _LIB[0]
 
 
