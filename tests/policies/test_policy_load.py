@@ -56,6 +56,13 @@ def policy(tmp_path):
     return tmp_path / "p"
 
 
+def _deep(n: int):
+    v: list = []
+    for _ in range(n):
+        v = [v]
+    return v
+
+
 def _edit_card(stem, edit, rehash=True):
     path = stem.with_suffix(".json")
     card = json.loads(path.read_text())
@@ -145,6 +152,11 @@ def test_the_shipped_files_match_their_card():
         (lambda c: c["architecture"].__setitem__("layers", [16, 10**9, 5]), r"architecture\.layers\[1\]"),
         (lambda c: c["inputs"].__setitem__("size", 17), "inputs.size: 17 does not match"),
         (lambda c: c["env_kwargs"].__setitem__("nrom", "l1"), "env_kwargs.nrom: not a HoverConfigEnv argument"),
+        # out-of-range settings the decoder uses: refused at load, not first at solve time
+        (lambda c: c["env_kwargs"].__setitem__("yaw_range", 10.0), r"env_kwargs\.yaw_range: expected a number in"),
+        (lambda c: c["env_kwargs"].__setitem__("yaw_range", 0.0), r"env_kwargs\.yaw_range: expected a number in"),
+        (lambda c: c["env_kwargs"].__setitem__("norm", "l7"), r"env_kwargs\.norm: expected one of"),
+        (lambda c: c["metrics"].__setitem__("deep", _deep(200)), "nested deeper than 32 levels"),
         (lambda c: c.__setitem__("env", "CartPole-v1"), "env: expected a uvms_gym/HoverConfig"),
         (lambda c: c.__setitem__("training", [1]), "training: expected an object"),
         (
@@ -182,6 +194,7 @@ def test_a_tampered_card_is_refused(policy, edit):
         ("{", "unreadable card"),
         ('{"a": 1, "a": 2}', "duplicate key"),
         (b"\xff", "unreadable card"),
+        (b"[" * 100_000 + b"]" * 100_000, "nested deeper than 32 levels"),
     ],
 )
 def test_an_unreadable_card_is_refused(policy, text, named):
@@ -368,3 +381,24 @@ def test_a_damaged_memory_file_is_refused(memory):
     finally:
         tracemalloc.stop()
     assert peak < 20 << 20
+
+
+def test_a_fifo_card_is_refused_without_blocking(policy):
+    import os
+
+    card = policy.with_suffix(".json")
+    card.unlink()
+    os.mkfifo(card)
+    with pytest.raises(PolicyLoadError, match="not a regular file"):
+        WarmStart.load(policy)
+
+
+def test_save_replaces_a_planted_symlink_instead_of_writing_through_it(tmp_path, policy):
+    victim = tmp_path / "victim.txt"
+    victim.write_text("precious")
+    loaded = WarmStart.load(policy)
+    for suffix in (".json", ".npz"):
+        (tmp_path / f"again{suffix}").symlink_to(victim)
+    loaded.save(tmp_path / "again")
+    assert victim.read_text() == "precious" and not (tmp_path / "again.json").is_symlink()
+    assert WarmStart.load(tmp_path / "again").card["card_sha256"] == loaded.card["card_sha256"]

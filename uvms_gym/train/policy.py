@@ -10,6 +10,7 @@ solving held-out tasks from their starts, and the better one is exported (numpy 
 from __future__ import annotations
 
 import hashlib
+import os
 import platform
 import subprocess
 import time
@@ -18,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..fileio import MAX_CONFIG_BYTES, MAX_DATASET_BYTES, atomic_open, read_bytes, read_text
 from ..policies.nearest import NearestNeighbourStart
 from ..policies.warm_start import WarmStart, spec_record
 from ..scene import VALVE_PANEL, Scene, get_scene, scene_from_dict
@@ -38,7 +40,7 @@ def load_hyperparams(algo: str, path: str | Path | None = None) -> dict:
     if algo not in ALGOS:
         raise ValueError(f"algo: expected one of {ALGOS}, got {algo!r}")
     text = (
-        Path(path).read_text(encoding="utf-8")
+        read_text(path, MAX_CONFIG_BYTES, "hyperparameters")
         if path
         else (resources.files("uvms_gym") / "train" / "hyperparams" / f"{algo}.yml").read_text(encoding="utf-8")
     )
@@ -164,11 +166,29 @@ def _validate(policy: WarmStart, rows: list[dict], problem) -> dict:
     }
 
 
-def _git_commit() -> str:
-    try:
-        return subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5).stdout.strip()
-    except (OSError, subprocess.SubprocessError):
+def _git_commit(package_dir: str | Path | None = None) -> str:
+    """The commit of the package's own source checkout, or "" when it is not in one.
+
+    Git runs in the package's directory (never the caller's working directory, whose repository
+    may be any project), with ``GIT_DIR`` / ``GIT_WORK_TREE`` cleared, and its HEAD is recorded
+    only if that repository tracks this package's ``__init__.py``: an installed copy inside some
+    other repository's (ignored) virtual environment records none.
+    """
+    pkg = Path(package_dir) if package_dir is not None else Path(__file__).resolve().parent.parent
+    env = {k: v for k, v in os.environ.items() if not k.startswith("GIT_")}
+
+    def git(*args: str) -> str | None:
+        try:
+            r = subprocess.run(["git", *args], cwd=pkg, env=env, capture_output=True, text=True, timeout=5)
+        except (OSError, subprocess.SubprocessError):
+            return None
+        return r.stdout.strip() if r.returncode == 0 else None
+
+    if not (pkg / "__init__.py").is_file() or git("rev-parse", "--is-inside-work-tree") != "true":
         return ""
+    if git("ls-files", "--error-unmatch", "--", "__init__.py") is None:
+        return ""  # (the repository around it does not hold this package)
+    return git("rev-parse", "HEAD") or ""
 
 
 def train_policy(
@@ -274,7 +294,7 @@ def train_policy(
         data_path = Path(bc_data)
         card["training"]["bc_data"] = {
             "file": data_path.name,
-            "sha256": hashlib.sha256(data_path.read_bytes()).hexdigest(),
+            "sha256": hashlib.sha256(read_bytes(data_path, MAX_DATASET_BYTES, "dataset")).hexdigest(),
             "tasks_train": len(train_rows),
             "tasks_validation": len(val_rows),
             "settings": rows[0]["settings"] if rows else None,  # what produced the data (spec hash, seed, n, ...)
@@ -320,7 +340,8 @@ def train_policy(
         candidates["bc+rl" if bc_data else "rl"] = WarmStart(
             weights_rl, dict(card, architecture=_arch(weights_rl, act, outfn))
         )
-        model.save(out / f"{algo}_sb3")
+        with atomic_open(out / f"{algo}_sb3.zip", "wb") as fh:  # (SB3's own name for the path without .zip)
+            model.save(fh)
 
     scores = {}
     if val_rows:
@@ -348,7 +369,7 @@ def train_policy(
         memory.save(out / "expert_memory.npz")
         policy.card["expert_memory"] = {
             "file": "expert_memory.npz",
-            "sha256": hashlib.sha256((out / "expert_memory.npz").read_bytes()).hexdigest(),
+            "sha256": hashlib.sha256(read_bytes(out / "expert_memory.npz", MAX_DATASET_BYTES, "memory")).hexdigest(),
         }
         policy.card["metrics"]["memory_bytes"] = {
             "policy": int(sum(W.size + b.size for W, b in policy.weights) * 4),

@@ -31,6 +31,7 @@ from ..fileio import MAX_CONFIG_BYTES, MAX_RESULTS_BYTES, atomic_open, atomic_wr
 from ..policies.warm_start import (
     MAX_LAYERS,
     MAX_NPZ_BYTES,
+    MAX_WIDTH,
     PolicyLoadError,
     _is_int,
     _is_number,
@@ -862,6 +863,10 @@ def validate_agent_card(card) -> list[int]:
     for i, shape in enumerate(layers):
         if not (isinstance(shape, list) and len(shape) == 2 and all(_is_int(n) for n in shape)):
             raise PolicyLoadError(f"architecture.layers[{i}]: expected an [out, in] pair of integers, got {shape!r}")
+        if not all(1 <= n <= MAX_WIDTH for n in shape):
+            raise PolicyLoadError(
+                f"architecture.layers[{i}]: sizes must be integers in [1, {MAX_WIDTH}], got {shape!r}"
+            )
         if i and shape[1] != layers[i - 1][0]:
             raise PolicyLoadError(
                 f"architecture.layers[{i}]: takes {shape[1]} inputs, the layer before gives {layers[i - 1][0]}"
@@ -908,7 +913,10 @@ def _check_env_kwargs(card: dict, path: Path) -> None:
     try:
         gym.make(card["env"], **kwargs).close()
     except (ValueError, TypeError, KeyError, OSError) as exc:
-        raise PolicyLoadError(f"agent: {path}: env_kwargs: {str(exc).strip().splitlines()[0][:300]}") from None
+        msg = (str(exc).strip().splitlines() or [type(exc).__name__])[0][:300]
+        field = next((k for k in kwargs if msg.startswith(f"{k}:")), None)
+        where = "env_kwargs." if field else "env_kwargs: "
+        raise PolicyLoadError(f"agent: {path}: {where}{msg}") from None
 
 
 def export_agent(model, algo: str, path: str | Path, card_extra: dict | None = None) -> Path:
