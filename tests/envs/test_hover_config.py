@@ -330,3 +330,56 @@ def test_a_copy_steps_and_resets_like_the_original(how):
         np.testing.assert_array_equal(o1, o2)
         assert r1 == r2 and np.array_equal(i1["x0"], i2["x0"])
         np.testing.assert_array_equal(env.reset()[0], twin.reset()[0])  # the same random stream
+
+
+ONE_JOINT_ARM = """
+[arm]
+mount_translation = [0.75, 0.0, 0.45]
+mount_rpy = [0.0, 0.0, 0.0]
+dh = [[0.0, 0.0, 0.5, 0.0]]
+ee_translation = [0.0, 0.0, 0.0]
+ee_rpy = [0.0, -1.5707963267948966, 0.0]
+joint_lower = [-1.0]
+joint_upper = [1.0]
+link_mass = [2.0]
+link_volume = [0.0015]
+cg_fraction = [0.5]
+cb_fraction = [0.5]
+torque_limits = [30.0]
+link_radius = [0.05]
+joint_damping = [2.0]
+"""
+
+
+@pytest.fixture(scope="module")
+def one_joint_spec(tmp_path_factory):
+    """The Girona500 vehicle with a 1-joint arm (a 0.5 m link on a slew joint), written as a spec TOML."""
+    from importlib import resources
+
+    from uvms_gym.spec import load_spec
+
+    text = (resources.files("uvms_gym") / "data" / "girona500_arm5e.toml").read_text()
+    text = text[: text.index("[arm]")].replace('name = "girona500_arm5e"', 'name = "one_joint_arm"') + ONE_JOINT_ARM
+    path = tmp_path_factory.mktemp("spec") / "one_joint_arm.toml"
+    path.write_text(text)
+    spec = load_spec(path)
+    assert spec.n_joints == 1
+    return spec
+
+
+def test_a_one_joint_arm_steps_with_finite_rewards(one_joint_spec):
+    """A 1-joint arm has no arm point beyond the mount frames: the arm-hull term is 0, as in the NLP (issue #21)."""
+    e = HoverConfigEnv(spec=one_joint_spec)
+    assert e.action_space.shape == (2,)
+    for seed in range(10):
+        obs, _ = e.reset(seed=seed)
+        obs, reward, term, _, info = e.step(e.action_space.sample())
+        assert term and math.isfinite(reward)
+        assert_finite_info(info)
+        assert info["arm_hull_violation"] == 0.0
+        # Only the EE can pass the panel plane: the term is the task position beyond it.
+        assert info["arm_panel_violation"] == max(0.0, info["task_pose"][0] - e.scene.panel_x)
+        eta, q = e.configuration(e.action_from_configuration(info["eta"], info["q"]))
+        np.testing.assert_allclose(q, info["q"], atol=1e-12)
+    e.reset(options={"pose": [0.5, 0.0, 0.0, 0.0, 0.0, 0.0]})  # the EE 0.35 m beyond the panel
+    assert e.step(np.zeros(2))[4]["arm_panel_violation"] == pytest.approx(0.5 - e.scene.panel_x)

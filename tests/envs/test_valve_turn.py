@@ -419,3 +419,24 @@ def test_ppo_trains_a_few_thousand_steps():
     action, _ = model.predict(obs, deterministic=True)
     assert action.shape == (2, 8)
     venv.close()
+
+
+def test_a_spec_that_cannot_hover_at_the_valve_is_a_one_line_value_error(tmp_path):
+    """No start configuration: a ValueError naming the spec and the scene (was a RuntimeError, exit 1; issue #21)."""
+    from importlib import resources
+
+    text = (resources.files("uvms_gym") / "data" / "girona500_arm5e.toml").read_text()
+    text = text.replace('name = "girona500_arm5e"', 'name = "heavy_girona"').replace(
+        "volume = 0.147543 ",
+        "volume = 0.05 ",  # 950 N net weight against ~200 N of heave thrust
+    )
+    path = tmp_path / "heavy.toml"
+    path.write_text(text)
+    with pytest.raises(
+        ValueError, match=r"^spec 'heavy_girona': no hovering configuration .* scene 'valve_panel'"
+    ) as e:
+        ValveTurnEnv(spec=str(path))
+    from uvms_gym.envs.valve_turn import StartConfigurationError
+
+    assert isinstance(e.value, StartConfigurationError) and isinstance(e.value, RuntimeError)
+    assert "\n" not in str(e.value)

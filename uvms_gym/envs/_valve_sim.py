@@ -33,7 +33,9 @@ HULL_GEOMS = ("hull_port", "hull_starboard", "hull_lower")
 class ValveSim(MujocoModel):
     """Valve-panel MuJoCo model with a runtime grasp weld (see the module docstring)."""
 
-    def __init__(self, spec: UVMSSpec, timestep: float = 0.002, scene: str | Scene = "valve_panel"):
+    TIMESTEP = 0.002  # s, the default physics step (the envs' ``dt`` is ``frame_skip`` of them)
+
+    def __init__(self, spec: UVMSSpec, timestep: float = TIMESTEP, scene: str | Scene = "valve_panel"):
         n = spec.n_joints
 
         def add_grasp(ms: mujoco.MjSpec) -> None:

@@ -17,9 +17,12 @@ from ..spec import DEFAULT_SPEC, UVMSSpec, load_spec
 from ..tasks import Task, TaskDistribution, get_distribution
 from ..validation import check_axis, check_vector, check_weight, wrap_angle
 
-__all__ = ["HoverConfigEnv"]
+__all__ = ["HoverConfigEnv", "MAX_POSE_DISTANCE", "MAX_WEIGHT"]
 
 _OPTION_KEYS = ("pose", "w", "force_axis", "moment_axis", "task")
+
+MAX_POSE_DISTANCE = 1000.0  # m, |each coordinate of a task's EE position|: the scene is metres across
+MAX_WEIGHT = 1e6  # per reward weight: every weighted term (and their sum) stays finite
 
 
 class HoverConfigEnv(gym.Env):
@@ -123,7 +126,9 @@ class HoverConfigEnv(gym.Env):
     ``reset(options={...})`` sets the task instead; keys (all optional, missing ones are drawn
     or defaulted): ``"pose"`` (6 finite numbers, [x y z roll pitch yaw]), ``"w"`` (in [0, 1]),
     ``"force_axis"``, ``"moment_axis"`` (3 numbers, non-zero, normalised), or ``"task"`` (a
-    :class:`uvms_gym.tasks.Task`). A bad option raises ``ValueError`` naming the field.
+    :class:`uvms_gym.tasks.Task`). The EE position of a given pose must lie within +-1000 m
+    (``MAX_POSE_DISTANCE``) per coordinate, so every penalty stays finite. A bad option raises
+    ``ValueError`` naming the field.
 
     ## Episode End
 
@@ -145,7 +150,7 @@ class HoverConfigEnv(gym.Env):
     |---|---|---|
     | ``spec`` | ``"girona500_arm5e"`` | a shipped spec name, a TOML path or a :class:`UVMSSpec` |
     | ``norm`` | ``"l1"`` | objective norm of the margin ("l1", "l2", "linf") |
-    | ``margin_weight`` | 1.0 | weight of the wrench margin |
+    | ``margin_weight`` | 1.0 | weight of the wrench margin (each weight in [0, 1e6], ``MAX_WEIGHT``) |
     | ``orientation_weight`` | 100.0 | per rad of EE orientation error |
     | ``actuation_weight`` | 1.0 | per N (or N m) of actuation infeasibility |
     | ``clearance_weight`` | 100.0 | per m of clearance violation |
@@ -160,6 +165,9 @@ class HoverConfigEnv(gym.Env):
 
     ## Version History
 
+    * v0, v1 (revision, same ids): weights bounded to [0, 1e6] and a given EE position to +-1000 m
+      (the reward stays finite); a 1-joint arm is accepted (no arm point beyond the mount: the
+      arm-hull term is 0, as in the NLP). Rewards of every accepted input are unchanged.
     * v1: the arm and the EE must stay on the UVMS side of the panel plane (``arm_panel_violation``
       joins the clearance term), as in the NLP and its verification; v0 let the arm pass through the
       panel unpenalised. Observation and action spaces are unchanged.
@@ -203,6 +211,8 @@ class HoverConfigEnv(gym.Env):
         for name, value in weights.items():
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
                 raise ValueError(f"{name}: expected a finite non-negative number, got {value!r}")
+            if value > MAX_WEIGHT:
+                raise ValueError(f"{name}: expected a number in [0, {MAX_WEIGHT:g}], got {value!r}")
         self.weights = {k: float(v) for k, v in weights.items()}
         if not (isinstance(yaw_range, (int, float)) and 0 < yaw_range <= math.pi):
             raise ValueError(f"yaw_range: expected a number in (0, pi], got {yaw_range!r}")
@@ -269,6 +279,11 @@ class HoverConfigEnv(gym.Env):
             options = task.to_dict()
         sampled = self._sample_task()
         pose = check_vector(options["pose"], 6, "options['pose']") if "pose" in options else sampled.pose
+        if "pose" in options and np.abs(pose[:3]).max() > MAX_POSE_DISTANCE:
+            raise ValueError(
+                f"options['pose']: the EE position must lie within +-{MAX_POSE_DISTANCE:g} m of the origin, "
+                f"got {pose[:3].tolist()}"
+            )
         w = check_weight(options["w"], "options['w']") if "w" in options else sampled.w
         axes = [
             check_axis(options[k], f"options['{k}']") if k in options else np.array([1.0, 0.0, 0.0])
@@ -369,10 +384,13 @@ class HoverConfigEnv(gym.Env):
         seabed = max(0.0, float(corners[:, 2].max()) - (sc.seabed_z - sc.seabed_clearance))
         o = st.origins  # in {V}: the arm-hull distances need no transformation
         pts = np.vstack([o[2:], 0.5 * (o[1:-1] + o[2:])])
-        gap = np.maximum(0.0, np.maximum(self._hull_lo - pts, pts - self._hull_hi))
-        arm_hull = max(0.0, sc.arm_hull_clearance - float(np.sqrt((gap * gap).sum(axis=1)).min()))
-        # Arm points and the EE (at the task position) on the UVMS side of the panel plane (v1).
-        front = max(float((eta[0] + pts @ Rz[0, :]).max()), float(self._task.pose[0]))
+        if len(pts):
+            gap = np.maximum(0.0, np.maximum(self._hull_lo - pts, pts - self._hull_hi))
+            arm_hull = max(0.0, sc.arm_hull_clearance - float(np.sqrt((gap * gap).sum(axis=1)).min()))
+            # Arm points and the EE (at the task position) on the UVMS side of the panel plane (v1).
+            front = max(float((eta[0] + pts @ Rz[0, :]).max()), float(self._task.pose[0]))
+        else:  # a 1-joint arm has only the mount frames {0}, {1}, which the NLP leaves out too: the EE alone
+            arm_hull, front = 0.0, float(self._task.pose[0])
         arm_panel = max(0.0, front - sc.panel_x) if self.arm_panel else 0.0
         clearance = panel + seabed + arm_hull + arm_panel
 

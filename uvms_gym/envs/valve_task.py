@@ -22,9 +22,24 @@ from ..validation import check_scalar, check_vector
 from ._valve_sim import ValveSim
 from .setpoint_controller import SetpointController
 
-__all__ = ["ValveTask", "ValveTaskV1", "StepEvents", "OPTION_KEYS"]
+__all__ = [
+    "ValveTask",
+    "ValveTaskV1",
+    "StepEvents",
+    "OPTION_KEYS",
+    "MAX_CURRENT",
+    "MAX_CURRENT_SIGMA",
+    "MAX_TARGET_ANGLE",
+]
 
 OPTION_KEYS = ("target_angle", "current", "ee_offset")
+
+# Physical bounds of the currents and options (the env docstring's Arguments and Starting State).
+# The strongest tidal streams run at about 5 m/s; the damping model holds far beyond (MuJoCo stays
+# finite to ~100 m/s, then the quadratic damping makes it unstable), so 5 m/s refuses nothing real.
+MAX_CURRENT = 5.0  # m/s, the speed of the constant part of the current (|options['current']|, current_speed)
+MAX_CURRENT_SIGMA = 1.0  # m/s, the OU variation's stationary standard deviation per axis
+MAX_TARGET_ANGLE = 4 * math.pi  # rad, |target_angle| (two full turns either way)
 
 
 @dataclass
@@ -114,14 +129,12 @@ class ValveTask:
         self, sim: ValveSim, rng: np.random.Generator, options: dict
     ) -> tuple[np.ndarray, np.ndarray]:
         """Draw the start state and the current (the docstring's Starting State); returns (eta, q) set in ``sim``."""
-        unknown = sorted(set(options) - set(OPTION_KEYS))
-        if unknown:
-            raise ValueError(f"options: unknown key(s) {unknown} (expected some of {list(OPTION_KEYS)})")
+        given = self.check_options(options)  # every option before any draw: a refused reset changes nothing
         yaw = float(self.start_eta[5] + rng.uniform(-0.1, 0.1))
         margin = 0.02 * (self.q_hi - self.q_lo)
         q = np.clip(self.start_q + rng.uniform(-0.05, 0.05, self.n), self.q_lo + margin, self.q_hi - margin)
-        if "ee_offset" in options:
-            offset = check_vector(options["ee_offset"], 3, "options['ee_offset']")
+        if "ee_offset" in given:
+            offset = given["ee_offset"]
         else:
             while True:  # a direction away from the panel: x component <= -0.05 m at the shortest length
                 direction = rng.normal(size=3)
@@ -137,12 +150,12 @@ class ValveTask:
         speed = rng.uniform(*self.current_speed)
         heading = rng.uniform(-np.pi, np.pi)
         self.current_dev = self.current_sigma * rng.normal(size=3)
-        if "current" in options:
-            self.current_mean = check_vector(options["current"], 3, "options['current']")
+        if "current" in given:
+            self.current_mean = given["current"]
         else:
             self.current_mean = speed * np.array([math.cos(heading), math.sin(heading), 0.0])
-        if "target_angle" in options:
-            self.target = check_scalar(options["target_angle"], "options['target_angle']", -4 * math.pi, 4 * math.pi)
+        if "target_angle" in given:
+            self.target = given["target_angle"]
         else:
             self.target = self.target_angle_default
 
@@ -151,6 +164,40 @@ class ValveTask:
         sim.current = self.current_mean + self.current_dev
         self.prev_err = abs(self.target - sim.valve_angle)
         return eta, q
+
+    def check_options(self, options: dict) -> dict:
+        """The reset options, validated and bounded (ValueError naming the option and its range).
+
+        ``target_angle`` within +-4 pi rad; ``current`` a 3-vector of at most :data:`MAX_CURRENT` m/s;
+        ``ee_offset`` a 3-vector that keeps the EE start (handle + offset) inside the workspace box.
+        """
+        unknown = sorted(set(options) - set(OPTION_KEYS))
+        if unknown:
+            raise ValueError(f"options: unknown key(s) {unknown} (expected some of {list(OPTION_KEYS)})")
+        given: dict = {}
+        if "ee_offset" in options:
+            offset = check_vector(options["ee_offset"], 3, "options['ee_offset']")
+            lo, hi = self.workspace[:, 0] - self.handle, self.workspace[:, 1] - self.handle
+            if not np.all((lo <= offset) & (offset <= hi)):
+                box = ", ".join(f"{a} in [{u:g}, {v:g}]" for a, u, v in zip("xyz", lo, hi, strict=True))
+                raise ValueError(
+                    f"options['ee_offset']: the EE start (handle + offset) must lie in the workspace box: "
+                    f"{box} m, got {offset.tolist()}"
+                )
+            given["ee_offset"] = offset
+        if "current" in options:
+            current = check_vector(options["current"], 3, "options['current']")
+            speed = math.hypot(*current.tolist())  # no overflow to inf on the way
+            if not speed <= MAX_CURRENT:
+                raise ValueError(
+                    f"options['current']: expected a current of at most {MAX_CURRENT:g} m/s, got {speed:g} m/s"
+                )
+            given["current"] = current
+        if "target_angle" in options:
+            given["target_angle"] = check_scalar(
+                options["target_angle"], "options['target_angle']", -MAX_TARGET_ANGLE, MAX_TARGET_ANGLE
+            )
+        return given
 
     def after_step(self, sim: ValveSim, rng: np.random.Generator, ctrl: np.ndarray) -> StepEvents:
         """Advance the current (OU, per env step), grasp on contact range, and measure the step's events."""

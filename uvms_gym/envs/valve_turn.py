@@ -24,9 +24,20 @@ from ..spec import DEFAULT_SPEC, UVMSSpec, load_spec
 from ..validation import check_scalar, check_vector
 from ._valve_sim import ValveSim
 from .setpoint_controller import SetpointController
-from .valve_task import StepEvents, ValveTask
+from .valve_task import MAX_CURRENT, MAX_CURRENT_SIGMA, MAX_TARGET_ANGLE, StepEvents, ValveTask
 
-__all__ = ["ValveTurnEnv", "DEFAULT_START"]
+__all__ = ["ValveTurnEnv", "DEFAULT_START", "StartConfigurationError", "MAX_WORKSPACE", "MAX_WEIGHT"]
+
+MAX_WORKSPACE = 100.0  # m, |each workspace bound|: the scene is a few metres across
+MAX_WEIGHT = 1e6  # per reward weight: the terms (<= ~10 units each) then sum to a finite reward
+
+
+class StartConfigurationError(ValueError, RuntimeError):
+    """No start configuration exists for this spec and scene (a ValueError: the CLI's one-line error).
+
+    Also a RuntimeError, which this failure raised before.
+    """
+
 
 # The start configuration of the default spec: the HoverProblem optimum for the EE at the valve
 # handle, pointing into the panel (pose 0, w = 0.9: thesis case 1's goal). Other specs solve it
@@ -66,9 +77,10 @@ def _start_configuration(spec: UVMSSpec, sim: ValveSim, handle: np.ndarray) -> t
 
     sol = HoverProblem(spec, scene=sim.scene).solve(np.concatenate([handle, np.zeros(3)]), w=0.9)
     if not sol.success:
-        raise RuntimeError(
-            f"ValveTurnEnv: no hovering configuration with the EE at the valve for spec '{spec.name}' "
-            f"in scene '{sim.scene.name}' ({sol.message})"
+        raise StartConfigurationError(
+            f"spec '{spec.name}': no hovering configuration with the EE at the valve of scene '{sim.scene.name}' "
+            f"({sol.message}); check that the vehicle can hover there (thrust limits against its net buoyancy, "
+            "the arm's reach past the hull to the panel)"
         )
     return sol.eta.copy(), sol.q.copy()
 
@@ -174,9 +186,13 @@ class ValveTurnEnv(gym.Env):
     0.05) rad (within limits), and the EE displaced from the handle centre by a random vector of
     length U(0.1, 0.3) m pointing away from the panel (its x component <= -0.05 m); the vehicle
     position follows. The valve starts at angle 0 and at rest; the current is drawn as above.
-    ``reset(options=...)`` accepts ``"target_angle"`` (rad), ``"current"`` (a constant 3-vector
-    in {I}, m/s, replacing the random mean) and ``"ee_offset"`` (3-vector, m, the EE start offset
-    from the handle centre); anything else raises ``ValueError``.
+    ``reset(options=...)`` accepts ``"target_angle"`` (rad, within +-4 pi), ``"current"`` (a
+    constant 3-vector in {I}, m/s, replacing the random mean; at most ``MAX_CURRENT`` = 5 m/s in
+    norm, the strongest tidal streams) and ``"ee_offset"`` (3-vector, m, the EE start offset from
+    the handle centre; handle + offset must lie inside the ``workspace`` box, e.g. x in [-4, 0.15],
+    y in [-3, 3], z in [-2.5, 1.7] m for the default box and handle). An unknown key or a value
+    outside these ranges raises ``ValueError`` naming the option and the range, before anything
+    is drawn or changed.
 
     ## Episode End
 
@@ -205,11 +221,11 @@ class ValveTurnEnv(gym.Env):
     | ``frame_skip`` | 20 | physics steps (``timestep`` = 2 ms) per env step (25 Hz agent) |
     | ``target_angle``, ``angle_tolerance`` | pi/2, 0.05 | rad |
     | ``grasp_tolerance`` | 0.03 | m, EE-to-handle distance that triggers the grasp |
-    | ``current_speed``, ``current_sigma``, ``current_tau`` | (0, 0.2), 0.03, 10 | m/s range of the constant part; OU std (m/s) and correlation time (s) |
+    | ``current_speed``, ``current_sigma``, ``current_tau`` | (0, 0.2), 0.03, 10 | m/s range of the constant part (0 <= low <= high <= 5 m/s); OU std (m/s, at most 1) and correlation time (s, at least the env step ``dt``, where the discrete OU update stays stable) |
     | ``observe_current`` | True | include the true current in the observation (False: the agent must cope unseen) |
     | ``setpoint_step`` | (0.02, 0.04, 0.08) | max set-point change per step: m (x, y, z), rad (yaw), rad (joints) |
-    | reward weights | see Rewards | ``turn_weight``, ``distance_weight``, ``effort_weight``, ``saturation_weight``, ``grasp_bonus``, ``success_bonus``, ``failure_penalty`` |
-    | ``workspace`` | ((-4, 0.15), (-3, 3), (-2.5, 1.7)) | m, the vehicle-position box in {I} that ends an episode when left |
+    | reward weights | see Rewards | ``turn_weight``, ``distance_weight``, ``effort_weight``, ``saturation_weight``, ``grasp_bonus``, ``success_bonus``, ``failure_penalty``; each in [0, 1e6] (``MAX_WEIGHT``: the reward stays finite) |
+    | ``workspace`` | ((-4, 0.15), (-3, 3), (-2.5, 1.7)) | m, the vehicle-position box in {I} that ends an episode when left; bounds within +-100 m (``MAX_WORKSPACE``) |
     | ``scene`` | ``"valve_panel"`` | a shipped scene name (e.g. ``"bluerov2_heavy_alpha5"``), a scene TOML path or a :class:`~uvms_gym.scene.Scene`: panel, seabed, clearances and the valve's friction and damping |
     | ``render_mode`` | None | ``"rgb_array"`` (offscreen; headless needs MUJOCO_GL=osmesa or egl) or ``"human"`` (passive viewer, needs a display) |
     | ``width``, ``height``, ``camera`` | 640, 480, ``"overview"`` | image size and MuJoCo camera (``"overview"``, ``"side"``, ``"wide"``) |
@@ -227,8 +243,13 @@ class ValveTurnEnv(gym.Env):
     give an env that steps bit-identically to the original; the pickle holds the spec, the
     arguments and the MuJoCo state (about 10 kB), not the compiled model.
 
+    A spec and scene with no hovering configuration at the valve raise
+    :class:`StartConfigurationError` (a ``ValueError``) naming the spec and the scene.
+
     ## Version History
 
+    * v0 (revision, same id): arguments and reset options bounded to physical ranges (above);
+      the dynamics of every accepted input are unchanged.
     * v0 (revision, same id): ``scene`` argument; set-point gains bounded per DOF by the
       zero-order-hold limits of :class:`~uvms_gym.envs.setpoint_controller.SetpointController`
       (identical gains, hence identical dynamics, for the default spec and scene).
@@ -286,6 +307,12 @@ class ValveTurnEnv(gym.Env):
         if isinstance(frame_skip, bool) or not isinstance(frame_skip, (int, np.integer)) or frame_skip < 1:
             raise ValueError(f"frame_skip: expected a positive integer, got {frame_skip!r}")
         self._check_positive(angle_tolerance=angle_tolerance, grasp_tolerance=grasp_tolerance, current_tau=current_tau)
+        hold = ValveSim.TIMESTEP * int(frame_skip)  # s per env step: the OU update is stable for tau >= it
+        if current_tau < hold:
+            raise ValueError(
+                f"current_tau: expected at least the env step ({hold:g} s: frame_skip x {ValveSim.TIMESTEP:g} s), "
+                f"got {current_tau!r}"
+            )
         weights = {
             "turn_weight": turn_weight,
             "distance_weight": distance_weight,
@@ -295,18 +322,23 @@ class ValveTurnEnv(gym.Env):
             "success_bonus": success_bonus,
             "failure_penalty": failure_penalty,
         }
-        for name, value in {**weights, "current_sigma": current_sigma}.items():
-            check_scalar(value, name, 0.0)
-        target_angle = check_scalar(target_angle, "target_angle", -4 * math.pi, 4 * math.pi)
+        for name, value in weights.items():
+            check_scalar(value, name, 0.0, MAX_WEIGHT)
+        check_scalar(current_sigma, "current_sigma", 0.0, MAX_CURRENT_SIGMA)
+        target_angle = check_scalar(target_angle, "target_angle", -MAX_TARGET_ANGLE, MAX_TARGET_ANGLE)
         speed = check_vector(current_speed, 2, "current_speed")
-        if speed[0] < 0 or speed[1] < speed[0]:
-            raise ValueError(f"current_speed: expected (low, high) with 0 <= low <= high, got {tuple(speed)}")
+        if speed[0] < 0 or speed[1] < speed[0] or speed[1] > MAX_CURRENT:
+            raise ValueError(
+                f"current_speed: expected (low, high) with 0 <= low <= high <= {MAX_CURRENT:g} m/s, got {tuple(speed)}"
+            )
         step = check_vector(setpoint_step, 3, "setpoint_step")
         if np.any(step <= 0):
             raise ValueError(f"setpoint_step: expected positive numbers, got {tuple(step)}")
         box = np.asarray(workspace, dtype=float)
         if box.shape != (3, 2) or not np.all(np.isfinite(box)) or np.any(box[:, 0] >= box[:, 1]):
             raise ValueError(f"workspace: expected ((xmin, xmax), (ymin, ymax), (zmin, zmax)), got {workspace!r}")
+        if np.abs(box).max() > MAX_WORKSPACE:
+            raise ValueError(f"workspace: expected bounds within +-{MAX_WORKSPACE:g} m, got {box.tolist()}")
 
         self.spec_uvms = spec if isinstance(spec, UVMSSpec) else load_spec(spec)
         self.control = control

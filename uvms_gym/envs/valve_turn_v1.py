@@ -110,7 +110,9 @@ class ValveTurnV1Env(ValveTurnEnv):
     As v0: the vehicle level and at rest, yaw +-0.1 rad and joints +-0.05 rad around the hover
     optimum, the EE 0.1-0.3 m from the handle away from the panel; the set-point at the start
     configuration; the current drawn per episode. ``reset(options=...)`` accepts
-    ``"target_angle"``, ``"current"`` and ``"ee_offset"`` as v0.
+    ``"target_angle"`` (within +-4 pi rad), ``"current"`` (at most 5 m/s) and ``"ee_offset"``
+    (the EE start handle + offset inside the workspace box) as v0; anything else, or a value
+    outside those ranges, raises ``ValueError`` naming the option and its range.
 
     ## Episode End
 
@@ -125,8 +127,10 @@ class ValveTurnV1Env(ValveTurnEnv):
 
     ## Arguments
 
-    As ValveTurn-v0 (same names and meaning), except the defaults ``control="setpoint"`` and the
-    reward weights above. ``observe_current`` must be a bool.
+    As ValveTurn-v0 (same names, meaning and bounds: ``current_speed`` up to 5 m/s,
+    ``current_sigma`` up to 1 m/s, ``current_tau`` at least the env step, weights up to 1e6,
+    ``workspace`` within +-100 m), except the defaults ``control="setpoint"`` and the reward
+    weights above. ``observe_current`` must be a bool.
 
     Copy and pickle: ``copy.deepcopy`` and (cloud)pickle give an env that steps bit-identically
     to the original (the controller's set-point and the task's episode state travel with it; the
@@ -134,6 +138,8 @@ class ValveTurnV1Env(ValveTurnEnv):
 
     ## Version History
 
+    * v1 (revision, same id): arguments and reset options bounded to physical ranges (as v0);
+      the dynamics of every accepted input are unchanged.
     * v1 (revision, same id): ``scene`` argument (a shipped scene name, a TOML path or a
       :class:`~uvms_gym.scene.Scene`); set-point gains bounded per DOF by the zero-order-hold
       limits of :class:`~uvms_gym.envs.setpoint_controller.SetpointController`, so a light
