@@ -36,9 +36,28 @@ from ..optim.problem import HoverProblem
 from ..spec import UVMSSpec
 from ..statics import max_wrench
 
-__all__ = ["CONFIGURATIONS", "GraspConfiguration", "grasp_configuration", "ik_configuration", "predicted_margins"]
+__all__ = [
+    "CONFIGURATIONS",
+    "GraspConfiguration",
+    "GraspPoseError",
+    "grasp_configuration",
+    "ik_configuration",
+    "predicted_margins",
+]
 
 CONFIGURATIONS = ("optimal", "nominal")
+
+
+class GraspPoseError(ValueError, RuntimeError):
+    """No configuration of the asked kind exists for the spec at the grasp pose.
+
+    A ValueError (the spec is what cannot do it: ``uvms-gym`` reports one line and exits 2), and a
+    RuntimeError, which this failure raised before.
+    """
+
+
+def _pose_text(pose) -> str:
+    return "[" + ", ".join(f"{float(v):g}" for v in pose) + "]"
 
 
 @dataclass(frozen=True)
@@ -155,12 +174,30 @@ def predicted_margins(
 
 
 def _seeded_solve(problem: HoverProblem, pose, w: float):
-    """The policy-seeded exact solve; a cold start only if the shipped policy cannot be loaded (e.g. being retrained)."""
+    """The policy-seeded exact solve; a cold start only if no policy can be loaded (another platform, or retraining).
+
+    The commands built on this (``intervene``, ``valve-sweep``, ``push-test``) take no ``--policy``:
+    they use the spec's shipped policy, so the warning names what exists (a caller's own policy
+    set on ``problem.policy`` and passed as ``problem``), not a flag.
+    """
+    if problem.policy is None:  # the shipped one is loaded on first use: is there one for this spec?
+        from ..policies.warm_start import PolicyLoadError, policy_for_spec
+
+        try:
+            policy_for_spec(problem.spec)
+        except PolicyLoadError:
+            warnings.warn(
+                f"optimal configuration: no shipped warm-start policy was trained for spec '{problem.spec.name}'; "
+                "solving the grasp pose from a cold start (from Python, set problem.policy and pass problem= "
+                "to grasp_configuration to use your own)",
+                stacklevel=3,
+            )
+            return problem.solve(pose, start="cold", w=w), "cold"
     try:
         return problem.solve(pose, start="policy", w=w), "policy"
     except Exception as exc:  # noqa: BLE001 - any load failure of the optional policy: say so, solve cold
         warnings.warn(
-            f"optimal configuration: policy start unavailable ({exc}); solving from a cold start", stacklevel=2
+            f"optimal configuration: policy start unavailable ({exc}); solving from a cold start", stacklevel=3
         )
         return problem.solve(pose, start="cold", w=w), "cold"
 
@@ -182,14 +219,22 @@ def grasp_configuration(
         problem = problem if problem is not None else HoverProblem(spec, w=w)
         sol, start = _seeded_solve(problem, pose, w)
         if not sol.success:
-            raise RuntimeError(f"optimal configuration: the NLP did not converge at the grasp pose ({sol.status})")
+            raise GraspPoseError(
+                f"spec '{spec.name}': no optimal configuration at the grasp pose {_pose_text(pose)} "
+                f"(the hovering NLP from a {start} start, w = {w:g}: {sol.status}); check that the vehicle can "
+                "hover at the panel (thrust limits against its net buoyancy, the arm's reach past the hull), "
+                "or try another w or the nominal configuration"
+            )
         eta, q = sol.eta.copy(), sol.q.copy()
         axes = (problem.force_axis, problem.moment_axis)
     else:
         lo, hi = spec.arm.joint_lower, spec.arm.joint_upper
         sol = ik_configuration(model, pose, 0.0, 0.0, float(pose[5]), 0.5 * (lo + hi))
         if sol is None:
-            raise RuntimeError("nominal configuration: no joint angles give the EE orientation with a level vehicle")
+            raise GraspPoseError(
+                f"spec '{spec.name}': no nominal configuration at the grasp pose {_pose_text(pose)} (no joint "
+                "angles within the limits give the EE orientation with a level vehicle); try the optimal configuration"
+            )
         eta, q = sol
         axes, start = ((1.0, 0.0, 0.0), (1.0, 0.0, 0.0)), ""
     m_level, lam, m_free, att, lam_free = predicted_margins(model, pose, eta, q, axes)

@@ -40,14 +40,23 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from ..envs.valve_task import MAX_CURRENT
 from ..envs.valve_turn import ValveTurnEnv
+from ..fileio import atomic_open
 from ..geometry import matrix_to_rpy, rot_x
 from ..models.pinocchio_model import PinocchioModel
 from ..optim.problem import HoverProblem, Solution
 from ..planning import ee_path, plan, quintic
 from ..spec import DEFAULT_SPEC, UVMSSpec, load_spec
-from ..validation import wrap_angle
-from .configurations import CONFIGURATIONS, GraspConfiguration, grasp_configuration, ik_configuration
+from ..validation import check_vector, wrap_angle
+from .configurations import (
+    CONFIGURATIONS,
+    GraspConfiguration,
+    GraspPoseError,
+    _pose_text,
+    grasp_configuration,
+    ik_configuration,
+)
 from .valve import set_valve_friction, stiffen_grasp
 from .whole_body import Setpoint, WholeBodyController
 
@@ -156,7 +165,11 @@ class Intervention:
         if configuration == "optimal":
             sol = self.problem.solve(self.grasp_pose, start=self.problem.pack(self.grasp.eta, self.grasp.q), w=self.w)
             if not sol.success:
-                raise RuntimeError(f"optimal configuration: re-solve at the grasp pose failed ({sol.status})")
+                raise GraspPoseError(
+                    f"spec '{self.spec.name}': the optimal configuration does not re-solve at the grasp pose "
+                    f"{_pose_text(self.grasp_pose)} (w = {self.w:g}: {sol.status}); try another w or the nominal "
+                    "configuration"
+                )
             self._grasp_solution = sol
         self.frame_skip = max(1, int(round(1.0 / (self.options.control_hz * 0.002))))
 
@@ -420,16 +433,21 @@ def _summary(episodes: list[dict]) -> dict:
 
 
 def _write_frames(frames: list, out: Path, fps: float) -> dict:
+    """PNG frames and a half-size animated GIF in ``out``, each file written atomically (never a half image)."""
     from PIL import Image
 
     out.mkdir(parents=True, exist_ok=True)
     images = [Image.fromarray(f) for f in frames]
     for i, im in enumerate(images):
-        im.save(out / f"frame_{i:04d}.png")
+        with atomic_open(out / f"frame_{i:04d}.png", "wb") as fh:
+            im.save(fh, format="PNG")
     gif = out / "episode.gif"
     if images:
         small = [im.resize((im.width // 2, im.height // 2)) for im in images]
-        small[0].save(gif, save_all=True, append_images=small[1:], duration=int(round(1000 / fps)), loop=0)
+        with atomic_open(gif, "wb") as fh:
+            small[0].save(
+                fh, format="GIF", save_all=True, append_images=small[1:], duration=int(round(1000 / fps)), loop=0
+            )
     return {"dir": str(out), "frames": len(images), "gif": str(gif) if images else None}
 
 
@@ -611,7 +629,8 @@ def sweep_plot(out: dict, path: str | Path, extra: tuple[dict, ...] = ()) -> Non
     ax.legend()
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    with atomic_open(path, "wb") as fh:  # the format from the suffix, as savefig(path) would
+        fig.savefig(fh, dpi=120, format=Path(path).suffix[1:].lower() or "png")
     plt.close(fig)
 
 
@@ -644,6 +663,9 @@ def push_test(
     for name, v in (("ramp_time", ramp_time), ("ramp_to", ramp_to), ("pos_tol", pos_tol), ("ang_tol", ang_tol)):
         if not (math.isfinite(v) and v > 0):
             raise ValueError(f"{name}: expected a positive number, got {v!r}")
+    current_v = check_vector(current, 3, "current")
+    if not math.hypot(*current_v.tolist()) <= MAX_CURRENT:
+        raise ValueError(f"current: expected at most {MAX_CURRENT:g} m/s, got {current_v.tolist()}")
     t0 = time.perf_counter()
     iv = intervention or Intervention(spec, configuration, w, InterventionOptions(control_hz=control_hz))
     g = iv.grasp
@@ -651,7 +673,7 @@ def push_test(
     lam_star = np.asarray(g.lam if level else g.lam_free, float)
     predicted = float(lam_star[1])
     sim = ValveSim(iv.spec)
-    sim.current = np.asarray(current, float)
+    sim.current = current_v
     ctl = WholeBodyController(sim, dt=iv.frame_skip * float(sim.model.opt.timestep))
     dt = ctl.dt
     sim.set_state(g.eta, g.q)
