@@ -26,6 +26,7 @@ GOLDEN = {
     "uvms_gym/ValveTurn-v0": "f6bd24669e35771f31b4e0d0ae71c3bb09968f76f976a1f8263fc85578ad1572",
     "uvms_gym/ValveTurn-v0/setpoint": "90edae9c54ba1b3c83ddf94d18de9e940209e5b88263d40913a6f4a105458cc1",
     "uvms_gym/ValveTurn-v1": "26cb20b1122617a3e5cd922cd31e43f7a195c518e982d14009d0a60f3271fe69",
+    "uvms_gym/ValveTurn-v1/setpoint/bluerov2_heavy_alpha5": "c15989e73b51b8e2a6c4a4a602f273d6da991d518f7e1d81266e7581660cc381",
     "uvms_gym/ValveTurn-v1/torque": "ddea452e907b3dfaf92826f0756ff013b0cabb68ec41442c4941a58787047610",
 }
 
@@ -39,10 +40,12 @@ def _feed(h, *arrays) -> None:
 
 
 def rollout_digest(key: str) -> str:
-    """SHA-256 of a fixed-seed, fixed-action rollout of the env named by ``key`` (id[/control])."""
+    """SHA-256 of a fixed-seed, fixed-action rollout of the env named by ``key`` (id[/control[/platform]])."""
     parts = key.split("/")
     env_id = "/".join(parts[:2])
     kwargs = {"control": parts[2]} if len(parts) > 2 else {}
+    if len(parts) > 3:  # another shipped platform in its own scene (its scaled set-point gains)
+        kwargs |= {"spec": parts[3], "scene": parts[3]}
     env = gym.make(env_id, **kwargs)
     rng = np.random.default_rng(1234)
     h = hashlib.sha256()
