@@ -14,7 +14,7 @@ from types import SimpleNamespace
 
 import pytest
 
-from tests.cache_helpers import codegen_warnings, replace_bytes
+from tests.cache_helpers import MARKER_ENV, codegen_warnings, plant_library, recorded_key, replace_bytes
 from tests.test_codegen import _function, _tiny_nlp
 from uvms_gym import codegen
 from uvms_gym.optim import _fastverify
@@ -78,10 +78,11 @@ def test_a_truncated_kernel_does_not_kill_the_process(tmp_path):
     assert len(lines) == 1 and "truncated or overwritten" in lines[0] and "Python checks" in lines[0]
 
 
-def test_build_command_reports_and_repairs_damaged_libraries(stub_kernel, monkeypatch, capsys):
+@pytest.fixture
+def tiny_build(stub_kernel, monkeypatch):
+    """``uvms-gym build`` on the stub kernel, with tiny stand-ins for the NLP and tracker functions."""
     import uvms_gym.optim
     import uvms_gym.planning
-    from uvms_gym.cli import main
 
     class TinyProblem:  # the hovering NLP and the tracker take ~15 s to compile; tiny ones take the same path
         def __init__(self, spec, compiled):
@@ -96,6 +97,13 @@ def test_build_command_reports_and_repairs_damaged_libraries(stub_kernel, monkey
 
     monkeypatch.setattr(uvms_gym.optim, "HoverProblem", TinyProblem)
     monkeypatch.setattr(uvms_gym.planning, "kkt_functions", kkt_functions)
+    return stub_kernel
+
+
+def test_build_command_reports_and_repairs_damaged_libraries(tiny_build, capsys):
+    from uvms_gym.cli import main
+
+    stub_kernel = tiny_build
     assert main(["build"]) == 0
     first = capsys.readouterr().out
     assert "C++ verification:" in first and "compiled C" in first and "repaired" not in first
@@ -115,3 +123,31 @@ def test_build_command_reports_and_repairs_damaged_libraries(stub_kernel, monkey
         assert codegen.check_library(lib) is None
     assert f"removed {stale}" in out and not stale.exists()
     assert f"C++ verification: {kernel}" in out and "compiled C" in out
+
+
+@pytest.mark.parametrize("attack", ["group-writable kernel", "kernel owned by nobody", "world-writable cache"])
+def test_build_does_not_call_a_planted_kernel_healthy(tiny_build, monkeypatch, capsys, attack):
+    """A kernel planted with a matching record is neither loaded nor reported healthy by `uvms-gym build`."""
+    from uvms_gym.cli import main
+
+    if attack == "kernel owned by nobody" and (not hasattr(os, "geteuid") or os.geteuid() != 0):
+        pytest.skip("'another user' is simulated with chown to uid 65534 (nobody), which needs root")
+    marker = tiny_build / "planted-code-ran"
+    monkeypatch.setenv(MARKER_ENV, str(marker))
+    kernel = _fastverify.build()  # genuine, not loaded by this process
+    plant_library(kernel, _STUB.decode(), recorded_key(kernel))
+    if attack == "group-writable kernel":
+        kernel.chmod(0o664)
+    elif attack == "kernel owned by nobody":
+        os.chown(kernel, 65534, 65534)
+    else:
+        kernel.parent.chmod(0o777)
+    assert main(["build"]) == 0
+    out = capsys.readouterr().out
+    assert not marker.exists(), "the planted kernel was loaded: its constructor ran"
+    assert "C++ verification:" in out
+    if attack == "world-writable cache":  # built and loaded in a private directory; the cache is left alone
+        assert f"C++ verification: {kernel}" not in out and kernel.exists()
+    else:  # repaired in place
+        assert f"repaired {kernel}" in out and f"C++ verification: {kernel}" in out
+        assert codegen.check_library(kernel) is None and kernel.stat().st_uid == os.geteuid()
