@@ -15,8 +15,19 @@ and for ``dataset`` the ``multistart_k``, ``with_policy`` and the ``policy`` car
 and every row's task must be task ``index`` of that seeded sample: a resume with other settings,
 a merge of other specs or tasks, and a relabelling with another spec are refused
 (:class:`DatasetError`). Lines that are not rows (torn by a crash, ``null``, ``[1]``, a bad
-index) are skipped with a :class:`DatasetWarning` naming the line. The output file is locked
-(``fcntl.flock``) while it is written: a second run on the same file is refused.
+index) are skipped with a :class:`DatasetWarning` naming the line. A merge or a relabelling keeps
+a row that claims an optimum only once its ``x`` passes the independent verification
+(:mod:`uvms_gym.optim.verify`) at its task and its objective is recomputed from it: a forged row is
+dropped with a warning naming its line. Dataset files are read through :func:`uvms_gym.fileio.read_bytes`
+(regular files only, at most ``MAX_DATASET_BYTES``), and merged or relabelled files are written
+atomically (:func:`uvms_gym.fileio.atomic_open`: a temporary file no one can plant a link for).
+
+The output file is locked (``fcntl.flock``) while it is written: a second run on the same file is
+refused. The lock lives exactly as long as the process that took it: pool workers drop their
+inherited copy of the locked descriptor and die with their parent (``PR_SET_PDEATHSIG`` on Linux,
+a watchdog on the parent's pid elsewhere), so a ``kill -9`` leaves neither workers nor a lock. A
+lock still held although the process that took it is gone (orphans of an older version) is taken
+over with a warning: the file is copied to a new inode, which the orphans do not hold.
 
 Backends: ``process`` (a local process pool) and ``ray`` (a Ray cluster: ``ray.init(address=...)``
 from ``ray_address`` or ``RAY_ADDRESS``, else a local one with ``workers`` CPUs). Every row is a
@@ -28,10 +39,15 @@ written only once it has returned, so a retried chunk writes its rows once.
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import json
 import math
 import os
+import shutil
+import signal
+import stat
 import sys
+import threading
 import time
 import warnings
 from collections.abc import Iterator
@@ -40,10 +56,14 @@ from pathlib import Path
 
 import numpy as np
 
+from ..fileio import MAX_DATASET_BYTES, atomic_open, read_bytes
+from ..models.pinocchio_model import PinocchioModel
 from ..optim import HoverProblem
 from ..optim.multistart import best_of
+from ..optim.verify import TOLERANCE, verify_configuration
 from ..scene import VALVE_PANEL, Scene, SceneError, get_scene, scene_from_dict
 from ..spec import DEFAULT_SPEC, UVMSSpec, load_spec, spec_hash
+from ..statics import wrench_norm
 from ..tasks import (
     Task,
     TaskDistribution,
@@ -206,10 +226,9 @@ def _read_rows(path: Path, what: str) -> list[tuple[int, dict]]:
     """
     prefix = f"{what}: " if what else ""
     rows: list[tuple[int, dict]] = []
-    try:
-        raw = path.read_bytes()
-    except FileNotFoundError:
-        raise DatasetError(f"{prefix}{path}: no such dataset file") from None
+    if not path.exists() and not path.is_symlink():
+        raise DatasetError(f"{prefix}{path}: no such dataset file")
+    raw = read_bytes(path, MAX_DATASET_BYTES, f"{prefix}dataset", DatasetError)
     for lineno, line in enumerate(raw.split(b"\n"), start=1):
         if not line.strip():
             continue
@@ -272,39 +291,119 @@ def _read_rows(path: Path, what: str) -> list[tuple[int, dict]]:
     return rows
 
 
+_LOCK_FDS: set[int] = set()  # descriptors of the locks this process holds (a forked worker drops its copies)
+
+
+def _gone(pid: int) -> bool:
+    """Whether process ``pid`` no longer runs (a zombie counts as gone: its descriptors are closed)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    except PermissionError:
+        return False
+    try:
+        with open(f"/proc/{pid}/stat", "rb") as fh:
+            return fh.read().rsplit(b")", 1)[1].split()[0] == b"Z"
+    except (OSError, IndexError):
+        return False
+
+
+def _stale_holder(fd: int) -> int | None:
+    """The pid that took the flock on ``fd``'s file if that process is gone, else None.
+
+    Linux's ``/proc/locks`` names the process that took a ``flock``; when it is gone but the lock
+    is still held, descriptors it passed on (orphaned pool workers of an older version) hold it.
+    None where this cannot be told (no ``/proc/locks``, no entry, a pid of another namespace).
+    """
+    st = os.fstat(fd)
+    where = f"{os.major(st.st_dev):02x}:{os.minor(st.st_dev):02x}:{st.st_ino}"
+    try:
+        with open("/proc/locks", encoding="ascii", errors="replace") as fh:
+            lines = fh.read(4 * 2**20).splitlines()
+    except OSError:
+        return None
+    pids = set()
+    for line in lines:
+        fields = line.split()
+        if len(fields) >= 6 and fields[1] == "FLOCK" and fields[5] == where:  # ("->" lines: waiters)
+            pids.add(int(fields[4]) if fields[4].isdigit() else 0)
+    if len(pids) != 1:
+        return None
+    pid = pids.pop()
+    return pid if pid > 0 and pid != os.getpid() and _gone(pid) else None
+
+
+def _open_regular(path: Path, what: str) -> int:
+    """A read-write append descriptor on ``path`` (created if missing), refused unless a regular file.
+
+    Opened without blocking, so a FIFO planted as the output neither hangs nor is written.
+    """
+    flags = os.O_RDWR | os.O_APPEND | os.O_CREAT | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0)
+    try:
+        fd = os.open(path, flags, 0o666)
+    except OSError as exc:
+        raise DatasetError(f"{what}: cannot open {path}: {exc.strerror or exc}") from None
+    if not stat.S_ISREG(os.fstat(fd).st_mode):
+        os.close(fd)
+        raise DatasetError(f"{what}: {path}: not a regular file (a device, FIFO or directory is refused)")
+    os.set_blocking(fd, True)
+    return fd
+
+
 @contextlib.contextmanager
 def _locked(path: Path, what: str) -> Iterator:
-    """Hold an exclusive lock on ``path`` (created if missing, never truncated); refuse if held."""
+    """Hold an exclusive lock on ``path`` (created if missing, never truncated); refuse if held.
+
+    A lock whose taker is gone (:func:`_stale_holder`) is taken over with a :class:`DatasetWarning`.
+    The descriptor is registered in ``_LOCK_FDS`` so that forked pool workers drop their copies.
+    """
     path.parent.mkdir(parents=True, exist_ok=True)
-    fh = path.open("ab")
-    try:
-        if fcntl is not None:
-            try:
-                fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except BlockingIOError:
+    for attempt in range(2):
+        fh = os.fdopen(_open_regular(path, what), "a+b")
+        if fcntl is None:
+            break
+        try:
+            fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = _stale_holder(fh.fileno())
+            fh.close()
+            if holder is None or attempt:
                 raise DatasetError(
                     f"{what}: {path} is locked by another running uvms-gym process; wait for it to finish, "
                     "or pass --out a new file"
                 ) from None
+            warnings.warn(
+                f"{what}: {path} was locked by process {holder}, which is gone (processes it left behind hold "
+                "the lock); taking the lock over",
+                DatasetWarning,
+                stacklevel=3,
+            )
+            with path.open("rb") as src, atomic_open(path, "wb") as dst:  # a new inode, not locked by them
+                shutil.copyfileobj(src, dst)
+            continue
+        if os.fstat(fh.fileno()).st_ino == os.stat(path).st_ino:
+            break  # (else the file was replaced meanwhile: lock the new one)
+        fh.close()
+    else:
+        raise DatasetError(f"{what}: {path} was replaced while it was being locked; run again")
+    _LOCK_FDS.add(fh.fileno())
+    try:
         yield fh
     finally:
+        _LOCK_FDS.discard(fh.fileno())
         fh.close()
 
 
 def _write_rows_atomically(rows: list[dict], out: Path, what: str, inputs: list[Path]) -> None:
-    """Write ``rows`` to ``out`` under its lock, through a temporary file (no half-written output)."""
+    """Write ``rows`` to ``out`` under its lock, through :func:`~uvms_gym.fileio.atomic_open` (a
+    ``mkstemp`` file in ``out``'s directory: no half-written output, no planted symlink followed)."""
     for p in inputs:
         if out.exists() and out.resolve() == p.resolve():
             raise DatasetError(f"{what}: --out {out} is one of the inputs: pass --out a new file")
-    with _locked(out, what):
-        tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
-        try:
-            with tmp.open("w", encoding="utf-8") as fh:
-                for r in rows:
-                    fh.write(json.dumps(r, allow_nan=False) + "\n")
-            os.replace(tmp, out)
-        finally:
-            tmp.unlink(missing_ok=True)
+    with _locked(out, what), atomic_open(out, "w") as fh:
+        for r in rows:
+            fh.write(json.dumps(r, allow_nan=False) + "\n")
 
 
 @contextlib.contextmanager
@@ -401,6 +500,7 @@ def build_dataset(
         raise ValueError(f"backend: expected 'process' or 'ray', got {backend!r}")
     if not _is_int(multistart_k) or multistart_k < 0:
         raise ValueError(f"multistart_k: expected a non-negative integer, got {multistart_k!r}")
+    _check_workers(workers)
     dist = get_distribution(distribution)
     scene_obj = get_scene(scene)
     if scene_obj is None:
@@ -439,7 +539,8 @@ def build_dataset(
                 "(rerun with its settings to resume, or pass --out a new file)"
             )
         done = {row["index"] for _, row in rows}
-        if fh.tell() and not out.read_bytes().endswith(b"\n"):
+        size = fh.tell()
+        if size and os.pread(fh.fileno(), 1, size - 1) != b"\n":
             fh.write(b"\n")  # a torn last line from a crash: end it
         todo = [(i, t) for i, t in enumerate(tasks) if i not in done]
         chunks = [(spec_obj, key, todo[i : i + 4], multistart_k, seed, warm, scene_obj) for i in range(0, len(todo), 4)]
@@ -478,11 +579,56 @@ def ray_cluster(address: str | None = None, num_cpus: int = 2) -> Iterator:
         ray.shutdown()
 
 
+_PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
+
+
+def _check_workers(workers) -> None:
+    if not (isinstance(workers, (int, np.integer)) and not isinstance(workers, bool)) or workers < 1:
+        raise ValueError(f"workers: expected a positive integer, got {workers!r}")
+
+
+def _watch_parent(parent: int) -> None:
+    while True:
+        if os.getppid() != parent:  # re-parented: the parent is gone
+            os._exit(1)
+        time.sleep(0.5)
+
+
+def _worker_init(parent: int) -> None:
+    """Run first in every pool worker: tie its life to its parent's and drop inherited locks.
+
+    A forked worker holds copies of the parent's descriptors, so without this a locked dataset
+    stays locked, and the worker burns CPU, after a ``kill -9`` of the parent. The lock copies are
+    pointed at ``/dev/null`` (their numbers stay taken, so nothing closes a reused descriptor);
+    on Linux the kernel then sends SIGKILL when the parent dies (``PR_SET_PDEATHSIG``), elsewhere
+    a daemon thread watches the parent's pid.
+    """
+    if _LOCK_FDS:
+        null = os.open(os.devnull, os.O_RDWR)
+        for fd in _LOCK_FDS:
+            with contextlib.suppress(OSError):
+                os.dup2(null, fd)
+        os.close(null)
+    tied = False
+    if sys.platform.startswith("linux"):
+        try:
+            libc = ctypes.CDLL(None, use_errno=True)
+            tied = libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0) == 0
+        except (OSError, AttributeError):
+            tied = False
+    if os.getppid() != parent:  # the parent died before the tie was made
+        os._exit(1)
+    if not tied:
+        threading.Thread(target=_watch_parent, args=(parent,), daemon=True, name="uvms-gym-parent-watch").start()
+
+
 def run_jobs(fn, jobs: list, workers: int, backend: str, ray_address: str | None = None) -> Iterator:
     """``fn(job)`` for every job, yielded as each finishes: in this process (``workers`` <= 1), a
-    process pool, or Ray tasks retried on worker failure (``RAY_MAX_RETRIES``)."""
+    process pool whose workers die with this process (:func:`_worker_init`), or Ray tasks retried
+    on worker failure (``RAY_MAX_RETRIES``)."""
     if backend not in ("process", "ray"):
         raise ValueError(f"backend: expected 'process' or 'ray', got {backend!r}")
+    _check_workers(workers)
     if backend == "ray":
         with ray_cluster(ray_address, workers) as ray:
             remote = ray.remote(max_retries=RAY_MAX_RETRIES)(fn)
@@ -495,9 +641,121 @@ def run_jobs(fn, jobs: list, workers: int, backend: str, ray_address: str | None
         for j in jobs:
             yield fn(j)
         return
-    with ProcessPoolExecutor(max_workers=workers) as pool:
+    with ProcessPoolExecutor(max_workers=workers, initializer=_worker_init, initargs=(os.getpid(),)) as pool:
         for fut in as_completed([pool.submit(fn, j) for j in jobs]):
             yield fut.result()
+
+
+# ------------------------------------------------------------------------------ verification
+# A row's optimum is re-verified with this slack over the solver's tolerance: the C++ and the Python
+# checks (optim/verify.py) may differ in the last digits, and an honest row must not be dropped for it.
+REVERIFY_TOLERANCE = 10 * TOLERANCE
+
+
+class _RowVerifier:
+    """Re-checks the optimum a row claims, independently of the solver that produced it.
+
+    The dataset's problem is :class:`~uvms_gym.optim.HoverProblem`'s default (l1 norm, thrust
+    allocation, roll and pitch held at 0) on the settings' scene, whose decision vector ``x`` is
+    ``[eta (6), q (n), lam (2), thrust (p)]``.
+    """
+
+    def __init__(self, spec: UVMSSpec, settings: dict):
+        self.spec = spec
+        self.model = PinocchioModel(spec)
+        self.scene = scene_from_dict(settings["scene"]) if "scene" in settings else VALVE_PANEL
+        n, p = spec.n_joints, spec.n_thrusters
+        self.parts = {
+            "eta": slice(0, 6),
+            "q": slice(6, 6 + n),
+            "lam": slice(6 + n, 8 + n),
+            "thrust": slice(8 + n, 8 + n + p),
+        }
+        self.nx = 8 + n + p
+
+    def problem(self, row: dict) -> str | None:
+        """Why the optimum ``row`` claims does not hold (None when it does, or when it claims none)."""
+        if not row["success"]:
+            return None
+        x = np.asarray(row["x"], dtype=float)
+        if x.size != self.nx:
+            return f"'x' has {x.size} entries, expected {self.nx} for spec {self.spec.name!r}"
+        part = {k: x[sl] for k, sl in self.parts.items()}
+        for key, value in part.items():
+            if row.get(key) is not None and not np.array_equal(np.asarray(row[key], dtype=float), value):
+                return f"'{key}' is not the one in its 'x'"
+        task = parse_tasks([row["task"]])[0]
+        report = verify_configuration(
+            self.model,
+            part["eta"],
+            part["q"],
+            part["lam"],
+            task.pose,
+            thrust=part["thrust"],
+            actuators="allocation",
+            scene=self.scene,
+            force_axis=task.force_axis,
+            moment_axis=task.moment_axis,
+            fix_roll_pitch=True,
+            tolerance=REVERIFY_TOLERANCE,
+        )
+        if not report.ok:
+            return f"claims an optimum, but its 'x' fails the independent verification ({report.worst})"
+        objective = wrench_norm(part["lam"], task.w, "l1")
+        if abs(objective - row["objective"]) > 1e-9 * max(1.0, abs(objective)):
+            return f"claims objective {row['objective']!r}, but its 'x' gives {objective!r}"
+        best = row.get("best_objective")
+        if best is not None and (
+            not isinstance(best, (int, float)) or isinstance(best, bool) or not math.isfinite(best) or best < objective
+        ):
+            return f"'best_objective' must be a finite number >= the objective, got {best!r}"
+        return None
+
+
+def _read_lines(path: Path, what: str) -> list[tuple[int, dict]]:
+    """:func:`_read_rows` with the errors prefixed by the command (``what``)."""
+    try:
+        return _read_rows(path, "")
+    except DatasetError as exc:
+        raise DatasetError(f"{what}: {exc}") from None
+
+
+def _verified(
+    path: Path, rows: list[tuple[int, dict]], what: str, spec: UVMSSpec | None
+) -> tuple[list[dict], UVMSSpec | None]:
+    """The rows of ``path`` (sorted by index) whose claimed optima re-verify, and the spec they were
+    checked with; a row that does not is dropped with a :class:`DatasetWarning` naming its line.
+
+    ``spec``: the spec the file must have been made with (None: the shipped spec its settings name).
+    """
+    if not rows:
+        return [], spec
+    settings = rows[0][1]["settings"]
+    if spec is None:
+        try:
+            spec = load_spec(settings["spec"])
+        except ValueError:
+            raise DatasetError(
+                f"{what}: {path} was made with spec {settings['spec']!r}, which is not a shipped spec: "
+                "pass the spec it was made with (--spec)"
+            ) from None
+    key = spec_hash(spec)
+    if settings["spec_hash"] != key:
+        raise DatasetError(
+            f"{what}: {path} was made with "
+            f"{_differences(settings, {'spec': spec.name, 'spec_hash': key}, ['spec_hash'])}: "
+            "pass the spec it was made with (--spec)"
+        )
+    verifier = _RowVerifier(spec, settings)
+    kept = []
+    for lineno, row in rows:
+        problem = verifier.problem(row)
+        if problem:
+            _warn(path, lineno, problem)
+            continue
+        kept.append(row)
+    kept.sort(key=lambda r: r["index"])
+    return kept, spec
 
 
 # ------------------------------------------------------------------------------ files
@@ -519,23 +777,24 @@ def _settings_of(rows: list[dict]) -> dict | None:
     return rows[0]["settings"] if rows else None
 
 
-def merge_datasets(paths: list[str | Path], out: str | Path) -> tuple[int, int]:
+def merge_datasets(paths: list[str | Path], out: str | Path, spec: str | UVMSSpec | None = None) -> tuple[int, int]:
     """Keep, per task index, the best verified optimum over several datasets of the same tasks.
 
     Used for relabelling rounds: a second multistart (with the policy's start among its starts)
-    can only improve a label. Returns (tasks, tasks whose label improved by more than 1 %).
+    can only improve a label. Every row claiming an optimum is verified again first (its ``x``,
+    independently, and its objective recomputed); one that fails is dropped with a warning.
+    ``spec``: the spec the datasets were made with (None: the shipped spec their settings name).
+    Returns (tasks, tasks whose label improved by more than 1 %).
 
     Raises:
         DatasetError: the datasets were made with different specs or tasks (spec hash,
-            distribution, seed or n), or ``out`` is one of them or locked.
+            distribution, seed or n), with another spec than ``spec``, or ``out`` is one of them
+            or locked.
     """
     paths = [Path(p) for p in paths]
-    loaded = []
-    for p in paths:
-        try:
-            loaded.append((p, load_dataset(p, successful_only=False)))
-        except DatasetError as exc:
-            raise DatasetError(f"dataset-merge: {exc}") from None
+    spec_obj = spec if spec is None or isinstance(spec, UVMSSpec) else load_spec(spec)
+    read = [(p, _read_lines(p, "dataset-merge")) for p in paths]
+    loaded = [(p, [row for _, row in sorted(rows, key=lambda lr: lr[1]["index"])]) for p, rows in read]
     ref = next(((p, _settings_of(rows)) for p, rows in loaded if rows), None)
     sources: list[dict] = []
     for p, rows in loaded:
@@ -550,6 +809,10 @@ def merge_datasets(paths: list[str | Path], out: str | Path) -> tuple[int, int]:
         for src in s.get("sources", [s]):
             if src not in sources:
                 sources.append(src)
+    loaded = []
+    for p, rows in read:  # (same spec and tasks, checked above: now each row's claim)
+        kept, spec_obj = _verified(p, rows, "dataset-merge", spec_obj)
+        loaded.append((p, kept))
     sets = [{r["index"]: r for r in rows} for _, rows in loaded]
     merged, improved = [], 0
     settings = None if ref is None else {**{k: ref[1][k] for k in _TASK_KEYS if k in ref[1]}, "sources": sources}
@@ -588,7 +851,9 @@ def relabel_dataset(
     same wrench margin), so a multistart labels neighbouring tasks with optima from different
     branches, and behaviour cloning then averages between them. Labels from the policy's own
     basin make the target map smooth while costing at most ``tol`` of margin; ``best_objective``
-    keeps the best known objective for validation. Returns (tasks, tasks relabelled).
+    keeps the best known objective for validation. A row whose claimed optimum does not verify
+    again (independently, objective recomputed) is dropped with a warning naming its line.
+    Returns (tasks, tasks relabelled).
 
     Raises:
         DatasetError: ``path`` was made with another spec than ``spec`` (its hash differs), is not
@@ -602,17 +867,15 @@ def relabel_dataset(
         raise ValueError(f"tol: expected a relative tolerance in [0, 1), got {tol!r}")
     spec_obj = spec if isinstance(spec, UVMSSpec) else load_spec(spec)
     key = spec_hash(spec_obj)
-    try:
-        rows = load_dataset(path, successful_only=False)
-    except DatasetError as exc:
-        raise DatasetError(f"dataset-relabel: {exc}") from None
-    source = _settings_of(rows)
+    lines = _read_lines(Path(path), "dataset-relabel")
+    source = lines[0][1]["settings"] if lines else None
     if source is not None and source["spec_hash"] != key:
         raise DatasetError(
             f"dataset-relabel: {path} was made with "
             f"{_differences(source, {'spec': spec_obj.name, 'spec_hash': key}, ['spec_hash'])}: "
             "relabel with the spec it was made with (--spec)"
         )
+    rows, _ = _verified(Path(path), lines, "dataset-relabel", spec_obj)  # forged rows dropped, with a warning
     scene = scene_from_dict(source["scene"]) if source is not None and "scene" in source else VALVE_PANEL
     problem = HoverProblem(spec_obj, scene=scene)
     problem.policy = policy if isinstance(policy, WarmStart) else WarmStart.load(policy, spec=spec_obj)
