@@ -235,3 +235,17 @@ def test_a_library_refused_in_process_warns_once_and_falls_back_to_a_private_bui
     private = codegen.library_dir()
     assert private != cache and stat.S_IMODE(private.stat().st_mode) == 0o700
     assert codegen.damaged_libraries() == [] and lib.exists()
+
+
+def test_private_directories_of_dead_processes_are_swept(cache, tmp_path, monkeypatch):
+    """A process killed before it could remove its private directories leaves nothing for long."""
+    monkeypatch.setattr(codegen.tempfile, "tempdir", str(tmp_path))
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    stale = tmp_path / f"uvms_gym_load_{int(dead.stdout)}_abcd"
+    stale.mkdir()
+    (stale / "x.so").symlink_to("/proc/1/fd/0")
+    live = tmp_path / f"uvms_gym_load_{os.getppid()}_abcd"  # a running process's: kept
+    live.mkdir()
+    private = codegen._private_tempdir("uvms_gym_load_")
+    assert not stale.exists() and live.is_dir() and private.is_dir()
+    assert private.name.startswith(f"uvms_gym_load_{os.getpid()}_") and stat.S_IMODE(private.stat().st_mode) == 0o700

@@ -124,8 +124,36 @@ def _remove_owned() -> None:
             shutil.rmtree(path, ignore_errors=True)
 
 
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:  # it exists (another user's)
+        return True
+    return True
+
+
+def _sweep(prefix: str) -> None:
+    """Remove this user's ``<prefix><pid>_*`` temporary directories whose process is gone (killed,
+    or ended in ``os._exit``, before it could remove them)."""
+    pattern = re.compile(re.escape(prefix) + r"(\d+)_")
+    with contextlib.suppress(OSError), os.scandir(tempfile.gettempdir()) as entries:
+        for entry in entries:
+            m = pattern.match(entry.name)
+            if m is None or int(m[1]) == os.getpid() or _alive(int(m[1])):
+                continue
+            with contextlib.suppress(OSError):
+                if entry.is_dir(follow_symlinks=False) and entry.stat(follow_symlinks=False).st_uid == os.geteuid():
+                    shutil.rmtree(entry.path, ignore_errors=True)
+
+
 def _private_tempdir(prefix: str) -> Path:
-    path = Path(tempfile.mkdtemp(prefix=prefix))  # 0700, exclusively created, in a sticky /tmp
+    """A new directory only this user can use (``mkdtemp``: 0700, exclusively created, in a sticky
+    /tmp), named after this process, removed when it exits."""
+    if hasattr(os, "geteuid"):
+        _sweep(prefix)
+    path = Path(tempfile.mkdtemp(prefix=f"{prefix}{os.getpid()}_"))
     _OWNED.append((os.getpid(), path))
     return path
 
@@ -333,8 +361,11 @@ def _memfd_flags() -> int | None:
 
 
 def _load_dir() -> Path:
-    path = next((p for pid, p in _OWNED if pid == os.getpid() and p.name.startswith("uvms_gym_load_")), None)
-    return path if path is not None and path.is_dir() else _private_tempdir("uvms_gym_load_")
+    """This process's private directory of loadable copies (a forked child shares its parent's, which
+    the parent removes when it exits: a child that ends in ``os._exit`` leaves nothing behind)."""
+    mine = sorted(_OWNED, key=lambda owned: owned[0] != os.getpid())  # this process's own first
+    path = next((p for _, p in mine if p.name.startswith("uvms_gym_load_") and p.is_dir()), None)
+    return path if path is not None else _private_tempdir("uvms_gym_load_")
 
 
 def _loadable(name: str, data: bytes, digest: str) -> str:

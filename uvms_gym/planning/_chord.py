@@ -85,7 +85,7 @@ class ChordLibrary:
     """The compiled residual (as a ``casadi.external``) and the chord driver of one library.
 
     Made only by :func:`chord_library`, as the opener :func:`~uvms_gym.codegen.open_library` hands
-    the checked library to: both loads below happen right after that check."""
+    the checked library to: both loads below open the private copy of the bytes that passed the check."""
 
     def __init__(self, path: Path, residual: ca.Function):
         self.path, self.name = path, residual.name()
