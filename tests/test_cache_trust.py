@@ -249,3 +249,21 @@ def test_private_directories_of_dead_processes_are_swept(cache, tmp_path, monkey
     private = codegen._private_tempdir("uvms_gym_load_")
     assert not stale.exists() and live.is_dir() and private.is_dir()
     assert private.name.startswith(f"uvms_gym_load_{os.getpid()}_") and stat.S_IMODE(private.stat().st_mode) == 0o700
+
+
+def test_without_memfd_a_private_copy_of_the_checked_bytes_is_loaded(cache, genuine, monkeypatch):
+    lib = _install(cache, genuine)
+    monkeypatch.setattr(codegen, "_memfd_flags", lambda: None)  # as where there is no memfd_create
+    monkeypatch.setattr(codegen, "_COPIES", {})
+    seen = []
+
+    def load(path: str) -> ca.Function:
+        seen.append(Path(path))
+        return ca.external(_NAME, path)
+
+    fun = codegen.open_library(lib, load)
+    (copy,) = seen
+    assert copy != lib and not copy.is_symlink() and copy.read_bytes() == lib.read_bytes()
+    assert stat.S_IMODE(copy.stat().st_mode) == 0o600 and stat.S_IMODE(copy.parent.stat().st_mode) == 0o700
+    np.testing.assert_array_equal(fun([1.0, 2.0, 3.0]).full(), _function()([1.0, 2.0, 3.0]).full())
+    assert codegen.check_library(copy) is None

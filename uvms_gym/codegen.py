@@ -347,7 +347,7 @@ _COPIES: dict[str, str] = {}  # SHA-256 -> this process's loadable copy of those
 def _memfd_flags() -> int | None:
     """memfd_create flags for an executable sealed copy, or None where memfds cannot be mapped
     executable (no memfd_create, no /proc, or vm.memfd_noexec = 2)."""
-    if not hasattr(os, "memfd_create") or not os.path.isdir(f"/proc/{os.getpid()}/fd"):
+    if not hasattr(os, "memfd_create") or not os.path.isdir("/proc/self/fd"):
         return None
     flags = os.MFD_CLOEXEC | os.MFD_ALLOW_SEALING
     try:
@@ -391,7 +391,8 @@ def _loadable(name: str, data: bytes, digest: str) -> str:
         seals = ("F_SEAL_SEAL", "F_SEAL_SHRINK", "F_SEAL_GROW", "F_SEAL_WRITE")
         with contextlib.suppress(OSError, AttributeError):
             fcntl.fcntl(fd, fcntl.F_ADD_SEALS, sum(getattr(fcntl, s) for s in seals))
-        os.symlink(f"/proc/{os.getpid()}/fd/{fd}", dest)  # the fd stays open: the copy lives with the process
+        # The fd stays open, so the copy lives as long as the process (and a forked child, which inherits it).
+        os.symlink(f"/proc/self/fd/{fd}", dest)
     else:
         out = os.open(dest, os.O_WRONLY | os.O_CREAT | os.O_EXCL | _O_NOFOLLOW | _O_CLOEXEC, 0o600)
         with os.fdopen(out, "wb") as fh:
