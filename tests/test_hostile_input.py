@@ -11,7 +11,9 @@ import copy
 import io
 import json
 import math
+import re
 from importlib import resources
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -256,3 +258,66 @@ def _toml(data: dict) -> str:
             lines.append(f"[{key}]")
             lines += [f"{k} = {json.dumps(v)}" for k, v in table.items()]
     return "\n".join(lines) + "\n"
+
+
+# --- issue #21: the CLI on inputs that are not regular files, and URDF numbers as urdfdom reads them ---
+_CLI_ON_DEV_ZERO = """
+import contextlib, io, json, resource, sys
+resource.setrlimit(resource.RLIMIT_AS, (3 << 30, 3 << 30))  # a regression fails here, not the machine
+from uvms_gym.cli import main
+out = []
+for argv in (["spec", "--spec", "/dev/zero"], ["tasks", "--n", "2", "--distribution", "/dev/zero", "--out", sys.argv[1]]):
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+        try:
+            code = main(argv)
+        except BaseException as exc:
+            code = type(exc).__name__
+    out.append([code, err.getvalue()])
+print(json.dumps(out))
+"""
+
+
+def test_the_cli_refuses_dev_zero_as_a_spec_or_distribution(tmp_path):
+    import subprocess
+    import sys
+
+    proc = subprocess.run(
+        [sys.executable, "-c", _CLI_ON_DEV_ZERO, str(tmp_path / "t.json")], capture_output=True, text=True, timeout=120
+    )
+    (spec_code, spec_err), (tasks_code, tasks_err) = json.loads(proc.stdout.splitlines()[-1])
+    assert spec_code == 2 and spec_err.startswith("uvms-gym: error: spec file '/dev/zero': not a regular file")
+    assert tasks_code == 2 and "distribution file '/dev/zero': not a regular file" in tasks_err
+    assert "Traceback" not in spec_err + tasks_err and not (tmp_path / "t.json").exists()
+
+
+TOY_URDF = (Path(__file__).parent / "models" / "data" / "toy5_arm.urdf").read_text()
+_DECIMAL = re.compile(r"[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
+urdf_tokens = st.one_of(
+    st.sampled_from(
+        ["1_2", "nan", "-inf", "infinity", "0x10", "1e8", "1e300", "1e-300", "+.5", "5.", "1e", "٣", "1,5"]
+    ),
+    st.from_regex(r"[+-]?[0-9_]{0,4}\.?[0-9_]{0,3}([eE][+-]?[0-9]{1,3})?", fullmatch=True),
+    st.text(max_size=4),
+)
+
+
+@FAST
+@given(token=urdf_tokens)
+def test_a_urdf_number_is_a_bounded_decimal_or_refused_naming_its_attribute(tmp_path_factory, token):
+    from tests.models.test_urdf import DATA, TOY_VOLUMES, _shipped, _urdf_arm
+
+    if any(c in token for c in "<&\"'\x00") or any(not c.isprintable() for c in token):
+        return  # not an attribute value XML can carry
+    path = tmp_path_factory.mktemp("urdf") / "arm.urdf"
+    path.write_text(TOY_URDF.replace('xyz="0.25 0 0"', f'xyz="0.25 {token} 0"'))
+    raw = _urdf_arm(_shipped("girona500_arm5e"), str(path), "base_link", "tool", TOY_VOLUMES, joint_damping=[1.0] * 5)
+    try:
+        spec = spec_from_dict(raw, base_dir=DATA)
+    except SpecError as exc:
+        assert str(exc).startswith("arm.urdf: joint 'j3'.origin.xyz: ") and "\n" not in str(exc), str(exc)
+        return
+    # accepted: one plain decimal token, read as Python reads it, within the spec's magnitude bound
+    assert _DECIMAL.fullmatch(token.strip()) and abs(float(token)) <= 1e6, token
+    y = spec.arm.chain.after[1][1, 3]  # j3's origin sits in link 2's frame -> link 3 transform
+    assert y == float(token)

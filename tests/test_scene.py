@@ -74,3 +74,9 @@ def test_shipped_scenes_resolve_by_name():
     assert small.name == "bluerov2_heavy_alpha5" and small.seabed_z < get_scene("valve_panel").seabed_z
     with pytest.raises(ValueError, match="scene: unknown scene 'nope'"):
         get_scene("nope")
+
+
+def test_a_path_that_is_not_a_regular_file_is_refused_as_one(tmp_path):
+    # a directory (or a FIFO, a device: tests/test_input_limits.py) is a path, not an unknown scene name
+    with pytest.raises(SceneError, match=r"^scene file '.*': not a regular file"):
+        get_scene(str(tmp_path))

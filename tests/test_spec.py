@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import uvms_gym
-from uvms_gym.spec import SpecError, spec_from_dict
+from uvms_gym.spec import SpecError, spec_from_dict, spec_hash
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -116,3 +116,104 @@ def test_user_file_roundtrip(tmp_path):
     spec = uvms_gym.load_spec(path)
     np.testing.assert_array_equal(spec.arm.torque_limits, [1, 2, 3, 4])
     assert spec.source == str(path)
+
+
+# --- issue #21 item 11: inertias no rigid body has, and vanishing masses, refused at load (no MuJoCo) ---
+# spec_hash of the shipped specs before the checks were added (commit 0407d3c): they must not move
+GIRONA_HASH = "1713ab7760b3957d0a13bd84e80240c35aee3da0651c10648b566a4648936f5b"
+BLUEROV_HASH = "fb197c6566a9c63402984f6040eeeb41b57265684ef5f9d7f0df120aaba8f654"
+
+
+@pytest.fixture()
+def bluerov_raw():
+    return tomllib.loads((resources.files("uvms_gym") / "data" / "bluerov2_heavy_alpha5.toml").read_text())
+
+
+def _set(section, key, value, index=None):
+    def edit(data):
+        if index is None:
+            data[section][key] = value
+        else:
+            data[section][key][index] = value
+
+    return edit
+
+
+@pytest.mark.parametrize(
+    "edit, match",
+    [
+        (_set("arm", "link_inertia", [0.0] * 6, 0), r"^arm.link_inertia\[0\]: singular"),
+        (_set("arm", "link_inertia", [3e-5, 3e-5, 0.0, 0.0, 0.0, 0.0], 2), r"^arm.link_inertia\[2\]: singular"),
+        (
+            _set("arm", "link_inertia", [1e-30, 1e-30, 1e-30, 0.0, 0.0, 0.0], 3),
+            r"^arm.link_inertia\[3\]: nearly singular",
+        ),
+        (
+            _set("arm", "link_inertia", [1e-5, 1e-5, 5e-5, 0.0, 0.0, 0.0], 1),
+            r"^arm.link_inertia\[1\]: principal moments \[1e-05, 1e-05, 5e-05\] break the triangle inequality",
+        ),
+        (  # diagonal 1, 2, 2 (e-5) looks fine, but the principal moments are 1, 1, 3: A + B < C
+            _set("arm", "link_inertia", [1e-5, 2e-5, 2e-5, 0.0, 0.0, 1e-5], 1),
+            r"^arm.link_inertia\[1\]: .* triangle inequality",
+        ),
+        (
+            _set("arm", "link_inertia", [1e-4, 1e-4, 1e-4, 2e-4, 0.0, 0.0], 0),
+            r"^arm.link_inertia\[0\]: not positive semi",
+        ),
+        (
+            _set("arm", "link_mass", 1e-300, 0),
+            r"^arm.link_mass\[0\]: mass 1e-300 kg is below 1.15e-08 kg \(1e-09 x vehicle.mass\)",
+        ),
+        (_set("arm", "base_mass", 1e-300), r"^arm.base_mass: mass 1e-300 kg is below"),
+        (_set("arm", "base_inertia", [1e-5, 1e-5, 5e-5, 0.0, 0.0, 0.0]), r"^arm.base_inertia: .* triangle inequality"),
+        (_set("vehicle", "inertia", [0.1, 0.1, 0.3]), r"^vehicle.inertia: principal moments \[0.1, 0.1, 0.3\] break"),
+    ],
+)
+def test_an_inertia_no_body_has_or_a_vanishing_mass_is_refused_at_load(bluerov_raw, edit, match):
+    edit(bluerov_raw)
+    with pytest.raises(SpecError, match=match) as info:
+        spec_from_dict(bluerov_raw)
+    assert "\n" not in str(info.value)
+
+
+def test_a_vanishing_link_radius_is_refused_when_it_sets_the_inertia(raw):
+    # the Girona500's links have no link_inertia: they are solid cylinders of link_radius
+    raw["arm"]["link_radius"][2] = 1e-300
+    with pytest.raises(SpecError, match=r"^arm.link_radius\[2\]: .* solid-cylinder inertia nearly singular"):
+        spec_from_dict(raw)
+
+
+def test_the_floors_are_relative_to_the_vehicle_and_far_below_real_arms(raw, bluerov_raw):
+    # 1 g links with 1e-9 kg m^2 on the 148.5 kg Girona500, and a 1 mm link radius, load
+    data = copy.deepcopy(raw)
+    data["arm"]["link_mass"] = [1e-3] * 4
+    data["arm"]["link_radius"] = [1e-3] * 4
+    spec_from_dict(data)
+    data = copy.deepcopy(bluerov_raw)
+    data["arm"]["link_mass"][3] = 1e-3
+    data["arm"]["link_inertia"][3] = [1e-9, 1e-9, 1e-9, 0.0, 0.0, 0.0]
+    data["arm"]["base_mass"] = 0.0  # no base body
+    data["arm"]["base_inertia"] = [0.0] * 6  # a point mass fixed to the vehicle: MuJoCo pads it
+    data["vehicle"]["inertia"] = [0.0, 0.0, 0.0]  # dynamics only; the arm gives the free body inertia
+    spec_from_dict(data)
+    # the same link mass is refused on a vehicle a million times heavier: the floor scales with it
+    data = copy.deepcopy(raw)
+    data["vehicle"]["mass"] = 9e5
+    data["arm"]["link_mass"][0] = 1e-4
+    with pytest.raises(SpecError, match=r"arm.link_mass\[0\]: .*vehicle.mass"):
+        spec_from_dict(data)
+
+
+def test_the_checks_are_fast_and_leave_the_shipped_specs_as_they_were(bluerov_raw):
+    import time
+
+    t0 = time.perf_counter()
+    for _ in range(20):
+        bad = copy.deepcopy(bluerov_raw)
+        bad["arm"]["link_inertia"][0] = [0.0] * 6
+        with pytest.raises(SpecError):
+            spec_from_dict(bad)
+    assert time.perf_counter() - t0 < 2.0  # ms each: refused before any model is built
+    # the shipped specs' hashes (what policy cards and datasets record) are unchanged
+    assert spec_hash(uvms_gym.load_spec("girona500_arm5e")) == GIRONA_HASH
+    assert spec_hash(uvms_gym.load_spec("bluerov2_heavy_alpha5")) == BLUEROV_HASH

@@ -156,3 +156,24 @@ def test_shipped_distributions_resolve_by_name():
     assert dist.name == "bluerov2_heavy_alpha5" and not dist.is_default
     poses = np.array([t.pose for t in sample_tasks(50, 0, "bluerov2_heavy_alpha5")])
     assert np.all(poses >= dist.bounds[:, 0]) and np.all(poses <= dist.bounds[:, 1])
+
+
+def test_a_task_file_beyond_the_cap_is_refused_unread(tmp_path):
+    from uvms_gym.fileio import MAX_TASKS_BYTES
+
+    path = tmp_path / "huge.json"
+    with open(path, "wb") as fh:
+        fh.truncate(MAX_TASKS_BYTES + 1)  # sparse: nothing is written, and nothing must be read
+    with pytest.raises(TaskFileError, match=r"^task file '.*huge.json': 64.* MB exceeds the 64 MB limit$"):
+        load_tasks(path)
+
+
+def test_save_tasks_replaces_a_planted_symlink_instead_of_writing_through_it(tmp_path):
+    victim = tmp_path / "victim.txt"
+    victim.write_text("precious\n")
+    out = tmp_path / "tasks.json"
+    out.symlink_to(victim)
+    save_tasks(sample_tasks(3, seed=0), out)
+    assert victim.read_text() == "precious\n"
+    assert not out.is_symlink() and len(load_tasks(out)) == 3
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []  # no temporary file left

@@ -233,3 +233,98 @@ def test_malformed_urdf_names_the_element(toy_raw, tmp_path):
         raw["arm"]["urdf"] = str(tmp_path / "bad.urdf")
         with pytest.raises(SpecError, match=match):
             spec_from_dict(raw)
+
+
+# --- issue #21: no laxer than urdfdom (items 6, 9) and inertias a rigid body can have (item 11) ---
+L2_INERTIA = '<inertia ixx="2e-4" ixy="0" ixz="0" iyy="4e-3" iyz="0" izz="4e-3"/>'
+DUPLICATE_L2 = (
+    '<link name="l2"><inertial><mass value="99"/>'
+    '<inertia ixx="1" ixy="0" ixz="0" iyy="1" iyz="0" izz="1"/></inertial></link>\n  <link name="camera">'
+)
+
+
+def _with_urdf(toy_raw, tmp_path, text):
+    (tmp_path / "edited.urdf").write_text(text)
+    raw = copy.deepcopy(toy_raw)
+    raw["arm"]["urdf"] = str(tmp_path / "edited.urdf")
+    return raw
+
+
+@pytest.mark.parametrize(
+    "old, new, match",
+    [
+        # item 9: the last duplicate used to win (l2 read 99 kg), and 1_2 was read as 12
+        ('<link name="camera">', DUPLICATE_L2, r"^arm.urdf: link 'l2': two <link>s named 'l2'"),
+        ('<joint name="camera_joint"', '<joint name="j2"', r"^arm.urdf: joint 'j2': two <joint>s named 'j2'"),
+        ('xyz="0.25 0 0"', 'xyz="0.25 1_2 0"', r"^arm.urdf: joint 'j3'.origin.xyz: .*'1_2' is not a decimal number"),
+        ('<mass value="1.2"/>', '<mass value="1_2"/>', r"link 'l2'.inertial.mass.value: .*'1_2' is not a decimal"),
+        ('effort="15"', 'effort="1_5"', r"joint 'j3'.limit.effort: .*'1_5' is not a decimal number"),
+        ('xyz="0.25 0 0"', 'xyz="0.25 nan 0"', r"joint 'j3'.origin.xyz: .*'nan' is not a decimal number"),
+        ('xyz="0.25 0 0"', 'xyz="0.25 infinity 0"', r"joint 'j3'.origin.xyz: .*'infinity' is not a decimal"),
+        ('izz="4e-3"/>', 'izz="0x1p-8"/>', r"link 'l2'.inertial.inertia.izz: .*'0x1p-8' is not a decimal"),
+        # item 6: the spec's magnitude bound (1e6) holds for URDF numbers too
+        ('<mass value="1.2"/>', '<mass value="1e300"/>', r"link 'l2'.inertial.mass.value: magnitude above 1e\+06"),
+        ('<mass value="1.2"/>', '<mass value="1e8"/>', r"link 'l2'.inertial.mass.value: magnitude above 1e\+06"),
+        ('xyz="0.25 0 0"', 'xyz="1e300 0 0"', r"joint 'j3'.origin.xyz: magnitude above 1e\+06"),
+        ('xyz="0.25 0 0"', 'xyz="0.25 1e8 0"', r"joint 'j3'.origin.xyz: magnitude above 1e\+06"),
+        ('izz="4e-3"/>', 'izz="1e8"/>', r"link 'l2'.inertial.inertia.izz: magnitude above 1e\+06"),
+        ('effort="15"', 'effort="1e8"', r"joint 'j3'.limit.effort: magnitude above 1e\+06"),
+        # item 11: inertias no rigid body has, and a moving body too light or too thin to simulate
+        (L2_INERTIA, L2_INERTIA.replace('ixx="2e-4"', 'ixx="2e-2"'), r"link 'l2'.inertial.inertia: .* triangle"),
+        (
+            L2_INERTIA,
+            '<inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/>',
+            r"^arm.urdf: link 'l2' \(moved by joint 'j2'\): inertia: (nearly )?singular",
+        ),
+        (
+            L2_INERTIA,
+            '<inertia ixx="4e-3" ixy="0" ixz="0" iyy="4e-3" iyz="0" izz="0"/>',
+            r"^arm.urdf: link 'l2' \(moved by joint 'j2'\): inertia: (nearly )?singular",
+        ),
+        (
+            '<mass value="1.2"/>',
+            '<mass value="1e-300"/>',
+            r"^arm.urdf: link 'l2' \(moved by joint 'j2'\): mass 1e-300 kg is below .* vehicle.mass",
+        ),
+    ],
+)
+def test_a_urdf_urdfdom_or_physics_would_refuse_is_refused_at_load(toy_raw, tmp_path, old, new, match):
+    text = (DATA / "toy5_arm.urdf").read_text()
+    assert text.count(old) >= 1
+    raw = _with_urdf(toy_raw, tmp_path, text.replace(old, new, 1))
+    with pytest.raises(SpecError, match=match) as info:
+        spec_from_dict(raw)
+    assert "\n" not in str(info.value)
+
+
+@pytest.mark.parametrize(
+    "old, new",
+    [
+        ('xyz="0.25 0 0"', 'xyz="+0.25 .0 0."'),  # what urdfdom's istream >> double reads
+        ('xyz="0.25 0 0"', 'xyz="  2.5E-1   0   -0 "'),
+        ('<mass value="1.2"/>', '<mass value="12e-1"/>'),
+        ('xyz="0.25 0 0"', 'xyz="1e6 0 0"'),  # the bound itself
+        # a point-mass link (zero inertia) fixed to a moving one: the lumped body still has inertia
+        (
+            '<inertia ixx="2e-5" ixy="0" ixz="0" iyy="2e-5" iyz="0" izz="2e-5"/>',
+            '<inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/>',
+        ),
+        # a thin rod: principal moments on the triangle inequality's boundary
+        (L2_INERTIA, '<inertia ixx="2e-4" ixy="0" ixz="0" iyy="4e-3" iyz="0" izz="4.2e-3"/>'),
+        # a 1 mg sensor link fixed to a moving link (dummy links with tiny masses are common)
+        ('<mass value="0.15"/>', '<mass value="1e-6"/>'),
+    ],
+)
+def test_numbers_urdfdom_reads_are_still_read(toy_raw, tmp_path, old, new):
+    text = (DATA / "toy5_arm.urdf").read_text()
+    assert text.count(old) == 1
+    spec = spec_from_dict(_with_urdf(toy_raw, tmp_path, text.replace(old, new)))
+    assert spec.n_joints == 5
+
+
+def test_duplicate_names_beyond_the_chain_are_refused_too(toy_raw, tmp_path):
+    # urdfdom refuses the file, not only the chain: the jaw link is off the chain base_link -> tool
+    text = (DATA / "toy5_arm.urdf").read_text()
+    dup = text.replace('<link name="jaw_right">', '<link name="jaw_left"/>\n  <link name="jaw_right">')
+    with pytest.raises(SpecError, match="link 'jaw_left': two <link>s named 'jaw_left'"):
+        spec_from_dict(_with_urdf(toy_raw, tmp_path, dup))
