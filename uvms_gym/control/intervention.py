@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import math
 import platform
-import subprocess
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -47,6 +46,7 @@ from ..geometry import matrix_to_rpy, rot_x
 from ..models.pinocchio_model import PinocchioModel
 from ..optim.problem import HoverProblem, Solution
 from ..planning import ee_path, plan, quintic
+from ..provenance import package_commit
 from ..spec import DEFAULT_SPEC, UVMSSpec, load_spec
 from ..validation import check_vector, wrap_angle
 from .configurations import (
@@ -392,16 +392,7 @@ def _axis_rotation(axis: np.ndarray, angle: float) -> np.ndarray:
 
 
 def _meta(command: str | None, extra: dict) -> dict:
-    try:
-        commit = subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"],
-            capture_output=True,
-            text=True,
-            timeout=5,
-            cwd=Path(__file__).parent,
-        ).stdout.strip()
-    except (OSError, subprocess.SubprocessError):
-        commit = ""
+    commit = package_commit()
     return {
         "command": command,
         "machine": f"{platform.machine()} {platform.system()}",

@@ -10,9 +10,7 @@ solving held-out tasks from their starts, and the better one is exported (numpy 
 from __future__ import annotations
 
 import hashlib
-import os
 import platform
-import subprocess
 import time
 from importlib import resources
 from pathlib import Path
@@ -22,6 +20,7 @@ import numpy as np
 from ..fileio import MAX_CONFIG_BYTES, MAX_DATASET_BYTES, atomic_open, read_bytes, read_text
 from ..policies.nearest import NearestNeighbourStart
 from ..policies.warm_start import WarmStart, spec_record
+from ..provenance import package_commit
 from ..scene import VALVE_PANEL, Scene, get_scene, scene_from_dict
 from ..spec import DEFAULT_SPEC, UVMSSpec, load_spec, spec_hash
 from ..tasks import TaskDistribution, get_distribution, parse_tasks
@@ -166,31 +165,6 @@ def _validate(policy: WarmStart, rows: list[dict], problem) -> dict:
     }
 
 
-def _git_commit(package_dir: str | Path | None = None) -> str:
-    """The commit of the package's own source checkout, or "" when it is not in one.
-
-    Git runs in the package's directory (never the caller's working directory, whose repository
-    may be any project), with ``GIT_DIR`` / ``GIT_WORK_TREE`` cleared, and its HEAD is recorded
-    only if that repository tracks this package's ``__init__.py``: an installed copy inside some
-    other repository's (ignored) virtual environment records none.
-    """
-    pkg = Path(package_dir) if package_dir is not None else Path(__file__).resolve().parent.parent
-    env = {k: v for k, v in os.environ.items() if not k.startswith("GIT_")}
-
-    def git(*args: str) -> str | None:
-        try:
-            r = subprocess.run(["git", *args], cwd=pkg, env=env, capture_output=True, text=True, timeout=5)
-        except (OSError, subprocess.SubprocessError):
-            return None
-        return r.stdout.strip() if r.returncode == 0 else None
-
-    if not (pkg / "__init__.py").is_file() or git("rev-parse", "--is-inside-work-tree") != "true":
-        return ""
-    if git("ls-files", "--error-unmatch", "--", "__init__.py") is None:
-        return ""  # (the repository around it does not hold this package)
-    return git("rev-parse", "HEAD") or ""
-
-
 def train_policy(
     algo: str = "td3",
     steps: int | None = None,
@@ -266,7 +240,7 @@ def train_policy(
             "obs_mean": [0.0] * env.observation_space.shape[0],
             "obs_std": [1.0] * env.observation_space.shape[0],
         },
-        "training": {"algo": algo, "rl_steps": steps, "seed": seed, "hyperparams": hp, "commit": _git_commit()},
+        "training": {"algo": algo, "rl_steps": steps, "seed": seed, "hyperparams": hp, "commit": package_commit()},
         "metrics": {},
     }
     val_rows: list[dict] = []
