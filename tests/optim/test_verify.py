@@ -249,3 +249,32 @@ def test_a_nan_check_is_never_ok():
             0.0, 0.0, dict(zip("ab", order, strict=True)), tau=np.zeros(1), joint_torque=np.zeros(1)
         )
         assert not report.ok and np.isnan(report.max_violation)
+
+
+@pytest.mark.parametrize("which", ["python", "cpp"])
+def test_a_one_joint_arm_verifies_on_both_backends(which, tmp_path):
+    """A 1-joint arm has no arm point beyond its mount: no arm-hull term (as in the NLP), not a crash on min([])."""
+    from importlib import resources
+
+    from tests.envs.test_hover_config import ONE_JOINT_ARM
+    from uvms_gym.optim import _fastverify
+    from uvms_gym.optim.verify import _limits
+    from uvms_gym.spec import load_spec
+
+    text = (resources.files("uvms_gym") / "data" / "girona500_arm5e.toml").read_text()
+    (tmp_path / "one.toml").write_text(
+        text[: text.index("[arm]")].replace("girona500_arm5e", "one_joint") + ONE_JOINT_ARM
+    )
+    spec = load_spec(tmp_path / "one.toml")
+    model = PinocchioModel(spec)
+    lim = _limits(model)
+    fast = _fastverify.fast_verifier(model, lim) if which == "cpp" else None
+    if which == "cpp" and fast is None:
+        pytest.skip("the C++ verification is not built (uvms-gym build)")
+    eta, q = np.array([-1.0, 0.0, 0.0, 0.0, 0.0, 0.0]), np.zeros(1)
+    p, R = model.fk(eta, q)
+    pose = np.concatenate([p, pin.rpy.matrixToRpy(R)])
+    with _fastverify.using(model, lim, fast):
+        report = verify_configuration(model, eta, q, [0.0, 0.0], pose, np.zeros(spec.n_thrusters), scene="valve_panel")
+    assert report.violations["arm_hull"] == 0.0
+    assert report.position_error < 1e-12

@@ -214,7 +214,8 @@ def verify_configuration(
         local = (points - eta[:3]) @ R_V
         # Offset from the nearest box point: local - hi above, local - lo = -(lo - local) below, 0 inside.
         gap = local - np.minimum(np.maximum(local, lim.hull_min), lim.hull_max)
-        closest = math.sqrt(min(x * x + y * y + z * z for x, y, z in gap.tolist()))  # sqrt is monotone
+        # sqrt is monotone; an arm with no points beyond its mount (one joint) has no arm-hull term, as in the NLP
+        closest = math.sqrt(min((x * x + y * y + z * z for x, y, z in gap.tolist()), default=math.inf))
         v["arm_hull"] = max(0.0, scene.arm_hull_clearance - closest)
         # The arm and the EE stay on the UVMS side of the panel plane (the EE may touch the handle).
         front = [*points[:, 0].tolist(), float(st["p"][0])]
