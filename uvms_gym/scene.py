@@ -110,12 +110,22 @@ def scene_names() -> list[str]:
     return sorted({*_SCENES, *_shipped()})
 
 
+def _on_disk(name: str, test) -> bool:
+    """``test(Path(name))``, False for a name no path can have (too long, a NUL byte)."""
+    try:
+        return bool(test(Path(name)))
+    except (OSError, ValueError):
+        return False
+
+
 def get_scene(scene: str | Path | Scene | None) -> Scene | None:
     """Resolve a scene name (``"valve_panel"`` or a shipped file's stem, see :func:`scene_names`),
     a TOML path, a :class:`Scene`, or ``None`` (open water)."""
     if scene is None or isinstance(scene, Scene):
         return scene
-    if isinstance(scene, Path) or (isinstance(scene, str) and (scene.endswith(".toml") or Path(scene).is_file())):
+    if isinstance(scene, Path) or (
+        isinstance(scene, str) and (scene.endswith(".toml") or _on_disk(scene, Path.is_file))
+    ):
         return load_scene(scene)
     if not isinstance(scene, str):
         raise ValueError(f"scene: expected a name, a TOML path, a Scene or None, got {type(scene).__name__}")
@@ -124,6 +134,7 @@ def get_scene(scene: str | Path | Scene | None) -> Scene | None:
     shipped = _shipped()
     if scene in shipped:
         return load_scene(shipped[scene])
-    if Path(scene).exists():  # a FIFO, a device, a directory: load_scene says it is not a regular file
+    if _on_disk(scene, Path.exists):  # a FIFO, a device, a directory: load_scene says it is not a regular file
         return load_scene(scene)
-    raise ValueError(f"scene: unknown scene '{scene}' (expected one of {scene_names()}, a TOML file or None)")
+    shown = scene if len(scene) <= 80 else scene[:77] + "..."
+    raise ValueError(f"scene: unknown scene '{shown}' (expected one of {scene_names()}, a TOML file or None)")
