@@ -3,14 +3,17 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import sys
 import tempfile
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 
+from .fileio import atomic_write
 from .optim.solvers import SOLVERS
 from .optim.starts import start_names
 from .spec import DEFAULT_SPEC, SpecError, load_spec
@@ -21,6 +24,48 @@ __all__ = ["main"]
 
 class CLIError(Exception):
     """A user error: printed as one line, exit status 2."""
+
+
+# Bytes the output probe writes (and removes) before any work: a full disk or a quota shows up now,
+# not as an ENOSPC without the path after the work.
+PROBE_BYTES = 64 * 1024
+
+
+def _int_at_least(low: int, what: str):
+    """An argparse ``type``: an integer >= ``low`` (argparse names the flag in its error)."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
+        if value < low:
+            raise argparse.ArgumentTypeError(f"expected {what}, got {value}")
+        return value
+
+    parse.__name__ = what  # (argparse's fallback message names the type)
+    return parse
+
+
+_positive = _int_at_least(1, "a positive integer")
+_non_negative = _int_at_least(0, "a non-negative integer")
+
+
+@contextlib.contextmanager
+def _writing(path: str) -> Iterator[None]:
+    """A failed write (a full disk, a quota) as a one-line error naming the path (OSError's does not)."""
+    try:
+        yield
+    except OSError as exc:
+        raise CLIError(f"cannot write {path}: {exc.strerror or exc}") from None
+
+
+def _write_json(path: str, out) -> None:
+    """Write a result JSON atomically (uvms_gym.fileio.atomic_write): never a truncated or empty file;
+    a failed write leaves the old file and names the path."""
+    with _writing(path):
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        atomic_write(path, json.dumps(out, indent=1) + "\n")
 
 
 def _cmd_spec(args) -> int:
@@ -131,7 +176,8 @@ def _cmd_tasks(args) -> int:
     spec = load_spec(args.spec)  # checked now: the suite is meant for this platform
     dist = get_distribution(args.distribution)
     tasks = sample_tasks(args.n, seed=args.seed, distribution=dist)
-    save_tasks(tasks, args.out)
+    with _writing(args.out):
+        save_tasks(tasks, args.out)  # (atomically)
     print(f"wrote {len(tasks)} tasks of distribution {dist.name!r} (spec {spec.name!r}) to {args.out}")
     return 0
 
@@ -143,7 +189,7 @@ def _cmd_benchmark(args) -> int:
     from .eval.report import floor_line, results_table
     from .tasks import load_tasks
 
-    tasks = load_tasks(args.tasks)
+    tasks = load_tasks(args.tasks)  # (a regular file, capped at fileio.MAX_TASKS_BYTES)
     starts = [s for s in args.starts.split(",") if s]
     solvers = [s for s in args.solvers.split(",") if s]
     with tqdm(total=len(tasks), desc="tasks", unit="task", disable=args.quiet) as bar:
@@ -165,8 +211,7 @@ def _cmd_benchmark(args) -> int:
             floor=args.floor,
         )
     out["meta"]["command"] = "uvms-gym " + " ".join(sys.argv[1:]) if sys.argv[1:2] == ["benchmark"] else ""
-    Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.json).write_text(json.dumps(out, indent=1) + "\n", encoding="utf-8")
+    _write_json(args.json, out)
     print(results_table(out))
     if "floor" in out:
         print(floor_line(out))
@@ -200,8 +245,7 @@ def _cmd_benchmark_paths(args) -> int:
         )
     out["meta"]["command"] = "uvms-gym " + " ".join(sys.argv[1:]) if sys.argv[1:2] == ["benchmark-paths"] else ""
     if args.json:
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps(out, indent=1) + "\n", encoding="utf-8")
+        _write_json(args.json, out)
     s = out["summary"]
 
     def ms(v):
@@ -260,7 +304,7 @@ def _cmd_dataset_merge(args) -> int:
     from .train.dataset import merge_datasets, warnings_to_stderr
 
     with warnings_to_stderr("uvms-gym: warning: "):
-        n, improved = merge_datasets(args.inputs, args.out)
+        n, improved = merge_datasets(args.inputs, args.out, spec=args.spec)
     print(f"{args.out}: {n} tasks, {improved} labels improved by more than 1 %")
     return 0
 
@@ -327,7 +371,8 @@ def _add_backend(p) -> None:
 def _cmd_report(args) -> int:
     from .eval.report import update_readme
 
-    update_readme(args.json, args.readme, plots_dir=args.plots, block=args.block)
+    with _writing(args.readme):
+        update_readme(args.json, args.readme, plots_dir=args.plots, block=args.block)
     print(f"updated {args.readme} from {args.json}")
     return 0
 
@@ -385,7 +430,7 @@ def _cmd_rl_eval(args) -> int:
 
     out = evaluate(args.agent, args.env, args.episodes, args.seed)
     if args.json:
-        Path(args.json).write_text(json.dumps(out, indent=1), encoding="utf-8")
+        _write_json(args.json, out)
     print(json.dumps({k: out[k] for k in ("env", "episodes_n", "success_rate", "mean_return")}))
     return 0
 
@@ -414,8 +459,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_solve)
 
     p = sub.add_parser("tasks", help="write a seeded task suite (JSON)")
-    p.add_argument("--n", type=int, required=True)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--n", type=_non_negative, required=True)
+    p.add_argument("--seed", type=_non_negative, default=0)
     p.add_argument("--distribution", default="default", help="'default' or a TOML file ([tasks] table)")
     p.add_argument("--spec", default=DEFAULT_SPEC)
     p.add_argument("--out", required=True)
@@ -425,9 +470,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--tasks", required=True, help="task file (JSON list of {pose, w})")
     p.add_argument("--starts", default="cold", help="comma-separated: cold,multistart")
     p.add_argument("--solvers", default="ipopt", help="comma-separated: ipopt,sqp,slsqp")
-    p.add_argument("--workers", type=int, default=1)
-    p.add_argument("--multistart-k", type=int, default=8, help="random starts per multistart")
-    p.add_argument("--seed", type=int, default=0, help="seed of the multistart's random starts")
+    p.add_argument("--workers", type=_positive, default=1)
+    p.add_argument("--multistart-k", type=_positive, default=8, help="random starts per multistart")
+    p.add_argument("--seed", type=_non_negative, default=0, help="seed of the multistart's random starts")
     p.add_argument("--spec", default=DEFAULT_SPEC)
     p.add_argument("--json", required=True, help="output JSON")
     p.add_argument("--plots", help="directory for PNG plots")
@@ -448,7 +493,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("benchmark-paths", help="re-solve vs sensitivity tracker along reach-to-grasp paths")
     p.add_argument("--n", type=int, default=50, help="random paths (plus the case-study paths)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=_non_negative, default=0)
     p.add_argument("--steps", type=int, default=50, help="poses per random path")
     p.add_argument("--no-cases", action="store_true", help="skip the case-study paths")
     p.add_argument("--no-policy", action="store_true", help="skip the policy-seeded tracker")
@@ -461,11 +506,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_benchmark_paths, outputs={"json": "file"})
 
     p = sub.add_parser("dataset", help="expert data: multistart optima of seeded tasks (resumable JSONL)")
-    p.add_argument("--n", type=int, required=True)
-    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--n", type=_non_negative, required=True)
+    p.add_argument("--seed", type=_non_negative, default=1)
     p.add_argument("--out", required=True)
-    p.add_argument("--workers", type=int, default=2)
-    p.add_argument("--multistart-k", type=int, default=8)
+    p.add_argument("--workers", type=_positive, default=2)
+    p.add_argument("--multistart-k", type=_non_negative, default=8)
     _add_backend(p)
     p.add_argument("--with-policy", action="store_true", help="also start from the policy (relabelling round)")
     p.add_argument(
@@ -488,9 +533,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_cmd_dataset_relabel, outputs={"out": "file"})
 
-    p = sub.add_parser("dataset-merge", help="best label per task over datasets of the same tasks")
+    p = sub.add_parser(
+        "dataset-merge", help="best label per task over datasets of the same tasks (every label verified again)"
+    )
     p.add_argument("inputs", nargs="+")
     p.add_argument("--out", required=True)
+    p.add_argument("--spec", help="the spec the datasets were made with (default: the shipped spec they name)")
     p.set_defaults(func=_cmd_dataset_merge, outputs={"out": "file"})
 
     p = sub.add_parser("train", help="train the warm-start policy (behaviour cloning + SB3 RL on CPU)")
@@ -589,8 +637,9 @@ def _check_output(flag: str, path: str, kind: str) -> None:
 
     ``kind``: "file" (created with its parent directories), "dir" (created if missing) or
     "existing" (a file the command edits in place). The directory that will hold the output is
-    created now and a probe file is written and removed in it: permissions alone do not tell
-    (root passes every access check, and some file systems refuse writes anyway).
+    created now and ``PROBE_BYTES`` are written to a probe file in it and removed: permissions
+    alone do not tell (root passes every access check, some file systems refuse writes anyway),
+    and an empty file does not find a full disk.
     """
     p = Path(path)
     where = f"--{flag.replace('_', '-')}"
@@ -603,8 +652,10 @@ def _check_output(flag: str, path: str, kind: str) -> None:
     folder = p if kind == "dir" else p.parent
     try:
         folder.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryFile(dir=folder):
-            pass
+        with tempfile.TemporaryFile(dir=folder) as probe:  # unnamed where the OS can: gone when closed
+            probe.write(b"\0" * PROBE_BYTES)
+            probe.flush()
+            os.fsync(probe.fileno())  # (a delayed allocation reports a full disk only here)
     except OSError as exc:
         raise CLIError(f"{where}: cannot write {path} ({exc.strerror or exc})") from None
     if p.is_file() and not os.access(p, os.W_OK):

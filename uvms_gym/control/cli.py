@@ -10,6 +10,7 @@ import json
 import math
 from pathlib import Path
 
+from ..fileio import atomic_write
 from .configurations import CONFIGURATIONS
 
 __all__ = ["check_args", "intervene_command", "valve_sweep_command", "push_test_command", "parse_frictions"]
@@ -54,7 +55,7 @@ def parse_frictions(text: str | None) -> list[float] | None:
 def _write_json(out: dict, path: str | None) -> None:
     if path:
         Path(path).parent.mkdir(parents=True, exist_ok=True)
-        Path(path).write_text(json.dumps(out, indent=1), encoding="utf-8")
+        atomic_write(path, json.dumps(out, indent=1))  # never a truncated file
 
 
 def intervene_command(args, command: str) -> dict:

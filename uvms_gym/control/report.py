@@ -13,6 +13,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from ..fileio import MAX_RESULTS_BYTES, atomic_open, read_text
+
 __all__ = ["kind", "render", "sweep_table", "intervene_table", "push_table", "push_plot"]
 
 
@@ -136,13 +138,14 @@ def push_plot(outs: list[dict], path: Path) -> None:
     bx.set_ylim(0, 1.05)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
+    with atomic_open(path, "wb") as fh:
+        fig.savefig(fh, dpi=120, format="png")
     plt.close(fig)
 
 
 def _load(base: Path, entry) -> list[dict]:
     names = entry if isinstance(entry, list) else [entry]
-    return [json.loads((base / n).read_text(encoding="utf-8")) for n in names]
+    return [json.loads(read_text(base / n, MAX_RESULTS_BYTES, "closed-loop JSON")) for n in names]
 
 
 def render(out: dict, json_path: str | Path, readme_dir: Path, plots_dir: str | None) -> list[str] | None:

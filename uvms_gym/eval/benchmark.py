@@ -183,6 +183,9 @@ def run_benchmark(
 
     if not (isinstance(repeat, int | np.integer) and repeat >= 1):
         raise ValueError(f"repeat: expected a positive integer, got {repeat!r}")
+    for name, value in (("workers", workers), ("multistart_k", multistart_k)):  # (k = 0: every row an error)
+        if not (isinstance(value, int | np.integer) and not isinstance(value, bool) and value >= 1):
+            raise ValueError(f"{name}: expected a positive integer, got {value!r}")
     for s in starts:
         if s not in STARTS:
             raise ValueError(f"starts: unknown start {s!r} (expected some of {STARTS})")

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..fileio import atomic_write
 from ..geometry import rot_z
 from ..optim import HoverProblem, Solution
 from ..optim.multistart import best_of
@@ -295,5 +296,5 @@ def run_case_study(
     data["summary"]["first_pose_multistart_time_s"] = t_first
     if render:
         data["files"] = {"plots": _plots(spec, case, result, out), "snapshots": _snapshots(spec, case, result, out)}
-    (out / f"case-{n}.json").write_text(json.dumps(data, indent=1) + "\n", encoding="utf-8")
+    atomic_write(out / f"case-{n}.json", json.dumps(data, indent=1) + "\n")
     return data

@@ -184,8 +184,9 @@ def main(argv: list[str] | None = None) -> int:
             f" {v['overhead_per_physics_step_best']:6.2f}x"
         )
     if args.json:
-        with open(args.json, "w", encoding="utf-8") as fh:
-            json.dump(res, fh, indent=1)
+        from ..fileio import atomic_write
+
+        atomic_write(args.json, json.dumps(res, indent=1))
     return 0
 
 

@@ -6,13 +6,16 @@ from pathlib import Path
 
 import numpy as np
 
+from ..fileio import atomic_open
+
 __all__ = ["save_figure", "benchmark_plots", "path_plots", "rl_curve_plot"]
 
 
 def save_figure(fig, path: str | Path, dpi: int = 120) -> Path:
-    """Lay out, write and close a matplotlib figure; returns its path."""
+    """Lay out, write (atomically: never a truncated image) and close a matplotlib figure; returns its path."""
     fig.tight_layout()
-    fig.savefig(path, dpi=dpi)
+    with atomic_open(path, "wb") as fh:
+        fig.savefig(fh, dpi=dpi, format=Path(path).suffix.lstrip(".").lower() or "png")
     import matplotlib.pyplot as plt
 
     plt.close(fig)
