@@ -623,7 +623,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_rl_train, outputs={"out": "dir"})
 
     p = sub.add_parser("rl-eval", help="success rate and returns of an agent over seeded episodes")
-    p.add_argument("--agent", default="shipped", help="shipped, expert, an agent card (.json) or an SB3 .zip")
+    p.add_argument(
+        "--agent",
+        default="shipped",
+        help="shipped, expert, an agent card (.json) or an SB3 .zip (read without unpickling: its JSON fields "
+        "and policy.pth as weights only)",
+    )
     p.add_argument("--env", default="uvms_gym/ValveTurn-v1")
     p.add_argument("--episodes", type=int, default=100)
     p.add_argument("--seed", type=int, default=0)
