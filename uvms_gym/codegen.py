@@ -50,6 +50,8 @@ from typing import TypeVar
 import casadi as ca
 import numpy as np
 
+from .fileio import atomic_write
+
 __all__ = [
     "Buffered",
     "compiled",
@@ -462,36 +464,10 @@ def discard_library(lib: Path) -> None:
 # ---------------------------------------------------------------- building
 
 
-def _fsync_dir(path: Path) -> None:
-    try:
-        fd = os.open(path, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    except OSError:  # not every file system syncs directories
-        pass
-    finally:
-        os.close(fd)
-
-
 def _publish(dest: Path, data: bytes) -> None:
-    """Make ``data`` appear as ``dest`` in one step: written through ``mkstemp`` in ``dest``'s directory
-    (exclusive creation, never a symlink, mode 0600 whatever the umask), fsynced, renamed over ``dest``.
-    (:func:`uvms_gym.fileio.atomic_write` gives the file 0666 less the umask: under umask 000 that is
-    a world-writable library, which the checks above rightly refuse.)"""
-    fd, tmp = tempfile.mkstemp(prefix=f".{dest.name}.", suffix=".tmp", dir=dest.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, dest)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
-    _fsync_dir(dest.parent)
+    """Make ``data`` appear as ``dest`` in one step, mode 0600 whatever the umask (a world-writable
+    library is one the checks above rightly refuse)."""
+    atomic_write(dest, data, permissions=0o600)
 
 
 def _compile(lib: Path, src: Path, cc: str, flags: tuple[str, ...], libs: tuple[str, ...], key: str) -> None:

@@ -93,13 +93,17 @@ def _umask() -> int:
 
 
 @contextlib.contextmanager
-def atomic_open(path: str | os.PathLike, mode: str = "w", encoding: str | None = "utf-8") -> Iterator[IO]:
+def atomic_open(
+    path: str | os.PathLike, mode: str = "w", encoding: str | None = "utf-8", permissions: int | None = None
+) -> Iterator[IO]:
     """A file object whose contents replace ``path`` atomically when the block ends without error.
 
     The temporary file is ``tempfile.mkstemp``'s (exclusive creation, never a symlink) in ``path``'s
     own directory, so ``os.replace`` is a rename within one file system. On an exception the
     temporary file is removed and ``path`` is left as it was. The result gets the permissions a
-    plain ``open`` would give (0666 less the umask), not mkstemp's 0600.
+    plain ``open`` would give (0666 less the umask), not mkstemp's 0600, unless ``permissions``
+    sets them (the build cache's 0600, whatever the umask). The directory entry is fsynced too,
+    so the rename itself survives a crash.
     """
     if mode not in ("w", "wb"):
         raise ValueError(f"mode: expected 'w' or 'wb', got {mode!r}")
@@ -111,16 +115,33 @@ def atomic_open(path: str | os.PathLike, mode: str = "w", encoding: str | None =
             yield fh
             fh.flush()
             os.fsync(fh.fileno())
-        os.chmod(tmp, 0o666 & ~_umask())
+        os.chmod(tmp, 0o666 & ~_umask() if permissions is None else permissions)
         os.replace(tmp, dest)
     except BaseException:
         with contextlib.suppress(OSError):
             os.unlink(tmp)
         raise
+    _fsync_dir(directory)
 
 
-def atomic_write(path: str | os.PathLike, data: str | bytes, encoding: str = "utf-8") -> Path:
+def _fsync_dir(directory: Path) -> None:
+    """Flush a directory's entries (a rename into it) to disk; a no-op where directories cannot be opened."""
+    try:
+        fd = os.open(directory, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+def atomic_write(
+    path: str | os.PathLike, data: str | bytes, encoding: str = "utf-8", permissions: int | None = None
+) -> Path:
     """Write ``data`` (text or bytes) to ``path`` atomically (see :func:`atomic_open`); returns the path."""
-    with atomic_open(path, "wb" if isinstance(data, bytes) else "w", encoding=encoding) as fh:
+    with atomic_open(path, "wb" if isinstance(data, bytes) else "w", encoding=encoding, permissions=permissions) as fh:
         fh.write(data)
     return Path(path)
