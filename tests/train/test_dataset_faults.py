@@ -15,6 +15,7 @@ from pathlib import Path
 
 import pytest
 
+from tests.proc_helpers import alive, descendants
 from uvms_gym.cli import main
 from uvms_gym.train.dataset import (
     _locked,
@@ -259,35 +260,6 @@ def test_pool_workers_hold_no_lock_and_die_with_their_parent(tmp_path):
     assert all(sig == signal.SIGKILL for _, _, sig in states)  # and the workers die with it
 
 
-def _descendants(root: int) -> set[int]:
-    """Living (not zombie) descendants of ``root``, from /proc."""
-    parent = {}
-    for pid in filter(str.isdigit, os.listdir("/proc")):
-        try:
-            stat = Path(f"/proc/{pid}/stat").read_bytes().rsplit(b")", 1)[1].split()
-        except (OSError, IndexError):
-            continue
-        if stat[0] != b"Z":
-            parent[int(pid)] = int(stat[1])
-    found, frontier = set(), {root}
-    while frontier:
-        frontier = {p for p, pp in parent.items() if pp in frontier} - found
-        found |= frontier
-    return found
-
-
-def _alive(pids) -> set[int]:
-    alive = set()
-    for pid in pids:
-        try:
-            state = Path(f"/proc/{pid}/stat").read_bytes().rsplit(b")", 1)[1].split()[0]
-        except (OSError, IndexError):
-            continue
-        if state != b"Z":
-            alive.add(pid)
-    return alive
-
-
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="/proc is Linux's")
 def test_kill_9_of_a_dataset_run_leaves_no_worker_and_no_lock(tmp_path):
     out = tmp_path / "d.jsonl"
@@ -311,7 +283,7 @@ def test_kill_9_of_a_dataset_run_leaves_no_worker_and_no_lock(tmp_path):
     try:
         deadline = time.monotonic() + 60
         while len(workers) < 2 and time.monotonic() < deadline and proc.poll() is None:
-            workers = _descendants(proc.pid)
+            workers = descendants(proc.pid)
             time.sleep(0.1)
         assert len(workers) >= 2, "the pool did not start"
         time.sleep(1.5)  # the workers are solving
@@ -319,14 +291,14 @@ def test_kill_9_of_a_dataset_run_leaves_no_worker_and_no_lock(tmp_path):
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait()
         deadline = time.monotonic() + 5
-        while _alive(workers) and time.monotonic() < deadline:
+        while alive(workers) and time.monotonic() < deadline:
             time.sleep(0.1)
-        assert not _alive(workers), f"workers {sorted(_alive(workers))} outlived their parent"
+        assert not alive(workers), f"workers {sorted(alive(workers))} outlived their parent"
         assert not _lock_holders(out)
         assert out.read_bytes().count(b"\n") == 0  # no chunk had finished: any settings may resume
         assert _dataset(out, n=1) == 0  # not refused as locked
     finally:
-        for pid in _alive(workers):
+        for pid in alive(workers):
             os.kill(pid, signal.SIGKILL)
 
 

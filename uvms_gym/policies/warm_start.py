@@ -331,30 +331,41 @@ def _check_decoder_kwargs(kwargs: dict) -> None:
             raise PolicyLoadError(str(exc)) from None
 
 
+def check_card_fields(card, fmt: str, required, optional, hints: dict[str, str] | None = None) -> None:
+    """The checks every card shares: a JSON object of format ``fmt``, only known fields, all required
+    ones, SHA-256 digests where named, and no non-finite number; ``hints`` add advice per old format.
+
+    Raises:
+        PolicyLoadError: naming the field.
+    """
+    if not isinstance(card, dict):
+        raise PolicyLoadError(f"the card must be a JSON object, got {type(card).__name__}")
+    got = card.get("format")
+    if got != fmt:
+        hint = (hints or {}).get(got, "") if isinstance(got, str) else ""
+        raise PolicyLoadError(f"format: unknown {got!r}, expected {fmt!r}{hint}")
+    for key in card:
+        if key not in required and key not in optional:
+            raise PolicyLoadError(f"unknown card field {key!r} (expected {sorted([*required, *optional])})")
+    for key in required:
+        if key not in card:
+            raise PolicyLoadError(f"missing card field {key!r}")
+    for key in ("weights_sha256", "card_sha256"):
+        if key in card and not _is_sha256(card[key]):
+            raise PolicyLoadError(f"{key}: expected a SHA-256 hex digest, got {card[key]!r}")
+    where = _non_finite(card, "")
+    if where:
+        raise PolicyLoadError(f"{where}: non-finite number (NaN or infinity)")
+
+
 def validate_card(card) -> None:
     """Check every field of a card (types, sizes, finite values, positive scales).
 
     Raises:
         PolicyLoadError: the message names the field (``normalisation.obs_std[3]: ...``).
     """
-    if not isinstance(card, dict):
-        raise PolicyLoadError(f"the card must be a JSON object, got {type(card).__name__}")
-    fmt = card.get("format")
-    if fmt != FORMAT:
-        hint = " (that format did not hash its card: retrain the policy)" if fmt == "uvms_gym.warm_start/1" else ""
-        raise PolicyLoadError(f"format: unknown {fmt!r}, expected {FORMAT!r}{hint}")
-    for key in card:
-        if key not in _CARD_REQUIRED and key not in _CARD_OPTIONAL:
-            raise PolicyLoadError(f"unknown card field {key!r} (expected {sorted([*_CARD_REQUIRED, *_CARD_OPTIONAL])})")
-    for key in _CARD_REQUIRED:
-        if key not in card:
-            raise PolicyLoadError(f"missing card field {key!r}")
-    for key in ("weights_sha256", "card_sha256"):
-        if not _is_sha256(card[key]):
-            raise PolicyLoadError(f"{key}: expected a SHA-256 hex digest, got {card[key]!r}")
-    where = _non_finite(card, "")
-    if where:
-        raise PolicyLoadError(f"{where}: non-finite number (NaN or infinity)")
+    hints = {"uvms_gym.warm_start/1": " (that format did not hash its card: retrain the policy)"}
+    check_card_fields(card, FORMAT, _CARD_REQUIRED, _CARD_OPTIONAL, hints)
 
     arch = card["architecture"]
     if not isinstance(arch, dict) or set(arch) != {"layers", "activation", "output"}:

@@ -35,11 +35,10 @@ from ..policies.warm_start import (
     PolicyLoadError,
     _is_int,
     _is_number,
-    _is_sha256,
-    _non_finite,
     _read_bounded,
     card_sha256,
     check_activations,
+    check_card_fields,
     check_file_name,
     check_layers,
     parse_card_json,
@@ -831,22 +830,7 @@ def validate_agent_card(card) -> list[int]:
     Raises:
         PolicyLoadError: the message names the field (``architecture.layers[1]: ...``).
     """
-    if not isinstance(card, dict):
-        raise PolicyLoadError(f"the card must be a JSON object, got {type(card).__name__}")
-    if card.get("format") != CARD_FORMAT:
-        raise PolicyLoadError(f"format: unknown {card.get('format')!r}, expected {CARD_FORMAT!r}")
-    for key in card:
-        if key not in AGENT_REQUIRED and key not in AGENT_OPTIONAL:
-            raise PolicyLoadError(f"unknown card field {key!r} (expected {sorted([*AGENT_REQUIRED, *AGENT_OPTIONAL])})")
-    for key in AGENT_REQUIRED:
-        if key not in card:
-            raise PolicyLoadError(f"missing card field {key!r}")
-    for key in ("weights_sha256", "card_sha256"):
-        if not _is_sha256(card[key]):
-            raise PolicyLoadError(f"{key}: expected a SHA-256 hex digest, got {card[key]!r}")
-    where = _non_finite(card, "")
-    if where:
-        raise PolicyLoadError(f"{where}: non-finite number (NaN or infinity)")
+    check_card_fields(card, CARD_FORMAT, AGENT_REQUIRED, AGENT_OPTIONAL)
     algo = card["algo"]
     if algo not in RL_ALGOS:
         raise PolicyLoadError(f"algo: expected one of {RL_ALGOS}, got {algo!r}")
