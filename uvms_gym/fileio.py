@@ -19,6 +19,8 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import IO
 
+from .errors import UserInputError
+
 __all__ = [
     "MAX_CONFIG_BYTES",
     "MAX_TASKS_BYTES",
@@ -41,7 +43,9 @@ def _mb(n: int) -> str:
     return f"{n / 2**20:g} MB" if n >= 2**20 else f"{n} bytes"
 
 
-def read_bytes(path: str | os.PathLike, limit: int, what: str = "file", error: type[Exception] = ValueError) -> bytes:
+def read_bytes(
+    path: str | os.PathLike, limit: int, what: str = "file", error: type[Exception] = UserInputError
+) -> bytes:
     """The bytes of the regular file ``path``, at most ``limit`` of them, or ``error`` naming the file.
 
     The file is opened without blocking (a FIFO opens at once) and checked to be a regular file on
@@ -77,7 +81,7 @@ def read_bytes(path: str | os.PathLike, limit: int, what: str = "file", error: t
         os.close(fd)
 
 
-def read_text(path: str | os.PathLike, limit: int, what: str = "file", error: type[Exception] = ValueError) -> str:
+def read_text(path: str | os.PathLike, limit: int, what: str = "file", error: type[Exception] = UserInputError) -> str:
     """:func:`read_bytes` decoded as UTF-8 (``error`` naming the file if it is not UTF-8)."""
     raw = read_bytes(path, limit, what, error)
     try:

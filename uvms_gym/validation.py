@@ -1,8 +1,8 @@
 """Input validation, the package's bottom layer: one place for the checks every layer applies.
 
 User input (spec files, task files, CLI arguments, env options, API arguments) is turned into
-float arrays here, or refused with a ``ValueError`` whose message starts with the name of the bad
-field, so that nothing malformed reaches CasADi, Pinocchio or MuJoCo. Booleans and strings are
+float arrays here, or refused with a :class:`~uvms_gym.errors.UserInputError` (a ``ValueError``)
+whose message starts with the name of the bad field, so that nothing malformed reaches CasADi, Pinocchio or MuJoCo. Booleans and strings are
 not numbers (``True`` or ``"148.5"`` are refused, although numpy would convert them), integers
 too large for a float are refused rather than overflowing, and so are non-finite values.
 Input files are read through :mod:`uvms_gym.fileio` (regular files only, size-capped).
@@ -16,6 +16,7 @@ import sys
 
 import numpy as np
 
+from .errors import UserInputError
 from .fileio import MAX_CONFIG_BYTES, read_text
 
 if sys.version_info >= (3, 11):
@@ -25,6 +26,7 @@ else:  # pragma: no cover
 
 __all__ = [
     "TOLERANCE",
+    "UserInputError",
     "MAX_MAGNITUDE",
     "as_numbers",
     "check_vector",
@@ -64,27 +66,27 @@ def as_numbers(value, name: str, expected: str = "numbers") -> np.ndarray:
     """
     if isinstance(value, np.ndarray):
         if value.dtype.kind not in "iuf":
-            raise ValueError(f"{name}: expected {expected}, got an array of {value.dtype}")
+            raise UserInputError(f"{name}: expected {expected}, got an array of {value.dtype}")
         with np.errstate(over="raise"):
             try:
                 return value.astype(float)
             except FloatingPointError:
-                raise ValueError(f"{name}: value beyond the float range") from None
+                raise UserInputError(f"{name}: value beyond the float range") from None
     stack = [(value, 0)]
     while stack:  # iterative, so 100k-deep nesting cannot exhaust the recursion limit
         x, depth = stack.pop()
         if isinstance(x, (list, tuple)):
             if depth >= 32:
-                raise ValueError(f"{name}: expected {expected}, got lists nested more than 32 deep")
+                raise UserInputError(f"{name}: expected {expected}, got lists nested more than 32 deep")
             stack.extend((y, depth + 1) for y in x)
         elif not _is_number(x):
-            raise ValueError(f"{name}: expected {expected}, got {_short(x)}")
+            raise UserInputError(f"{name}: expected {expected}, got {_short(x)}")
     try:
         arr = np.asarray(value, dtype=float)
     except OverflowError:
-        raise ValueError(f"{name}: value beyond the float range") from None
+        raise UserInputError(f"{name}: value beyond the float range") from None
     except (TypeError, ValueError, RecursionError):
-        raise ValueError(f"{name}: expected {expected}, got a ragged {_short(value)}") from None
+        raise UserInputError(f"{name}: expected {expected}, got a ragged {_short(value)}") from None
     return arr
 
 
@@ -108,9 +110,9 @@ def check_vector(value, length: int, name: str) -> np.ndarray:
             return value
     arr = as_numbers(value, name, f"{length} numbers")
     if arr.shape != (length,):
-        raise ValueError(f"{name}: expected shape ({length},), got {arr.shape}")
+        raise UserInputError(f"{name}: expected shape ({length},), got {arr.shape}")
     if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name}: non-finite value in {arr.tolist()}")
+        raise UserInputError(f"{name}: non-finite value in {arr.tolist()}")
     return arr
 
 
@@ -122,15 +124,15 @@ def check_configuration(eta, q, n: int) -> tuple[np.ndarray, np.ndarray]:
 def check_scalar(value, name: str, lo: float = -math.inf, hi: float = math.inf) -> float:
     """A finite real number within [lo, hi] (bool and numeric strings refused), as a float."""
     if not _is_number(value):
-        raise ValueError(f"{name}: expected a number, got {_short(value)}")
+        raise UserInputError(f"{name}: expected a number, got {_short(value)}")
     try:
         x = float(value)
     except OverflowError:
-        raise ValueError(f"{name}: value beyond the float range") from None
+        raise UserInputError(f"{name}: value beyond the float range") from None
     if not math.isfinite(x):
-        raise ValueError(f"{name}: expected a finite number, got {x}")
+        raise UserInputError(f"{name}: expected a finite number, got {x}")
     if not lo <= x <= hi:
-        raise ValueError(f"{name}: expected a number in [{lo:g}, {hi:g}], got {x:g}")
+        raise UserInputError(f"{name}: expected a number in [{lo:g}, {hi:g}], got {x:g}")
     return x
 
 
@@ -139,7 +141,7 @@ def check_axis(axis, name: str) -> np.ndarray:
     a = check_vector(axis, 3, name)
     norm = float(np.linalg.norm(a))
     if norm < 1e-9:
-        raise ValueError(f"{name}: must be non-zero")
+        raise UserInputError(f"{name}: must be non-zero")
     return a / norm
 
 
@@ -159,7 +161,7 @@ def floats(values) -> list[float]:
 
 
 def check_inertia(
-    inertia, name: str, floor: float = 0.0, floor_note: str = "", error: type[ValueError] = ValueError
+    inertia, name: str, floor: float = 0.0, floor_note: str = "", error: type[ValueError] = UserInputError
 ) -> np.ndarray:
     """The ascending principal moments of a 3x3 inertia about a centre of mass, or ``error`` naming ``name``.
 
@@ -190,7 +192,7 @@ def _g(values) -> str:
     return "[" + ", ".join(f"{float(v):.4g}" for v in values) + "]"
 
 
-def parse_toml(text: str, source: str, error: type[ValueError] = ValueError) -> dict:
+def parse_toml(text: str, source: str, error: type[ValueError] = UserInputError) -> dict:
     """``tomllib.loads(text)``, or one-line ``error`` naming ``source`` for anything it refuses.
 
     Beyond malformed TOML that is arrays or inline tables nested deeper than tomllib's recursion
@@ -214,7 +216,7 @@ def parse_toml(text: str, source: str, error: type[ValueError] = ValueError) -> 
     return data
 
 
-def read_toml_table(path, table: str, what: str, error: type[ValueError] = ValueError) -> dict:
+def read_toml_table(path, table: str, what: str, error: type[ValueError] = UserInputError) -> dict:
     """The one ``[table]`` of a TOML file (a scene, a task distribution), or ``error`` naming the problem.
 
     ``what`` names the file's kind in the messages ("scene", "distribution"). The file must be a
