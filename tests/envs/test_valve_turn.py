@@ -23,7 +23,7 @@ def scripted(obs, info, env):
     step = env.unwrapped.controller.step_size
     if not info["grasped"]:
         eta = env.unwrapped.sim.state()[0]
-        want = eta[:3] + obs[23:26]  # the handle-minus-EE vector
+        want = eta[:3] + obs[env.unwrapped.observation_structure["handle_minus_ee"]]
         a[:3] = np.clip((want - info["setpoint"][:3]) / step[:3], -1, 1)
     else:
         a[7] = np.clip((info["target_angle"] + 0.1 - info["setpoint"][7]) / step[7], -1, 1)
@@ -339,7 +339,8 @@ def test_options_set_target_current_and_offset(torque_env):
     )
     assert info["target_angle"] == -1.0 and info["ee_distance"] == pytest.approx(0.2, abs=1e-9)
     assert np.allclose(torque_env.sim.current, [0.1, 0, 0], atol=0.2)
-    assert obs[29] == pytest.approx(-1.0 / math.pi, abs=1e-6)
+    (err,) = obs[torque_env.observation_structure["angle_error"]]
+    assert err == pytest.approx(-1.0 / math.pi, abs=1e-6)
 
 
 # ---------------------------------------------------------------------------------- rendering

@@ -60,32 +60,35 @@ def test_observation_table(v1):
     assert ValveTurnV1Env(observe_current=False).observation_space.shape == (31 + 2 * (n - 4) + 4 + n,)
     obs, _ = v1.reset(seed=4)
     rng = np.random.default_rng(0)
+    part = task.observation_structure
     for k in range(40):
         obs, *_ = v1.step(rng.uniform(-1, 1, 4 + n).astype(np.float32))
+        o = {name: obs[s].astype(float) for name, s in part.items()}
         eta, q, zeta = sim.state()
         d = sim.data
-        i = 15 + 2 * n
         mid, half = task.workspace.mean(axis=1), 0.5 * np.diff(task.workspace, axis=1).ravel()
-        np.testing.assert_allclose(obs[0:3], (eta[:3] - mid) / half, atol=1e-6)
+        np.testing.assert_allclose(o["vehicle_position"], (eta[:3] - mid) / half, atol=1e-6)
         R = d.xmat[sim.body_vehicle].reshape(3, 3)
         yaw = math.atan2(R[1, 0], R[0, 0])
-        np.testing.assert_allclose(obs[7:9], [math.sin(yaw), math.cos(yaw)], atol=1e-6)
+        np.testing.assert_allclose(o["attitude_sincos"][4:], [math.sin(yaw), math.cos(yaw)], atol=1e-6)
         np.testing.assert_allclose(
-            obs[15 : 15 + n],
+            o["joint_angles"],
             np.clip((q - (task.q_hi + task.q_lo) / 2) / ((task.q_hi - task.q_lo) / 2), -1, 1),
             atol=1e-6,
         )
-        np.testing.assert_allclose(obs[i : i + 3], np.clip(task.handle - d.site_xpos[sim.site_ee], -1, 1), atol=1e-6)
-        assert obs[i + 6] == pytest.approx((task.target - sim.valve_angle) / math.pi, abs=1e-6)
-        assert obs[i + 7] == float(sim.grasped)
+        np.testing.assert_allclose(
+            o["handle_minus_ee"], np.clip(task.handle - d.site_xpos[sim.site_ee], -1, 1), atol=1e-6
+        )
+        assert o["angle_error"][0] == pytest.approx((task.target - sim.valve_angle) / math.pi, abs=1e-6)
+        assert o["grasp"][0] == float(sim.grasped)
         # The controller's state, from the observation and the configuration.
         sp = ctl.setpoint
-        off = obs[i + 8 : i + 12 + n].astype(float)
-        np.testing.assert_allclose(eta[:3] + 0.6 * off[:3], sp[:3], atol=1e-6)
-        assert _wrap(yaw + off[3] - sp[3]) == pytest.approx(0.0, abs=1e-6)
-        np.testing.assert_allclose(q + off[4:] * (task.q_hi - task.q_lo), sp[4:], atol=1e-5)
+        np.testing.assert_allclose(eta[:3] + 0.6 * o["position_setpoint_offset"], sp[:3], atol=1e-6)
+        assert _wrap(yaw + o["yaw_setpoint_offset"][0] - sp[3]) == pytest.approx(0.0, abs=1e-6)
+        np.testing.assert_allclose(q + o["joint_setpoint_offsets"] * (task.q_hi - task.q_lo), sp[4:], atol=1e-5)
+        off = np.concatenate([o["position_setpoint_offset"], o["yaw_setpoint_offset"], o["joint_setpoint_offsets"]])
         assert np.all(np.abs(off) < 1.0), k  # never clipped: the offset is exact
-        np.testing.assert_allclose(obs[-3:], np.clip(2 * R.T @ sim.current, -1, 1), atol=1e-6)
+        np.testing.assert_allclose(o["current"], np.clip(2 * R.T @ sim.current, -1, 1), atol=1e-6)
 
 
 def test_the_observation_determines_the_next_command(v1):

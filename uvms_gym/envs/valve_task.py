@@ -42,6 +42,14 @@ MAX_CURRENT_SIGMA = 1.0  # m/s, the OU variation's stationary standard deviation
 MAX_TARGET_ANGLE = 4 * math.pi  # rad, |target_angle| (two full turns either way)
 
 
+def _slices(fields: list[tuple[str, int]]) -> dict[str, slice]:
+    out, start = {}, 0
+    for name, size in fields:
+        out[name] = slice(start, start + size)
+        start += size
+    return out
+
+
 @dataclass
 class StepEvents:
     """What happened in one env step (computed once in :meth:`ValveTask.after_step`)."""
@@ -63,6 +71,9 @@ class ValveTask:
     """ValveTurn-v0's task; parameters as the env's kwargs of the same names (validated by the env).
 
     Episode state: the target angle, the current's mean and OU deviation, the previous angle error.
+    ``observation_structure`` maps each named part of the observation (``"vehicle_position"``,
+    ``"handle_minus_ee"``, ``"grasp"``, ``"current"``, ...) to its slice of the vector, for this
+    spec's n joints, the control mode and ``observe_current``.
     """
 
     version = 0
@@ -90,8 +101,10 @@ class ValveTask:
         observe_current: bool,
         workspace: np.ndarray,
         weights: dict[str, float],
+        control: str = "torque",
     ):
         spec = sim.spec
+        self.control = control
         self.n, self.p = spec.n_joints, spec.n_thrusters
         self.start_eta, self.start_q = start
         self.target_angle_default = float(target_angle)
@@ -120,9 +133,28 @@ class ValveTask:
         self.current_dev = np.zeros(3)
         self.target = self.target_angle_default
         self.prev_err = 0.0
+        self.observation_structure: dict[str, slice] = _slices(self.observation_fields())
+        self.observation_size = sum(size for _, size in self.observation_fields())
 
-    def observation_size(self, control: str) -> int:
-        return 34 + 2 * (self.n - 4) - (0 if self.observe_current else 3)
+    def observation_fields(self) -> list[tuple[str, int]]:
+        """The observation's named parts and their lengths, in order (``observation_structure`` slices them)."""
+        n = self.n
+        fields = [
+            ("vehicle_position", 3),
+            ("attitude_sincos", 6),
+            ("body_velocity", 6),
+            ("joint_angles", n),
+            ("joint_velocities", n),
+            ("handle_minus_ee", 3),
+            ("valve_angle_sincos_rate", 3),
+            ("angle_error", 1),
+            ("grasp", 1),
+        ]
+        return fields + self.setpoint_fields() + ([("current", 3)] if self.observe_current else [])
+
+    def setpoint_fields(self) -> list[tuple[str, int]]:
+        """v0 does not observe the set-point."""
+        return []
 
     # ----------------------------------------------------------------------------- episode
     def initialize_episode(
@@ -356,8 +388,11 @@ class ValveTaskV1(ValveTask):
             + (w["grasp_bonus"] if grasped else 0.0)
         )
 
-    def observation_size(self, control: str) -> int:
-        return super().observation_size(control) + (4 + self.n if control == "setpoint" else 0)
+    def setpoint_fields(self) -> list[tuple[str, int]]:
+        """The set-point offset, observed in set-point mode only."""
+        if self.control != "setpoint":
+            return []
+        return [("position_setpoint_offset", 3), ("yaw_setpoint_offset", 1), ("joint_setpoint_offsets", self.n)]
 
     def initialize_episode(self, sim, rng, options):
         eta, q = super().initialize_episode(sim, rng, options)

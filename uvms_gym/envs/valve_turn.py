@@ -160,6 +160,11 @@ class ValveTurnEnv(gym.Env):
     | 30 | grasp flag (1 when the weld is active) | 1 |
     | 31-33 | water current in {V} (an ideal current estimate; left out with ``observe_current=False``) | 0.5 m/s |
 
+    ``env.observation_structure`` (the task's) maps the names ``vehicle_position``,
+    ``attitude_sincos``, ``body_velocity``, ``joint_angles``, ``joint_velocities``,
+    ``handle_minus_ee``, ``valve_angle_sincos_rate``, ``angle_error``, ``grasp`` and ``current``
+    to their slices of the observation.
+
     ## Rewards
 
     Per env step, with e = target_angle - valve_angle:
@@ -372,6 +377,7 @@ class ValveTurnEnv(gym.Env):
             observe_current=bool(observe_current),
             workspace=box,
             weights={k: float(v) for k, v in weights.items()},
+            control=control,
         )
         sim.set_state(*start)  # the controller's gain bounds use the inertia at the start configuration
         self.controller = SetpointController(sim, step, hold=self.dt)
@@ -380,7 +386,7 @@ class ValveTurnEnv(gym.Env):
         self.action_space = spaces.Box(
             -1.0, 1.0, shape=(nu if control == "torque" else self.controller.size,), dtype=np.float32
         )
-        size = self.task.observation_size(control)
+        size = self.task.observation_size
         self.observation_space = spaces.Box(-1.0, 1.0, shape=(size,), dtype=np.float32)
         self._ctrl_lo, self._ctrl_hi = sim.ctrl_lo.copy(), sim.ctrl_hi.copy()
         self._nact = self.action_space.shape[0]
@@ -419,6 +425,11 @@ class ValveTurnEnv(gym.Env):
     @property
     def workspace(self) -> np.ndarray:
         return self.task.workspace
+
+    @property
+    def observation_structure(self) -> dict[str, slice]:
+        """Name -> slice of the observation vector (:attr:`ValveTask.observation_structure`)."""
+        return self.task.observation_structure
 
     @property
     def _target(self) -> float:  # read by uvms_gym.control.intervention

@@ -69,6 +69,10 @@ class ValveTurnV1Env(ValveTurnEnv):
     | 35-38 | set-point mode only: joint set-points minus joint angles | joint range |
     | last 3 | water current in {V} (left out with ``observe_current=False``) | 0.5 m/s |
 
+    ``env.observation_structure`` maps each row's name to its slice for any n, control mode and
+    ``observe_current``: v0's names plus ``position_setpoint_offset``, ``yaw_setpoint_offset``
+    and ``joint_setpoint_offsets`` (set-point mode).
+
     The set-point offset is the controller's whole state (``controller.setpoint`` minus the
     configuration; the controller keeps it within 0.3 m / 0.5 rad, so it is not clipped): with
     it, the observation determines the next actuator command, so the MDP is Markov in
