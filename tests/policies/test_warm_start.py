@@ -11,9 +11,10 @@ import torch
 import uvms_gym  # noqa: F401
 from uvms_gym.optim import HoverProblem, verify
 from uvms_gym.policies import NearestNeighbourStart, PolicyLoadError, WarmStart
+from uvms_gym.policies.agent import export_actor
 from uvms_gym.policies.warm_start import card_sha256, spec_record
 from uvms_gym.tasks import sample_tasks
-from uvms_gym.train.policy import _deterministic, _make_model, export_actor, load_hyperparams
+from uvms_gym.train.policy import _deterministic, load_hyperparams, make_model
 
 
 @pytest.fixture(scope="module")
@@ -24,7 +25,7 @@ def env():
 @pytest.mark.parametrize("algo", ["td3", "sac", "ppo"])
 def test_exported_actor_matches_sb3(env, algo):
     hp = load_hyperparams(algo)
-    model = _make_model(algo, env, hp, seed=0, log_dir=None)
+    model = make_model(algo, env, hp, seed=0, log_dir=None)
     weights, act, out = export_actor(model, algo)
     sizes = [weights[0][0].shape[1]] + [W.shape[0] for W, _ in weights]
     policy = WarmStart(weights, {"architecture": {"layers": sizes, "activation": act, "output": out}})
@@ -35,7 +36,7 @@ def test_exported_actor_matches_sb3(env, algo):
 
 
 def _tiny_policy(tmp_path, env):
-    model = _make_model("td3", env, load_hyperparams("td3"), seed=1, log_dir=None)
+    model = make_model("td3", env, load_hyperparams("td3"), seed=1, log_dir=None)
     weights, act, out = export_actor(model, "td3")
     sizes = [weights[0][0].shape[1]] + [W.shape[0] for W, _ in weights]
     card = {

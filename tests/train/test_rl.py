@@ -8,7 +8,9 @@ import pytest
 
 import uvms_gym.envs  # noqa: F401
 from uvms_gym.cli import main
-from uvms_gym.train.rl import NumpyAgent, collect_demos, evaluate, export_agent, load_rl_hyperparams, make_expert
+from uvms_gym.policies.agent import NumpyAgent, export_agent
+from uvms_gym.train.expert import collect_demos, make_expert
+from uvms_gym.train.rl import evaluate, load_rl_hyperparams
 
 
 def test_expert_demos_succeed():
@@ -193,7 +195,7 @@ def test_ppo_critic_warmup_keeps_the_clone(tmp_path):
 
 
 def test_merge_keeps_both_runs_with_their_eval_settings_and_the_second_ship(tmp_path):
-    from uvms_gym.train.rl import merge_curves
+    from uvms_gym.train.baselines import merge_curves
 
     def doc(n_demos, freq, episodes, best):
         run = {"algo": "ppo", "seed": 0, "from_scratch": n_demos == 0, "demos": n_demos, "curve": []}

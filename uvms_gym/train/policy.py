@@ -17,7 +17,9 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import UserInputError
 from ..fileio import MAX_CONFIG_BYTES, MAX_DATASET_BYTES, atomic_open, read_bytes, read_text
+from ..policies.agent import export_actor
 from ..policies.nearest import NearestNeighbourStart
 from ..policies.warm_start import WarmStart, spec_record
 from ..provenance import package_commit
@@ -26,7 +28,7 @@ from ..spec import DEFAULT_SPEC, UVMSSpec, load_spec, spec_hash
 from ..tasks import TaskDistribution, get_distribution, parse_tasks
 from .dataset import DatasetError, load_dataset
 
-__all__ = ["ALGOS", "load_hyperparams", "expert_arrays", "train_policy", "export_actor"]
+__all__ = ["ALGOS", "load_hyperparams", "expert_arrays", "train_policy", "behaviour_clone", "make_model"]
 
 ALGOS = ("td3", "sac", "ppo")
 ENV_ID = "uvms_gym/HoverConfig-v1"
@@ -37,7 +39,7 @@ def load_hyperparams(algo: str, path: str | Path | None = None) -> dict:
     import yaml
 
     if algo not in ALGOS:
-        raise ValueError(f"algo: expected one of {ALGOS}, got {algo!r}")
+        raise UserInputError(f"algo: expected one of {ALGOS}, got {algo!r}")
     text = (
         read_text(path, MAX_CONFIG_BYTES, "hyperparameters")
         if path
@@ -45,7 +47,7 @@ def load_hyperparams(algo: str, path: str | Path | None = None) -> dict:
     )
     data = yaml.safe_load(text)
     if not isinstance(data, dict) or ENV_ID not in data:
-        raise ValueError(f"hyperparameters: expected a mapping with the key '{ENV_ID}'")
+        raise UserInputError(f"hyperparameters: expected a mapping with the key '{ENV_ID}'")
     return dict(data[ENV_ID])
 
 
@@ -61,28 +63,6 @@ def expert_arrays(rows: list[dict], env) -> tuple[np.ndarray, np.ndarray, np.nda
         acts.append(a)
         rewards.append(r)
     return np.array(obs, np.float32), np.array(acts, np.float32), np.array(rewards, np.float32)
-
-
-def _linear_layers(model, algo: str):
-    import torch.nn as nn
-
-    if algo == "td3":
-        modules, act, out = list(model.actor.mu), "relu", "tanh"
-    elif algo == "sac":
-        modules, act, out = [*model.actor.latent_pi, model.actor.mu], "relu", "tanh"
-    else:
-        modules, act, out = [*model.policy.mlp_extractor.policy_net, model.policy.action_net], "relu", "clip"
-    return [m for m in modules if isinstance(m, nn.Linear)], act, out
-
-
-def export_actor(model, algo: str) -> tuple[list[tuple[np.ndarray, np.ndarray]], str, str]:
-    """The actor's deterministic map as numpy (W, b) layers, hidden activation and output squashing."""
-    layers, act, out = _linear_layers(model, algo)
-    weights = [
-        (m.weight.detach().cpu().numpy().astype(np.float64), m.bias.detach().cpu().numpy().astype(np.float64))
-        for m in layers
-    ]
-    return weights, act, out
 
 
 def _deterministic(model, algo: str, obs_t):
@@ -121,7 +101,7 @@ def behaviour_clone(model, algo, obs, acts, epochs, batch_size, lr, seed) -> lis
     return losses
 
 
-def _make_model(algo: str, env, hp: dict, seed: int, log_dir: str | None):
+def make_model(algo: str, env, hp: dict, seed: int, log_dir: str | None):
     """An SB3 model from rl-zoo3-style hyperparameters (``bc``, ``noise_*`` and ``vf_warmup_steps`` are ours)."""
     import torch.nn as nn
     from stable_baselines3 import PPO, SAC, TD3
@@ -187,7 +167,7 @@ def train_policy(
 
     Raises:
         DatasetError: ``bc_data`` was made for another spec, distribution or scene than given.
-        ValueError: a bad argument (named).
+        UserInputError: a bad argument (named).
     """
     import gymnasium as gym
     import torch
@@ -202,7 +182,7 @@ def train_policy(
     hp = load_hyperparams(algo, hyperparams)
     steps = hp.get("n_timesteps", 20000) if steps is None else steps
     if isinstance(steps, bool) or not isinstance(steps, int) or steps < 0:
-        raise ValueError(f"steps: expected a non-negative integer (0: behaviour cloning only), got {steps!r}")
+        raise UserInputError(f"steps: expected a non-negative integer (0: behaviour cloning only), got {steps!r}")
     spec_obj = spec if isinstance(spec, UVMSSpec) else load_spec(spec)
     rows = load_dataset(bc_data) if bc_data else []
     made = rows[0]["settings"] if rows else {}
@@ -218,7 +198,7 @@ def train_policy(
         log_dir = str(out / "tb")
     except ImportError:
         log_dir = None
-    model = _make_model(algo, env, hp, seed, log_dir)
+    model = make_model(algo, env, hp, seed, log_dir)
 
     card: dict = {
         "env": ENV_ID,
@@ -371,7 +351,7 @@ def _platform(spec: UVMSSpec, distribution, scene, made: dict, bc_data) -> tuple
     made_scene = (scene_from_dict(made["scene"]) if "scene" in made else VALVE_PANEL) if made else None
     scene_obj = get_scene(scene) if scene is not None else made_scene or VALVE_PANEL
     if scene_obj is None:
-        raise ValueError("scene: expected a scene name, a TOML file or a Scene, got None")
+        raise UserInputError("scene: expected a scene name, a TOML file or a Scene, got None")
     if made_scene is not None and scene_obj != made_scene:
         raise DatasetError(
             f"train: {bc_data} was made in scene {made_scene.name!r}, not {scene_obj.name!r} "
