@@ -234,8 +234,6 @@ def export_agent(model, algo: str, path: str | Path, card_extra: dict | None = N
     The card is validated (:func:`validate_agent_card`) before anything is written, and both files
     are written atomically, so what is written is what :meth:`NumpyAgent.load` accepts.
     """
-    from .policy import export_actor
-
     weights, act, out_fn = export_actor(model, algo)
     path = Path(path).with_suffix("")
     arrays = {}
