@@ -13,7 +13,8 @@ import pytest
 from uvms_gym.cli import main
 from uvms_gym.optim import HoverProblem
 from uvms_gym.policies import NearestNeighbourStart, PolicyLoadError, WarmStart
-from uvms_gym.policies.warm_start import card_sha256, read_card, spec_record
+from uvms_gym.policies.card import card_sha256
+from uvms_gym.policies.warm_start import read_card, spec_record
 from uvms_gym.scene import VALVE_PANEL, scene_from_dict
 from uvms_gym.spec import spec_hash
 from uvms_gym.tasks import DEFAULT_DISTRIBUTION, get_distribution, sample_tasks

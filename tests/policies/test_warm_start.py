@@ -12,7 +12,8 @@ import uvms_gym  # noqa: F401
 from uvms_gym.optim import HoverProblem, verify
 from uvms_gym.policies import NearestNeighbourStart, PolicyLoadError, WarmStart
 from uvms_gym.policies.agent import export_actor
-from uvms_gym.policies.warm_start import card_sha256, spec_record
+from uvms_gym.policies.card import card_sha256
+from uvms_gym.policies.warm_start import spec_record
 from uvms_gym.tasks import sample_tasks
 from uvms_gym.train.policy import _deterministic, load_hyperparams, make_model
 

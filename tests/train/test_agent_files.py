@@ -21,7 +21,7 @@ import torch
 import uvms_gym.envs  # noqa: F401
 from uvms_gym.cli import main
 from uvms_gym.policies.agent import NumpyAgent, export_agent
-from uvms_gym.policies.warm_start import PolicyLoadError
+from uvms_gym.policies.card import PolicyLoadError
 from uvms_gym.train.rl import _resolve_agent, evaluate
 
 ENV = "uvms_gym/ValveTurn-v1"

@@ -20,23 +20,23 @@ import numpy as np
 
 from ..errors import UserInputError
 from ..fileio import MAX_CONFIG_BYTES, atomic_write
-from .warm_start import (
+from .card import (
     MAX_LAYERS,
     MAX_NPZ_BYTES,
     MAX_WIDTH,
     PolicyLoadError,
-    _is_int,
-    _is_number,
-    _read_bounded,
     card_sha256,
     check_activations,
     check_card_fields,
     check_file_name,
     check_layers,
-    mlp_forward,
+    is_int,
+    is_number,
     parse_card_json,
+    read_bounded,
     read_npz,
 )
+from .warm_start import mlp_forward
 
 __all__ = [
     "RL_ALGOS",
@@ -143,13 +143,13 @@ def _env_parameters(env_id: str) -> set[str] | None:
 
 
 def _json_value_ok(v, depth: int = 0) -> bool:
-    if v is None or isinstance(v, (str, bool)) or _is_number(v):
+    if v is None or isinstance(v, (str, bool)) or is_number(v):
         return True
     return isinstance(v, list) and depth < 3 and all(_json_value_ok(x, depth + 1) for x in v)
 
 
 def validate_agent_card(card) -> list[int]:
-    """Check every field of an agent card (as :func:`~uvms_gym.policies.warm_start.validate_card`
+    """Check every field of an agent card (as :func:`~uvms_gym.policies.card.validate_card`
     checks a warm-start card); returns the layer widths (input, hidden..., output).
 
     Raises:
@@ -170,7 +170,7 @@ def validate_agent_card(card) -> list[int]:
     if not isinstance(layers, list) or not 1 <= len(layers) <= MAX_LAYERS:
         raise PolicyLoadError(f"architecture.layers: expected a list of 1 to {MAX_LAYERS} [out, in] shapes")
     for i, shape in enumerate(layers):
-        if not (isinstance(shape, list) and len(shape) == 2 and all(_is_int(n) for n in shape)):
+        if not (isinstance(shape, list) and len(shape) == 2 and all(is_int(n) for n in shape)):
             raise PolicyLoadError(f"architecture.layers[{i}]: expected an [out, in] pair of integers, got {shape!r}")
         if not all(1 <= n <= MAX_WIDTH for n in shape):
             raise PolicyLoadError(
@@ -276,7 +276,7 @@ class NumpyAgent:
         Nothing is trusted before it is checked: the card's size and nesting, every field
         (:func:`validate_agent_card`), its own SHA-256; the weights file's size and SHA-256, and
         each array's declared dtype (float32 / float64 only) and shape before it is read
-        (:func:`~uvms_gym.policies.warm_start.read_npz`); the card's ``env_kwargs`` through the
+        (:func:`~uvms_gym.policies.card.read_npz`); the card's ``env_kwargs`` through the
         env's own range checks. With ``env``, the input and output widths must be its
         observation and action sizes. Nothing is unpickled.
 
@@ -286,7 +286,7 @@ class NumpyAgent:
         if str(path) == "shipped":
             path = Path(str(resources.files("uvms_gym") / "data" / "policies" / f"{SHIPPED_AGENT}.json"))
         path = Path(path)
-        raw = _read_bounded(path, MAX_CONFIG_BYTES, "agent card")
+        raw = read_bounded(path, MAX_CONFIG_BYTES, "agent card")
         card = parse_card_json(raw, f"agent: {path}", "agent card")
         try:
             sizes = validate_agent_card(card)
@@ -295,7 +295,7 @@ class NumpyAgent:
         if card_sha256(card) != card["card_sha256"]:
             raise PolicyLoadError(f"agent: {path}: the card does not match its card_sha256 (edited or corrupted)")
         npz = path.with_name(card["weights_file"])
-        raw = _read_bounded(npz, MAX_NPZ_BYTES, "agent weights file")
+        raw = read_bounded(npz, MAX_NPZ_BYTES, "agent weights file")
         if hashlib.sha256(raw).hexdigest() != card["weights_sha256"]:
             raise PolicyLoadError(f"agent: {npz}: the weights do not match the card's weights_sha256")
         expected = {}

@@ -18,17 +18,8 @@ import numpy as np
 from ..fileio import atomic_write
 from ..spec import UVMSSpec, load_spec
 from ..tasks import Task
-from .warm_start import (
-    MAX_NPZ_BYTES,
-    PolicyLoadError,
-    _policy_paths,
-    _read_bounded,
-    check_spec,
-    decoder_for,
-    policy_for_spec,
-    read_card,
-    read_npz,
-)
+from .card import MAX_NPZ_BYTES, PolicyLoadError, read_bounded, read_npz
+from .warm_start import check_spec, decoder_for, policy_for_spec, policy_paths, read_card
 
 __all__ = ["NearestNeighbourStart"]
 
@@ -55,7 +46,7 @@ class NearestNeighbourStart:
         env settings and task box. A bare ``.npz`` is checked against ``sha256`` when given; it
         records no spec, so it is refused when ``spec`` is given. With ``spec``, ``"default"`` is the
         memory of the shipped policy for it, and a policy trained for another spec is refused. Either way the archive's members, dtypes and declared sizes are checked before
-        anything is decompressed (:func:`~uvms_gym.policies.warm_start.read_npz`), and the values
+        anything is decompressed (:func:`~uvms_gym.policies.card.read_npz`), and the values
         must be finite with actions in [-1, 1].
 
         Raises:
@@ -68,7 +59,7 @@ class NearestNeighbourStart:
             if str(path) == "default":
                 path = policy_for_spec(spec)
         if str(path) == "default" or Path(path).suffix != ".npz":
-            card_path = _policy_paths(path)[1]
+            card_path = policy_paths(path)[1]
             card = read_card(path)
             if "expert_memory" not in card:
                 raise PolicyLoadError(f"{card_path}: the policy card records no expert_memory hash")
@@ -81,7 +72,7 @@ class NearestNeighbourStart:
                 "load it through its policy card (the stem or .json)"
             )
         path = Path(path)
-        raw = _read_bounded(path, MAX_NPZ_BYTES, "nearest-neighbour memory")
+        raw = read_bounded(path, MAX_NPZ_BYTES, "nearest-neighbour memory")
         if sha256 is not None and hashlib.sha256(raw).hexdigest() != sha256:
             raise PolicyLoadError(
                 f"{path}: SHA-256 does not match the one recorded for it: corrupted or swapped memory"

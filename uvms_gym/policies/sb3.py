@@ -16,7 +16,7 @@ from pathlib import Path
 
 from ..fileio import MAX_CONFIG_BYTES, read_bytes
 from .agent import check_sizes
-from .warm_start import MAX_LAYERS, MAX_NPZ_BYTES, PolicyLoadError, parse_card_json
+from .card import MAX_LAYERS, MAX_NPZ_BYTES, PolicyLoadError, parse_card_json
 
 __all__ = ["load_sb3_agent"]
 
