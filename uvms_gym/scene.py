@@ -16,12 +16,13 @@ import math
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
+from .errors import UserInputError
 from .validation import check_scalar, read_toml_table
 
 __all__ = ["Scene", "SceneError", "VALVE_PANEL", "get_scene", "load_scene", "scene_from_dict", "scene_names"]
 
 
-class SceneError(ValueError):
+class SceneError(UserInputError):
     """A scene file or table is malformed; the message names the key."""
 
 
@@ -128,7 +129,7 @@ def get_scene(scene: str | Path | Scene | None) -> Scene | None:
     ):
         return load_scene(scene)
     if not isinstance(scene, str):
-        raise ValueError(f"scene: expected a name, a TOML path, a Scene or None, got {type(scene).__name__}")
+        raise UserInputError(f"scene: expected a name, a TOML path, a Scene or None, got {type(scene).__name__}")
     if scene in _SCENES:
         return _SCENES[scene]
     shipped = _shipped()
@@ -137,4 +138,4 @@ def get_scene(scene: str | Path | Scene | None) -> Scene | None:
     if _on_disk(scene, Path.exists):  # a FIFO, a device, a directory: load_scene says it is not a regular file
         return load_scene(scene)
     shown = scene if len(scene) <= 80 else scene[:77] + "..."
-    raise ValueError(f"scene: unknown scene '{shown}' (expected one of {scene_names()}, a TOML file or None)")
+    raise UserInputError(f"scene: unknown scene '{shown}' (expected one of {scene_names()}, a TOML file or None)")

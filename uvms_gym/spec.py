@@ -19,8 +19,9 @@ from pathlib import Path
 
 import numpy as np
 
+from .errors import UserInputError
 from .fileio import MAX_CONFIG_BYTES, read_text
-from .urdf import UrdfError, parse_urdf
+from .urdf_arm import is_urdf_arm, urdf_arm
 from .validation import MAX_MAGNITUDE, as_numbers, check_inertia, parse_toml
 
 __all__ = [
@@ -40,7 +41,7 @@ __all__ = [
 DEFAULT_SPEC = "girona500_arm5e"  # the shipped default: Girona500 AUV + ECA ARM 5E Micro
 
 
-class SpecError(ValueError):
+class SpecError(UserInputError):
     """A UVMS spec is malformed; the message names the key."""
 
 
@@ -92,21 +93,6 @@ _SCHEMA: dict[str, dict[str, tuple]] = {
         "base_volume": (),
     },
 }
-# An arm given as a URDF: these keys replace the DH rows and the link tables (see _urdf_arm).
-_URDF_KEYS = {"urdf", "base_link", "tip_link"}
-_URDF_ARM: dict[str, tuple] = {
-    "mount_translation": (3,),
-    "mount_rpy": (3,),
-    "ee_translation": (3,),
-    "ee_rpy": (3,),
-    "joint_lower": ("n",),
-    "joint_upper": ("n",),
-    "torque_limits": ("n",),
-    "link_radius": ("n",),
-    "joint_damping": ("n",),
-}
-_URDF_OPTIONAL = {"joint_lower", "joint_upper", "torque_limits", "link_radius"}
-_DEFAULT_LINK_RADIUS = 0.03  # m, visual capsules of a URDF arm without link_radius
 # MAX_MAGNITUDE (from .validation): no physical quantity of a UVMS comes near it; larger is a typo.
 # The lightest arm body, as a fraction of the vehicle's mass, and the smallest principal moment of a
 # moving arm body's inertia, as a fraction of the vehicle's inertia scale (vehicle.mass x the
@@ -416,113 +402,8 @@ def _as_array(section: str, key: str, value, shape: tuple, dims: dict[str, int])
     return arr
 
 
-def _urdf_arm(table: dict, base_dir: Path | None) -> tuple[dict, Chain, list[str]]:
-    """The ``[arm]`` table of a URDF arm: its spec keys, the chain parsed from the file and a label
-    per moving body (for the messages of :func:`_check_bodies`)."""
-    for key in table:
-        if key not in _URDF_ARM and key not in _URDF_KEYS and key != "link_volume":
-            raise SpecError(
-                f"unknown key 'arm.{key}' for a URDF arm (expected one of {sorted([*_URDF_ARM, *_URDF_KEYS, 'link_volume'])})"
-            )
-    for key in (*sorted(_URDF_KEYS), "link_volume"):
-        if key not in table:
-            raise SpecError(
-                f"missing required key 'arm.{key}' (a URDF arm needs urdf, base_link, tip_link, link_volume)"
-            )
-    for key in _URDF_KEYS:
-        if not isinstance(table[key], str) or not table[key]:
-            raise SpecError(f"arm.{key}: expected a non-empty string, got {table[key]!r}")
-    path = Path(table["urdf"])
-    if not path.is_absolute():
-        path = (base_dir if base_dir is not None else Path.cwd()) / path
-    try:
-        text = read_text(path, MAX_CONFIG_BYTES, "URDF file", SpecError)
-    except SpecError as exc:
-        raise SpecError(f"arm.urdf: {exc}") from None
-    try:
-        parsed = parse_urdf(text, table["base_link"], table["tip_link"], source=path.name)
-    except UrdfError as exc:
-        raise SpecError(f"arm.urdf: {exc}") from None
-    n = len(parsed.joint_names)
-    dims = {"n": n}
-    ar: dict = {}
-    for key, shape in _URDF_ARM.items():
-        if key in table:
-            arr = _as_array("arm", key, table[key], shape, dims)
-            ar[key] = arr
-        elif key not in _URDF_OPTIONAL:
-            raise SpecError(f"missing required key 'arm.{key}'")
-    ar.setdefault("joint_lower", parsed.lower.copy())
-    ar.setdefault("joint_upper", parsed.upper.copy())
-    ar.setdefault("link_radius", np.full(n, _DEFAULT_LINK_RADIUS))
-    if "torque_limits" not in ar:
-        missing = [parsed.joint_names[i] for i in range(n) if not parsed.effort[i] > 0]
-        if missing:
-            raise SpecError(
-                f"arm.torque_limits: missing, and the URDF gives no positive effort for joint '{missing[0]}'"
-            )
-        ar["torque_limits"] = parsed.effort.copy()
-
-    volumes = table["link_volume"]
-    if not isinstance(volumes, dict):
-        raise SpecError("arm.link_volume: a URDF arm needs a table keyed by link name ([arm.link_volume])")
-    known = {name for body in (parsed.base, *parsed.bodies) for name in body.links}
-    for name in volumes:
-        if name not in known:
-            raise SpecError(f"arm.link_volume.{name}: no such link between base_link and tip_link")
-
-    def body_volume(body) -> tuple[float, np.ndarray]:
-        total, moment = 0.0, np.zeros(3)
-        for name, mass, com in zip(body.links, body.masses, body.coms, strict=True):
-            if name not in volumes:
-                if mass > 0:
-                    raise SpecError(f"arm.link_volume.{name}: missing (link '{name}' has mass {mass:g} kg)")
-                continue
-            vol = float(_as_array("arm", f"link_volume.{name}", volumes[name], (), {}))
-            if vol < 0:
-                raise SpecError(f"arm.link_volume.{name}: must be non-negative, got {vol}")
-            total += vol
-            moment += vol * com  # each link's CB at its CoM (URDF has no buoyancy)
-        return total, (moment / total if total > 0 else body.com.copy())
-
-    masses, vols, cobs = [], [], []
-    for i, body in enumerate(parsed.bodies):
-        if body.mass <= 0:
-            raise SpecError(f"arm.urdf: link '{body.links[0]}' (moved by joint '{parsed.joint_names[i]}') has no mass")
-        v, c = body_volume(body)
-        masses.append(body.mass)
-        vols.append(v)
-        cobs.append(c)
-    base_v, base_c = body_volume(parsed.base)
-    ar["link_mass"], ar["link_volume"] = np.array(masses), np.array(vols)
-    after = np.array([*parsed.origin[1:], parsed.tip])
-    chain = Chain(
-        origin0=parsed.origin[0].copy(),
-        axis=parsed.axis.copy(),
-        offset=np.zeros(n),
-        after=after,
-        com=np.array([b.com for b in parsed.bodies]),
-        cob=np.array(cobs),
-        inertia=np.array([b.inertia for b in parsed.bodies]),
-        base_mass=parsed.base.mass,
-        base_com=parsed.base.com.copy(),
-        base_inertia=parsed.base.inertia.copy(),
-        base_volume=base_v,
-        base_cob=base_c,
-        joint_names=parsed.joint_names,
-    )
-    labels = [
-        f"link '{b.links[0]}' (moved by joint '{j}')" for b, j in zip(parsed.bodies, parsed.joint_names, strict=True)
-    ]
-    return ar, chain, labels
-
-
-def spec_from_dict(data: dict, source: str = "", base_dir: str | Path | None = None) -> UVMSSpec:
-    """Validate a parsed spec mapping and build a :class:`UVMSSpec`.
-
-    ``base_dir``: where a relative ``arm.urdf`` path starts (the spec file's directory; default
-    the working directory).
-    """
+def _check_top_level(data) -> None:
+    """The spec is a table of known sections with a name and a description."""
     if not isinstance(data, dict):
         raise SpecError(f"spec must be a table, got {type(data).__name__}")
     for key in data:
@@ -534,6 +415,26 @@ def spec_from_dict(data: dict, source: str = "", base_dir: str | Path | None = N
         if not isinstance(data[key], typ):
             raise SpecError(f"{key}: expected a string, got {data[key]!r}")
 
+
+def _read_section(section: str, keys: dict[str, tuple], table: dict) -> dict:
+    """The checked entries of one section's table (a DH arm's, for ``arm``)."""
+    for key in table:
+        if key not in keys:
+            raise SpecError(f"unknown key '{section}.{key}' (expected one of {sorted(keys)})")
+    dims: dict[str, int] = {}
+    values: dict = {}
+    for key, shape in keys.items():
+        if key not in table:
+            if (section, key) in _OPTIONAL:
+                continue
+            raise SpecError(f"missing required key '{section}.{key}'")
+        arr = _as_array(section, key, table[key], shape, dims)
+        values[key] = float(arr) if shape == () else arr
+    return values
+
+
+def _read_sections(data: dict, base_dir: str | Path | None) -> tuple[dict, Chain | None, list[str]]:
+    """Every section's checked entries, and for a URDF arm its chain and body labels."""
     values: dict[str, dict[str, np.ndarray]] = {}
     urdf_chain: Chain | None = None
     urdf_labels: list[str] = []
@@ -543,23 +444,15 @@ def spec_from_dict(data: dict, source: str = "", base_dir: str | Path | None = N
             raise SpecError(f"missing required section '[{section}]'")
         if not isinstance(table, dict):
             raise SpecError(f"'{section}' must be a table")
-        if section == "arm" and _URDF_KEYS & set(table):
-            values["arm"], urdf_chain, urdf_labels = _urdf_arm(table, None if base_dir is None else Path(base_dir))
+        if section == "arm" and is_urdf_arm(table):
+            arm = urdf_arm(table, None if base_dir is None else Path(base_dir), _as_array, SpecError)
+            values["arm"], urdf_chain, urdf_labels = arm.values, Chain(**arm.chain), arm.labels
             continue
-        for key in table:
-            if key not in keys:
-                raise SpecError(f"unknown key '{section}.{key}' (expected one of {sorted(keys)})")
-        dims: dict[str, int] = {}
-        values[section] = {}
-        for key, shape in keys.items():
-            if key not in table:
-                if (section, key) in _OPTIONAL:
-                    continue
-                raise SpecError(f"missing required key '{section}.{key}'")
-            arr = _as_array(section, key, table[key], shape, dims)
-            values[section][key] = float(arr) if shape == () else arr
+        values[section] = _read_section(section, keys, table)
+    return values, urdf_chain, urdf_labels
 
-    fl, ve, th, ar = (values[s] for s in ("fluid", "vehicle", "thrusters", "arm"))
+
+def _check_fluid_and_vehicle(fl: dict, ve: dict) -> None:
     for key in ("rho", "g"):
         if fl[key] <= 0:
             raise SpecError(f"fluid.{key}: must be positive, got {fl[key]}")
@@ -576,6 +469,9 @@ def spec_from_dict(data: dict, source: str = "", base_dir: str | Path | None = N
         if not (-math.pi / 2 < lo <= hi < math.pi / 2):
             raise SpecError(f"vehicle.{key}: need -pi/2 < lower <= upper < pi/2, got {ve[key].tolist()}")
 
+
+def _thrusters(th: dict) -> Thrusters:
+    """The thrusters from positions + directions (their TCM computed) or from a TCM, limits checked."""
     has_geometry = "positions" in th or "directions" in th
     if has_geometry:
         for key in ("positions", "directions"):
@@ -599,7 +495,10 @@ def spec_from_dict(data: dict, source: str = "", base_dir: str | Path | None = N
             raise SpecError(f"thrusters.{key}: expected length {p}, got {th[key].shape}")
     if np.any(th["u_min"] >= th["u_max"]):
         raise SpecError("thrusters.u_min: must be below thrusters.u_max for every thruster")
+    return Thrusters(tcm=tcm, u_min=th["u_min"], u_max=th["u_max"], positions=positions, directions=directions)
 
+
+def _check_arm(ar: dict, urdf_chain: Chain | None) -> None:
     if np.any(ar["joint_lower"] >= ar["joint_upper"]):
         raise SpecError("arm.joint_lower: must be below arm.joint_upper for every joint")
     positive = ("link_mass", "torque_limits", "link_radius") + (("link_volume",) if urdf_chain is None else ())
@@ -610,6 +509,20 @@ def spec_from_dict(data: dict, source: str = "", base_dir: str | Path | None = N
         raise SpecError(f"arm.joint_damping: must be non-negative, got {ar['joint_damping'].tolist()}")
     if urdf_chain is None:
         _check_dh_links(ar)
+
+
+def spec_from_dict(data: dict, source: str = "", base_dir: str | Path | None = None) -> UVMSSpec:
+    """Validate a parsed spec mapping and build a :class:`UVMSSpec`.
+
+    ``base_dir``: where a relative ``arm.urdf`` path starts (the spec file's directory; default
+    the working directory).
+    """
+    _check_top_level(data)
+    values, urdf_chain, urdf_labels = _read_sections(data, base_dir)
+    fl, ve, th, ar = (values[s] for s in ("fluid", "vehicle", "thrusters", "arm"))
+    _check_fluid_and_vehicle(fl, ve)
+    thrusters = _thrusters(th)
+    _check_arm(ar, urdf_chain)
     _check_bodies(ve, ar, urdf_chain, urdf_labels)
 
     return UVMSSpec(
@@ -617,7 +530,7 @@ def spec_from_dict(data: dict, source: str = "", base_dir: str | Path | None = N
         description=data["description"],
         fluid=Fluid(**fl),
         vehicle=Vehicle(**ve),
-        thrusters=Thrusters(tcm=tcm, u_min=th["u_min"], u_max=th["u_max"], positions=positions, directions=directions),
+        thrusters=thrusters,
         arm=Arm(**ar, urdf_chain=urdf_chain),
         source=source,
     )

@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .errors import UserInputError
 from .fileio import MAX_TASKS_BYTES, atomic_write, read_text
 from .validation import check_axis, check_vector, check_weight, read_toml_table
 
@@ -60,7 +61,7 @@ POSE_KEYS = ("x", "y", "z", "roll", "pitch", "yaw")
 MAX_WEIGHTS = 1000
 
 
-class DistributionError(ValueError):
+class DistributionError(UserInputError):
     """A task distribution (file or table) is malformed; the message names the key."""
 
 
@@ -180,7 +181,7 @@ def distribution_setting(distribution: TaskDistribution) -> str | dict:
     return "default" if distribution.is_default else distribution.to_dict()
 
 
-class TaskFileError(ValueError):
+class TaskFileError(UserInputError):
     """A task file entry is malformed; the message names the entry index and the field."""
 
 
@@ -204,7 +205,7 @@ def sample_tasks(n: int, seed: int = 0, distribution: str | Path | dict | TaskDi
     """``n`` tasks from a distribution (see :func:`get_distribution`), reproducible from ``seed``."""
     dist = get_distribution(distribution)
     if int(n) != n or n < 0:
-        raise ValueError(f"n: expected a non-negative integer, got {n!r}")
+        raise UserInputError(f"n: expected a non-negative integer, got {n!r}")
     rng = np.random.default_rng(seed)
     poses = rng.uniform(dist.bounds[:, 0], dist.bounds[:, 1], size=(int(n), 6))
     weights = rng.choice(dist.weights, size=int(n))

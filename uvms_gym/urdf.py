@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .errors import UserInputError
 from .validation import MAX_MAGNITUDE, check_inertia
 
 __all__ = ["UrdfError", "UrdfBody", "UrdfChain", "parse_urdf", "origin_transform"]
@@ -38,7 +39,7 @@ _KNOWN = ("revolute", "continuous", "fixed", "prismatic", "floating", "planar")
 _DECIMAL = re.compile(r"[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
 
 
-class UrdfError(ValueError):
+class UrdfError(UserInputError):
     """A URDF is malformed or has no usable chain; the message names the element."""
 
 
@@ -162,19 +163,8 @@ def _lump(parts: list[tuple[str, float, np.ndarray, np.ndarray]]) -> UrdfBody:
     )
 
 
-def parse_urdf(text: str, base_link: str, tip_link: str, source: str = "urdf") -> UrdfChain:
-    """Parse the chain base_link -> tip_link of a URDF document (see the module docstring).
-
-    Raises:
-        UrdfError: not XML / not a ``<robot>``, an unknown link, no path between the links, a
-            prismatic or floating joint on the path, a malformed number, or no revolute joint.
-    """
-    try:
-        root = ET.fromstring(text)
-    except ET.ParseError as exc:
-        raise UrdfError(f"{source}: not valid XML: {exc}") from None
-    if root.tag != "robot":
-        raise UrdfError(f"{source}: root element is <{root.tag}>, expected <robot>")
+def _index(root: ET.Element, source: str) -> tuple[dict[str, ET.Element], dict[str, ET.Element]]:
+    """The links by name, and each child link's parent joint (duplicate names refused)."""
     links = {}
     for link in root.findall("link"):
         name = link.get("name")
@@ -197,11 +187,17 @@ def parse_urdf(text: str, base_link: str, tip_link: str, source: str = "urdf") -
         if parent is None or child is None or not parent.get("link") or not child.get("link"):
             raise UrdfError(f"joint '{name}': needs <parent link=...> and <child link=...>")
         parent_joint[child.get("link")] = joint
+    return links, parent_joint
+
+
+def _path(
+    links: dict[str, ET.Element], parent_joint: dict[str, ET.Element], base_link: str, tip_link: str, source: str
+) -> list[ET.Element]:
+    """The joints from base_link to tip_link."""
     for key, link_name in (("base_link", base_link), ("tip_link", tip_link)):
         if link_name not in links:
             raise UrdfError(f"{key}: no link named '{link_name}' in {source}")
-
-    path: list[ET.Element] = []  # joints from base_link to tip_link
+    path: list[ET.Element] = []
     current = tip_link
     while current != base_link:
         joint = parent_joint.get(current)
@@ -212,6 +208,61 @@ def parse_urdf(text: str, base_link: str, tip_link: str, source: str = "urdf") -
         if len(path) > len(links):
             raise UrdfError(f"{source}: the joints form a loop")
     path.reverse()
+    return path
+
+
+def _check_joint_type(joint: ET.Element, jname: str, jtype: str | None) -> None:
+    if jtype not in _KNOWN:
+        raise UrdfError(f"joint '{jname}': unknown type {jtype!r}")
+    if jtype not in _MOVING and jtype != "fixed":
+        raise UrdfError(f"joint '{jname}': a {jtype} joint between base_link and tip_link is not supported")
+    if jtype in _MOVING and joint.find("mimic") is not None:
+        raise UrdfError(f"joint '{jname}': a mimic joint between base_link and tip_link is not supported")
+
+
+def _joint_axis(joint: ET.Element, jname: str) -> np.ndarray:
+    """The unit axis of a moving joint (x when the URDF gives none)."""
+    axis_el = joint.find("axis")
+    axis = np.array(
+        _numbers(None if axis_el is None else axis_el.get("xyz"), 3, f"joint '{jname}'.axis.xyz", [1.0, 0.0, 0.0])
+    )
+    norm = float(np.linalg.norm(axis))
+    if norm < 1e-12:
+        raise UrdfError(f"joint '{jname}'.axis.xyz: zero-length axis")
+    return axis / norm
+
+
+def _joint_limits(joint: ET.Element, jname: str, jtype: str) -> tuple[float, float, float]:
+    """(lower, upper, effort) of a moving joint: +-pi for a continuous one, effort nan when not given."""
+    limit = joint.find("limit")
+    if jtype == "revolute" and limit is None:
+        raise UrdfError(f"joint '{jname}': a revolute joint needs <limit>")
+    lo, hi = -math.pi, math.pi
+    eff = math.nan
+    if limit is not None:
+        if jtype == "revolute":
+            lo = _numbers(limit.get("lower"), 1, f"joint '{jname}'.limit.lower", [0.0])[0]
+            hi = _numbers(limit.get("upper"), 1, f"joint '{jname}'.limit.upper", [0.0])[0]
+        if limit.get("effort") is not None:
+            eff = _numbers(limit.get("effort"), 1, f"joint '{jname}'.limit.effort")[0]
+    return lo, hi, eff
+
+
+def parse_urdf(text: str, base_link: str, tip_link: str, source: str = "urdf") -> UrdfChain:
+    """Parse the chain base_link -> tip_link of a URDF document (see the module docstring).
+
+    Raises:
+        UrdfError: not XML / not a ``<robot>``, an unknown link, no path between the links, a
+            prismatic or floating joint on the path, a malformed number, or no revolute joint.
+    """
+    try:
+        root = ET.fromstring(text)
+    except ET.ParseError as exc:
+        raise UrdfError(f"{source}: not valid XML: {exc}") from None
+    if root.tag != "robot":
+        raise UrdfError(f"{source}: root element is <{root.tag}>, expected <robot>")
+    links, parent_joint = _index(root, source)
+    path = _path(links, parent_joint, base_link, tip_link, source)
 
     names, origins, axes, lower, upper, effort = [], [], [], [], [], []
     acc = np.eye(4)  # the current body's frame -> the frame being walked
@@ -227,39 +278,18 @@ def parse_urdf(text: str, base_link: str, tip_link: str, source: str = "urdf") -
     add_link(base_link, acc)
     for joint in path:
         jname, jtype = joint.get("name") or "?", joint.get("type")
-        if jtype not in _KNOWN:
-            raise UrdfError(f"joint '{jname}': unknown type {jtype!r}")
-        if jtype not in _MOVING and jtype != "fixed":
-            raise UrdfError(f"joint '{jname}': a {jtype} joint between base_link and tip_link is not supported")
-        if jtype in _MOVING and joint.find("mimic") is not None:
-            raise UrdfError(f"joint '{jname}': a mimic joint between base_link and tip_link is not supported")
+        _check_joint_type(joint, jname, jtype)
         T = acc @ origin_transform(joint.find("origin"), f"joint '{jname}'")
         child = joint.find("child").get("link")
         if jtype == "fixed":
             acc = T
             add_link(child, acc)
             continue
-        axis_el = joint.find("axis")
-        axis = np.array(
-            _numbers(None if axis_el is None else axis_el.get("xyz"), 3, f"joint '{jname}'.axis.xyz", [1.0, 0.0, 0.0])
-        )
-        norm = float(np.linalg.norm(axis))
-        if norm < 1e-12:
-            raise UrdfError(f"joint '{jname}'.axis.xyz: zero-length axis")
-        limit = joint.find("limit")
-        if jtype == "revolute" and limit is None:
-            raise UrdfError(f"joint '{jname}': a revolute joint needs <limit>")
-        lo, hi = -math.pi, math.pi
-        eff = math.nan
-        if limit is not None:
-            if jtype == "revolute":
-                lo = _numbers(limit.get("lower"), 1, f"joint '{jname}'.limit.lower", [0.0])[0]
-                hi = _numbers(limit.get("upper"), 1, f"joint '{jname}'.limit.upper", [0.0])[0]
-            if limit.get("effort") is not None:
-                eff = _numbers(limit.get("effort"), 1, f"joint '{jname}'.limit.effort")[0]
+        axis = _joint_axis(joint, jname)
+        lo, hi, eff = _joint_limits(joint, jname, jtype)
         names.append(jname)
         origins.append(T)
-        axes.append(axis / norm)
+        axes.append(axis)
         lower.append(lo)
         upper.append(hi)
         effort.append(eff)
