@@ -27,9 +27,11 @@ from .card import (
     PolicyLoadError,
     card_sha256,
     check_activations,
+    check_architecture,
     check_card_fields,
     check_file_name,
     check_layers,
+    check_objects,
     is_int,
     is_number,
     parse_card_json,
@@ -148,24 +150,9 @@ def _json_value_ok(v, depth: int = 0) -> bool:
     return isinstance(v, list) and depth < 3 and all(_json_value_ok(x, depth + 1) for x in v)
 
 
-def validate_agent_card(card) -> list[int]:
-    """Check every field of an agent card (as :func:`~uvms_gym.policies.card.validate_card`
-    checks a warm-start card); returns the layer widths (input, hidden..., output).
-
-    Raises:
-        PolicyLoadError: the message names the field (``architecture.layers[1]: ...``).
-    """
-    check_card_fields(card, CARD_FORMAT, AGENT_REQUIRED, AGENT_OPTIONAL)
-    algo = card["algo"]
-    if algo not in RL_ALGOS:
-        raise PolicyLoadError(f"algo: expected one of {RL_ALGOS}, got {algo!r}")
-    check_file_name(card["weights_file"], "weights_file")
-    if not card["weights_file"].endswith(".npz"):
-        raise PolicyLoadError(f"weights_file: expected an .npz file name, got {card['weights_file']!r}")
-
-    arch = card["architecture"]
-    if not isinstance(arch, dict) or set(arch) != {"layers", "activation", "output"}:
-        raise PolicyLoadError("architecture: expected an object with exactly 'layers', 'activation', 'output'")
+def _check_agent_layers(arch: dict, algo: str) -> list[int]:
+    """``architecture``: chained [out, in] layer shapes within the limits, and the algorithm's output squashing;
+    returns the layer widths (input, hidden..., output)."""
     layers = arch["layers"]
     if not isinstance(layers, list) or not 1 <= len(layers) <= MAX_LAYERS:
         raise PolicyLoadError(f"architecture.layers: expected a list of 1 to {MAX_LAYERS} [out, in] shapes")
@@ -186,29 +173,50 @@ def validate_agent_card(card) -> list[int]:
         raise PolicyLoadError(
             f"architecture.output: a {algo} actor's is {_AGENT_OUTPUT[algo]!r}, got {arch['output']!r}"
         )
+    return sizes
 
-    for key in ("training", "metrics"):
-        if key in card and not isinstance(card[key], dict):
-            raise PolicyLoadError(f"{key}: expected an object, got {type(card[key]).__name__}")
+
+def _check_agent_env(card: dict) -> None:
+    """``env`` a registered id; ``env_kwargs`` its arguments, plain JSON values, no rendering."""
     if "env" in card:
         try:
             check_env_id(card["env"])
         except ValueError as exc:
             raise PolicyLoadError(str(exc)) from None
-    if "env_kwargs" in card:
-        kwargs = card["env_kwargs"]
-        if not isinstance(kwargs, dict):
-            raise PolicyLoadError(f"env_kwargs: expected an object, got {type(kwargs).__name__}")
-        if kwargs and "env" not in card:
-            raise PolicyLoadError("env_kwargs: given without the env they are for ('env')")
-        allowed = _env_parameters(card["env"]) if kwargs else None
-        for k, v in kwargs.items():
-            if allowed is not None and k not in allowed:
-                raise PolicyLoadError(f"env_kwargs.{k}: not an argument of {card['env']} (expected {sorted(allowed)})")
-            if k == "render_mode" and v is not None:
-                raise PolicyLoadError(f"env_kwargs.render_mode: a card may not ask for rendering, got {v!r}")
-            if not _json_value_ok(v):
-                raise PolicyLoadError(f"env_kwargs.{k}: expected a string, number, boolean, null or list, got {v!r}")
+    if "env_kwargs" not in card:
+        return
+    kwargs = card["env_kwargs"]
+    if not isinstance(kwargs, dict):
+        raise PolicyLoadError(f"env_kwargs: expected an object, got {type(kwargs).__name__}")
+    if kwargs and "env" not in card:
+        raise PolicyLoadError("env_kwargs: given without the env they are for ('env')")
+    allowed = _env_parameters(card["env"]) if kwargs else None
+    for k, v in kwargs.items():
+        if allowed is not None and k not in allowed:
+            raise PolicyLoadError(f"env_kwargs.{k}: not an argument of {card['env']} (expected {sorted(allowed)})")
+        if k == "render_mode" and v is not None:
+            raise PolicyLoadError(f"env_kwargs.render_mode: a card may not ask for rendering, got {v!r}")
+        if not _json_value_ok(v):
+            raise PolicyLoadError(f"env_kwargs.{k}: expected a string, number, boolean, null or list, got {v!r}")
+
+
+def validate_agent_card(card) -> list[int]:
+    """Check every field of an agent card (as :func:`~uvms_gym.policies.card.validate_card`
+    checks a warm-start card); returns the layer widths (input, hidden..., output).
+
+    Raises:
+        PolicyLoadError: the message names the field (``architecture.layers[1]: ...``).
+    """
+    check_card_fields(card, CARD_FORMAT, AGENT_REQUIRED, AGENT_OPTIONAL)
+    algo = card["algo"]
+    if algo not in RL_ALGOS:
+        raise PolicyLoadError(f"algo: expected one of {RL_ALGOS}, got {algo!r}")
+    check_file_name(card["weights_file"], "weights_file")
+    if not card["weights_file"].endswith(".npz"):
+        raise PolicyLoadError(f"weights_file: expected an .npz file name, got {card['weights_file']!r}")
+    sizes = _check_agent_layers(check_architecture(card), algo)
+    check_objects(card)
+    _check_agent_env(card)
     return sizes
 
 

@@ -42,9 +42,11 @@ __all__ = [
     "PolicyLoadError",
     "card_sha256",
     "check_activations",
+    "check_architecture",
     "check_card_fields",
     "check_file_name",
     "check_layers",
+    "check_objects",
     "is_int",
     "is_number",
     "is_sha256",
@@ -269,35 +271,42 @@ def check_card_fields(card, fmt: str, required, optional, hints: dict[str, str] 
         raise PolicyLoadError(f"{where}: non-finite number (NaN or infinity)")
 
 
-def validate_card(card) -> None:
-    """Check every field of a card (types, sizes, finite values, positive scales).
-
-    Raises:
-        PolicyLoadError: the message names the field (``normalisation.obs_std[3]: ...``).
-    """
-    hints = {"uvms_gym.warm_start/1": " (that format did not hash its card: retrain the policy)"}
-    check_card_fields(card, FORMAT, _CARD_REQUIRED, _CARD_OPTIONAL, hints)
-
+def check_architecture(card: dict) -> dict:
+    """The card's ``architecture`` object, with exactly ``layers``, ``activation`` and ``output``."""
     arch = card["architecture"]
     if not isinstance(arch, dict) or set(arch) != {"layers", "activation", "output"}:
         raise PolicyLoadError("architecture: expected an object with exactly 'layers', 'activation', 'output'")
-    layers = check_layers(arch["layers"])
-    check_activations(arch)
+    return arch
 
+
+def check_objects(card: dict, keys=("training", "metrics")) -> None:
+    """Each of ``keys`` the card has is a JSON object (free-form records: training, metrics)."""
+    for key in keys:
+        if key in card and not isinstance(card[key], dict):
+            raise PolicyLoadError(f"{key}: expected an object, got {type(card[key]).__name__}")
+
+
+def _check_hover_env(card: dict) -> None:
+    """``env`` a HoverConfig id; ``env_kwargs`` HoverConfigEnv arguments of plain values the decoder accepts."""
     if "env" in card and not (isinstance(card["env"], str) and _ENV_ID.fullmatch(card["env"])):
         raise PolicyLoadError(f"env: expected a uvms_gym/HoverConfig-v<N> id, got {card['env']!r}")
-    if "env_kwargs" in card:
-        kwargs = card["env_kwargs"]
-        if not isinstance(kwargs, dict):
-            raise PolicyLoadError(f"env_kwargs: expected an object, got {type(kwargs).__name__}")
-        if kwargs:
-            allowed = _env_parameters()
-            for k, v in kwargs.items():
-                if k not in allowed:
-                    raise PolicyLoadError(f"env_kwargs.{k}: not a HoverConfigEnv argument (expected {sorted(allowed)})")
-                if not (v is None or isinstance(v, (str, bool)) or is_number(v)):
-                    raise PolicyLoadError(f"env_kwargs.{k}: expected a string, number, boolean or null, got {v!r}")
-            _check_decoder_kwargs(kwargs)
+    if "env_kwargs" not in card:
+        return
+    kwargs = card["env_kwargs"]
+    if not isinstance(kwargs, dict):
+        raise PolicyLoadError(f"env_kwargs: expected an object, got {type(kwargs).__name__}")
+    if kwargs:
+        allowed = _env_parameters()
+        for k, v in kwargs.items():
+            if k not in allowed:
+                raise PolicyLoadError(f"env_kwargs.{k}: not a HoverConfigEnv argument (expected {sorted(allowed)})")
+            if not (v is None or isinstance(v, (str, bool)) or is_number(v)):
+                raise PolicyLoadError(f"env_kwargs.{k}: expected a string, number, boolean or null, got {v!r}")
+        _check_decoder_kwargs(kwargs)
+
+
+def _check_io(card: dict, layers: list[int]) -> None:
+    """``inputs`` / ``outputs``: name, size (the architecture's) and layout."""
     for key, size in (("inputs", layers[0]), ("outputs", layers[-1])):
         if key not in card:
             continue
@@ -309,21 +318,27 @@ def validate_card(card) -> None:
                 raise PolicyLoadError(f"{key}.{k}: expected a string, got {io[k]!r}")
         if "size" in io and io["size"] != size:
             raise PolicyLoadError(f"{key}.size: {io['size']!r} does not match the architecture's {size}")
-    if "normalisation" in card:
-        norm = card["normalisation"]
-        if not isinstance(norm, dict) or not set(norm) <= {"obs_mean", "obs_std"}:
-            raise PolicyLoadError("normalisation: expected an object with 'obs_mean' and 'obs_std'")
-        for k, v in norm.items():
-            if not isinstance(v, list) or len(v) != layers[0]:
-                raise PolicyLoadError(f"normalisation.{k}: expected a list of {layers[0]} numbers")
-            for i, x in enumerate(v):
-                if not is_number(x):
-                    raise PolicyLoadError(f"normalisation.{k}[{i}]: expected a number, got {x!r}")
-                if k == "obs_std" and not x >= MIN_OBS_STD:
-                    raise PolicyLoadError(f"normalisation.obs_std[{i}]: expected a scale >= {MIN_OBS_STD:g}, got {x!r}")
-    for key in ("training", "metrics"):
-        if key in card and not isinstance(card[key], dict):
-            raise PolicyLoadError(f"{key}: expected an object, got {type(card[key]).__name__}")
+
+
+def _check_normalisation(card: dict, n_in: int) -> None:
+    """``normalisation``: ``n_in`` numbers each of ``obs_mean`` and ``obs_std`` (positive scales)."""
+    if "normalisation" not in card:
+        return
+    norm = card["normalisation"]
+    if not isinstance(norm, dict) or not set(norm) <= {"obs_mean", "obs_std"}:
+        raise PolicyLoadError("normalisation: expected an object with 'obs_mean' and 'obs_std'")
+    for k, v in norm.items():
+        if not isinstance(v, list) or len(v) != n_in:
+            raise PolicyLoadError(f"normalisation.{k}: expected a list of {n_in} numbers")
+        for i, x in enumerate(v):
+            if not is_number(x):
+                raise PolicyLoadError(f"normalisation.{k}[{i}]: expected a number, got {x!r}")
+            if k == "obs_std" and not x >= MIN_OBS_STD:
+                raise PolicyLoadError(f"normalisation.obs_std[{i}]: expected a scale >= {MIN_OBS_STD:g}, got {x!r}")
+
+
+def _check_platform(card: dict) -> None:
+    """``spec`` (name and hash), ``scene`` and ``distribution`` (their own validators)."""
     if "spec" in card:
         rec = card["spec"]
         if (
@@ -340,6 +355,10 @@ def validate_card(card) -> None:
             distribution_from_dict(card["distribution"], "card")
     except (SceneError, DistributionError) as exc:
         raise PolicyLoadError(str(exc).removeprefix("card: ")) from None
+
+
+def _check_expert_memory(card: dict) -> None:
+    """``expert_memory``: a file name beside the card and its SHA-256."""
     if "expert_memory" in card:
         mem = card["expert_memory"]
         if (
@@ -350,6 +369,25 @@ def validate_card(card) -> None:
             or not is_sha256(mem["sha256"])
         ):
             raise PolicyLoadError("expert_memory: expected {'file': a file name, 'sha256': a SHA-256 hex digest}")
+
+
+def validate_card(card) -> None:
+    """Check every field of a warm-start card (types, sizes, finite values, positive scales).
+
+    Raises:
+        PolicyLoadError: the message names the field (``normalisation.obs_std[3]: ...``).
+    """
+    hints = {"uvms_gym.warm_start/1": " (that format did not hash its card: retrain the policy)"}
+    check_card_fields(card, FORMAT, _CARD_REQUIRED, _CARD_OPTIONAL, hints)
+    arch = check_architecture(card)
+    layers = check_layers(arch["layers"])
+    check_activations(arch)
+    _check_hover_env(card)
+    _check_io(card, layers)
+    _check_normalisation(card, layers[0])
+    check_objects(card)
+    _check_platform(card)
+    _check_expert_memory(card)
 
 
 def read_bounded(path: Path, limit: int, what: str) -> bytes:
@@ -392,6 +430,68 @@ def _npy_header(fh) -> tuple[tuple, bool, np.dtype]:
     raise ValueError(f"unsupported .npy format version {version}")
 
 
+def _check_member_names(names: list[str], expected: dict, bad) -> None:
+    """Exactly one ``<name>.npy`` member per expected array."""
+    for name in names:
+        if names.count(name) > 1:
+            raise bad(f"member {name!r} appears twice")
+        if not name.endswith(".npy") or name[:-4] not in expected:
+            raise bad(f"unexpected member {name!r} (expected {sorted(k + '.npy' for k in expected)})")
+    for key in expected:
+        if f"{key}.npy" not in names:
+            raise bad(f"missing array {key!r}")
+
+
+def _member_header(archive: zipfile.ZipFile, info: zipfile.ZipInfo, expected: dict, bad) -> tuple:
+    """(info, shape, fortran, dtype, count) of a member whose ``.npy`` header was checked: plain or
+    deflated, float dtype, the expected shape, bounded size, and a declared size of header plus data."""
+    key = info.filename[:-4]
+    if info.flag_bits & 0x1:
+        raise bad(f"member {info.filename!r} is encrypted")
+    if info.compress_type not in (zipfile.ZIP_STORED, zipfile.ZIP_DEFLATED):
+        raise bad(f"member {info.filename!r} uses an unsupported compression ({info.compress_type})")
+    try:
+        with archive.open(info) as fh:
+            shape, fortran, dtype = _npy_header(fh)
+            header_len = fh.tell()
+    except _CORRUPT as exc:  # (a stored member's CRC is checked as soon as it is buffered)
+        raise bad(f"member {info.filename!r}: corrupted data ({exc})") from None
+    except _ZIP_ERRORS as exc:
+        raise bad(f"member {info.filename!r}: bad .npy header ({exc})") from None
+    if dtype not in _DTYPES:
+        raise bad(f"array {key!r} has dtype {dtype}, expected float32 or float64 (pickled objects are refused)")
+    want = expected[key]
+    if len(shape) != len(want) or any(w is not None and s != w for s, w in zip(shape, want, strict=False)):
+        raise bad(f"array {key!r} declares shape {shape}, expected {tuple('*' if w is None else w for w in want)}")
+    count = math.prod(shape)
+    if count > MAX_MEMBER_ELEMENTS:
+        raise bad(f"array {key!r} declares {count} values, more than the limit {MAX_MEMBER_ELEMENTS}")
+    if info.file_size != header_len + count * dtype.itemsize:
+        raise bad(
+            f"member {info.filename!r} is {info.file_size} bytes, expected {header_len + count * dtype.itemsize}"
+            f" for its header and shape {shape}"
+        )
+    return info, shape, fortran, dtype, count
+
+
+def _member_array(archive: zipfile.ZipFile, key: str, header: tuple, bad) -> np.ndarray:
+    """A checked member's data: exactly the declared size, CRC checked, finite, as float64."""
+    info, shape, fortran, dtype, count = header
+    try:
+        with archive.open(info) as fh:
+            _npy_header(fh)
+            data = fh.read(count * dtype.itemsize)
+            rest = fh.read(1)  # reaching the end checks the member's CRC
+    except _ZIP_ERRORS as exc:
+        raise bad(f"member {info.filename!r}: corrupted data ({exc})") from None
+    if len(data) != count * dtype.itemsize or rest:
+        raise bad(f"member {info.filename!r}: truncated or padded data")
+    arr = np.frombuffer(data, dtype=dtype).reshape(shape, order="F" if fortran else "C")
+    if not np.all(np.isfinite(arr)):
+        raise bad(f"array {key!r} has non-finite values")
+    return arr.astype(np.float64)
+
+
 def read_npz(raw: bytes, path: Path, expected: dict, what: str) -> dict[str, np.ndarray]:
     """The arrays of an ``.npz`` (its bytes ``raw``), each checked before its data is read.
 
@@ -414,59 +514,6 @@ def read_npz(raw: bytes, path: Path, expected: dict, what: str) -> dict[str, np.
         raise bad(f"not an npz (zip) archive ({exc})") from None
     with archive:
         infos = archive.infolist()
-        names = [i.filename for i in infos]
-        for name in names:
-            if names.count(name) > 1:
-                raise bad(f"member {name!r} appears twice")
-            if not name.endswith(".npy") or name[:-4] not in expected:
-                raise bad(f"unexpected member {name!r} (expected {sorted(k + '.npy' for k in expected)})")
-        for key in expected:
-            if f"{key}.npy" not in names:
-                raise bad(f"missing array {key!r}")
-        headers = {}
-        for info in infos:
-            key = info.filename[:-4]
-            if info.flag_bits & 0x1:
-                raise bad(f"member {info.filename!r} is encrypted")
-            if info.compress_type not in (zipfile.ZIP_STORED, zipfile.ZIP_DEFLATED):
-                raise bad(f"member {info.filename!r} uses an unsupported compression ({info.compress_type})")
-            try:
-                with archive.open(info) as fh:
-                    shape, fortran, dtype = _npy_header(fh)
-                    header_len = fh.tell()
-            except _CORRUPT as exc:  # (a stored member's CRC is checked as soon as it is buffered)
-                raise bad(f"member {info.filename!r}: corrupted data ({exc})") from None
-            except _ZIP_ERRORS as exc:
-                raise bad(f"member {info.filename!r}: bad .npy header ({exc})") from None
-            if dtype not in _DTYPES:
-                raise bad(f"array {key!r} has dtype {dtype}, expected float32 or float64 (pickled objects are refused)")
-            want = expected[key]
-            if len(shape) != len(want) or any(w is not None and s != w for s, w in zip(shape, want, strict=False)):
-                raise bad(
-                    f"array {key!r} declares shape {shape}, expected {tuple('*' if w is None else w for w in want)}"
-                )
-            count = math.prod(shape)
-            if count > MAX_MEMBER_ELEMENTS:
-                raise bad(f"array {key!r} declares {count} values, more than the limit {MAX_MEMBER_ELEMENTS}")
-            if info.file_size != header_len + count * dtype.itemsize:
-                raise bad(
-                    f"member {info.filename!r} is {info.file_size} bytes, expected {header_len + count * dtype.itemsize}"
-                    f" for its header and shape {shape}"
-                )
-            headers[key] = (info, shape, fortran, dtype, count)
-        arrays = {}
-        for key, (info, shape, fortran, dtype, count) in headers.items():
-            try:
-                with archive.open(info) as fh:
-                    _npy_header(fh)
-                    data = fh.read(count * dtype.itemsize)
-                    rest = fh.read(1)  # reaching the end checks the member's CRC
-            except _ZIP_ERRORS as exc:
-                raise bad(f"member {info.filename!r}: corrupted data ({exc})") from None
-            if len(data) != count * dtype.itemsize or rest:
-                raise bad(f"member {info.filename!r}: truncated or padded data")
-            arr = np.frombuffer(data, dtype=dtype).reshape(shape, order="F" if fortran else "C")
-            if not np.all(np.isfinite(arr)):
-                raise bad(f"array {key!r} has non-finite values")
-            arrays[key] = arr.astype(np.float64)
-    return arrays
+        _check_member_names([i.filename for i in infos], expected, bad)
+        headers = {info.filename[:-4]: _member_header(archive, info, expected, bad) for info in infos}
+        return {key: _member_array(archive, key, header, bad) for key, header in headers.items()}
