@@ -7,7 +7,7 @@ STAMP := $(VENV)/.installed
 PYTHON ?= python3
 export MUJOCO_GL ?= osmesa
 
-.PHONY: demo test lint format system-deps clean train results
+.PHONY: demo test lint format type system-deps clean train results
 
 demo: $(STAMP) system-deps
 	$(VENV)/bin/uvms-gym demo --out out/demo
@@ -23,6 +23,10 @@ format: $(STAMP)
 	$(VENV)/bin/ruff format uvms_gym tests
 	$(VENV)/bin/ruff check --fix uvms_gym tests
 
+# mypy on the statics, optim, models and envs layers (the files and settings: [tool.mypy] in pyproject.toml).
+type: $(STAMP)
+	$(VENV)/bin/mypy --ignore-missing-imports --follow-imports=silent uvms_gym/statics uvms_gym/optim uvms_gym/models uvms_gym/envs
+
 $(PY):
 	$(PYTHON) -m venv $(VENV)
 
@@ -32,7 +36,7 @@ $(STAMP): pyproject.toml | $(PY)
 	$(PY) -m pip install torch==2.13.0
 	@# ray: the optional cluster backend (dataset/benchmark --backend ray); CI tests it on a local 2-CPU cluster.
 	$(PY) -m pip install -e ".[dev,ray]"
-	@# The C++ verification (~75 s to compile once; optional: without a C++ compiler the Python checks stand in).
+	@# The C++ verification (compiled once; optional: without a C++ compiler the Python checks stand in).
 	$(VENV)/bin/uvms-gym build || echo "warning: uvms-gym build failed; verification stays in Python"
 	touch $(STAMP)
 
@@ -56,7 +60,6 @@ clean:
 #            best label per task, train again;
 #   rounds 2-3: where the current policy's start reaches an optimum within 0.3 % of a task's best
 #            label, make that the label (smooth targets on a flat optimal set), train again.
-#   About 32 minutes on 2 cores.
 POLICY_TASKS ?= 2000
 DATA := data_build/expert_$(POLICY_TASKS)
 # Another platform: `make train SPEC=my_uvms.toml DISTRIBUTION=my_tasks.toml [SCENE=my_scene.toml]
@@ -94,14 +97,14 @@ train: $(STAMP)
 	cp out/policy/warm_start.npz out/policy/warm_start.json out/policy/expert_memory.npz uvms_gym/data/policies/
 endif
 
-# Regenerate the README's warm-start, path and environment-speed results (about 10 minutes on 2
-# cores; run it on an otherwise idle machine, the tables report wall-clock medians).
+# Regenerate the README's warm-start, path and environment-speed results (run it on an otherwise
+# idle machine: the tables report wall-clock medians).
 UG := $(VENV)/bin/uvms-gym
 results: $(STAMP)
 	$(UG) benchmark --tasks docs/results/tasks_200.json --starts cold,policy,nearest,multistart --solvers ipopt \
 		--multistart-k 48 --workers 1 --repeat 3 --json docs/results/warm_200.json --quiet
 	$(UG) benchmark-paths --n 50 --seed 0 --steps 50 --json docs/results/paths_50.json --quiet
-	$(PY) -m uvms_gym.eval.env_speed --tasks 20 --json docs/results/env_speed.json
+	$(UG) env-speed --tasks 20 --json docs/results/env_speed.json
 	$(UG) report --json docs/results/warm_200.json --readme README.md --plots docs/figures/warm --block warm
 	$(UG) report --json docs/results/paths_50.json --readme README.md --plots docs/figures/paths --block paths
 	$(UG) benchmark --tasks docs/results/tasks_200.json --starts cold,policy,nearest --solvers ipopt,auto --workers 1 \
@@ -113,12 +116,12 @@ results: $(STAMP)
 	$(UG) report --json docs/results/warm_200_compiled.json --readme README.md --block warm-compiled
 	$(UG) report --json docs/results/paths_50_compiled.json --readme README.md --block paths-compiled
 
-# ValveTurn-v1 RL baselines and the shipped agent (uvms_gym.train.rl; about 2 hours on 2 cores):
+# ValveTurn-v1 RL baselines and the shipped agent (uvms_gym.train.baselines):
 #   1. PPO from scratch (valveturn_ppo.yml), seeds 0-2, 1M env steps each, 3 runs at a time,
-#      evaluated every 25k steps on 20 episodes (~80 min);
+#      evaluated every 25k steps on 20 episodes;
 #   2. PPO with 20 expert demos (behaviour cloning, then valveturn_ppo.yml), 120k env steps, and with
 #      100 demos and valveturn_ppo_finetune.yml (lower learning rate, clip 0.05, target KL, critic
-#      warm-up), 60k; seeds 0-2, evaluated every 10k steps on 10 episodes (~35 min).
+#      warm-up), 60k; seeds 0-2, evaluated every 10k steps on 10 episodes.
 # Curves -> docs/results/rl_valveturn.json (both merged), the README's `rl` block and
 # docs/figures/rl/learning_curves.png. The best run of step 2 by its eval curve is evaluated on 100
 # held-out seeds (from 100000) and exported pickle-free to uvms_gym/data/policies/valveturn_v1.{json,npz}
@@ -129,13 +132,13 @@ RL_STEPS_BASELINE ?= 120000
 RL_STEPS_FINETUNE ?= 60000
 .PHONY: rl-baselines
 rl-baselines: $(STAMP)
-	$(PY) -m uvms_gym.train.rl baselines --out out/rl/scratch --steps $(RL_STEPS_SCRATCH) --seeds 0 1 2 --jobs 3 \
+	$(UG) rl-baselines --out out/rl/scratch --steps $(RL_STEPS_SCRATCH) --seeds 0 1 2 --jobs 3 \
 		--condition 0 --eval-freq 25000 --eval-episodes 20 --heldout-episodes 100 --curves-json out/rl/scratch.json
-	$(PY) -m uvms_gym.train.rl baselines --out out/rl/demos --steps $(RL_STEPS_BASELINE) --seeds 0 1 2 --jobs 2 \
+	$(UG) rl-baselines --out out/rl/demos --steps $(RL_STEPS_BASELINE) --seeds 0 1 2 --jobs 2 \
 		--condition 20 \
 		--condition 100:uvms_gym/train/hyperparams/valveturn_ppo_finetune.yml:$(RL_STEPS_FINETUNE) \
 		--eval-freq 10000 --eval-episodes 10 --heldout-episodes 100 \
 		--curves-json out/rl/demos.json --ship uvms_gym/data/policies/valveturn_v1
-	$(PY) -m uvms_gym.train.rl merge out/rl/scratch.json out/rl/demos.json --out docs/results/rl_valveturn.json
+	$(UG) rl-merge out/rl/scratch.json out/rl/demos.json --out docs/results/rl_valveturn.json
 	$(UG) report --json docs/results/rl_valveturn.json --readme README.md --plots docs/figures/rl --block rl
 	$(UG) rl-eval --agent shipped --episodes 100 --seed 100000 --json out/rl/shipped_eval.json

@@ -1,7 +1,11 @@
 """The command line: one JSON object with --json, one-line errors with a nonzero exit."""
 
 import json
+import subprocess
+import sys
+from pathlib import Path
 
+import numpy as np
 import pytest
 
 from uvms_gym.cli import main
@@ -51,7 +55,7 @@ def test_case_study_command(tmp_path, capsys):
 
 
 def test_public_interface_names():
-    # DESIGN.md sec. 8: the names others script against
+    # the names others script against (README)
     import uvms_gym
 
     for name in ("load_spec", "numeric_model", "HoverProblem", "verify", "plan", "ee_path"):
@@ -62,9 +66,9 @@ def test_public_interface_names():
 
 
 def test_build_reports_what_it_compiled(capsys):
-    from uvms_gym.optim import _fastverify
+    from uvms_gym.optim import fastverify
 
-    if not _fastverify.available():
+    if not fastverify.available():
         pytest.skip("the C++ verification is not built here; `uvms-gym build` would take a minute")
     assert main(["build"]) == 0  # cached: seconds
     out = capsys.readouterr().out
@@ -72,7 +76,7 @@ def test_build_reports_what_it_compiled(capsys):
 
 
 def test_every_platform_command_takes_the_spec_and_the_platform_files():
-    # Item 1 of issue #16: the platform is an argument of every command that builds a problem.
+    # The platform is an argument of every command that builds a problem.
     from uvms_gym.cli import build_parser
 
     parser = build_parser()
@@ -98,3 +102,102 @@ def test_every_platform_command_takes_the_spec_and_the_platform_files():
         assert (args.backend, args.ray_address) == ("ray", "h:6379"), command
     for command in ("solve", "benchmark", "benchmark-paths"):
         assert parser.parse_args([command, *required[command], "--policy", "p"]).policy == "p", command
+
+
+def test_the_flag_choices_are_the_libraries_own():
+    """The parser spells its choices out (building it imports no solver); they agree with the libraries'."""
+    from uvms_gym import cli
+    from uvms_gym.optim import SOLVERS
+    from uvms_gym.optim.starts import start_names
+    from uvms_gym.policies.agent import RL_ALGOS
+    from uvms_gym.statics import ACTUATORS, NORMS
+
+    assert (cli.NORMS, cli.ACTUATORS, cli.SOLVERS, cli.RL_ALGOS) == (NORMS, ACTUATORS, SOLVERS, RL_ALGOS)
+    assert set(cli.STARTS) == set(start_names())
+
+
+def test_one_parser_in_the_package():
+    """uvms_gym.cli is the only module that parses arguments."""
+    import uvms_gym
+
+    root = Path(uvms_gym.__file__).parent
+    users = sorted(p.relative_to(root).as_posix() for p in root.rglob("*.py") if "argparse" in p.read_text())
+    assert users == ["cli.py"]
+
+
+@pytest.mark.parametrize(
+    "bug",
+    [
+        lambda: np.ones(3) + np.ones(4),  # a broadcasting error is a ValueError too
+        lambda: int("not a number"),
+        lambda: {}["missing"],
+    ],
+)
+def test_a_bug_keeps_its_traceback(monkeypatch, capsys, bug):
+    from uvms_gym import cli
+
+    def handler(args):
+        bug()
+
+    monkeypatch.setattr(cli, "_cmd_spec", handler)
+    with pytest.raises((ValueError, KeyError)):
+        main(["spec"])
+    assert capsys.readouterr().err == ""  # not turned into a one-line error
+
+
+def test_bad_input_is_one_line_exit_2(monkeypatch, capsys):
+    from uvms_gym import cli
+    from uvms_gym.errors import UserInputError
+
+    def handler(args):
+        raise UserInputError("pose: expected 6 numbers, got 5")
+
+    monkeypatch.setattr(cli, "_cmd_spec", handler)
+    assert main(["spec"]) == 2
+    assert capsys.readouterr().err == "uvms-gym: error: pose: expected 6 numbers, got 5\n"
+    assert issubclass(cli.CLIError, UserInputError)
+
+
+_BUGGY_SPEC_COMMAND = """
+import sys
+import numpy as np
+from uvms_gym import cli
+
+def handler(args):
+    return int(np.ones(3) + np.ones(4))
+
+cli._cmd_spec = handler
+sys.exit(cli.main(["spec"]))
+"""
+
+
+def test_a_bug_exits_1_with_its_traceback_from_the_console():
+    proc = subprocess.run([sys.executable, "-c", _BUGGY_SPEC_COMMAND], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 1
+    assert "Traceback" in proc.stderr and "operands could not be broadcast together" in proc.stderr
+    assert "uvms-gym: error:" not in proc.stderr
+
+
+HEAVY = ("casadi", "mujoco", "torch", "pinocchio", "stable_baselines3")
+_IMPORTS_OF_HELP = """
+import contextlib, io, json, sys
+import uvms_gym
+before = set(sys.modules)
+from uvms_gym import cli
+for argv in (["--help"], *[[name, "--help"] for name in sys.argv[1:]]):
+    with contextlib.redirect_stdout(io.StringIO()), contextlib.suppress(SystemExit):
+        cli.main(argv)
+print(json.dumps(sorted(m.split(".")[0] for m in set(sys.modules) - before)))
+"""
+
+
+def test_help_imports_no_solver_simulator_or_learner():
+    """Importing uvms_gym.cli and ``uvms-gym [CMD] --help`` import nothing heavy beyond what ``import uvms_gym`` does."""
+    from uvms_gym.cli import build_parser
+
+    commands = list(build_parser()._subparsers._group_actions[0].choices)
+    proc = subprocess.run(
+        [sys.executable, "-c", _IMPORTS_OF_HELP, *commands], capture_output=True, text=True, timeout=120
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert not set(json.loads(proc.stdout)) & set(HEAVY)

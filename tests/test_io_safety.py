@@ -36,7 +36,7 @@ UNSAFE_LOADERS = {
 SB3_CLASSES = {"PPO", "SAC", "TD3", "A2C", "DQN", "DDPG", "cls", "model_cls", "algo_cls"}
 # (module, enclosing function): writes into a private tempfile.TemporaryDirectory, or to os.devnull.
 PRIVATE_WRITES = {
-    ("optim/_fastverify.py", "build"),
+    ("optim/fastverify.py", "build"),
     ("optim/polish.py", "write"),
     ("optim/solvers.py", "_quiet_stdout"),
     ("planning/_chord.py", "write"),

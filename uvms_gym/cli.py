@@ -1,37 +1,50 @@
-"""The ``uvms-gym`` command line: one entry point, subcommands, ``--json`` for scripts."""
+"""The ``uvms-gym`` command line: one entry point, subcommands, ``--json`` for scripts.
+
+This is the package's only argument parser. Each handler imports what it runs when it runs, so
+``uvms-gym --help`` and ``uvms-gym CMD --help`` load no solver, simulator or learning library.
+Bad input (a :class:`~uvms_gym.errors.UserInputError`) and a path that cannot be read or written
+(an ``OSError``) are one ``uvms-gym: error:`` line and exit status 2; anything else is a bug and
+keeps its traceback.
+"""
 
 from __future__ import annotations
 
 import argparse
 import contextlib
 import json
+import math
 import os
 import sys
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
-import numpy as np
+from .errors import UserInputError
+from .fileio import MAX_RESULTS_BYTES, atomic_write, read_text
+from .spec import DEFAULT_SPEC, load_spec
 
-from .fileio import atomic_write
-from .optim.solvers import SOLVERS
-from .optim.starts import start_names
-from .spec import DEFAULT_SPEC, SpecError, load_spec
-from .statics import ACTUATORS, NORMS
-
-__all__ = ["main"]
+__all__ = ["CLIError", "build_parser", "main"]
 
 
-class CLIError(Exception):
-    """A user error: printed as one line, exit status 2."""
+class CLIError(UserInputError):
+    """A user error found by the command line: printed as one line, exit status 2."""
 
 
 # Bytes the output probe writes (and removes) before any work: a full disk or a quota shows up now,
 # not as an ENOSPC without the path after the work.
 PROBE_BYTES = 64 * 1024
 
+# The choices of the flags, written here so that building the parser imports no solver; the
+# libraries' own tuples (statics.NORMS, statics.ACTUATORS, optim.SOLVERS, optim.starts.start_names(),
+# the RL algorithms of train.rl) are the reference, and tests/test_cli.py checks these agree with them.
+NORMS = ("l1", "l2", "linf")
+ACTUATORS = ("allocation", "box")
+SOLVERS = ("ipopt", "sqp", "slsqp", "auto")
+STARTS = ("cold", "policy", "nearest")
+RL_ALGOS = ("ppo", "sac", "td3")
 
-def _int_at_least(low: int, what: str):
+
+def _int_at_least(low: int, what: str) -> Callable[[str], int]:
     """An argparse ``type``: an integer >= ``low`` (argparse names the flag in its error)."""
 
     def parse(text: str) -> int:
@@ -68,6 +81,12 @@ def _write_json(path: str, out) -> None:
         atomic_write(path, json.dumps(out, indent=1) + "\n")
 
 
+def _command_line(args) -> str:
+    """The invocation as a user would type it (the arguments ``main`` parsed), recorded in the results."""
+    return "uvms-gym " + " ".join(args.argv)
+
+
+# ---------------------------------------------------------------- the platform and the hovering problem
 def _cmd_spec(args) -> int:
     spec = load_spec(args.spec)
     if args.json:
@@ -84,15 +103,15 @@ def _cmd_build(args) -> int:
     import time
 
     from . import codegen
-    from .optim import HoverProblem, _fastverify
+    from .optim import HoverProblem, fastverify
     from .planning import kkt_functions
 
     damaged = codegen.damaged_libraries()
     t0 = time.perf_counter()
     status = 0
     try:
-        path = _fastverify.build()  # rebuilds a damaged kernel; returns a checked one
-        if not _fastverify.available():
+        path = fastverify.build()  # rebuilds a damaged kernel; returns a checked one
+        if not fastverify.available():
             raise RuntimeError(f"{path.name} was built but does not load")
         print(f"C++ verification: {path} ({time.perf_counter() - t0:.0f} s)")
     except RuntimeError as exc:  # optional: the Python checks stand in
@@ -140,6 +159,21 @@ def _cmd_demo(args) -> int:
     return 0
 
 
+def _print_solution(sol) -> None:
+    import numpy as np
+
+    print(f"status: {sol.status} ({sol.message})")
+    print(f"  wrench norm {sol.objective:.4f}: lam_f = {sol.lam[0]:.3f} N, lam_mu = {sol.lam[1]:.3f} N m")
+    print(f"  eta = {np.round(sol.eta, 4).tolist()}")
+    print(f"  q   = {np.round(sol.q, 4).tolist()}")
+    if sol.thrust is not None:
+        print(f"  thrust = {np.round(sol.thrust, 3).tolist()} N")
+    print(f"  joint torque = {np.round(sol.joint_torque, 3).tolist()} N m")
+    print(
+        f"  {sol.solver}: {sol.iterations} iterations, {sol.solve_time_s * 1e3:.1f} ms, max violation {sol.max_violation:.2e}"
+    )
+
+
 def _cmd_solve(args) -> int:
     from .optim import HoverProblem
 
@@ -157,19 +191,30 @@ def _cmd_solve(args) -> int:
     if args.json:
         print(json.dumps(sol.to_dict()))
     else:
-        print(f"status: {sol.status} ({sol.message})")
-        print(f"  wrench norm {sol.objective:.4f}: lam_f = {sol.lam[0]:.3f} N, lam_mu = {sol.lam[1]:.3f} N m")
-        print(f"  eta = {np.round(sol.eta, 4).tolist()}")
-        print(f"  q   = {np.round(sol.q, 4).tolist()}")
-        if sol.thrust is not None:
-            print(f"  thrust = {np.round(sol.thrust, 3).tolist()} N")
-        print(f"  joint torque = {np.round(sol.joint_torque, 3).tolist()} N m")
-        print(
-            f"  {sol.solver}: {sol.iterations} iterations, {sol.solve_time_s * 1e3:.1f} ms, max violation {sol.max_violation:.2e}"
-        )
+        _print_solution(sol)
     return 0 if sol.success else 1
 
 
+def _scene(args):
+    """The --scene FILE (validated, errors name the key) or the default scene."""
+    from .scene import get_scene
+
+    return get_scene(args.scene) if args.scene else "valve_panel"
+
+
+def _use_policy(problem, policy: str | None, starts) -> None:
+    """Make --policy PATH the policy (and its memory) of ``problem``, refused if trained for another spec."""
+    if policy is None:
+        return
+    from .policies import NearestNeighbourStart, WarmStart
+
+    if "policy" in starts:
+        problem.policy = WarmStart.load(policy, spec=problem.spec)
+    if "nearest" in starts:
+        problem.providers["nearest"] = NearestNeighbourStart.load(policy, spec=problem.spec)
+
+
+# ---------------------------------------------------------------- task suites and benchmarks
 def _cmd_tasks(args) -> int:
     from .tasks import get_distribution, sample_tasks, save_tasks
 
@@ -210,7 +255,7 @@ def _cmd_benchmark(args) -> int:
             scene=_scene(args),
             floor=args.floor,
         )
-    out["meta"]["command"] = "uvms-gym " + " ".join(sys.argv[1:]) if sys.argv[1:2] == ["benchmark"] else ""
+    out["meta"]["command"] = _command_line(args)
     _write_json(args.json, out)
     print(results_table(out))
     if "floor" in out:
@@ -222,6 +267,22 @@ def _cmd_benchmark(args) -> int:
             print(f"  plot: {path}")
     print(f"results: {args.json}")
     return 0
+
+
+def _print_path_summary(s: dict) -> None:
+    def ms(v):
+        return "n/a" if v is None else f"{1e3 * v:.2f} ms"
+
+    print(
+        f"{s['paths']} paths: re-solve success {100 * s['resolve_success_rate']:.0f}%, tracker success {100 * s['tracker_success_rate']:.0f}%"
+    )
+    print(
+        f"  median step: re-solve {ms(s['median_resolve_step_s'])}, tracker {ms(s['median_tracker_step_s'])} (tracked steps)"
+    )
+    print(
+        f"  speed-up at tracked steps {s['speedup_at_tracked_steps'] or 0:.1f}x; tracked fraction {100 * s['tracked_step_fraction']:.0f}%; re-solves {s['tracker_resolves_total']}"
+    )
+    print(f"  max objective gap {s['max_objective_gap']}, max violation {s['max_violation']}")
 
 
 def _cmd_benchmark_paths(args) -> int:
@@ -243,27 +304,33 @@ def _cmd_benchmark_paths(args) -> int:
             distribution=args.distribution or "default",
             policy=args.policy,
         )
-    out["meta"]["command"] = "uvms-gym " + " ".join(sys.argv[1:]) if sys.argv[1:2] == ["benchmark-paths"] else ""
+    out["meta"]["command"] = _command_line(args)
     if args.json:
         _write_json(args.json, out)
-    s = out["summary"]
-
-    def ms(v):
-        return "n/a" if v is None else f"{1e3 * v:.2f} ms"
-
-    print(
-        f"{s['paths']} paths: re-solve success {100 * s['resolve_success_rate']:.0f}%, tracker success {100 * s['tracker_success_rate']:.0f}%"
-    )
-    print(
-        f"  median step: re-solve {ms(s['median_resolve_step_s'])}, tracker {ms(s['median_tracker_step_s'])} (tracked steps)"
-    )
-    print(
-        f"  speed-up at tracked steps {s['speedup_at_tracked_steps'] or 0:.1f}x; tracked fraction {100 * s['tracked_step_fraction']:.0f}%; re-solves {s['tracker_resolves_total']}"
-    )
-    print(f"  max objective gap {s['max_objective_gap']}, max violation {s['max_violation']}")
+    _print_path_summary(out["summary"])
     return 0
 
 
+def _cmd_env_speed(args) -> int:
+    from .eval.env_speed import measure, speed_table
+
+    res = measure(args.tasks, args.seed)
+    print(speed_table(res))
+    if args.json:
+        _write_json(args.json, res)
+    return 0
+
+
+def _cmd_report(args) -> int:
+    from .eval.report import update_readme
+
+    with _writing(args.readme):
+        update_readme(args.json, args.readme, plots_dir=args.plots, block=args.block)
+    print(f"updated {args.readme} from {args.json}")
+    return 0
+
+
+# ---------------------------------------------------------------- expert data and the warm-start policy
 def _cmd_dataset(args) -> int:
     from .train.dataset import build_dataset, load_dataset, warnings_to_stderr
 
@@ -334,77 +401,103 @@ def _cmd_train(args) -> int:
     return 0
 
 
-def _scene(args):
-    """The --scene FILE (validated, errors name the key) or the default scene."""
-    from .scene import get_scene
-
-    return get_scene(args.scene) if args.scene else "valve_panel"
-
-
-def _use_policy(problem, policy: str | None, starts) -> None:
-    """Make --policy PATH the policy (and its memory) of ``problem``, refused if trained for another spec."""
-    if policy is None:
-        return
-    from .policies import NearestNeighbourStart, WarmStart
-
-    if "policy" in starts:
-        problem.policy = WarmStart.load(policy, spec=problem.spec)
-    if "nearest" in starts:
-        problem.providers["nearest"] = NearestNeighbourStart.load(policy, spec=problem.spec)
+# ---------------------------------------------------------------- the closed loop (uvms_gym.control)
+def _finite(name: str, value, low: float | None = None, high: float | None = None) -> float:
+    """``value`` as a finite float in [low, high], or a one-line error naming ``name``."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise CLIError(f"{name}: expected a number, got {value!r}") from None
+    if not math.isfinite(v):
+        raise CLIError(f"{name}: expected a finite number, got {value!r}")
+    if low is not None and v < low:
+        raise CLIError(f"{name}: must be >= {low:g}, got {v:g}")
+    if high is not None and v > high:
+        raise CLIError(f"{name}: must be <= {high:g}, got {v:g}")
+    return v
 
 
-def _add_platform(p, scene: bool = True, distribution: bool = False) -> None:
-    """--scene FILE and --distribution FILE (TOML files, see uvms_gym.scene and uvms_gym.tasks)."""
-    if scene:
-        p.add_argument("--scene", help="scene TOML file ([scene] table of uvms_gym.scene.Scene's fields)")
-    if distribution:
-        p.add_argument(
-            "--distribution", help="task-distribution TOML file ([tasks] table: x..yaw as [low, high], w a list)"
-        )
+def _check_closed_loop(configuration=None, w=None, valve_friction=None, episodes=None) -> None:
+    """Refuse bad closed-loop arguments before any planning: configuration, w in [0, 1], friction >= 0,
+    episodes >= 1."""
+    if configuration is not None:
+        from .control import CONFIGURATIONS
+
+        if configuration not in CONFIGURATIONS:
+            raise CLIError(f"configuration: expected one of {', '.join(CONFIGURATIONS)}, got {configuration!r}")
+    if w is not None:
+        _finite("w", w, 0.0, 1.0)
+    if valve_friction is not None:
+        _finite("valve-friction", valve_friction, 0.0)
+    if episodes is not None and (int(episodes) != episodes or episodes < 1):
+        raise CLIError(f"episodes: expected a positive integer, got {episodes!r}")
 
 
-def _add_backend(p) -> None:
-    p.add_argument("--backend", choices=["process", "ray"], default="process")
-    p.add_argument("--ray-address", help="Ray cluster address (default: $RAY_ADDRESS, else a local cluster)")
-
-
-def _cmd_report(args) -> int:
-    from .eval.report import update_readme
-
-    with _writing(args.readme):
-        update_readme(args.json, args.readme, plots_dir=args.plots, block=args.block)
-    print(f"updated {args.readme} from {args.json}")
-    return 0
-
-
-def _control_summary(out: dict, keys: tuple[str, ...]) -> str:
-    return json.dumps({k: out[k] for k in keys if k in out})
+def _parse_frictions(text: str | None) -> list[float] | None:
+    """``"F1,F2,..."`` (N m, each >= 0) or None for the default levels."""
+    if text is None:
+        return None
+    parts = [p.strip() for p in str(text).split(",") if p.strip()]
+    if not parts:
+        raise CLIError(f"frictions: expected comma-separated numbers (N m), got {text!r}")
+    return [_finite("frictions", p, 0.0) for p in parts]
 
 
 def _cmd_intervene(args) -> int:
-    from .control.cli import intervene_command
+    _check_closed_loop(args.configuration, args.w, args.valve_friction, args.episodes)
+    from .control import run_intervention
 
-    out = intervene_command(args, "uvms-gym " + " ".join(sys.argv[1:]))
+    out = run_intervention(
+        spec=args.spec,
+        episodes=args.episodes,
+        seed=args.seed,
+        configuration=args.configuration,
+        valve_friction=args.valve_friction,
+        w=args.w,
+        frames_dir=args.frames,
+        command=_command_line(args),
+    )
+    if args.json:
+        _write_json(args.json, out)
     print(json.dumps(out["summary"]))
     return 0
 
 
 def _cmd_valve_sweep(args) -> int:
-    from .control.cli import valve_sweep_command
+    _check_closed_loop(w=args.w, episodes=args.episodes)
+    frictions = _parse_frictions(args.frictions)
+    from .control import valve_sweep
+    from .control.intervention import sweep_plot
 
-    out = valve_sweep_command(args, "uvms-gym " + " ".join(sys.argv[1:]))
+    out = valve_sweep(
+        spec=args.spec,
+        episodes=args.episodes,
+        seed=args.seed,
+        frictions=frictions,
+        w=args.w,
+        command=_command_line(args),
+    )
+    if args.json:
+        _write_json(args.json, out)
+    if args.plot:
+        sweep_plot(out, args.plot)
     print(json.dumps(out["summary"]))
     return 0
 
 
 def _cmd_push_test(args) -> int:
-    from .control.cli import push_test_command
+    _check_closed_loop(args.configuration, args.w)
+    from .control import push_test
 
-    out = push_test_command(args, "uvms-gym " + " ".join(sys.argv[1:]))
-    print(_control_summary(out, ("configuration", "predicted", "measured_margin", "measured_over_predicted")))
+    out = push_test(spec=args.spec, configuration=args.configuration, w=args.w, command=_command_line(args))
+    if args.json:
+        _write_json(args.json, out)
+    keys = ("configuration", "predicted", "measured_margin", "measured_over_predicted")
+    print(json.dumps({k: out[k] for k in keys if k in out}))
     return 0
 
 
+# ---------------------------------------------------------------- RL on ValveTurn (uvms_gym.train)
 def _cmd_rl_train(args) -> int:
     from .train.rl import train
 
@@ -435,10 +528,71 @@ def _cmd_rl_eval(args) -> int:
     return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="uvms-gym", description=__doc__)
-    sub = parser.add_subparsers(dest="command", required=True)
+def _cmd_rl_baselines(args) -> int:
+    from .train.baselines import baselines, parse_condition
 
+    conditions = [parse_condition(c) for c in args.condition or []]
+    res = baselines(
+        args.out,
+        args.algo,
+        args.steps,
+        tuple(args.seeds),
+        args.demos,
+        args.eval_freq,
+        args.eval_episodes,
+        args.heldout_episodes,
+        args.curves_json,
+        args.ship,
+        args.jobs,
+        command=_command_line(args),
+        conditions=conditions,
+    )
+    print(json.dumps({"best": res.get("best"), "wall_time_s": res["meta"]["wall_time_s"]}))
+    return 0
+
+
+def _cmd_rl_ship(args) -> int:
+    from .train.baselines import ship_agent
+
+    model = Path(args.model)
+    summary_file = model.parent / "summary.json"
+    try:
+        summary = json.loads(read_text(summary_file, MAX_RESULTS_BYTES, "summary"))
+    except json.JSONDecodeError as exc:
+        raise CLIError(f"summary '{summary_file}': not valid JSON ({exc.msg}, line {exc.lineno})") from None
+    if not isinstance(summary, dict) or not isinstance(summary.get("algo"), str):
+        raise CLIError(f"summary '{summary_file}': algo: missing (not an rl-train output directory)")
+    res = ship_agent(model, summary["algo"], summary, args.heldout_episodes, args.out)
+    print(json.dumps({k: v for k, v in res.items() if k != "heldout_failures"}))
+    return 0
+
+
+def _cmd_rl_merge(args) -> int:
+    from .train.baselines import merge_curves
+
+    res = merge_curves(args.first, args.second, args.out)
+    print(f"{args.out}: {len(res['runs'])} runs")
+    return 0
+
+
+# ---------------------------------------------------------------- the parser
+def _add_platform(p, scene: bool = True, distribution: bool = False) -> None:
+    """--scene FILE and --distribution FILE (TOML files, see uvms_gym.scene and uvms_gym.tasks)."""
+    if scene:
+        p.add_argument("--scene", help="scene TOML file ([scene] table of uvms_gym.scene.Scene's fields)")
+    if distribution:
+        p.add_argument(
+            "--distribution", help="task-distribution TOML file ([tasks] table: x..yaw as [low, high], w a list)"
+        )
+
+
+def _add_backend(p) -> None:
+    p.add_argument("--backend", choices=["process", "ray"], default="process")
+    p.add_argument("--ray-address", help="Ray cluster address (default: $RAY_ADDRESS, else a local cluster)")
+
+
+def _add_problem_commands(sub) -> None:
+    """spec, solve, build, case-study, demo."""
     p = sub.add_parser("spec", help="print the UVMS spec summary")
     p.add_argument("--spec", default=DEFAULT_SPEC, help="shipped spec name or TOML path")
     p.add_argument("--json", action="store_true", help="print one JSON object")
@@ -450,7 +604,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--norm", choices=NORMS, default="l1")
     p.add_argument("--actuators", choices=ACTUATORS, default="allocation")
     p.add_argument("--solver", choices=SOLVERS, default="ipopt")
-    p.add_argument("--start", choices=start_names(), default="cold", help="cold (default), policy or nearest")
+    p.add_argument("--start", choices=STARTS, default="cold", help="cold (default), policy or nearest")
     p.add_argument("--free-attitude", action="store_true", help="let roll/pitch move within the spec's limits")
     p.add_argument("--spec", default=DEFAULT_SPEC, help="shipped spec name or TOML path")
     p.add_argument("--policy", help="trained policy (stem or .json) for --start policy/nearest")
@@ -458,6 +612,27 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_cmd_solve)
 
+    p = sub.add_parser("build", help="compile the C++ verification and the default problem's C code now")
+    p.add_argument("--spec", default=DEFAULT_SPEC)
+    p.set_defaults(func=_cmd_build)
+
+    p = sub.add_parser("case-study", help="thesis case study N (1-4): JSON, plots, snapshots")
+    p.add_argument("n", type=int, help="case number 1..4")
+    p.add_argument("--out", default="out/case-study", help="output directory")
+    p.add_argument("--steps", type=int, default=100, help="poses along the path (default 100)")
+    p.add_argument("--no-render", action="store_true", help="skip the MuJoCo snapshots")
+    p.add_argument("--spec", default=DEFAULT_SPEC)
+    p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    p.set_defaults(func=_cmd_case_study, outputs={"out": "dir"})
+
+    p = sub.add_parser("demo", help="the main job: spec summary, snapshot, case studies 1 and 4")
+    p.add_argument("--spec", default=DEFAULT_SPEC, help="shipped spec name or TOML path")
+    p.add_argument("--out", default="out/demo", help="output directory")
+    p.set_defaults(func=_cmd_demo, outputs={"out": "dir"})
+
+
+def _add_benchmark_commands(sub) -> None:
+    """tasks, benchmark, benchmark-paths, env-speed, report."""
     p = sub.add_parser("tasks", help="write a seeded task suite (JSON)")
     p.add_argument("--n", type=_non_negative, required=True)
     p.add_argument("--seed", type=_non_negative, default=0)
@@ -505,6 +680,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_cmd_benchmark_paths, outputs={"json": "file"})
 
+    p = sub.add_parser(
+        "env-speed", help="HoverConfig step vs cold solve, ValveTurn step vs raw mj_step, measured side by side"
+    )
+    p.add_argument("--tasks", type=_positive, default=20, help="tasks of the default distribution (default 20)")
+    p.add_argument("--seed", type=_non_negative, default=0)
+    p.add_argument("--json", metavar="OUT", help="also write the numbers as JSON")
+    p.set_defaults(func=_cmd_env_speed, outputs={"json": "file"})
+
+    p = sub.add_parser("report", help="regenerate the README's results section from a benchmark JSON")
+    p.add_argument("--json", required=True)
+    p.add_argument("--readme", default="README.md")
+    p.add_argument("--plots", help="directory of the plots to link (relative to the README)")
+    p.add_argument("--block", default="results", help="name of the generated block to replace")
+    p.set_defaults(func=_cmd_report, outputs={"readme": "existing"})
+
+
+def _add_training_commands(sub) -> None:
+    """dataset, dataset-relabel, dataset-merge, train."""
     p = sub.add_parser("dataset", help="expert data: multistart optima of seeded tasks (resumable JSONL)")
     p.add_argument("--n", type=_non_negative, required=True)
     p.add_argument("--seed", type=_non_negative, default=1)
@@ -553,32 +746,9 @@ def build_parser() -> argparse.ArgumentParser:
     _add_platform(p, distribution=True)
     p.set_defaults(func=_cmd_train, outputs={"out": "dir"})
 
-    p = sub.add_parser("report", help="regenerate the README's results section from a benchmark JSON")
-    p.add_argument("--json", required=True)
-    p.add_argument("--readme", default="README.md")
-    p.add_argument("--plots", help="directory of the plots to link (relative to the README)")
-    p.add_argument("--block", default="results", help="name of the generated block to replace")
-    p.set_defaults(func=_cmd_report, outputs={"readme": "existing"})
 
-    p = sub.add_parser("case-study", help="thesis case study N (1-4): JSON, plots, snapshots")
-    p.add_argument("n", type=int, help="case number 1..4")
-    p.add_argument("--out", default="out/case-study", help="output directory")
-    p.add_argument("--steps", type=int, default=100, help="poses along the path (default 100)")
-    p.add_argument("--no-render", action="store_true", help="skip the MuJoCo snapshots")
-    p.add_argument("--spec", default=DEFAULT_SPEC)
-    p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
-    p.set_defaults(func=_cmd_case_study, outputs={"out": "dir"})
-
-    p = sub.add_parser("build", help="compile the C++ verification and the default problem's C code now")
-    p.add_argument("--spec", default=DEFAULT_SPEC)
-    p.set_defaults(func=_cmd_build)
-
-    p = sub.add_parser("demo", help="the main job: spec summary, snapshot, case studies 1 and 4")
-    p.add_argument("--spec", default=DEFAULT_SPEC, help="shipped spec name or TOML path")
-    p.add_argument("--out", default="out/demo", help="output directory")
-    p.set_defaults(func=_cmd_demo, outputs={"out": "dir"})
-
-    # The closed loop (uvms_gym.control): configuration, w and friction are checked there (one-line errors).
+def _add_closed_loop_commands(sub) -> None:
+    """intervene, valve-sweep, push-test: configuration, w and friction are checked before any planning."""
     p = sub.add_parser("intervene", help="plan, approach, grasp and turn the valve in MuJoCo (K seeded episodes)")
     p.add_argument("--episodes", type=int, default=10)
     p.add_argument("--seed", type=int, default=0)
@@ -607,10 +777,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", help="output JSON")
     p.set_defaults(func=_cmd_push_test, outputs={"json": "file"})
 
-    # RL on ValveTurn (uvms_gym.train.rl): SB3 with rl-zoo3-style YAML, EvalCallback on is_success.
+
+def _add_rl_commands(sub) -> None:
+    """rl-train, rl-eval, rl-baselines, rl-ship, rl-merge: SB3 with rl-zoo3-style YAML, EvalCallback on is_success."""
     p = sub.add_parser("rl-train", help="train PPO/SAC/TD3 on a ValveTurn env (SB3, K workers, eval on is_success)")
     p.add_argument("--env", default="uvms_gym/ValveTurn-v1")
-    p.add_argument("--algo", choices=("ppo", "sac", "td3"), default="ppo")
+    p.add_argument("--algo", choices=RL_ALGOS, default="ppo")
     p.add_argument("--steps", type=int, required=True, help="env steps")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--n-envs", type=int, default=1, help="workers (SubprocVecEnv when > 1)")
@@ -634,6 +806,51 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", help="output JSON: success_rate, mean_return, episodes")
     p.set_defaults(func=_cmd_rl_eval, outputs={"json": "file"})
+
+    p = sub.add_parser(
+        "rl-baselines", help="from-scratch and with-demos runs per seed; the curves JSON; the best agent exported"
+    )
+    p.add_argument("--out", required=True, help="output directory (a run directory per condition and seed)")
+    p.add_argument("--algo", choices=RL_ALGOS, default="ppo")
+    p.add_argument("--steps", type=int, default=20_000)
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    p.add_argument("--demos", type=int, default=20)
+    p.add_argument("--eval-freq", type=int, default=5000)
+    p.add_argument("--eval-episodes", type=int, default=10)
+    p.add_argument("--heldout-episodes", type=int, default=100)
+    p.add_argument("--curves-json", help="output curves JSON")
+    p.add_argument("--ship", help="path stem of the exported best agent (.json card + .npz)")
+    p.add_argument("--jobs", type=int, default=1)
+    p.add_argument(
+        "--condition",
+        action="append",
+        metavar="DEMOS[:YAML[:STEPS]]",
+        help="a run per seed with DEMOS demos (a hyperparameter YAML, its env steps); repeatable; default: 0, --demos",
+    )
+    p.set_defaults(func=_cmd_rl_baselines, outputs={"out": "dir", "curves_json": "file", "ship": "file"})
+
+    p = sub.add_parser("rl-ship", help="evaluate an SB3 model on held-out seeds and export it with that card")
+    p.add_argument("--model", required=True, help="an SB3 .zip inside an rl-train output directory (its summary.json)")
+    p.add_argument("--heldout-episodes", type=int, default=100)
+    p.add_argument("--out", required=True, help="path stem of the agent (.json card + .npz)")
+    p.set_defaults(func=_cmd_rl_ship, outputs={"out": "file"})
+
+    p = sub.add_parser("rl-merge", help="one curves JSON from two rl-baselines runs made with different settings")
+    p.add_argument("first")
+    p.add_argument("second")
+    p.add_argument("--out", required=True)
+    p.set_defaults(func=_cmd_rl_merge, outputs={"out": "file"})
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``uvms-gym`` parser: every subcommand, each with its handler and its output flags."""
+    parser = argparse.ArgumentParser(prog="uvms-gym", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    _add_problem_commands(sub)
+    _add_benchmark_commands(sub)
+    _add_training_commands(sub)
+    _add_closed_loop_commands(sub)
+    _add_rl_commands(sub)
     return parser
 
 
@@ -668,7 +885,10 @@ def _check_output(flag: str, path: str, kind: str) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run one subcommand; its exit status (2: bad input or a path that cannot be used)."""
+    argv = sys.argv[1:] if argv is None else list(argv)
     args = build_parser().parse_args(argv)
+    args.argv = argv
     try:
         for flag, kind in getattr(args, "outputs", {}).items():
             value = getattr(args, flag, None)
@@ -678,7 +898,7 @@ def main(argv: list[str] | None = None) -> int:
     except BrokenPipeError:  # the reader went away (`uvms-gym spec | head`): stop quietly, as Unix tools do
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
-    except (CLIError, SpecError, ValueError, OSError) as exc:
+    except (UserInputError, OSError) as exc:  # anything else is a bug: its traceback stays
         print(f"uvms-gym: error: {exc}", file=sys.stderr)
         return 2
 

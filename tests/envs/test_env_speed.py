@@ -23,16 +23,29 @@ def test_valve_turn_rates_are_consistent(control):
     assert v["overhead_per_physics_step_best"] > 0 and v["resets_during_timing"] >= 0
 
 
-def test_main_writes_the_measured_numbers(capsys, monkeypatch, tmp_path):
+def test_the_env_speed_command_prints_and_writes_the_measured_numbers(capsys, monkeypatch, tmp_path):
+    from uvms_gym.cli import main
+
     measured = {
         "hover_config": env_speed.hover_config_speed(n_tasks=1, steps_per_task=2),
         "valve_turn_setpoint": env_speed.valve_turn_speed("setpoint", n_env_steps=2, blocks=1),
         "valve_turn_torque": env_speed.valve_turn_speed("torque", n_env_steps=2, blocks=1),
     }
-    monkeypatch.setattr(env_speed, "measure", lambda n_tasks, seed: measured)
-    assert env_speed.main(["--tasks", "1", "--json", str(tmp_path / "speed.json")]) == 0
+    calls = []
+    monkeypatch.setattr(env_speed, "measure", lambda n_tasks, seed: calls.append((n_tasks, seed)) or measured)
+    assert main(["env-speed", "--tasks", "1", "--seed", "3", "--json", str(tmp_path / "speed.json")]) == 0
+    assert calls == [(1, 3)]
     out = capsys.readouterr().out
     assert "HoverConfig-v1" in out and "ValveTurn-v0" in out and "overhead" in out
     written = json.loads((tmp_path / "speed.json").read_text())
     for key, numbers in measured.items():
         assert written[key] == pytest.approx(numbers)
+
+
+@pytest.mark.parametrize("argv", [["--tasks", "0"], ["--tasks", "x"], ["--seed", "-1"]])
+def test_the_env_speed_command_refuses_bad_counts_naming_the_flag(argv, capsys):
+    from uvms_gym.cli import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(["env-speed", *argv])
+    assert exc.value.code == 2 and f"argument {argv[0]}: expected a" in capsys.readouterr().err

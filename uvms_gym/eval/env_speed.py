@@ -8,16 +8,13 @@
   of the same compiled model from the same state, as the time per physics step (target
   overhead <= 2x: hydrostatics, damping, current, control, reward and observation included).
 
-``python -m uvms_gym.eval.env_speed [--tasks 20] [--json OUT]`` prints a small table.
+``uvms-gym env-speed [--tasks 20] [--json OUT]`` prints :func:`speed_table` of :func:`measure`.
 """
 
 from __future__ import annotations
 
-import argparse
 import copy
-import json
 import statistics
-import sys
 import time
 
 import mujoco
@@ -25,7 +22,7 @@ import numpy as np
 
 from ..spec import DEFAULT_SPEC
 
-__all__ = ["hover_config_speed", "valve_turn_speed", "measure", "main"]
+__all__ = ["hover_config_speed", "valve_turn_speed", "measure", "speed_table"]
 
 
 def hover_config_speed(n_tasks: int = 20, steps_per_task: int = 50, seed: int = 0, spec: str = DEFAULT_SPEC) -> dict:
@@ -151,44 +148,23 @@ def measure(n_tasks: int = 20, seed: int = 0) -> dict:
     }
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m uvms_gym.eval.env_speed", description=__doc__.splitlines()[0])
-    parser.add_argument("--tasks", type=int, default=20, help="tasks of the default distribution (default 20)")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--json", metavar="OUT", help="also write the numbers as JSON")
-    args = parser.parse_args(argv)
-    if args.tasks < 1:
-        parser.error("--tasks: must be positive")
-    res = measure(args.tasks, args.seed)
+def speed_table(res: dict) -> str:
+    """The small table ``uvms-gym env-speed`` prints from :func:`measure`'s result."""
     h = res["hover_config"]
-    print("HoverConfig-v1 (medians over tasks)")
-    print(
-        f"  cold HoverProblem.solve     {h['median_cold_solve_s'] * 1e3:9.2f} ms  (success {h['cold_solve_success_rate']:.0%})"
-    )
-    print(
-        f"  env step (raw env)          {h['median_env_step_s'] * 1e6:9.1f} us  ratio {h['solve_to_step_ratio']:7.1f}"
-    )
-    print(
-        f"  env step (gymnasium.make)   {h['median_make_env_step_s'] * 1e6:9.1f} us  ratio {h['solve_to_make_step_ratio']:7.1f}"
-    )
-    print("ValveTurn-v0 (per physics step, medians over blocks)")
-    print(
+    lines = [
+        "HoverConfig-v1 (medians over tasks)",
+        f"  cold HoverProblem.solve     {h['median_cold_solve_s'] * 1e3:9.2f} ms  (success {h['cold_solve_success_rate']:.0%})",
+        f"  env step (raw env)          {h['median_env_step_s'] * 1e6:9.1f} us  ratio {h['solve_to_step_ratio']:7.1f}",
+        f"  env step (gymnasium.make)   {h['median_make_env_step_s'] * 1e6:9.1f} us  ratio {h['solve_to_make_step_ratio']:7.1f}",
+        "ValveTurn-v0 (per physics step, medians over blocks)",
         f"  {'control':10s} {'env steps/s':>12s} {'phys steps/s':>13s} {'raw mj_step/s':>14s}"
-        f" {'overhead':>9s} {'(best)':>7s}"
-    )
+        f" {'overhead':>9s} {'(best)':>7s}",
+    ]
     for key in ("valve_turn_setpoint", "valve_turn_torque"):
         v = res[key]
-        print(
+        lines.append(
             f"  {v['control']:10s} {v['env_steps_per_s']:12.0f} {v['env_physics_steps_per_s']:13.0f}"
             f" {v['raw_mj_steps_per_s']:14.0f} {v['overhead_per_physics_step']:8.2f}x"
             f" {v['overhead_per_physics_step_best']:6.2f}x"
         )
-    if args.json:
-        from ..fileio import atomic_write
-
-        atomic_write(args.json, json.dumps(res, indent=1))
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())
+    return "\n".join(lines)
