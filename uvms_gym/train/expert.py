@@ -19,7 +19,7 @@ __all__ = ["SetpointExpert", "make_expert", "collect_demos"]
 
 
 class SetpointExpert:
-    """Reach, grasp, turn from the ValveTurn-v1 set-point observation alone (layout in ``ValveTurnV1Env``).
+    """Reach, grasp, turn from the ValveTurn-v1 set-point observation alone (read by name: ``observation_structure``).
 
     Not grasped: move the position set-point to vehicle + (handle - EE), the EE then lands on the
     handle; grasped: hold the position and lead the last joint's set-point ``turn_margin`` rad
@@ -39,21 +39,24 @@ class SetpointExpert:
         self.n, self.step = n, u.controller.step_size.copy()
         self.q_range = u.task.q_hi - u.task.q_lo
         self.sp_scale = np.array([u.task.SP_POS_SCALE] * 3 + [u.task.SP_YAW_SCALE])
-        self.i_he = 15 + 2 * n  # handle minus EE; then valve sin, cos, rate, angle error, grasp flag
-        self.i_sp = self.i_he + 8  # set-point offset (4 + n)
+        part = u.task.observation_structure  # name -> slice of the observation
+        self.handle_minus_ee, self.grasp = part["handle_minus_ee"], part["grasp"].start
+        self.angle_error = part["angle_error"].start
+        self.sp_offset = (part["position_setpoint_offset"], part["yaw_setpoint_offset"])  # (x, y, z), yaw
+        self.joint_sp_offset = part["joint_setpoint_offsets"]
         self.turn_margin = float(turn_margin)
         self.turn_sign = _turn_sign(u)
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         obs = np.asarray(obs, dtype=float)
-        n, i_he, i_sp = self.n, self.i_he, self.i_sp
+        n = self.n
         a = np.zeros(4 + n)
-        off = obs[i_sp : i_sp + 4] * self.sp_scale
-        off_q = obs[i_sp + 4 : i_sp + 4 + n] * self.q_range
-        if obs[i_he + 7] < 0.5:
-            a[:3] = (obs[i_he : i_he + 3] - off[:3]) / self.step[:3]
+        off = np.concatenate([obs[s] for s in self.sp_offset]) * self.sp_scale
+        off_q = obs[self.joint_sp_offset] * self.q_range
+        if obs[self.grasp] < 0.5:
+            a[:3] = (obs[self.handle_minus_ee] - off[:3]) / self.step[:3]
         else:
-            e = obs[i_he + 6] * math.pi
+            e = obs[self.angle_error] * math.pi
             a[:3] = -off[:3] / self.step[:3]
             lead = self.turn_sign * (e + math.copysign(self.turn_margin, e))
             a[3 + n] = (lead - off_q[-1]) / self.step[3 + n]
