@@ -21,6 +21,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
+from ..errors import UserInputError
 from ..models.mujoco_model import MujocoModel
 from ..scene import Scene
 from ..spec import UVMSSpec
@@ -54,7 +55,7 @@ class ValveSim(MujocoModel):
             ms.add_exclude(bodyname1=f"link{n}", bodyname2="valve")
 
         if scene is None:
-            raise ValueError("scene: ValveSim needs a valve panel scene, got None")
+            raise UserInputError("scene: ValveSim needs a valve panel scene, got None")
         super().__init__(spec, scene=scene, timestep=timestep, customize=add_grasp)
         model = self.model
 

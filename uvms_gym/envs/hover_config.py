@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import math
-from typing import Any
+from dataclasses import dataclass
+from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from ..errors import UserInputError
 from ..geometry import rpy_to_matrix
 from ..optim.problem import HoverProblem
 from ..optim.starts import OBS_HIGH, OBS_LOW, ConfigurationDecoder
@@ -16,13 +18,54 @@ from ..scene import Scene, get_scene
 from ..spec import DEFAULT_SPEC, UVMSSpec, load_spec
 from ..tasks import Task, TaskDistribution, get_distribution
 from ..validation import check_axis, check_vector, check_weight, wrap_angle
+from .options import EnvOptions, option, signature, with_arguments
 
-__all__ = ["HoverConfigEnv", "MAX_POSE_DISTANCE", "MAX_WEIGHT"]
+__all__ = ["HoverConfigEnv", "HoverConfigOptions", "HOVER_DEFAULTS", "MAX_POSE_DISTANCE", "MAX_WEIGHT"]
 
 _OPTION_KEYS = ("pose", "w", "force_axis", "moment_axis", "task")
 
 MAX_POSE_DISTANCE = 1000.0  # m, |each coordinate of a task's EE position|: the scene is metres across
 MAX_WEIGHT = 1e6  # per reward weight: every weighted term (and their sum) stays finite
+WEIGHT_NAMES = ("margin_weight", "orientation_weight", "actuation_weight", "clearance_weight")
+
+
+@dataclass(frozen=True)
+class HoverConfigOptions(EnvOptions):
+    """The arguments of HoverConfig (v0 registers ``arm_panel=False``)."""
+
+    spec: str | UVMSSpec = option(DEFAULT_SPEC, "a shipped spec name, a TOML path or a :class:`UVMSSpec`")
+    norm: str = option("l1", 'objective norm of the margin ("l1", "l2", "linf")')
+    margin_weight: float = option(1.0, "weight of the wrench margin (each weight in [0, 1e6], ``MAX_WEIGHT``)")
+    orientation_weight: float = option(100.0, "per rad of EE orientation error")
+    actuation_weight: float = option(1.0, "per N (or N m) of actuation infeasibility")
+    clearance_weight: float = option(100.0, "per m of clearance violation")
+    yaw_range: float = option(math.pi, "rad, half-range of the relative vehicle yaw", shown="pi")
+    render_mode: str | None = option(None, 'None or "rgb_array" (MuJoCo offscreen; MUJOCO_GL=osmesa/egl headless)')
+    width: int = option(640, "image width, pixels")
+    height: int = option(480, "image height, pixels")
+    camera: str = option("overview", 'MuJoCo camera ("overview", "side", "wide")')
+    dynamics_check: bool = option(
+        False, "also hold the configuration in MuJoCo (open water, LP thrusts and joint torques, EE wrench applied)"
+    )
+    dynamics_steps: int = option(300, "physics steps (2 ms each) of that hold")
+    arm_panel: bool = option(True, "penalise arm points and the EE beyond the panel plane (v0 registers False)")
+    scene: str | Scene = option(
+        "valve_panel", "a scene name, a TOML file (``[scene]`` table) or a :class:`~uvms_gym.scene.Scene`"
+    )
+    distribution: str | TaskDistribution = option(
+        "default",
+        'the task distribution: ``"default"``, a TOML file (``[tasks]`` table) or a '
+        ":class:`~uvms_gym.tasks.TaskDistribution`; ``reset`` samples it and the observed position is "
+        "normalised to its box",
+    )
+
+    @property
+    def weights(self) -> dict[str, float]:
+        """The reward weights by name."""
+        return {name: getattr(self, name) for name in WEIGHT_NAMES}
+
+
+HOVER_DEFAULTS = HoverConfigOptions()
 
 
 class HoverConfigEnv(gym.Env):
@@ -139,29 +182,13 @@ class HoverConfigEnv(gym.Env):
     ## Arguments
 
     ```python
-    gymnasium.make("uvms_gym/HoverConfig-v1", spec="girona500_arm5e", norm="l1",
-                   margin_weight=1.0, orientation_weight=100.0, actuation_weight=1.0,
-                   clearance_weight=100.0, yaw_range=math.pi, render_mode=None,
-                   width=640, height=480, camera="overview", dynamics_check=False, dynamics_steps=300,
-                   arm_panel=True)
+    gymnasium.make("uvms_gym/HoverConfig-v1", norm="linf", orientation_weight=50.0, dynamics_check=True)
     ```
 
-    | argument | default | meaning |
-    |---|---|---|
-    | ``spec`` | ``"girona500_arm5e"`` | a shipped spec name, a TOML path or a :class:`UVMSSpec` |
-    | ``norm`` | ``"l1"`` | objective norm of the margin ("l1", "l2", "linf") |
-    | ``margin_weight`` | 1.0 | weight of the wrench margin (each weight in [0, 1e6], ``MAX_WEIGHT``) |
-    | ``orientation_weight`` | 100.0 | per rad of EE orientation error |
-    | ``actuation_weight`` | 1.0 | per N (or N m) of actuation infeasibility |
-    | ``clearance_weight`` | 100.0 | per m of clearance violation |
-    | ``yaw_range`` | pi | rad, half-range of the relative vehicle yaw |
-    | ``render_mode`` | None | None or "rgb_array" (MuJoCo offscreen; MUJOCO_GL=osmesa/egl headless) |
-    | ``width``, ``height``, ``camera`` | 640, 480, "overview" | image size and MuJoCo camera ("overview", "side", "wide") |
-    | ``dynamics_check`` | False | also hold the configuration in MuJoCo (open water, LP thrusts and joint torques, EE wrench applied) |
-    | ``dynamics_steps`` | 300 | physics steps (2 ms each) of that hold |
-    | ``arm_panel`` | True | penalise arm points and the EE beyond the panel plane (v0 registers False) |
-    | ``scene`` | ``"valve_panel"`` | a scene name, a TOML file (``[scene]`` table) or a :class:`~uvms_gym.scene.Scene` |
-    | ``distribution`` | ``"default"`` | the task distribution: ``"default"``, a TOML file (``[tasks]`` table) or a :class:`~uvms_gym.tasks.TaskDistribution`; ``reset`` samples it and the observed position is normalised to its box |
+    {ARGUMENTS}
+
+    The defaults are :data:`HOVER_DEFAULTS` (a :class:`HoverConfigOptions`; the env keeps its
+    bound arguments in ``options``).
 
     ## Version History
 
@@ -176,62 +203,31 @@ class HoverConfigEnv(gym.Env):
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 1}
 
-    def __init__(
-        self,
-        spec: str | UVMSSpec = DEFAULT_SPEC,
-        norm: str = "l1",
-        margin_weight: float = 1.0,
-        orientation_weight: float = 100.0,
-        actuation_weight: float = 1.0,
-        clearance_weight: float = 100.0,
-        yaw_range: float = math.pi,
-        render_mode: str | None = None,
-        width: int = 640,
-        height: int = 480,
-        camera: str = "overview",
-        dynamics_check: bool = False,
-        dynamics_steps: int = 300,
-        arm_panel: bool = True,
-        scene: str | Scene = "valve_panel",
-        distribution: str | TaskDistribution = "default",
-    ):
+    defaults: ClassVar[HoverConfigOptions] = HOVER_DEFAULTS
+    __doc__ = with_arguments(__doc__, defaults)
+    __signature__ = signature(defaults)
+
+    def __init__(self, *args: Any, **kwargs: Any):
         # What a copy or an unpickled env is rebuilt from (the CasADi problem itself is not picklable).
-        self._init_kwargs = {k: v for k, v in locals().items() if k not in ("self", "__class__")}
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(
-                f"render_mode: expected None or one of {self.metadata['render_modes']}, got {render_mode!r}"
-            )
-        self.spec_uvms = spec if isinstance(spec, UVMSSpec) else load_spec(spec)
-        weights = {
-            "margin_weight": margin_weight,
-            "orientation_weight": orientation_weight,
-            "actuation_weight": actuation_weight,
-            "clearance_weight": clearance_weight,
-        }
-        for name, value in weights.items():
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
-                raise ValueError(f"{name}: expected a finite non-negative number, got {value!r}")
-            if value > MAX_WEIGHT:
-                raise ValueError(f"{name}: expected a number in [0, {MAX_WEIGHT:g}], got {value!r}")
-        self.weights = {k: float(v) for k, v in weights.items()}
-        if not (isinstance(yaw_range, (int, float)) and 0 < yaw_range <= math.pi):
-            raise ValueError(f"yaw_range: expected a number in (0, pi], got {yaw_range!r}")
-        if int(dynamics_steps) != dynamics_steps or dynamics_steps < 1:
-            raise ValueError(f"dynamics_steps: expected a positive integer, got {dynamics_steps!r}")
-        self.yaw_range = float(yaw_range)
-        self.render_mode = render_mode
-        self.width, self.height, self.camera = int(width), int(height), str(camera)
-        self.dynamics_check = bool(dynamics_check)
-        self.dynamics_steps = int(dynamics_steps)
-        if not isinstance(arm_panel, bool):
-            raise ValueError(f"arm_panel: expected a bool, got {arm_panel!r}")
-        self.arm_panel = arm_panel
+        o = self.options = self.defaults.bind(type(self).__name__, args, kwargs)
+        self._check_options(o)
+        self.spec_uvms = o.spec if isinstance(o.spec, UVMSSpec) else load_spec(o.spec)
+        self.weights = {k: float(v) for k, v in o.weights.items()}
+        self.yaw_range = float(o.yaw_range)
+        self.render_mode = o.render_mode
+        self.width, self.height, self.camera = int(o.width), int(o.height), str(o.camera)
+        self.dynamics_check = bool(o.dynamics_check)
+        self.dynamics_steps = int(o.dynamics_steps)
+        self.arm_panel = o.arm_panel
+        norm, scene = o.norm, o.scene
 
         spec_u = self.spec_uvms
         scene_obj = get_scene(scene)
         if scene_obj is None:
-            raise ValueError("scene: the configuration env needs a scene (a name, a TOML file or a Scene), got None")
-        self.distribution = get_distribution(distribution)
+            raise UserInputError(
+                "scene: the configuration env needs a scene (a name, a TOML file or a Scene), got None"
+            )
+        self.distribution = get_distribution(o.distribution)
         self.problem = HoverProblem(spec_u, norm=norm, actuators="allocation", scene=scene_obj)
         self.scene = self.problem.scene
         # The action <-> configuration map and the LP, shared with the warm-start policies; the
@@ -252,6 +248,24 @@ class HoverConfigEnv(gym.Env):
         self._render_sim = None
         self._hold_sim = None
 
+    def _check_options(self, o: HoverConfigOptions) -> None:
+        """Refuse bad arguments (UserInputError naming the argument) before anything is built."""
+        if o.render_mode is not None and o.render_mode not in self.metadata["render_modes"]:
+            raise UserInputError(
+                f"render_mode: expected None or one of {self.metadata['render_modes']}, got {o.render_mode!r}"
+            )
+        for name, value in o.weights.items():
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+                raise UserInputError(f"{name}: expected a finite non-negative number, got {value!r}")
+            if value > MAX_WEIGHT:
+                raise UserInputError(f"{name}: expected a number in [0, {MAX_WEIGHT:g}], got {value!r}")
+        if not (isinstance(o.yaw_range, (int, float)) and 0 < o.yaw_range <= math.pi):
+            raise UserInputError(f"yaw_range: expected a number in (0, pi], got {o.yaw_range!r}")
+        if int(o.dynamics_steps) != o.dynamics_steps or o.dynamics_steps < 1:
+            raise UserInputError(f"dynamics_steps: expected a positive integer, got {o.dynamics_steps!r}")
+        if not isinstance(o.arm_panel, bool):
+            raise UserInputError(f"arm_panel: expected a bool, got {o.arm_panel!r}")
+
     # ------------------------------------------------------------------------------ tasks
     @property
     def task(self) -> Task | None:
@@ -266,21 +280,21 @@ class HoverConfigEnv(gym.Env):
 
     def _task_from_options(self, options: dict) -> Task:
         if not isinstance(options, dict):
-            raise ValueError(f"options: expected a dict, got {type(options).__name__}")
+            raise UserInputError(f"options: expected a dict, got {type(options).__name__}")
         unknown = sorted(set(options) - set(_OPTION_KEYS))
         if unknown:
-            raise ValueError(f"options: unknown key(s) {unknown} (expected some of {list(_OPTION_KEYS)})")
+            raise UserInputError(f"options: unknown key(s) {unknown} (expected some of {list(_OPTION_KEYS)})")
         if "task" in options:
             task = options["task"]
             if not isinstance(task, Task):
-                raise ValueError(f"options['task']: expected a uvms_gym.tasks.Task, got {type(task).__name__}")
+                raise UserInputError(f"options['task']: expected a uvms_gym.tasks.Task, got {type(task).__name__}")
             if len(options) > 1:
-                raise ValueError("options['task']: give either a Task or the fields pose/w/force_axis/moment_axis")
+                raise UserInputError("options['task']: give either a Task or the fields pose/w/force_axis/moment_axis")
             options = task.to_dict()
         sampled = self._sample_task()
         pose = check_vector(options["pose"], 6, "options['pose']") if "pose" in options else sampled.pose
         if "pose" in options and np.abs(pose[:3]).max() > MAX_POSE_DISTANCE:
-            raise ValueError(
+            raise UserInputError(
                 f"options['pose']: the EE position must lie within +-{MAX_POSE_DISTANCE:g} m of the origin, "
                 f"got {pose[:3].tolist()}"
             )
@@ -489,7 +503,7 @@ class HoverConfigEnv(gym.Env):
     def __getstate__(self) -> dict[str, Any]:
         """The constructor's arguments and the episode state: the NLP and the MuJoCo models are rebuilt."""
         return {
-            "init_kwargs": self._init_kwargs,
+            "init_kwargs": self.options.kwargs(),
             "np_random": self._np_random,
             "np_random_seed": getattr(self, "_np_random_seed", None),
             "task": self._task,

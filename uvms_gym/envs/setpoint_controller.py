@@ -34,6 +34,7 @@ import mujoco
 import numpy as np
 from scipy.linalg import expm
 
+from ..errors import UserInputError
 from ..validation import wrap_angle
 from ._valve_sim import ValveSim
 
@@ -118,7 +119,7 @@ class SetpointController:
         if n >= 2:
             self.kp_q[-2:], self.kd_q[-2:] = [20.0, 10.0], [0.5, 0.0]
         if not (math.isfinite(hold) and hold > 0):
-            raise ValueError(f"hold: expected a positive number of seconds, got {hold!r}")
+            raise UserInputError(f"hold: expected a positive number of seconds, got {hold!r}")
         m = sim.model
         scratch = mujoco.MjData(m)
         scratch.qpos[:] = sim.data.qpos

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import UserInputError
 from ..validation import check_scalar, check_vector
 from ._valve_sim import ValveSim
 from .setpoint_controller import SetpointController
@@ -205,14 +206,14 @@ class ValveTask:
         """
         unknown = sorted(set(options) - set(OPTION_KEYS))
         if unknown:
-            raise ValueError(f"options: unknown key(s) {unknown} (expected some of {list(OPTION_KEYS)})")
+            raise UserInputError(f"options: unknown key(s) {unknown} (expected some of {list(OPTION_KEYS)})")
         given: dict = {}
         if "ee_offset" in options:
             offset = check_vector(options["ee_offset"], 3, "options['ee_offset']")
             lo, hi = self.workspace[:, 0] - self.handle, self.workspace[:, 1] - self.handle
             if not np.all((lo <= offset) & (offset <= hi)):
                 box = ", ".join(f"{a} in [{u:g}, {v:g}]" for a, u, v in zip("xyz", lo, hi, strict=True))
-                raise ValueError(
+                raise UserInputError(
                     f"options['ee_offset']: the EE start (handle + offset) must lie in the workspace box: "
                     f"{box} m, got {offset.tolist()}"
                 )
@@ -221,7 +222,7 @@ class ValveTask:
             current = check_vector(options["current"], 3, "options['current']")
             speed = math.hypot(*current.tolist())  # no overflow to inf on the way
             if not speed <= MAX_CURRENT:
-                raise ValueError(
+                raise UserInputError(
                     f"options['current']: expected a current of at most {MAX_CURRENT:g} m/s, got {speed:g} m/s"
                 )
             given["current"] = current

@@ -12,28 +12,40 @@ from __future__ import annotations
 import math
 import os
 import sys
-from typing import Any
+from dataclasses import dataclass
+from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from ..errors import UserInputError
 from ..models.rendering import CameraConfig, Renderer
 from ..scene import VALVE_PANEL, Scene, get_scene
 from ..spec import DEFAULT_SPEC, UVMSSpec, load_spec
 from ..validation import check_scalar, check_vector
 from ._valve_sim import ValveSim
+from .options import EnvOptions, option, signature, with_arguments
 from .setpoint_controller import SetpointController
 from .valve_task import MAX_CURRENT, MAX_CURRENT_SIGMA, MAX_TARGET_ANGLE, StepEvents, ValveTask
 
-__all__ = ["ValveTurnEnv", "DEFAULT_START", "StartConfigurationError", "MAX_WORKSPACE", "MAX_WEIGHT"]
+__all__ = [
+    "ValveTurnEnv",
+    "ValveTurnOptions",
+    "V0_DEFAULTS",
+    "WEIGHT_NAMES",
+    "DEFAULT_START",
+    "StartConfigurationError",
+    "MAX_WORKSPACE",
+    "MAX_WEIGHT",
+]
 
 MAX_WORKSPACE = 100.0  # m, |each workspace bound|: the scene is a few metres across
 MAX_WEIGHT = 1e6  # per reward weight: the terms (<= ~10 units each) then sum to a finite reward
 
 
-class StartConfigurationError(ValueError, RuntimeError):
-    """No start configuration exists for this spec and scene (a ValueError: the CLI's one-line error).
+class StartConfigurationError(UserInputError, RuntimeError):
+    """No start configuration exists for this spec and scene (a UserInputError: the CLI's one-line error).
 
     Also a RuntimeError, which this failure raised before.
     """
@@ -49,15 +61,73 @@ DEFAULT_START = {
     )
 }
 
-V0_WEIGHTS = {
-    "turn_weight": 10.0,
-    "distance_weight": 1.0,
-    "effort_weight": 0.05,
-    "saturation_weight": 0.1,
-    "grasp_bonus": 2.0,
-    "success_bonus": 10.0,
-    "failure_penalty": 10.0,
-}
+WEIGHT_NAMES = (
+    "turn_weight",
+    "distance_weight",
+    "effort_weight",
+    "saturation_weight",
+    "grasp_bonus",
+    "success_bonus",
+    "failure_penalty",
+)
+_BOUND = " (see Rewards; in [0, 1e6], ``MAX_WEIGHT``: the reward stays finite)"
+
+
+@dataclass(frozen=True)
+class ValveTurnOptions(EnvOptions):
+    """The arguments of ValveTurn (every version; each version's defaults are an instance of it)."""
+
+    spec: str | UVMSSpec = option(DEFAULT_SPEC, "spec name, TOML path or :class:`UVMSSpec`")
+    control: str = option("torque", '``"torque"`` or ``"setpoint"`` (see Action Space)')
+    frame_skip: int = option(20, "physics steps (``timestep`` = 2 ms) per env step (25 Hz agent)")
+    target_angle: float = option(math.pi / 2, "rad, the valve angle to reach (within +-4 pi)", shown="pi/2")
+    angle_tolerance: float = option(0.05, "rad, the angle error that counts as success")
+    grasp_tolerance: float = option(0.03, "m, EE-to-handle distance that triggers the grasp")
+    current_speed: tuple[float, float] = option(
+        (0.0, 0.2), "m/s, range of the current's constant part (0 <= low <= high <= 5 m/s)"
+    )
+    current_sigma: float = option(0.03, "m/s, the OU variation's standard deviation per axis (at most 1)")
+    current_tau: float = option(
+        10.0, "s, the OU correlation time (at least the env step ``dt``, where the discrete OU update stays stable)"
+    )
+    observe_current: bool = option(
+        True, "include the true current in the observation (False: the agent must cope unseen)"
+    )
+    setpoint_step: tuple[float, float, float] = option(
+        (0.02, 0.04, 0.08), "max set-point change per step: m (x, y, z), rad (yaw), rad (joints)"
+    )
+    turn_weight: float = option(10.0, "weight of the valve-turn term" + _BOUND)
+    distance_weight: float = option(1.0, "weight of the EE-to-handle distance term" + _BOUND)
+    effort_weight: float = option(0.05, "weight of the actuator-effort cost" + _BOUND)
+    saturation_weight: float = option(0.1, "weight of the saturation cost" + _BOUND)
+    grasp_bonus: float = option(2.0, "paid on the grasp" + _BOUND)
+    success_bonus: float = option(10.0, "paid on success" + _BOUND)
+    failure_penalty: float = option(10.0, "charged on a collision or on leaving the workspace" + _BOUND)
+    workspace: tuple = option(
+        ((-4.0, 0.15), (-3.0, 3.0), (-2.5, 1.7)),
+        "m, the vehicle-position box in {I} that ends an episode when left; bounds within +-100 m (``MAX_WORKSPACE``)",
+    )
+    scene: str | Scene = option(
+        "valve_panel",
+        'a shipped scene name (e.g. ``"bluerov2_heavy_alpha5"``), a scene TOML path or a '
+        ":class:`~uvms_gym.scene.Scene`: panel, seabed, clearances and the valve's friction and damping",
+    )
+    render_mode: str | None = option(
+        None,
+        '``"rgb_array"`` (offscreen; headless needs MUJOCO_GL=osmesa or egl) or ``"human"`` '
+        "(passive viewer, needs a display)",
+    )
+    width: int = option(640, "image width, pixels")
+    height: int = option(480, "image height, pixels")
+    camera: str = option("overview", 'MuJoCo camera (``"overview"``, ``"side"``, ``"wide"``)')
+
+    @property
+    def weights(self) -> dict[str, float]:
+        """The reward weights by name."""
+        return {name: getattr(self, name) for name in WEIGHT_NAMES}
+
+
+V0_DEFAULTS = ValveTurnOptions()
 
 
 def _display_available() -> bool:
@@ -83,6 +153,44 @@ def _start_configuration(spec: UVMSSpec, sim: ValveSim, handle: np.ndarray) -> t
             "the arm's reach past the hull to the panel)"
         )
     return sol.eta.copy(), sol.q.copy()
+
+
+def _check_render_mode(render_mode: str | None) -> None:
+    if render_mode is not None and render_mode not in ("rgb_array", "human"):
+        raise UserInputError(f"render_mode: expected None, 'rgb_array' or 'human', got {render_mode!r}")
+    if render_mode == "human" and not _display_available():
+        raise RuntimeError(
+            "render_mode='human' needs a display for mujoco.viewer (none found: DISPLAY/WAYLAND_DISPLAY unset); "
+            "use render_mode='rgb_array' on a headless machine"
+        )
+
+
+def _check_ranges(o: ValveTurnOptions) -> None:
+    """The current's speed range, the set-point step and the workspace box."""
+    speed = check_vector(o.current_speed, 2, "current_speed")
+    if speed[0] < 0 or speed[1] < speed[0] or speed[1] > MAX_CURRENT:
+        raise UserInputError(
+            f"current_speed: expected (low, high) with 0 <= low <= high <= {MAX_CURRENT:g} m/s, got {tuple(speed)}"
+        )
+    step = check_vector(o.setpoint_step, 3, "setpoint_step")
+    if np.any(step <= 0):
+        raise UserInputError(f"setpoint_step: expected positive numbers, got {tuple(step)}")
+    workspace = o.workspace
+    box = np.asarray(workspace, dtype=float)
+    if box.shape != (3, 2) or not np.all(np.isfinite(box)) or np.any(box[:, 0] >= box[:, 1]):
+        raise UserInputError(f"workspace: expected ((xmin, xmax), (ymin, ymax), (zmin, zmax)), got {workspace!r}")
+    if np.abs(box).max() > MAX_WORKSPACE:
+        raise UserInputError(f"workspace: expected bounds within +-{MAX_WORKSPACE:g} m, got {box.tolist()}")
+
+
+def _valve_scene(scene: str | Scene) -> Scene:
+    try:
+        scene_obj = get_scene(scene)
+    except (ValueError, OSError) as exc:
+        raise UserInputError(str(exc) if str(exc).startswith("scene") else f"scene: {exc}") from None
+    if scene_obj is None:
+        raise UserInputError("scene: ValveTurn needs a valve panel scene, got None")
+    return scene_obj
 
 
 class ValveTurnEnv(gym.Env):
@@ -213,27 +321,13 @@ class ValveTurnEnv(gym.Env):
     ## Arguments
 
     ```python
-    gymnasium.make("uvms_gym/ValveTurn-v0", spec="girona500_arm5e", control="torque",
-                   frame_skip=20, target_angle=math.pi / 2, angle_tolerance=0.05,
-                   grasp_tolerance=0.03, current_speed=(0.0, 0.2), current_sigma=0.03,
-                   current_tau=10.0, observe_current=True, render_mode=None, width=640, height=480, camera="overview")
+    gymnasium.make("uvms_gym/ValveTurn-v0", control="setpoint", current_speed=(0.0, 0.5), observe_current=False)
     ```
 
-    | argument | default | meaning |
-    |---|---|---|
-    | ``spec`` | ``"girona500_arm5e"`` | spec name, TOML path or :class:`UVMSSpec` |
-    | ``control`` | ``"torque"`` | ``"torque"`` or ``"setpoint"`` (see Action Space) |
-    | ``frame_skip`` | 20 | physics steps (``timestep`` = 2 ms) per env step (25 Hz agent) |
-    | ``target_angle``, ``angle_tolerance`` | pi/2, 0.05 | rad |
-    | ``grasp_tolerance`` | 0.03 | m, EE-to-handle distance that triggers the grasp |
-    | ``current_speed``, ``current_sigma``, ``current_tau`` | (0, 0.2), 0.03, 10 | m/s range of the constant part (0 <= low <= high <= 5 m/s); OU std (m/s, at most 1) and correlation time (s, at least the env step ``dt``, where the discrete OU update stays stable) |
-    | ``observe_current`` | True | include the true current in the observation (False: the agent must cope unseen) |
-    | ``setpoint_step`` | (0.02, 0.04, 0.08) | max set-point change per step: m (x, y, z), rad (yaw), rad (joints) |
-    | reward weights | see Rewards | ``turn_weight``, ``distance_weight``, ``effort_weight``, ``saturation_weight``, ``grasp_bonus``, ``success_bonus``, ``failure_penalty``; each in [0, 1e6] (``MAX_WEIGHT``: the reward stays finite) |
-    | ``workspace`` | ((-4, 0.15), (-3, 3), (-2.5, 1.7)) | m, the vehicle-position box in {I} that ends an episode when left; bounds within +-100 m (``MAX_WORKSPACE``) |
-    | ``scene`` | ``"valve_panel"`` | a shipped scene name (e.g. ``"bluerov2_heavy_alpha5"``), a scene TOML path or a :class:`~uvms_gym.scene.Scene`: panel, seabed, clearances and the valve's friction and damping |
-    | ``render_mode`` | None | ``"rgb_array"`` (offscreen; headless needs MUJOCO_GL=osmesa or egl) or ``"human"`` (passive viewer, needs a display) |
-    | ``width``, ``height``, ``camera`` | 640, 480, ``"overview"`` | image size and MuJoCo camera (``"overview"``, ``"side"``, ``"wide"``) |
+    {ARGUMENTS}
+
+    The defaults are :data:`V0_DEFAULTS` (a :class:`ValveTurnOptions`; the env keeps its bound
+    arguments in ``options``).
 
     Attributes of interest: ``sim`` (the :class:`~uvms_gym.envs._valve_sim.ValveSim`, a
     ``MujocoModel``: ``sim.state()``, ``sim.model``, ``sim.data``), ``task`` (the
@@ -268,96 +362,25 @@ class ValveTurnEnv(gym.Env):
         "render_fps": 25,
     }
     _task_cls: type[ValveTask] = ValveTask
+    defaults: ClassVar[ValveTurnOptions] = V0_DEFAULTS
+    __doc__ = with_arguments(__doc__, defaults)
+    __signature__ = signature(defaults)
 
     # Controller gains (setpoint mode), kept here for callers of v0's class attributes.
     KP_VEHICLE = SetpointController.KP_VEHICLE
     KD_VEHICLE = SetpointController.KD_VEHICLE
 
-    def __init__(
-        self,
-        spec: str | UVMSSpec = DEFAULT_SPEC,
-        control: str = "torque",
-        frame_skip: int = 20,
-        target_angle: float = math.pi / 2,
-        angle_tolerance: float = 0.05,
-        grasp_tolerance: float = 0.03,
-        current_speed: tuple[float, float] = (0.0, 0.2),
-        current_sigma: float = 0.03,
-        current_tau: float = 10.0,
-        observe_current: bool = True,
-        setpoint_step: tuple[float, float, float] = (0.02, 0.04, 0.08),
-        turn_weight: float = V0_WEIGHTS["turn_weight"],
-        distance_weight: float = V0_WEIGHTS["distance_weight"],
-        effort_weight: float = V0_WEIGHTS["effort_weight"],
-        saturation_weight: float = V0_WEIGHTS["saturation_weight"],
-        grasp_bonus: float = V0_WEIGHTS["grasp_bonus"],
-        success_bonus: float = V0_WEIGHTS["success_bonus"],
-        failure_penalty: float = V0_WEIGHTS["failure_penalty"],
-        workspace: tuple = ((-4.0, 0.15), (-3.0, 3.0), (-2.5, 1.7)),
-        scene: str | Scene = "valve_panel",
-        render_mode: str | None = None,
-        width: int = 640,
-        height: int = 480,
-        camera: str = "overview",
-    ):
-        if control not in ("torque", "setpoint"):
-            raise ValueError(f"control: expected 'torque' or 'setpoint', got {control!r}")
-        if render_mode is not None and render_mode not in ("rgb_array", "human"):
-            raise ValueError(f"render_mode: expected None, 'rgb_array' or 'human', got {render_mode!r}")
-        if render_mode == "human" and not _display_available():
-            raise RuntimeError(
-                "render_mode='human' needs a display for mujoco.viewer (none found: DISPLAY/WAYLAND_DISPLAY unset); "
-                "use render_mode='rgb_array' on a headless machine"
-            )
-        if isinstance(frame_skip, bool) or not isinstance(frame_skip, (int, np.integer)) or frame_skip < 1:
-            raise ValueError(f"frame_skip: expected a positive integer, got {frame_skip!r}")
-        self._check_positive(angle_tolerance=angle_tolerance, grasp_tolerance=grasp_tolerance, current_tau=current_tau)
-        hold = ValveSim.TIMESTEP * int(frame_skip)  # s per env step: the OU update is stable for tau >= it
-        if current_tau < hold:
-            raise ValueError(
-                f"current_tau: expected at least the env step ({hold:g} s: frame_skip x {ValveSim.TIMESTEP:g} s), "
-                f"got {current_tau!r}"
-            )
-        weights = {
-            "turn_weight": turn_weight,
-            "distance_weight": distance_weight,
-            "effort_weight": effort_weight,
-            "saturation_weight": saturation_weight,
-            "grasp_bonus": grasp_bonus,
-            "success_bonus": success_bonus,
-            "failure_penalty": failure_penalty,
-        }
-        for name, value in weights.items():
-            check_scalar(value, name, 0.0, MAX_WEIGHT)
-        check_scalar(current_sigma, "current_sigma", 0.0, MAX_CURRENT_SIGMA)
-        target_angle = check_scalar(target_angle, "target_angle", -MAX_TARGET_ANGLE, MAX_TARGET_ANGLE)
-        speed = check_vector(current_speed, 2, "current_speed")
-        if speed[0] < 0 or speed[1] < speed[0] or speed[1] > MAX_CURRENT:
-            raise ValueError(
-                f"current_speed: expected (low, high) with 0 <= low <= high <= {MAX_CURRENT:g} m/s, got {tuple(speed)}"
-            )
-        step = check_vector(setpoint_step, 3, "setpoint_step")
-        if np.any(step <= 0):
-            raise ValueError(f"setpoint_step: expected positive numbers, got {tuple(step)}")
-        box = np.asarray(workspace, dtype=float)
-        if box.shape != (3, 2) or not np.all(np.isfinite(box)) or np.any(box[:, 0] >= box[:, 1]):
-            raise ValueError(f"workspace: expected ((xmin, xmax), (ymin, ymax), (zmin, zmax)), got {workspace!r}")
-        if np.abs(box).max() > MAX_WORKSPACE:
-            raise ValueError(f"workspace: expected bounds within +-{MAX_WORKSPACE:g} m, got {box.tolist()}")
-
-        self.spec_uvms = spec if isinstance(spec, UVMSSpec) else load_spec(spec)
+    def __init__(self, *args: Any, **kwargs: Any):
+        o = self.options = self.defaults.bind(type(self).__name__, args, kwargs)
+        self._check_options(o)
+        control = o.control
+        self.spec_uvms = o.spec if isinstance(o.spec, UVMSSpec) else load_spec(o.spec)
         self.control = control
-        self.frame_skip = int(frame_skip)
-        self.render_mode = render_mode
-        self.width, self.height, self.camera = int(width), int(height), str(camera)
+        self.frame_skip = int(o.frame_skip)
+        self.render_mode = o.render_mode
+        self.width, self.height, self.camera = int(o.width), int(o.height), str(o.camera)
 
-        try:
-            scene_obj = get_scene(scene)
-        except (ValueError, OSError) as exc:
-            raise ValueError(str(exc) if str(exc).startswith("scene") else f"scene: {exc}") from None
-        if scene_obj is None:
-            raise ValueError("scene: ValveTurn needs a valve panel scene, got None")
-        self.sim = ValveSim(self.spec_uvms, scene=scene_obj)
+        self.sim = ValveSim(self.spec_uvms, scene=_valve_scene(o.scene))
         sim = self.sim
         self.n, self.p = self.spec_uvms.n_joints, self.spec_uvms.n_thrusters
         self.dt = float(sim.model.opt.timestep) * self.frame_skip
@@ -368,19 +391,19 @@ class ValveTurnEnv(gym.Env):
             sim,
             start,
             self.dt,
-            target_angle=float(target_angle),
-            angle_tolerance=float(angle_tolerance),
-            grasp_tolerance=float(grasp_tolerance),
-            current_speed=speed,
-            current_sigma=float(current_sigma),
-            current_tau=float(current_tau),
-            observe_current=bool(observe_current),
-            workspace=box,
-            weights={k: float(v) for k, v in weights.items()},
+            target_angle=float(o.target_angle),
+            angle_tolerance=float(o.angle_tolerance),
+            grasp_tolerance=float(o.grasp_tolerance),
+            current_speed=check_vector(o.current_speed, 2, "current_speed"),
+            current_sigma=float(o.current_sigma),
+            current_tau=float(o.current_tau),
+            observe_current=bool(o.observe_current),
+            workspace=np.asarray(o.workspace, dtype=float),
+            weights={k: float(v) for k, v in o.weights.items()},
             control=control,
         )
         sim.set_state(*start)  # the controller's gain bounds use the inertia at the start configuration
-        self.controller = SetpointController(sim, step, hold=self.dt)
+        self.controller = SetpointController(sim, check_vector(o.setpoint_step, 3, "setpoint_step"), hold=self.dt)
 
         nu = self.p + self.n
         self.action_space = spaces.Box(
@@ -395,11 +418,34 @@ class ValveTurnEnv(gym.Env):
         self._renderer: Renderer | None = None
         self._viewer = None
 
+    def _check_options(self, o: ValveTurnOptions) -> None:
+        """Refuse bad arguments (UserInputError naming the argument) before anything is built."""
+        if o.control not in ("torque", "setpoint"):
+            raise UserInputError(f"control: expected 'torque' or 'setpoint', got {o.control!r}")
+        _check_render_mode(o.render_mode)
+        frame_skip = o.frame_skip
+        if isinstance(frame_skip, bool) or not isinstance(frame_skip, (int, np.integer)) or frame_skip < 1:
+            raise UserInputError(f"frame_skip: expected a positive integer, got {frame_skip!r}")
+        self._check_positive(
+            angle_tolerance=o.angle_tolerance, grasp_tolerance=o.grasp_tolerance, current_tau=o.current_tau
+        )
+        hold = ValveSim.TIMESTEP * int(frame_skip)  # s per env step: the OU update is stable for tau >= it
+        if o.current_tau < hold:
+            raise UserInputError(
+                f"current_tau: expected at least the env step ({hold:g} s: frame_skip x {ValveSim.TIMESTEP:g} s), "
+                f"got {o.current_tau!r}"
+            )
+        for name, value in o.weights.items():
+            check_scalar(value, name, 0.0, MAX_WEIGHT)
+        check_scalar(o.current_sigma, "current_sigma", 0.0, MAX_CURRENT_SIGMA)
+        check_scalar(o.target_angle, "target_angle", -MAX_TARGET_ANGLE, MAX_TARGET_ANGLE)
+        _check_ranges(o)
+
     @staticmethod
     def _check_positive(**values) -> None:
         for name, value in values.items():
             if check_scalar(value, name) <= 0:
-                raise ValueError(f"{name}: expected a positive number, got {value!r}")
+                raise UserInputError(f"{name}: expected a positive number, got {value!r}")
 
     # Task parameters and episode state, read through the task (one owner).
     @property
@@ -444,7 +490,7 @@ class ValveTurnEnv(gym.Env):
         super().reset(seed=seed)
         options = {} if options is None else options
         if not isinstance(options, dict):
-            raise ValueError(f"options: expected a dict, got {type(options).__name__}")
+            raise UserInputError(f"options: expected a dict, got {type(options).__name__}")
         eta, q = self.task.initialize_episode(self.sim, self.np_random, options)
         self.controller.reset(eta, q)
         self._reset_done = True

@@ -2,17 +2,17 @@
 
 from __future__ import annotations
 
-import math
-from typing import Any
+from dataclasses import replace
+from typing import Any, ClassVar
 
 import numpy as np
 
-from ..scene import Scene
-from ..spec import DEFAULT_SPEC, UVMSSpec
+from ..errors import UserInputError
+from .options import signature, with_arguments
 from .valve_task import StepEvents, ValveTaskV1
-from .valve_turn import ValveTurnEnv
+from .valve_turn import V0_DEFAULTS, ValveTurnEnv, ValveTurnOptions
 
-__all__ = ["ValveTurnV1Env", "HORIZON", "V1_WEIGHTS"]
+__all__ = ["ValveTurnV1Env", "HORIZON", "V1_WEIGHTS", "V1_DEFAULTS"]
 
 HORIZON = 1000  # env steps: the registration's max_episode_steps (40 s at 25 Hz)
 
@@ -25,6 +25,7 @@ V1_WEIGHTS = {
     "success_bonus": 20.0,
     "failure_penalty": 20.0,
 }
+V1_DEFAULTS = replace(V0_DEFAULTS, control="setpoint", **V1_WEIGHTS)
 
 
 class ValveTurnV1Env(ValveTurnEnv):
@@ -131,10 +132,11 @@ class ValveTurnV1Env(ValveTurnEnv):
 
     ## Arguments
 
-    As ValveTurn-v0 (same names, meaning and bounds: ``current_speed`` up to 5 m/s,
-    ``current_sigma`` up to 1 m/s, ``current_tau`` at least the env step, weights up to 1e6,
-    ``workspace`` within +-100 m), except the defaults ``control="setpoint"`` and the reward
-    weights above. ``observe_current`` must be a bool.
+    The arguments of ValveTurn-v0 (same names, meaning and bounds), with v1's defaults
+    (:data:`V1_DEFAULTS`: ``control="setpoint"`` and the reward weights above);
+    ``observe_current`` must be a bool.
+
+    {ARGUMENTS}
 
     Copy and pickle: ``copy.deepcopy`` and (cloud)pickle give an env that steps bit-identically
     to the original (the controller's set-point and the task's episode state travel with it; the
@@ -159,44 +161,18 @@ class ValveTurnV1Env(ValveTurnEnv):
     """
 
     _task_cls = ValveTaskV1
+    defaults: ClassVar[ValveTurnOptions] = V1_DEFAULTS
+    __doc__ = with_arguments(__doc__, defaults)
+    __signature__ = signature(defaults)
 
-    def __init__(
-        self,
-        spec: str | UVMSSpec = DEFAULT_SPEC,
-        control: str = "setpoint",
-        frame_skip: int = 20,
-        target_angle: float = math.pi / 2,
-        angle_tolerance: float = 0.05,
-        grasp_tolerance: float = 0.03,
-        current_speed: tuple[float, float] = (0.0, 0.2),
-        current_sigma: float = 0.03,
-        current_tau: float = 10.0,
-        observe_current: bool = True,
-        setpoint_step: tuple[float, float, float] = (0.02, 0.04, 0.08),
-        turn_weight: float = V1_WEIGHTS["turn_weight"],
-        distance_weight: float = V1_WEIGHTS["distance_weight"],
-        effort_weight: float = V1_WEIGHTS["effort_weight"],
-        saturation_weight: float = V1_WEIGHTS["saturation_weight"],
-        grasp_bonus: float = V1_WEIGHTS["grasp_bonus"],
-        success_bonus: float = V1_WEIGHTS["success_bonus"],
-        failure_penalty: float = V1_WEIGHTS["failure_penalty"],
-        workspace: tuple = ((-4.0, 0.15), (-3.0, 3.0), (-2.5, 1.7)),
-        scene: str | Scene = "valve_panel",
-        render_mode: str | None = None,
-        width: int = 640,
-        height: int = 480,
-        camera: str = "overview",
-    ):
-        if not isinstance(observe_current, (bool, np.bool_)):
-            raise ValueError(f"observe_current: expected True or False, got {observe_current!r}")
-        kwargs = dict(locals())
-        for key in ("self", "__class__"):
-            kwargs.pop(key, None)
-        super().__init__(**kwargs)
-        w = self.task.weights
+    def _check_options(self, o: ValveTurnOptions) -> None:
+        if not isinstance(o.observe_current, (bool, np.bool_)):
+            raise UserInputError(f"observe_current: expected True or False, got {o.observe_current!r}")
+        super()._check_options(o)
+        w = {k: float(v) for k, v in o.weights.items()}
         worst_costs = HORIZON * (w["effort_weight"] + w["saturation_weight"])
         if not w["failure_penalty"] > worst_costs:
-            raise ValueError(
+            raise UserInputError(
                 f"failure_penalty: must exceed {HORIZON} * (effort_weight + saturation_weight) = {worst_costs:g} "
                 f"so that no failing episode returns more than a full one, got {w['failure_penalty']:g}"
             )
