@@ -1,10 +1,10 @@
 """CasADi functions compiled to C with the system's C compiler, cached on disk, and evaluated on buffers.
 
-CasADi's virtual machine evaluates the tracker's KKT functions in ~15-150 us; the same
-functions as generated C take ~4-12 us. :func:`compiled` generates C, compiles it once into a
-shared library (kept in ``$UVMS_GYM_CACHE/codegen`` or ``~/.cache/uvms_gym/codegen``, named by a
-hash of the source, so a changed model never loads a stale library) and loads it with
-``casadi.external``. Without a C compiler, or with ``UVMS_GYM_CODEGEN=0``, the function is
+Generated C evaluates a function several times faster than CasADi's virtual machine, which matters
+for the small functions the tracker and the interior point call at every step. :func:`compiled`
+generates C, compiles it once into a shared library (kept in ``$UVMS_GYM_CACHE/codegen`` or
+``~/.cache/uvms_gym/codegen``, named by a hash of the source, so a changed model never loads a stale
+library) and loads it with ``casadi.external``. Without a C compiler, or with ``UVMS_GYM_CODEGEN=0``, the function is
 returned unchanged: results are identical either way, only slower.
 
 The cache heals itself. A library is written atomically (compiled in a private directory, written
@@ -56,6 +56,7 @@ __all__ = [
     "Buffered",
     "compiled",
     "compiled_nlp",
+    "compiled_library",
     "cache_dir",
     "library_dir",
     "compiler",
@@ -74,9 +75,9 @@ __all__ = [
 ]
 
 _log = logging.getLogger(__name__)
-FLAGS = ("-O1", "-fPIC", "-shared")  # -O1: ~2x faster code than -O0 at a fraction of -O2's compile time
+FLAGS = ("-O1", "-fPIC", "-shared")  # -O1: much faster code than -O0 at a fraction of -O2's compile time
 NOT_BUILT = "not built"  # check_library's verdict on a library that is simply not there
-MAX_LIBRARY_BYTES = 512 * 2**20  # a cached library (the C++ kernel is ~2 MB); a larger file is refused unread
+MAX_LIBRARY_BYTES = 512 * 2**20  # a cached library larger than this is refused unread
 _MAX_RECORD_BYTES = 4096
 _KEY_MARK = b"UVMS_GYM_CACHE_KEY="  # the key a library carries in its own bytes (see _key_source)
 T = TypeVar("T")
@@ -85,7 +86,7 @@ T = TypeVar("T")
 class DamagedLibrary(OSError):
     """A cached library that failed its check (it is not opened); ``why`` says how."""
 
-    def __init__(self, lib: Path, why: str):
+    def __init__(self, lib: str | os.PathLike[str], why: str):
         super().__init__(f"{Path(lib).name}: {why}")
         self.lib, self.why = Path(lib), why
 
@@ -229,7 +230,7 @@ def library_path(name: str, source: bytes, command: tuple[str, ...]) -> Path:
     return library_dir() / f"{name}_{digest[:16]}.so"
 
 
-def hash_record(lib: Path) -> Path:
+def hash_record(lib: str | os.PathLike[str]) -> Path:
     """The file holding ``lib``'s SHA-256 (first line, ``sha256sum`` format) and its key
     (``key <name>:<hash>``), written after the library."""
     lib = Path(lib)
@@ -248,7 +249,9 @@ def _key_of_name(lib: Path, key: str) -> bool:
     """Whether ``key`` is the one ``lib``'s file name (``<name>_<16 hex digits>.so``) stands for."""
     m = re.fullmatch(r"(.+)_([0-9a-f]{16})\.so", lib.name)
     name, _, digest = key.rpartition(":")
-    return bool(m) and name == m[1] and re.fullmatch(r"[0-9a-f]{64}", digest) is not None and digest.startswith(m[2])
+    if m is None:
+        return False
+    return name == m[1] and re.fullmatch(r"[0-9a-f]{64}", digest) is not None and digest.startswith(m[2])
 
 
 _O_NOFOLLOW = getattr(os, "O_NOFOLLOW", 0)
@@ -276,7 +279,8 @@ def _read_trusted(dir_fd: int, name: str, limit: int, what: str) -> bytes:
             raise ValueError(f"{what} is {why}: not trusted, not loaded")
         if st.st_size > limit:
             raise ValueError(f"{what} is larger than {limit} bytes: not loaded")
-        chunks, total = [], 0
+        chunks: list[bytes] = []
+        total = 0
         while True:
             chunk = os.read(fd, min(1 << 22, limit + 1 - total))
             if not chunk:
@@ -403,7 +407,7 @@ def _loadable(name: str, data: bytes, digest: str) -> str:
     return str(dest)
 
 
-def check_library(lib: Path, key: str | None = None) -> str | None:
+def check_library(lib: str | os.PathLike[str], key: str | None = None) -> str | None:
     """None when ``lib`` is trusted and holds exactly the bytes recorded when it was built for
     ``key`` (None: the key its file name stands for), else why not (:data:`NOT_BUILT` when there is
     no library). Reads the files; never loads them. A loadable copy :func:`open_library` made in
@@ -418,7 +422,7 @@ def check_library(lib: Path, key: str | None = None) -> str | None:
     return None
 
 
-def open_library(lib: Path, opener: Callable[[str], T], key: str | None = None) -> T:
+def open_library(lib: str | os.PathLike[str], opener: Callable[[str], T], key: str | None = None) -> T:
     """``opener(path)``, where ``path`` holds exactly the bytes of ``lib`` that passed
     :func:`check_library` (a private copy, never ``lib`` itself): the one place a cached library
     reaches the dynamic loader (``ctypes.CDLL``, ``casadi.external``, ``casadi.nlpsol``). Raises
@@ -435,9 +439,9 @@ def _reason(exc: BaseException) -> str:
     return (codes or lines or [type(exc).__name__])[-1 if codes else 0]
 
 
-def load_prebuilt(lib: Path, opener: Callable[[str], T], fallback: str, key: str | None = None) -> T | None:
+def load_prebuilt(lib: str | os.PathLike[str], opener: Callable[[str], T], fallback: str, key: str | None = None) -> T | None:
     """``open_library(lib, opener, key)`` for a library this process does not rebuild (the C++
-    kernel, a minute to compile); None, after one warning naming ``fallback``, if it fails the check
+    kernel, slow to compile); None, after one warning naming ``fallback``, if it fails the check
     or will not load."""
     try:
         return open_library(lib, opener, key)
@@ -454,7 +458,7 @@ def damaged_libraries() -> list[tuple[Path, str]]:
     return [(lib, why) for lib, why in found if why is not None and why != NOT_BUILT]
 
 
-def discard_library(lib: Path) -> None:
+def discard_library(lib: str | os.PathLike[str]) -> None:
     """Remove a cached library and its hash record (it is rebuilt when next needed)."""
     lib = Path(lib)
     lib.unlink(missing_ok=True)
@@ -505,8 +509,11 @@ def build_library(name: str, src: Path, cc: str, flags: tuple[str, ...], libs: t
     return lib
 
 
-def _library(
-    name: str, write_source, opener: Callable[[str], T], fallback: str = "CasADi's virtual machine"
+def compiled_library(
+    name: str,
+    write_source: Callable[[str], str | os.PathLike[str]],
+    opener: Callable[[str], T],
+    fallback: str = "CasADi's virtual machine",
 ) -> T | None:
     """``opener(path)`` of the cached library compiled from the C file ``write_source(dir) -> path``
     writes; None without a compiler, or if it cannot be built or loaded. A library that fails its
@@ -558,7 +565,7 @@ def compiled(fun: ca.Function) -> ca.Function:
         cg.generate(tmp + os.sep)
         return Path(tmp) / f"{fun.name()}.c"
 
-    fast = _library(fun.name(), write, lambda path: ca.external(fun.name(), path))
+    fast = compiled_library(fun.name(), write, lambda path: ca.external(fun.name(), path))
     return fun if fast is None else fast
 
 
@@ -585,7 +592,7 @@ def compiled_nlp(name: str, nlp: dict, probe_opts: dict | None = None) -> str | 
         ca.nlpsol(name, "ipopt", path, opts)  # raises if the library does not load
         return path
 
-    return _library(name, write, load)
+    return compiled_library(name, write, load)
 
 
 class Buffered:
@@ -596,9 +603,10 @@ class Buffered:
         self.args = [np.zeros(fun.numel_in(i)) for i in range(fun.n_in())]
         self.out = np.zeros(fun.numel_out(0))
         self._buf, self._eval = fun.buffer()
+        # (stubs: numpy arrays are buffers, and CasADi's SWIG wrapper takes the size from the memoryview)
         for i, a in enumerate(self.args):
-            self._buf.set_arg(i, memoryview(a))
-        self._buf.set_res(0, memoryview(self.out))
+            self._buf.set_arg(i, memoryview(a))  # type: ignore[call-arg, arg-type]
+        self._buf.set_res(0, memoryview(self.out))  # type: ignore[call-arg, arg-type]
 
     def __call__(self, *args) -> np.ndarray:
         for buf, a in zip(self.args, args, strict=True):

@@ -145,7 +145,7 @@ def test_multistart_fallback_is_labelled(problem, monkeypatch):
 
     monkeypatch.setattr(auto_module, "interior_point", lambda p: Never())
     monkeypatch.setattr(auto_module, "run_solver", failed_ipopt)  # the fallback inside auto only
-    task = next(t for t in TASKS if not problem._unreachable_reason(t.pose))
+    task = next(t for t in TASKS if not problem.unreachable_reason(t.pose))
     assert auto_module.solve(problem, task.pose, start="policy", **_kwargs(task)).route == "ipopt"
     sol = auto_module.solve(problem, task.pose, start="policy", multistart=6, **_kwargs(task))
     assert sol.solver == "auto" and sol.route == "multistart" and sol.success

@@ -1,7 +1,7 @@
 """The C++ verification kernel's cached library: checked before it is loaded, repaired by ``uvms-gym build``.
 
 Compiling the real kernel takes over a minute, so these tests build a stub exporting its three entry
-points through the same path (``_fastverify.build`` -> ``codegen.build_library``), or truncate a copy
+points through the same path (``fastverify.build`` -> ``codegen.build_library``), or truncate a copy
 of the kernel already built in the user's cache; they never damage the user's cache itself.
 """
 
@@ -17,7 +17,7 @@ import pytest
 from tests.cache_helpers import MARKER_ENV, codegen_warnings, plant_library, recorded_key, replace_bytes
 from tests.test_codegen import _function, _tiny_nlp
 from uvms_gym import codegen
-from uvms_gym.optim import _fastverify
+from uvms_gym.optim import fastverify
 
 _STUB = b"""
 #ifdef __cplusplus
@@ -41,26 +41,26 @@ def stub_kernel(tmp_path, monkeypatch):
         pytest.skip("no C/C++ compiler")
     monkeypatch.setenv("UVMS_GYM_CACHE", str(tmp_path))
     monkeypatch.delenv("UVMS_GYM_FAST_VERIFY", raising=False)
-    monkeypatch.setattr(_fastverify, "_command", lambda: (_CXX, codegen.FLAGS, (), ""))
-    monkeypatch.setattr(_fastverify, "_source", lambda: _STUB)
-    monkeypatch.setattr(_fastverify, "_LIB", [])  # this process's loaded kernel is left alone
+    monkeypatch.setattr(fastverify, "_command", lambda: (_CXX, codegen.FLAGS, (), ""))
+    monkeypatch.setattr(fastverify, "_source", lambda: _STUB)
+    monkeypatch.setattr(fastverify, "_LIB", [])  # this process's loaded kernel is left alone
     return tmp_path
 
 
 def test_a_damaged_kernel_is_not_loaded_and_build_repairs_it(stub_kernel, caplog):
-    path = _fastverify.build()
+    path = fastverify.build()
     replace_bytes(path, b"not a shared library\n" * 200)
-    assert not _fastverify.available()  # the Python checks stand in
+    assert not fastverify.available()  # the Python checks stand in
     (warning,) = codegen_warnings(caplog)
     assert path.name in warning and "uvms-gym build" in warning
-    assert not _fastverify.available() and len(codegen_warnings(caplog)) == 1  # once per process
-    assert _fastverify.build() == path  # rebuilt, not returned as it was
+    assert not fastverify.available() and len(codegen_warnings(caplog)) == 1  # once per process
+    assert fastverify.build() == path  # rebuilt, not returned as it was
     assert path.read_bytes()[:4] == b"\x7fELF" and codegen.check_library(path) is None
-    assert _fastverify.available()
+    assert fastverify.available()
 
 
 def test_a_truncated_kernel_does_not_kill_the_process(tmp_path):
-    built = _fastverify._library_file()  # the user's, if `uvms-gym build` has run; only copied
+    built = fastverify._library_file()  # the user's, if `uvms-gym build` has run; only copied
     if built is None:
         pytest.skip("the C++ verification is not built here")
     lib = tmp_path / "codegen" / built.name
@@ -70,7 +70,7 @@ def test_a_truncated_kernel_does_not_kill_the_process(tmp_path):
     lib.with_name(lib.name + ".sha256").write_text(f"{hashlib.sha256(data).hexdigest()}  {lib.name}\n")
     env = dict(os.environ, UVMS_GYM_CACHE=str(tmp_path))
     env.pop("UVMS_GYM_FAST_VERIFY", None)
-    script = "from uvms_gym.optim import _fastverify; print(_fastverify.available())"
+    script = "from uvms_gym.optim import fastverify; print(fastverify.available())"
     run = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True, timeout=120)
     assert run.returncode == 0, f"exit status {run.returncode} (135 / -7: SIGBUS in the dynamic loader): {run.stderr}"
     assert run.stdout.strip() == "False"
@@ -134,7 +134,7 @@ def test_build_does_not_call_a_planted_kernel_healthy(tiny_build, monkeypatch, c
         pytest.skip("'another user' is simulated with chown to uid 65534 (nobody), which needs root")
     marker = tiny_build / "planted-code-ran"
     monkeypatch.setenv(MARKER_ENV, str(marker))
-    kernel = _fastverify.build()  # genuine, not loaded by this process
+    kernel = fastverify.build()  # genuine, not loaded by this process
     plant_library(kernel, _STUB.decode(), recorded_key(kernel))
     if attack == "group-writable kernel":
         kernel.chmod(0o664)

@@ -7,7 +7,8 @@ from uvms_gym.eval.case_studies import CASES
 from uvms_gym.optim import HoverProblem, verify
 from uvms_gym.statics import box_limits, max_wrench
 
-# Goal poses and weights of the thesis case studies 1-3 (DESIGN.md sec. 5).
+# The goal pose (a path's last pose) and weight w of the thesis's case studies 1-3 (secs. 4.2.1-4.2.3), as
+# uvms_gym.eval.case_studies.CASES holds them.
 CASE_GOALS = {n: (list(CASES[n].goal_pose), CASES[n].w) for n in (1, 2, 3)}
 
 
@@ -195,47 +196,3 @@ def test_no_arm_point_crosses_the_panel_at_an_optimum(problem, spec):
         o = model.frame_positions(sol.eta, sol.q, [f"frame{i}" for i in range(spec.n_joints + 1)])
         assert o[:, 0].max() <= panel_x + 1e-6
         assert sol.report.violations["arm_panel"] <= 1e-6
-
-
-def test_unreachable_checks_are_those_of_reach(spec):
-    # HoverProblem keeps unreachable_reason's numbers per problem; its verdicts and messages stay
-    # unreachable_reason's: behind the panel, too deep, an EE tilt out of reach, or none.
-    from uvms_gym.optim.reach import cached_tilt_range, unreachable_reason
-
-    v = spec.vehicle
-    rng = np.random.default_rng(12)
-    poses = [
-        rng.uniform([-1.5, -1.5, -1.5, -np.pi, -np.pi / 2, -np.pi], [0.6, 1.5, 3.0, np.pi, np.pi / 2, np.pi])
-        for _ in range(300)
-    ]
-    for problem in (HoverProblem(spec), HoverProblem(spec, fix_roll_pitch=False), HoverProblem(spec, scene=None)):
-        sc = problem.scene
-        if sc is not None:  # just behind/in front of the panel plane, just above/below the deepest reach
-            z = sc.seabed_z - sc.seabed_clearance - problem.spec.vehicle.hull_max[2]
-            for x in (sc.panel_x, np.nextafter(sc.panel_x, np.inf)):
-                poses.append(np.array([x, 0.0, 0.0, 0.0, 0.0, 0.0]))
-            poses += [np.array([0.0, 0.0, z + dz, 0.0, 0.0, 0.0]) for dz in (0.5, 1.0, 1.5, 2.0, 3.0)]
-        # EE pitches within 0.5e-9 of the tilt test's thresholds (R_d[2, 0] = -sin(pitch))
-        tilt = cached_tilt_range(
-            spec, *(((0.0, 0.0),) * 2 if problem.fix_roll_pitch else (v.roll_limits, v.pitch_limits))
-        )
-        edges = [b + s * (1e-9 + e) for b, s in ((tilt[0, 0], -1.0), (tilt[0, 1], 1.0)) for e in (-5e-10, 5e-10)]
-        near = [np.array([-0.5, 0.0, 0.0, 0.0, -np.arcsin(z), 0.0]) for z in edges if abs(z) < 1.0]
-        verdicts = set()
-        for pose in poses + near:
-            want = unreachable_reason(spec, sc, problem.fix_roll_pitch, pose)
-            assert problem._unreachable_reason(pose) == want
-            verdicts.add(want.split(" ")[1] if want else "")
-        assert {"", "x", "depth", "orientation"} <= verdicts or sc is None
-
-
-def test_the_tilt_row_is_that_of_rpy_to_matrix():
-    from uvms_gym.geometry import rpy_to_matrix
-    from uvms_gym.optim.problem import _z_row
-
-    rng = np.random.default_rng(13)
-    special = [0.0, -0.0, np.pi / 2, -np.pi / 2, np.pi, -np.pi, 1e-300]
-    rpys = [rng.uniform(-np.pi, np.pi, 3) for _ in range(2000)]
-    rpys += [np.array([r, p, y]) for r in special for p in special for y in (0.0, 1.0)]
-    for rpy in rpys:
-        assert np.array_equal(_z_row(rpy[0], rpy[1]), rpy_to_matrix(rpy)[2])  # (-0.0 == 0.0)

@@ -4,9 +4,18 @@ import numpy as np
 import pytest
 from scipy.optimize import minimize
 
+from uvms_gym.geometry import rpy_to_matrix
 from uvms_gym.models.pinocchio_model import PinocchioModel
 from uvms_gym.optim import HoverProblem
-from uvms_gym.optim.reach import _lipschitz, _z_rows, cached_tilt_range, tilt_range, unreachable_reason
+from uvms_gym.optim.reach import (
+    ReachCheck,
+    _lipschitz,
+    _z_row,
+    _z_rows,
+    cached_tilt_range,
+    tilt_range,
+    unreachable_reason,
+)
 
 
 def _variables(spec, rng, n, level):
@@ -67,3 +76,44 @@ def test_unreachable_pitch_is_proven_infeasible(spec):
     assert "orientation" not in unreachable_reason(spec, free.scene, False, pose)
     # Just inside the limit the tilt test says nothing.
     assert unreachable_reason(spec, problem.scene, True, np.array([-0.5, 0.0, 0.0, 0.0, max_pitch - 0.01, 0.0])) == ""
+
+
+def test_unreachable_checks_are_those_of_reach(spec):
+    # ReachCheck (HoverProblem's, one per problem) keeps unreachable_reason's numbers; its verdicts and
+    # messages stay unreachable_reason's: behind the panel, too deep, an EE tilt out of reach, or none.
+    v = spec.vehicle
+    rng = np.random.default_rng(12)
+    poses = [
+        rng.uniform([-1.5, -1.5, -1.5, -np.pi, -np.pi / 2, -np.pi], [0.6, 1.5, 3.0, np.pi, np.pi / 2, np.pi])
+        for _ in range(300)
+    ]
+    for problem in (HoverProblem(spec), HoverProblem(spec, fix_roll_pitch=False), HoverProblem(spec, scene=None)):
+        sc = problem.scene
+        check = ReachCheck(spec, sc, problem.fix_roll_pitch)
+        if sc is not None:  # just behind/in front of the panel plane, just above/below the deepest reach
+            z = sc.seabed_z - sc.seabed_clearance - problem.spec.vehicle.hull_max[2]
+            for x in (sc.panel_x, np.nextafter(sc.panel_x, np.inf)):
+                poses.append(np.array([x, 0.0, 0.0, 0.0, 0.0, 0.0]))
+            poses += [np.array([0.0, 0.0, z + dz, 0.0, 0.0, 0.0]) for dz in (0.5, 1.0, 1.5, 2.0, 3.0)]
+        # EE pitches within 0.5e-9 of the tilt test's thresholds (R_d[2, 0] = -sin(pitch))
+        tilt = cached_tilt_range(
+            spec, *(((0.0, 0.0),) * 2 if problem.fix_roll_pitch else (v.roll_limits, v.pitch_limits))
+        )
+        edges = [b + s * (1e-9 + e) for b, s in ((tilt[0, 0], -1.0), (tilt[0, 1], 1.0)) for e in (-5e-10, 5e-10)]
+        near = [np.array([-0.5, 0.0, 0.0, 0.0, -np.arcsin(z), 0.0]) for z in edges if abs(z) < 1.0]
+        verdicts = set()
+        for pose in poses + near:
+            want = unreachable_reason(spec, sc, problem.fix_roll_pitch, pose)
+            assert problem.unreachable_reason(pose) == want
+            assert check.reason(pose) == want
+            verdicts.add(want.split(" ")[1] if want else "")
+        assert {"", "x", "depth", "orientation"} <= verdicts or sc is None
+
+
+def test_the_tilt_row_is_that_of_rpy_to_matrix():
+    rng = np.random.default_rng(13)
+    special = [0.0, -0.0, np.pi / 2, -np.pi / 2, np.pi, -np.pi, 1e-300]
+    rpys = [rng.uniform(-np.pi, np.pi, 3) for _ in range(2000)]
+    rpys += [np.array([r, p, y]) for r in special for p in special for y in (0.0, 1.0)]
+    for rpy in rpys:
+        assert np.array_equal(_z_row(rpy[0], rpy[1]), rpy_to_matrix(rpy)[2])  # (-0.0 == 0.0)

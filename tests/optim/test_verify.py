@@ -71,14 +71,14 @@ def model(spec):
 @pytest.fixture(params=["python", "cpp"])
 def backend(request, model):
     """Run a test on the Python checks and on the C++ kernel (optim/_verify_ext.cpp, if built)."""
-    from uvms_gym.optim import _fastverify
-    from uvms_gym.optim.verify import _limits
+    from uvms_gym.optim import fastverify
+    from uvms_gym.optim.verify import verification_limits
 
-    lim = _limits(model)
-    fast = _fastverify.fast_verifier(model, lim)
+    lim = verification_limits(model)
+    fast = fastverify.fast_verifier(model, lim)
     if request.param == "cpp" and fast is None:
         pytest.skip("the C++ verification is not built (uvms-gym build)")
-    with _fastverify.using(model, lim, fast if request.param == "cpp" else None):
+    with fastverify.using(model, lim, fast if request.param == "cpp" else None):
         yield request.param
 
 
@@ -142,11 +142,11 @@ def test_an_orientation_turned_by_pi_is_never_ok(model, solved, backend):
 
 
 def test_python_and_cpp_agree_near_pi(model, solved):
-    from uvms_gym.optim import _fastverify
-    from uvms_gym.optim.verify import _limits
+    from uvms_gym.optim import fastverify
+    from uvms_gym.optim.verify import verification_limits
 
-    lim = _limits(model)
-    fast = _fastverify.fast_verifier(model, lim)
+    lim = verification_limits(model)
+    fast = fastverify.fast_verifier(model, lim)
     if fast is None:
         pytest.skip("the C++ verification is not built (uvms-gym build)")
     rng = np.random.default_rng(6)
@@ -157,7 +157,7 @@ def test_python_and_cpp_agree_near_pi(model, solved):
         p = np.concatenate([pose[:3], pin.rpy.matrixToRpy(R)])
         reports = []
         for impl in (None, fast):
-            with _fastverify.using(model, lim, impl):
+            with fastverify.using(model, lim, impl):
                 reports.append(verify_configuration(model, eta, q, lam, p, u))
         assert reports[0].orientation_error == pytest.approx(reports[1].orientation_error, abs=1e-12)
         assert reports[0].orientation_error == pytest.approx(angle, abs=1e-6)
@@ -257,8 +257,8 @@ def test_a_one_joint_arm_verifies_on_both_backends(which, tmp_path):
     from importlib import resources
 
     from tests.envs.test_hover_config import ONE_JOINT_ARM
-    from uvms_gym.optim import _fastverify
-    from uvms_gym.optim.verify import _limits
+    from uvms_gym.optim import fastverify
+    from uvms_gym.optim.verify import verification_limits
     from uvms_gym.spec import load_spec
 
     text = (resources.files("uvms_gym") / "data" / "girona500_arm5e.toml").read_text()
@@ -267,14 +267,14 @@ def test_a_one_joint_arm_verifies_on_both_backends(which, tmp_path):
     )
     spec = load_spec(tmp_path / "one.toml")
     model = PinocchioModel(spec)
-    lim = _limits(model)
-    fast = _fastverify.fast_verifier(model, lim) if which == "cpp" else None
+    lim = verification_limits(model)
+    fast = fastverify.fast_verifier(model, lim) if which == "cpp" else None
     if which == "cpp" and fast is None:
         pytest.skip("the C++ verification is not built (uvms-gym build)")
     eta, q = np.array([-1.0, 0.0, 0.0, 0.0, 0.0, 0.0]), np.zeros(1)
     p, R = model.fk(eta, q)
     pose = np.concatenate([p, pin.rpy.matrixToRpy(R)])
-    with _fastverify.using(model, lim, fast):
+    with fastverify.using(model, lim, fast):
         report = verify_configuration(model, eta, q, [0.0, 0.0], pose, np.zeros(spec.n_thrusters), scene="valve_panel")
     assert report.violations["arm_hull"] == 0.0
     assert report.position_error < 1e-12

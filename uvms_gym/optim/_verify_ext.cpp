@@ -6,7 +6,7 @@
 // tracked step's verification costs a few microseconds instead of ~40 us of Python around the
 // Pinocchio calls. verify.py tests it against the Python checks; NaNs propagate as there.
 //
-// Built on demand by `uvms-gym build` (uvms_gym/optim/_fastverify.py), never on import.
+// Built on demand by `uvms-gym build` (uvms_gym/optim/fastverify.py), never on import.
 
 #include <pinocchio/algorithm/frames.hpp>
 #include <pinocchio/algorithm/jacobian.hpp>

@@ -14,14 +14,12 @@ Paths, tried in order from the given start (one start for all of them):
 A solution says which path produced it: ``solution.solver`` is ``"auto"`` and ``solution.route`` the path.
 Its iterations and time include every path tried.
 
-Measured (docs/results/auto_200.json, tasks_200, --repeat 3): from the policy's start the interior
-point (its loop in C, :mod:`uvms_gym.optim.polish`) certified all 186 tasks not proven infeasible
-(median 10 iterations, IPOPT from the same start 9), each with the same objective IPOPT reaches
-from that start, in a median 0.5 ms against cold IPOPT's 22 ms. The planners' exact solves use this
-route by default. Of the other candidates of issue #17, the active-set Newton presolve certified
-~125/200 (docs/notes/policy-presolve.md); the tracker's continuation from memory, a predicted
-active set and CasADi's SQP were not built: with the C loop the interior point costs about as much
-as the policy's inference and decoding, so none of them could buy more than ~2x.
+The planners' exact solves use this route by default. How often each path serves the benchmark
+tasks, and at what cost, is in the README and ``docs/results/auto_200.json``. Other fast paths
+were considered and not kept (an active-set Newton presolve, docs/notes/policy-presolve.md) or not
+built (continuation from the expert memory, a predicted active set, CasADi's SQP): with its loop in
+C the interior point costs about as much as the policy's inference and decoding, which bounds what
+any of them could gain.
 """
 
 from __future__ import annotations

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 
+from ..errors import UserInputError
 from .solution import Solution
 
 __all__ = ["best_of"]
@@ -18,6 +19,6 @@ def best_of(problem, pose, starts: Iterable, **kwargs) -> tuple[Solution, list[S
     """
     sols = [problem.solve(pose, start=start, **kwargs) for start in starts]
     if not sols:
-        raise ValueError("starts: expected at least one start")
+        raise UserInputError("starts: expected at least one start")
     ok = [s for s in sols if s.success]
     return (max(ok, key=lambda s: s.objective) if ok else sols[0]), sols  # max() keeps the first of equals

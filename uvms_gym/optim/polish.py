@@ -1,12 +1,12 @@
 """The `auto` route's fast path: a small dense primal-dual interior point from a good start.
 
-IPOPT costs ~0.65 ms per call plus ~0.45 ms per iteration on this 17-variable NLP, most of it
-overhead around a tiny linear system. :class:`InteriorPoint` runs the same kind of method (a
-log-barrier on the inequalities with slacks, Newton steps on the perturbed KKT conditions,
-fraction-to-the-boundary, a backtracking l1 merit line search, IPOPT's monotone barrier update)
-on three CasADi functions of the problem (the whole Newton system, f, g, grad f, J_g and the
-Lagrangian Hessian in one call; the merit; the inequalities). From the learned start it converges
-in about as many iterations as IPOPT does (median 10).
+On this small NLP most of an IPOPT call is overhead around a tiny linear system, per call and per
+iteration. :class:`InteriorPoint` runs the same kind of method (a log-barrier on the inequalities
+with slacks, Newton steps on the perturbed KKT conditions, fraction-to-the-boundary, a
+backtracking l1 merit line search, IPOPT's monotone barrier update) on three CasADi functions of
+the problem (the whole Newton system, f, g, grad f, J_g and the Lagrangian Hessian in one call;
+the merit; the inequalities). From the learned start it converges in about as many iterations as
+IPOPT does.
 
 What runs where: the whole solve loop is C (``_ip_loop.c``, compiled together with the CasADi C
 of those three functions into one library through :mod:`uvms_gym.codegen`'s checked cache): one
@@ -16,13 +16,8 @@ algorithm runs in numpy around the compiled functions (:meth:`InteriorPoint._sol
 reference the C mirrors step for step; :attr:`InteriorPoint.native` says which). Both give the same
 :class:`PolishResult`: same verdict and iteration count, points equal up to the rounding of their
 dense solvers (~1e-9 relative; the numpy loop is equally sensitive to a 1e-15 change of its start).
-Measured side by side (2 cores shared with other jobs, so two runs, medians): on 50 policy starts
-of the default distribution the C loop takes 0.19-0.24 ms per solve (~0.02 ms per iteration), the
-numpy loop 1.35-2.0 ms (0.13-0.21 ms per iteration). On tasks_200's first 60 tasks,
-``solve(start="policy", solver="auto")`` takes ~0.55 ms end to end (its largest part is now the
-policy's start) against 12-15 ms for a cold IPOPT solve on the compiled NLP (20-25 ms uncompiled), i.e.
-0.036-0.046 of it (0.12-0.17 with the numpy loop). The first build of the library (~26k lines of
-generated C) takes ~7 s, once per problem structure.
+The C loop is several times faster than the numpy one; the library (a large generated C file) is
+built once per problem structure.
 
 What it certifies (:attr:`PolishResult.certified`): a first-order KKT point of the NLP, as
 IPOPT's ``Solve_Succeeded`` does: every equality and inequality row and every bound holds (bounds
@@ -47,13 +42,13 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from ..codegen import Buffered, _library, compiled
+from ..codegen import Buffered, compiled, compiled_library
 
 __all__ = ["PolishResult", "InteriorPoint", "interior_point", "REASONS"]
 
 TOL = 1e-9  # KKT error at which a point is certified (IPOPT's tol here)
-MU_INIT = 1e-2  # measured from the policy start: 10 median iterations (1e-3: 12, 1e-4: 14, 1e-1: 10)
-MAX_ITER = 30  # a good start converges in ~10; beyond this the fallback is cheaper
+MU_INIT = 1e-2  # the initial barrier: from the policy's start, no other tried needs fewer iterations
+MAX_ITER = 30  # a good start converges well within this; beyond it the fallback is cheaper
 BOUND_PUSH = 1e-2  # relative push of the start off its bounds (IPOPT's default)
 # PolishResult.reason by code (the C loop returns the code: IPL_* in _ip_loop.c, same order)
 REASONS = ("KKT point", "non-finite evaluation", "singular KKT matrix", "no KKT point after {max_iter} iterations")
@@ -162,16 +157,18 @@ class InteriorPoint:
     def _merit(self) -> Buffered:
         return self._numpy()[1]
 
-    @property
-    def _c0(self) -> Buffered:
-        return self._numpy()[2]
+    def constraints(self, x, P) -> np.ndarray:
+        """The inequality rows c(x, P) = sgn (value - bound), >= 0 where they hold, at (x, P)."""
+        return self._numpy()[2](x, P)
 
     def _numpy(self) -> tuple[Buffered, Buffered, Buffered]:
         if self._numpy_funs is None:
             self._numpy_funs = tuple(Buffered(compiled(f)) for f in self._functions("uvms_ip"))
         return self._numpy_funs
 
-    def _assemble(self, x, P, y, v, s, mu) -> list[np.ndarray]:
+    def assemble(self, x, P, y, v, s, mu) -> list[np.ndarray]:
+        """The Newton system's blocks at (x, y, v, s, mu): [M, rhs, Kaug, Jc, c, ceq, r_d, grad, r_fixed]
+        (M and rhs: the whole system, Kaug = K + 1e4 Je^T Je the inertia test's matrix)."""
         flat = self._step(x, P, y, v, s, mu)
         out, off = [], 0
         for r, c in self._sizes:
@@ -192,24 +189,15 @@ class InteriorPoint:
     def _solve_numpy(self, x0, P, tol: float = TOL, mu_init: float = MU_INIT, max_iter: int = MAX_ITER) -> PolishResult:
         """The loop in numpy around the compiled functions (the reference; ``_ip_loop.c`` mirrors it)."""
         Fr, n, m = self.free, self.n, self.m
-        x = np.clip(np.asarray(x0, float), self.lbx, self.ubx)
-        x[self.fixed] = self.lbx[self.fixed]
-        lo, hi = self.lbx[Fr], self.ubx[Fr]
-        width = np.where(np.isfinite(hi - lo), hi - lo, np.inf)
-        for b, sg in ((lo, 1.0), (hi, -1.0)):  # pushed off the bounds (IPOPT's bound_push)
-            fin = np.isfinite(b)
-            push = np.minimum(BOUND_PUSH * np.maximum(1.0, np.abs(np.where(fin, b, 0.0))), 0.25 * width)
-            lim = np.where(fin, b + sg * push, -sg * np.inf)
-            x[Fr] = np.maximum(x[Fr], lim) if sg > 0 else np.minimum(x[Fr], lim)
+        x = self._pushed_start(x0)
         mu = mu_init
         y = np.zeros(m)
-        c = self._c0(x, P).copy()
+        c = self.constraints(x, P).copy()
         s = np.maximum(c, BOUND_PUSH * np.maximum(1.0, np.abs(self.bnd)))
         v = mu / s
         err, theta_max = np.inf, None
-        eye = np.eye(n)
         for it in range(max_iter + 1):
-            M, rhs, Kaug, Jc, c, ceq, r_d, grad, r_fixed = self._assemble(x, P, y, v, s, mu)
+            M, rhs, Kaug, Jc, c, ceq, r_d, grad, r_fixed = self.assemble(x, P, y, v, s, mu)
             if not np.all(np.isfinite(M)):
                 return self._result(x, y, v, it, False, REASONS[REASON_NON_FINITE], np.inf)
             s_d = max(100.0, (np.abs(y).sum() + v.sum()) / (m + v.size)) / 100.0
@@ -223,23 +211,10 @@ class InteriorPoint:
                 break
             while mu > tol / 10 and max(e_d, primal, np.abs(sv - mu).max() / s_d) <= 10 * mu:
                 mu = max(tol / 10, min(0.2 * mu, mu**1.5))  # IPOPT's monotone barrier update
-                M, rhs, Kaug, Jc, c, ceq, r_d, grad, r_fixed = self._assemble(x, P, y, v, s, mu)
-            # inertia: K must be positive definite on the null space of the equalities' Jacobian
-            # (sufficient test: K + 1e4 Je^T Je positive definite); else IPOPT's d I convexification
-            delta = 0.0
-            if not _pos_def(Kaug):
-                delta = 1e-4  # IPOPT's first Hessian perturbation, then x10 until the inertia is right
-                while delta < 1e8 and not _pos_def(Kaug + delta * eye):
-                    delta *= 10.0
-                M[:n, :n] += delta * eye
-            try:
-                sol = np.linalg.solve(M, rhs)
-            except np.linalg.LinAlgError:
-                M[n:, n:] -= 1e-8 * np.eye(m)  # rank-deficient equalities: IPOPT's delta_c
-                try:
-                    sol = np.linalg.solve(M, rhs)
-                except np.linalg.LinAlgError:
-                    return self._result(x, y, v, it, False, REASONS[REASON_SINGULAR], err)
+                M, rhs, Kaug, Jc, c, ceq, r_d, grad, r_fixed = self.assemble(x, P, y, v, s, mu)
+            sol = _newton_solve(M, rhs, Kaug, n, m)
+            if sol is None:
+                return self._result(x, y, v, it, False, REASONS[REASON_SINGULAR], err)
             dx_f, y_new = sol[:n], sol[n:]
             ds = Jc @ dx_f + (c - s)
             dv = mu / s - v - (v / s) * ds
@@ -251,22 +226,43 @@ class InteriorPoint:
             if theta_max is None:
                 theta_max = 1e4 * max(1.0, theta0)
             dphi = float(grad @ dx_f - mu * np.sum(ds / s))  # directional derivative of the barrier objective
-            alpha = a_p
-            for _ in range(10):  # backtracking with the filter's acceptance test against the current point
-                phi, theta = self._merit(x + alpha * dx, P, s + alpha * ds, mu)
-                if theta <= theta_max:
-                    if dphi < 0 and alpha * (-dphi) ** 2.3 > theta0**1.1:  # switching: Armijo on phi
-                        if phi <= phi0 + 1e-4 * alpha * dphi:
-                            break
-                    elif theta <= (1 - 1e-5) * theta0 or phi <= phi0 - 1e-5 * theta0:
-                        break
-                alpha *= 0.5
+            alpha = self._backtrack(x, P, s, mu, dx, ds, a_p, (phi0, theta0, dphi, theta_max))
             x = x + alpha * dx
             s = s + alpha * ds
             y = y + alpha * (y_new - y)
             v = v + a_d * dv
             v = np.clip(v, mu / (1e10 * s), 1e10 * mu / s)  # IPOPT's kappa_Sigma safeguard
         return self._result(x, y, v, max_iter, False, _reason(REASON_MAX_ITER, max_iter), err)
+
+    def _pushed_start(self, x0) -> np.ndarray:
+        """x0 clipped to its bounds, fixed variables at their value, free ones pushed off their bounds
+        (IPOPT's bound_push)."""
+        Fr = self.free
+        x = np.clip(np.asarray(x0, float), self.lbx, self.ubx)
+        x[self.fixed] = self.lbx[self.fixed]
+        lo, hi = self.lbx[Fr], self.ubx[Fr]
+        width = np.where(np.isfinite(hi - lo), hi - lo, np.inf)
+        for b, sg in ((lo, 1.0), (hi, -1.0)):
+            fin = np.isfinite(b)
+            push = np.minimum(BOUND_PUSH * np.maximum(1.0, np.abs(np.where(fin, b, 0.0))), 0.25 * width)
+            lim = np.where(fin, b + sg * push, -sg * np.inf)
+            x[Fr] = np.maximum(x[Fr], lim) if sg > 0 else np.minimum(x[Fr], lim)
+        return x
+
+    def _backtrack(self, x, P, s, mu, dx, ds, alpha: float, merit: tuple) -> float:
+        """The step length: halved from ``alpha`` (at most 10 times) until the filter's acceptance test
+        against the current point passes. ``merit``: (phi0, theta0, dphi, theta_max) at the current point."""
+        phi0, theta0, dphi, theta_max = merit
+        for _ in range(10):
+            phi, theta = self._merit(x + alpha * dx, P, s + alpha * ds, mu)
+            if theta <= theta_max:
+                if dphi < 0 and alpha * (-dphi) ** 2.3 > theta0**1.1:  # switching: Armijo on phi
+                    if phi <= phi0 + 1e-4 * alpha * dphi:
+                        break
+                elif theta <= (1 - 1e-5) * theta0 or phi <= phi0 - 1e-5 * theta0:
+                    break
+            alpha *= 0.5
+        return alpha
 
     def _result(self, x, y, v, it, ok, reason, err, r_fixed=None) -> PolishResult:
         # bounds hold exactly (as IPOPT's with bound_relax_factor 0): the slack's last ~1e-10 is clipped
@@ -288,6 +284,29 @@ def _pos_def(K: np.ndarray) -> bool:
     except np.linalg.LinAlgError:
         return False
     return True
+
+
+def _newton_solve(M: np.ndarray, rhs: np.ndarray, Kaug: np.ndarray, n: int, m: int) -> np.ndarray | None:
+    """The Newton step M^-1 rhs after the inertia correction, or None if M stays singular (M is modified).
+
+    Inertia: K must be positive definite on the null space of the equalities' Jacobian (sufficient
+    test: K + 1e4 Je^T Je positive definite); else IPOPT's d I convexification. A singular M gets
+    IPOPT's delta_c on the equality block (rank-deficient equalities) and one more try.
+    """
+    if not _pos_def(Kaug):
+        eye = np.eye(n)
+        delta = 1e-4  # IPOPT's first Hessian perturbation, then x10 until the inertia is right
+        while delta < 1e8 and not _pos_def(Kaug + delta * eye):
+            delta *= 10.0
+        M[:n, :n] += delta * eye
+    try:
+        return np.linalg.solve(M, rhs)
+    except np.linalg.LinAlgError:
+        M[n:, n:] -= 1e-8 * np.eye(m)
+        try:
+            return np.linalg.solve(M, rhs)
+        except np.linalg.LinAlgError:
+            return None
 
 
 def _max_step(z: np.ndarray, dz: np.ndarray, tau: float) -> float:
@@ -342,7 +361,7 @@ class _NativeLoop:
             lib.uvms_ipl_solve, lib.uvms_ipl_work  # noqa: B018 (AttributeError if either is missing)
             return lib
 
-        lib = _library("uvms_ip_loop", write, load, fallback="the numpy loop")
+        lib = compiled_library("uvms_ip_loop", write, load, fallback="the numpy loop")
         return None if lib is None else cls(lib, ip)
 
     def solve(self, x0, P, tol: float, mu_init: float, max_iter: int) -> PolishResult:

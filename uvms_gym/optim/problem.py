@@ -13,13 +13,14 @@ makes |lam| smooth; the default actuator model is the exact thrust allocation.
 
 from __future__ import annotations
 
-import math
 import time
+from typing import Any
 
 import casadi as ca
 import numpy as np
 
 from ..codegen import check_library, compiled_nlp
+from ..errors import UserInputError
 from ..models.casadi_model import CasadiModel, rpy_to_matrix_sx
 from ..models.pinocchio_model import PinocchioModel
 from ..scene import Scene, get_scene
@@ -28,7 +29,7 @@ from ..statics import ACTUATORS, NORMS, box_limits, wrench_norm
 from ..tasks import Task
 from ..validation import check_axis, check_vector, check_weight, wrap_angle
 from . import auto, starts
-from .reach import arm_reach, cached_tilt_range, hull_reach_bound, unreachable_reason
+from .reach import ReachCheck, arm_reach, hull_reach_bound
 from .solution import Solution
 from .solvers import SOLVERS, SolverOutput, run_solver
 from .verify import VerificationReport, verify_configuration
@@ -46,16 +47,6 @@ def _smooth_max_below(a, b, eps: float):
     return 0.5 * (a + b + ca.sqrt((a - b) ** 2 + eps**2)) - 0.5 * eps
 
 
-def _z_row(roll, pitch) -> tuple:
-    """``rpy_to_matrix([roll, pitch, yaw])[2, :]`` (equal for any yaw, up to the sign of a zero).
-
-    Row 2 of Rz Ry Rx is [-sin p, cos p sin r, cos p cos r]: every other term of its matrix products
-    is an exact zero, so each entry is the one product (or sine) the matrix holds.
-    """
-    cp = np.cos(pitch)
-    return -np.sin(pitch), cp * np.sin(roll), cp * np.cos(roll)
-
-
 class HoverProblem:
     """Maximise the wrench the EE can apply at a desired pose, over the UVMS configuration.
 
@@ -69,8 +60,8 @@ class HoverProblem:
         fix_roll_pitch: hold the vehicle's roll and pitch at 0 (as in the case studies);
             otherwise they are bounded by the spec's roll/pitch limits.
         scene: "valve_panel", a :class:`Scene`, or None (no panel or seabed clearance).
-        compiled: IPOPT evaluates the NLP's functions as compiled C (:mod:`uvms_gym.codegen`;
-            ~1.7x faster solves, ~5 s to compile once per problem structure, cached on disk).
+        compiled: IPOPT evaluates the NLP's functions as compiled C (:mod:`uvms_gym.codegen`:
+            faster solves, compiled once per problem structure and cached on disk).
             Without a C compiler it quietly stays on CasADi's virtual machine; the iterates are
             the same. SQP and SLSQP are not affected.
     """
@@ -88,9 +79,9 @@ class HoverProblem:
         compiled: bool = False,
     ):
         if norm not in NORMS:
-            raise ValueError(f"norm: expected one of {NORMS}, got {norm!r}")
+            raise UserInputError(f"norm: expected one of {NORMS}, got {norm!r}")
         if actuators not in ACTUATORS:
-            raise ValueError(f"actuators: expected one of {ACTUATORS}, got {actuators!r}")
+            raise UserInputError(f"actuators: expected one of {ACTUATORS}, got {actuators!r}")
         self.spec = spec
         self.w = self.check_w(w)
         self.norm, self.actuators = norm, actuators
@@ -104,11 +95,11 @@ class HoverProblem:
         self.compiled = bool(compiled)
         self._nlp_library: str | None = None
         self.providers: dict[str, starts.StartProvider] = {}  # named starts, built on first use
-        self._reach: tuple | None = None  # _reach_limits(), made on first use
+        self._reach: ReachCheck | None = None  # the infeasibility pre-check, made on first use
 
     def variant(self, **changes) -> HoverProblem:
         """The same problem with some constructor arguments changed (e.g. ``norm="l1"``)."""
-        args = {
+        args: dict[str, Any] = {
             "w": self.w,
             "norm": self.norm,
             "actuators": self.actuators,
@@ -120,7 +111,7 @@ class HoverProblem:
         }
         unknown = set(changes) - set(args)
         if unknown:
-            raise ValueError(f"variant: unknown argument(s) {sorted(unknown)}")
+            raise UserInputError(f"variant: unknown argument(s) {sorted(unknown)}")
         other = HoverProblem(self.spec, **(args | changes))
         other.providers = dict(self.providers)
         return other
@@ -360,7 +351,7 @@ class HoverProblem:
         if solver is None:
             solver = "auto" if isinstance(start, str) and start == "policy" else "ipopt"
         if solver not in SOLVERS:
-            raise ValueError(f"solver: expected one of {SOLVERS}, got {solver!r}")
+            raise UserInputError(f"solver: expected one of {SOLVERS}, got {solver!r}")
         t0 = time.perf_counter()
         pose = check_vector(pose, 6, "pose")
         w_task = self.w if w is None else self.check_w(w)
@@ -370,15 +361,14 @@ class HoverProblem:
         if multipliers is not None:
             duals = (check_vector(multipliers[0], self.nx, "lam_x"), check_vector(multipliers[1], self.ng, "lam_g"))
 
-        reason = self._unreachable_reason(pose)
+        reason = self.unreachable_reason(pose)
         if reason:
             return self._unreachable(pose, w_task, solver, time.perf_counter() - t0, reason)
 
         weight_sets = [np.array([1 - w_task, w_task])]
         if self.norm == "linf":
             weight_sets = [np.array([1.0, 0.0]), np.array([0.0, 1.0])]
-        best: tuple | None = None
-        iterations = 0
+        sols = []
         for c in weight_sets:
             P = np.concatenate([pose, c, a_f, a_mu])
             cold = isinstance(start, str) and start == "cold"
@@ -395,11 +385,9 @@ class HoverProblem:
             else:
                 out = run_solver(self, solver, x0, P, duals, max_iter, cold=cold)
                 sol = self._finish(out, pose, w_task, a_f, a_mu, solver)
-            iterations += sol.iterations
-            key = (sol.success, sol.objective if sol.success else -sol.max_violation)
-            if best is None or key > best[0]:
-                best = (key, sol)
-        sol = best[1]
+            sols.append(sol)
+        iterations = sum(s.iterations for s in sols)
+        sol = max(sols, key=lambda s: (s.success, s.objective if s.success else -s.max_violation))  # the first best
         sol.iterations = iterations
         sol.solve_time_s = time.perf_counter() - t0
         return sol
@@ -440,36 +428,12 @@ class HoverProblem:
             report=report,
         )
 
-    def _unreachable_reason(self, pose) -> str:
-        """Why ``pose`` is provably infeasible for this problem ("" if no cheap proof applies).
-
-        :func:`~uvms_gym.optim.reach.unreachable_reason`'s tests on its numbers (the panel plane, the
-        deepest EE the seabed clearance allows, the certified tilt range), computed once per problem;
-        it words the proof when one applies.
-        """
+    def unreachable_reason(self, pose) -> str:
+        """Why ``pose`` is provably infeasible for this problem ("" if no cheap proof applies):
+        :class:`~uvms_gym.optim.reach.ReachCheck`, made on first use and kept."""
         if self._reach is None:
-            self._reach = self._reach_limits()
-        panel_x, depth, bounds = self._reach
-        if pose[0] > panel_x or pose[2] > depth:
-            return unreachable_reason(self.spec, self.scene, self.fix_roll_pitch, pose)
-        for v, (lo, hi) in zip(_z_row(pose[3], pose[4]), bounds, strict=True):
-            if v < lo or v > hi:  # (tilt_violation's test)
-                return unreachable_reason(self.spec, self.scene, self.fix_roll_pitch, pose)
-        return ""
-
-    def _reach_limits(self) -> tuple[float, float, list]:
-        """(panel plane x, deepest EE z, tilt_violation's [lo, hi] per column of R_d[2, :]) of
-        unreachable_reason's proofs (inf, inf without a scene)."""
-        spec, sc = self.spec, self.scene
-        panel_x = depth = math.inf
-        if sc is not None:
-            panel_x = sc.panel_x
-            z_max = sc.seabed_z - sc.seabed_clearance - hull_reach_bound(spec, self.fix_roll_pitch)
-            depth = z_max + arm_reach(spec)  # (as unreachable_reason sums them)
-        veh = spec.vehicle
-        limits = ((0.0, 0.0), (0.0, 0.0)) if self.fix_roll_pitch else (veh.roll_limits, veh.pitch_limits)
-        tilt = cached_tilt_range(spec, *limits)
-        return panel_x, depth, [(tilt[j, 0] - 1e-9, tilt[j, 1] + 1e-9) for j in range(3)]
+            self._reach = ReachCheck(self.spec, self.scene, self.fix_roll_pitch)
+        return self._reach.reason(pose)
 
     def _unreachable(self, pose, w, solver, elapsed, reason: str) -> Solution:
         x = self.cold_start()

@@ -16,13 +16,23 @@ axis) get bound 0, which keeps the search low-dimensional.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ..geometry import rpy_to_matrix
 from ..scene import Scene
 from ..spec import UVMSSpec
 
-__all__ = ["tilt_range", "cached_tilt_range", "tilt_violation", "arm_reach", "hull_reach_bound", "unreachable_reason"]
+__all__ = [
+    "tilt_range",
+    "cached_tilt_range",
+    "tilt_violation",
+    "arm_reach",
+    "hull_reach_bound",
+    "unreachable_reason",
+    "ReachCheck",
+]
 
 
 def _rot(axis: str, a: np.ndarray) -> np.ndarray:
@@ -133,7 +143,7 @@ _CACHE: dict[tuple, np.ndarray] = {}
 
 
 def cached_tilt_range(spec: UVMSSpec, roll_limits, pitch_limits) -> np.ndarray:
-    """:func:`tilt_range`, computed once per arm geometry and attitude limits in a process (~0.5 s)."""
+    """:func:`tilt_range`, computed once per arm geometry and attitude limits in a process."""
     arm = spec.arm
     ch = arm.chain
     geometry = [np.ravel(ch.origin0[:3, :3]), np.ravel(ch.axis), ch.offset, np.ravel(ch.after[:, :3, :3])]
@@ -189,3 +199,42 @@ def unreachable_reason(spec: UVMSSpec, scene: Scene | None, fix_roll_pitch: bool
             "its range over the joint limits and vehicle attitude"
         )
     return ""
+
+
+def _z_row(roll, pitch) -> tuple:
+    """``rpy_to_matrix([roll, pitch, yaw])[2, :]`` (equal for any yaw, up to the sign of a zero).
+
+    Row 2 of Rz Ry Rx is [-sin p, cos p sin r, cos p cos r]: every other term of its matrix products
+    is an exact zero, so each entry is the one product (or sine) the matrix holds.
+    """
+    cp = np.cos(pitch)
+    return -np.sin(pitch), cp * np.sin(roll), cp * np.cos(roll)
+
+
+class ReachCheck:
+    """:func:`unreachable_reason` of one problem (spec, scene, attitude freedom) with its numbers
+    computed once: the panel plane, the deepest EE the seabed clearance allows and the certified
+    tilt range. :meth:`reason` tests a pose against them and words the proof only when one applies,
+    so the test every solve runs first costs a few float comparisons."""
+
+    def __init__(self, spec: UVMSSpec, scene: Scene | None, fix_roll_pitch: bool):
+        self.spec, self.scene, self.fix_roll_pitch = spec, scene, bool(fix_roll_pitch)
+        self.panel_x = self.depth = math.inf
+        if scene is not None:
+            self.panel_x = scene.panel_x
+            z_max = scene.seabed_z - scene.seabed_clearance - hull_reach_bound(spec, self.fix_roll_pitch)
+            self.depth = z_max + arm_reach(spec)  # (as unreachable_reason sums them)
+        veh = spec.vehicle
+        limits = ((0.0, 0.0), (0.0, 0.0)) if self.fix_roll_pitch else (veh.roll_limits, veh.pitch_limits)
+        tilt = cached_tilt_range(spec, *limits)
+        # tilt_violation's [lo, hi] per column of R_d[2, :]
+        self.bounds = [(tilt[j, 0] - 1e-9, tilt[j, 1] + 1e-9) for j in range(3)]
+
+    def reason(self, pose) -> str:
+        """Why ``pose`` is provably infeasible ("" if no cheap proof applies): :func:`unreachable_reason`."""
+        if pose[0] > self.panel_x or pose[2] > self.depth:
+            return unreachable_reason(self.spec, self.scene, self.fix_roll_pitch, pose)
+        for v, (lo, hi) in zip(_z_row(pose[3], pose[4]), self.bounds, strict=True):
+            if v < lo or v > hi:  # (tilt_violation's test)
+                return unreachable_reason(self.spec, self.scene, self.fix_roll_pitch, pose)
+        return ""

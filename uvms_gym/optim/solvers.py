@@ -14,6 +14,7 @@ import sys
 import warnings
 import weakref
 from dataclasses import dataclass
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -23,7 +24,7 @@ __all__ = ["SOLVERS", "SolverOutput", "run_solver"]
 
 SOLVERS = ("ipopt", "sqp", "slsqp", "auto")  # "auto": HoverProblem.solve's route (optim/auto.py), not run_solver's
 
-_IPOPT_BASE = {
+_IPOPT_BASE: dict[str, Any] = {
     "ipopt.print_level": 0,
     "ipopt.sb": "yes",
     "print_time": False,
@@ -33,7 +34,7 @@ _IPOPT_BASE = {
     "ipopt.bound_relax_factor": 0.0,  # bounds hold exactly, so verification sees no slack
 }
 # With a dual start, IPOPT keeps the start close to the boundary instead of pushing it inside.
-_IPOPT_WARM = {
+_IPOPT_WARM: dict[str, Any] = {
     "ipopt.warm_start_init_point": "yes",
     "ipopt.warm_start_bound_push": 1e-9,
     "ipopt.warm_start_bound_frac": 1e-9,
@@ -43,8 +44,8 @@ _IPOPT_WARM = {
     "ipopt.mu_init": 1e-6,
 }
 # A primal-only warm start (a policy's guess, a neighbour's optimum): start the barrier small so
-# IPOPT does not first walk away from a good point (measured: median iterations 14 -> 10).
-_IPOPT_PRIMAL = {"ipopt.mu_init": 1e-3}
+# IPOPT does not first walk away from a good point (fewer iterations than the default barrier).
+_IPOPT_PRIMAL: dict[str, Any] = {"ipopt.mu_init": 1e-3}
 _IPOPT_INFEASIBLE = {"Infeasible_Problem_Detected", "Restoration_Failed"}
 
 
@@ -80,11 +81,12 @@ _IPOPT_INSTANCES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 def _casadi_solver(problem, solver: str, warm: str, max_iter: int):
     """IPOPT instances are cached per problem; sqpmethod is built afresh for every solve because it
     carries state (its quasi-Newton Hessian) from one call into the next, which made results depend
-    on call history and poisoned later solves after a failed one. Building it costs ~15 ms, which is
-    counted in the solve time."""
+    on call history and poisoned later solves after a failed one. Building it is counted in the
+    solve time."""
     key = (solver, warm, max_iter)  # warm: "cold", "primal" or "dual"
     cache = _IPOPT_INSTANCES.setdefault(problem, {})
     if solver == "sqp" or key not in cache:
+        opts: dict[str, Any]
         if solver == "ipopt":
             opts = dict(_IPOPT_BASE, **{"ipopt.max_iter": max_iter})
             opts.update({"cold": {}, "primal": _IPOPT_PRIMAL, "dual": _IPOPT_WARM}[warm])

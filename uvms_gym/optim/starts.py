@@ -18,6 +18,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from ..errors import UserInputError
 from ..geometry import rot_z, rpy_to_matrix
 from ..models.pinocchio_model import PinocchioModel
 from ..spec import UVMSSpec
@@ -116,7 +117,7 @@ class ConfigurationDecoder:
         # default DEFAULT_BOUNDS): a box sized for one platform would squash another's tasks.
         box = DEFAULT_BOUNDS if bounds is None else as_numbers(bounds, "bounds", "a 6 x 2 box")
         if box.shape != (6, 2) or not np.all(np.isfinite(box)):
-            raise ValueError(f"bounds: expected 6 finite [low, high] rows, got shape {box.shape}")
+            raise UserInputError(f"bounds: expected 6 finite [low, high] rows, got shape {box.shape}")
         self.bounds = box.copy()
         self.pos_mid = box[:3].mean(axis=1)
         # a degenerate (fixed) coordinate maps to 0 instead of dividing by zero
@@ -209,7 +210,7 @@ _PROVIDERS: dict[str, Callable[[Any], StartProvider]] = {}
 def register_start(name: str, factory: Callable[[Any], StartProvider]) -> None:
     """Make ``start=name`` mean the provider ``factory(problem)`` builds (once per problem)."""
     if name == "cold":
-        raise ValueError("start: 'cold' is built in")
+        raise UserInputError("start: 'cold' is built in")
     _PROVIDERS[name] = factory
 
 
@@ -221,5 +222,7 @@ def start_names() -> tuple[str, ...]:
 def start_provider(name: str, problem) -> StartProvider:
     """The registered provider for ``name``, built for ``problem``."""
     if name not in _PROVIDERS:
-        raise ValueError(f"start: expected one of {list(start_names())}, a Solution, a start provider or an x0 array")
+        raise UserInputError(
+            f"start: expected one of {list(start_names())}, a Solution, a start provider or an x0 array"
+        )
     return _PROVIDERS[name](problem)

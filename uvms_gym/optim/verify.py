@@ -4,9 +4,9 @@ Nothing here uses the CasADi expressions the solver saw: pose error, attitude, l
 clearances and actuator use are recomputed from Pinocchio, so a reported ``success`` means the
 configuration really holds the wrench (violation <= 1e-6, absolute SI units).
 
-Once ``uvms-gym build`` has compiled it, the same checks run on Pinocchio's C++ library
-(:mod:`uvms_gym.optim._fastverify`), ~3x faster; the Python checks below are the reference the
-tests hold it to, and what runs without it.
+Once ``uvms-gym build`` has compiled it, the same checks run faster on Pinocchio's C++ library
+(:mod:`uvms_gym.optim.fastverify`); the Python checks below are the reference the tests hold it
+to, and what runs without it.
 """
 
 from __future__ import annotations
@@ -19,15 +19,24 @@ from operator import sub
 import numpy as np
 import pinocchio as pin
 
+from ..errors import UserInputError
 from ..geometry import rotation_angle
 from ..models.pinocchio_model import PinocchioModel
 from ..scene import Scene, get_scene
 from ..spec import UVMSSpec
 from ..statics import box_limits
 from ..validation import TOLERANCE, check_vector
-from ._fastverify import N_OUT, fast_verifier
+from .fastverify import N_OUT, fast_verifier
 
-__all__ = ["VerificationReport", "verify", "verify_configuration", "TOLERANCE"]
+__all__ = [
+    "VerificationReport",
+    "VerificationLimits",
+    "verify",
+    "verify_configuration",
+    "verification_limits",
+    "has_fast_verifier",
+    "TOLERANCE",
+]
 
 
 @dataclass
@@ -47,7 +56,7 @@ class VerificationReport:
 
     @property
     def worst(self) -> str:
-        name = max(self.violations, key=self.violations.get)
+        name = max(self.violations, key=self.violations.__getitem__)
         return f"{name} = {self.violations[name]:.3g}"
 
     @property
@@ -57,7 +66,7 @@ class VerificationReport:
 
 
 @dataclass(frozen=True)
-class _Limits:
+class VerificationLimits:
     """The spec's numbers the checks use, built once per model (bounds as float lists: see :func:`_excess`)."""
 
     spec: UVMSSpec
@@ -80,7 +89,7 @@ class _Limits:
     wrench_hi: list[float]
 
     @classmethod
-    def of(cls, spec: UVMSSpec) -> _Limits:
+    def of(cls, spec: UVMSSpec) -> VerificationLimits:
         veh, arm, thr = spec.vehicle, spec.arm, spec.thrusters
         lo, hi = box_limits(spec)
         # Origins of frames {2}..{n} and midpoints of the links between frames {1}..{n}, as one
@@ -113,12 +122,17 @@ class _Limits:
 _LIMITS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()  # this module's cache, per model
 
 
-def _limits(model: PinocchioModel) -> _Limits:
-    """The model's :class:`_Limits`, computed once per model (a dict lookup per call)."""
+def verification_limits(model: PinocchioModel) -> VerificationLimits:
+    """The model's :class:`VerificationLimits`, computed once per model (a dict lookup per call)."""
     lim = _LIMITS.get(model)
     if lim is None or lim.spec is not model.spec:
-        lim = _LIMITS[model] = _Limits.of(model.spec)
+        lim = _LIMITS[model] = VerificationLimits.of(model.spec)
     return lim
+
+
+def has_fast_verifier(model: PinocchioModel) -> bool:
+    """Whether :func:`verify_configuration` runs the C++ kernel for ``model`` (else the Python checks)."""
+    return fast_verifier(model, verification_limits(model)) is not None
 
 
 def _nanmax(values: list[float]) -> float:
@@ -153,13 +167,13 @@ def verify_configuration(
 ) -> VerificationReport:
     """Recompute every constraint of the hovering NLP at (eta, q, lam[, thrust])."""
     spec = model.spec
-    lim = _limits(model)
+    lim = verification_limits(model)
     eta, q = check_vector(eta, 6, "eta"), check_vector(q, spec.n_joints, "q")
     lam, pose = check_vector(lam, 2, "lam"), check_vector(pose, 6, "pose")
     scene = get_scene(scene)
     if actuators == "allocation":
         if thrust is None:
-            raise ValueError("thrust: the allocation model needs the thrusts to verify")
+            raise UserInputError("thrust: the allocation model needs the thrusts to verify")
         thrust = check_vector(thrust, spec.n_thrusters, "thrust")
     fast = fast_verifier(model, lim)
     if fast is not None:  # the same checks on Pinocchio's C++ library (optim/_verify_ext.cpp)
@@ -174,7 +188,13 @@ def verify_configuration(
             )
         out = fast.run(eta, q, lam, pose, thrust, a_f, a_mu, limits, actuators == "allocation", fix_roll_pitch)
         r = out[:N_OUT].tolist()
-        v = {"position": r[0], "orientation": r[1], "attitude": r[2], "joint_limits": r[3], "lam_sign": r[4]}
+        v: dict[str, float] = {
+            "position": r[0],
+            "orientation": r[1],
+            "attitude": r[2],
+            "joint_limits": r[3],
+            "lam_sign": r[4],
+        }
         if scene is not None:
             v |= {"panel": r[5], "seabed": r[6], "arm_hull": r[7], "arm_panel": r[13]}
         v["joint_torque"] = r[8]
@@ -189,7 +209,7 @@ def verify_configuration(
     eta_l, lam_l, pose_l = eta.tolist(), lam.tolist(), pose.tolist()
     # Small vectors as Python floats: numpy's per-call overhead dominates at this size.
     dx, dy, dz = map(sub, st["p"].tolist(), pose_l[:3])
-    v: dict[str, float] = {}
+    v = {}
     v["position"] = _nanmax([abs(dx), abs(dy), abs(dz)])
     v["orientation"] = rotation_angle(pin.rpy.rpyToMatrix(pose[3:6]).T @ R_E)
     if fix_roll_pitch:

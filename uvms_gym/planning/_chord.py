@@ -18,7 +18,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from ..codegen import _library
+from ..codegen import compiled_library
 
 __all__ = ["ChordLibrary", "chord_library"]
 
@@ -169,6 +169,6 @@ def chord_library(residual: ca.Function) -> ChordLibrary | None:
         return ChordLibrary(Path(path), residual)
 
     try:
-        return _library(f"{name}_chord", write, load, fallback="the corrector loop in numpy")
+        return compiled_library(f"{name}_chord", write, load, fallback="the corrector loop in numpy")
     except ValueError:  # a residual too big for the driver: the numpy loop
         return None

@@ -80,8 +80,8 @@ class KKTFunctions:
         # Constraint values and objective gradient alone (no Hessian) for identifying the active set.
         self.primal = ca.Function("uvms_kkt_primal", [x, P], [ca.densify(ca.vertcat(g, ca.gradient(f, x)))])
         self._primal = Buffered(self.primal)
-        # [grad L; g; x] with all multipliers as one input lam = [lam_g; lam_x] (~1/10 of the Hessian's
-        # cost): the residual of the tracker's corrector, evaluated at every tracked step.
+        # [grad L; g; x] with all multipliers as one input lam = [lam_g; lam_x] (far cheaper than the
+        # Hessian): the residual of the tracker's corrector, evaluated at every tracked step.
         lam = ca.SX.sym("lam", g.shape[0] + x.shape[0])
         lag = f + ca.dot(lam[: g.shape[0]], g) + ca.dot(lam[g.shape[0] :], x)
         self.residual_fun = ca.Function(

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..errors import UserInputError
 from ..geometry import matrix_to_rpy, rpy_to_matrix, so3_exp, so3_log
 
 __all__ = ["ee_path", "validate_poses", "quintic"]
@@ -30,22 +31,22 @@ def validate_poses(poses) -> np.ndarray:
     try:
         arr = np.array(poses, dtype=float)
     except (TypeError, ValueError):
-        raise ValueError("poses: expected a numeric array of shape (k, 6)") from None
+        raise UserInputError("poses: expected a numeric array of shape (k, 6)") from None
     if arr.ndim == 1 and arr.shape[0] == 6:
         arr = arr[None, :]
     if arr.ndim != 2 or arr.shape[1] != 6 or arr.shape[0] < 1:
-        raise ValueError(f"poses: expected shape (k, 6) with k >= 1, got {arr.shape}")
+        raise UserInputError(f"poses: expected shape (k, 6) with k >= 1, got {arr.shape}")
     bad = ~np.isfinite(arr)
     if bad.any():
         row = int(np.argwhere(bad)[0][0])
-        raise ValueError(f"poses: pose {row} has a non-finite value: {arr[row].tolist()}")
+        raise UserInputError(f"poses: pose {row} has a non-finite value: {arr[row].tolist()}")
     return arr
 
 
 def _check_pose(pose, name: str) -> np.ndarray:
     arr = np.array(pose, dtype=float).ravel() if np.ndim(pose) else np.array([pose], dtype=float)
     if arr.shape != (6,) or not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name}: expected 6 finite numbers [x, y, z, roll, pitch, yaw], got {pose!r}")
+        raise UserInputError(f"{name}: expected 6 finite numbers [x, y, z, roll, pitch, yaw], got {pose!r}")
     return arr
 
 
@@ -81,7 +82,7 @@ def ee_path(start_pose, goal_pose, n: int = 100) -> np.ndarray:
     """
     p0, p1 = _check_pose(start_pose, "start_pose"), _check_pose(goal_pose, "goal_pose")
     if isinstance(n, bool) or int(n) != n or n < 2:
-        raise ValueError(f"n: expected an integer >= 2, got {n!r}")
+        raise UserInputError(f"n: expected an integer >= 2, got {n!r}")
     n = int(n)
     s = quintic(np.linspace(0.0, 1.0, n))
     R0, R1 = rpy_to_matrix(p0[3:]), rpy_to_matrix(p1[3:])

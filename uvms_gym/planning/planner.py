@@ -25,6 +25,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from ..errors import UserInputError
 from ..optim import auto
 from ..optim.solution import Solution
 from ..optim.solvers import SOLVERS
@@ -249,16 +250,16 @@ def plan(
     """
     poses = validate_poses(poses)
     if method not in METHODS:
-        raise ValueError(f"method: expected one of {METHODS}, got {method!r}")
+        raise UserInputError(f"method: expected one of {METHODS}, got {method!r}")
     if solver not in SOLVERS:
-        raise ValueError(f"solver: expected one of {SOLVERS}, got {solver!r}")
+        raise UserInputError(f"solver: expected one of {SOLVERS}, got {solver!r}")
     w = problem.w if w is None else problem.check_w(w)
     if isinstance(corrector, bool):
         n_corr = int(corrector)
     elif isinstance(corrector, int | np.integer) and corrector >= 0:
         n_corr = int(corrector)
     else:
-        raise ValueError(f"corrector: expected a bool or a non-negative int, got {corrector!r}")
+        raise UserInputError(f"corrector: expected a bool or a non-negative int, got {corrector!r}")
     result = Plan(method=method, w=w, solver=solver, corrector=n_corr if method == "sensitivity" else 0)
     if method == "resolve":
         _plan_resolve(problem, poses, start, w, solver, max_iter, result)

@@ -32,6 +32,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..errors import UserInputError
 from ..validation import check_vector
 from .kkt import TOL_ACTIVE, TOL_MULT, ActiveSet, active_set, estimate_multipliers, kkt_functions
 
@@ -340,7 +341,7 @@ def sensitivities(problem, solution, pose, w=None, force_axis=None, moment_axis=
     """
     P = problem.parameters(pose, w=w, force_axis=force_axis, moment_axis=moment_axis)
     if solution.x is None:
-        raise ValueError("solution: has no decision vector x")
+        raise UserInputError("solution: has no decision vector x")
     lam_x, lam_g = solution.lam_x, solution.lam_g
     if lam_x is None or lam_g is None:
         lam_x, lam_g = estimate_multipliers(problem, solution.x, P)
@@ -354,19 +355,19 @@ def predict(sens: Sensitivity, P_new=None, dp=None) -> Prediction:
     ``dp`` may have 14 entries or 6 (a pose change only); ``P_new`` has 14.
     """
     if (P_new is None) == (dp is None):
-        raise ValueError("predict: give exactly one of P_new and dp")
+        raise UserInputError("predict: give exactly one of P_new and dp")
     n = sens.P.size
     if dp is None:
         P_new = np.asarray(P_new, float).ravel()
         if P_new.shape != (n,):
-            raise ValueError(f"P_new: expected {n} parameters, got shape {P_new.shape}")
+            raise UserInputError(f"P_new: expected {n} parameters, got shape {P_new.shape}")
         dp = P_new - sens.P
     else:
         dp = np.asarray(dp, float).ravel()
         if dp.shape == (6,):  # pose only
             dp = np.concatenate([dp, np.zeros(n - 6)])
         if dp.shape != (n,):
-            raise ValueError(f"dp: expected 6 or {n} entries, got shape {dp.shape}")
+            raise UserInputError(f"dp: expected 6 or {n} entries, got shape {dp.shape}")
         P_new = sens.P + dp
     return Prediction(
         x=sens.x + sens.dx_dp @ dp,

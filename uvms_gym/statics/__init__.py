@@ -16,6 +16,7 @@ from itertools import combinations
 import numpy as np
 from scipy.optimize import linprog
 
+from ..errors import UserInputError
 from ..models.pinocchio_model import PinocchioModel
 from ..spec import UVMSSpec
 from ..validation import TOLERANCE, check_vector
@@ -62,7 +63,7 @@ def wrench_norm(lam, w: float, norm: str = "l1") -> float:
         return float(np.sqrt((1 - w) * lf**2 + w * lm**2))
     if norm == "linf":
         return max(lf, lm)
-    raise ValueError(f"norm: expected one of {NORMS}, got {norm!r}")
+    raise UserInputError(f"norm: expected one of {NORMS}, got {norm!r}")
 
 
 def wrench_map(J: np.ndarray, R_E: np.ndarray, force_axis, moment_axis) -> np.ndarray:
@@ -105,9 +106,9 @@ def max_wrench(
     exactly by LPs along outward normals between known vertices.
     """
     if norm not in NORMS:
-        raise ValueError(f"norm: expected one of {NORMS}, got {norm!r}")
+        raise UserInputError(f"norm: expected one of {NORMS}, got {norm!r}")
     if actuators not in ACTUATORS:
-        raise ValueError(f"actuators: expected one of {ACTUATORS}, got {actuators!r}")
+        raise UserInputError(f"actuators: expected one of {ACTUATORS}, got {actuators!r}")
     spec = model.spec
     eta, q = check_vector(eta, 6, "eta"), check_vector(q, spec.n_joints, "q")
     g = model.restoring(eta, q)
@@ -118,6 +119,8 @@ def max_wrench(
     # Variables z = [lam (2), u (p) if allocation]; joint rows: -t <= g_m + E_m lam <= t.
     A_ub = np.vstack([E[6:], -E[6:]])
     b_ub = np.concatenate([t - g[6:], t + g[6:]])
+    A_eq: np.ndarray | None
+    b_eq: np.ndarray | None
     if actuators == "allocation":
         S = spec.thrusters.tcm
         A_ub = np.hstack([A_ub, np.zeros((2 * n, p))])
@@ -142,13 +145,14 @@ def max_wrench(
         c[:2] = -np.asarray(direction, float)
         return _lp(c, A_ub, b_ub, A_eq, b_eq, bounds)
 
+    found: list[np.ndarray | None]
     if norm == "l1":
-        candidates = [best_along([1 - w, w])]
+        found = [best_along([1 - w, w])]
     elif norm == "linf":
-        candidates = [best_along([1.0, 0.0]), best_along([0.0, 1.0])]
+        found = [best_along([1.0, 0.0]), best_along([0.0, 1.0])]
     else:
-        candidates = _pareto_vertices(best_along)
-    candidates = [z for z in candidates if z is not None]
+        found = list(_pareto_vertices(best_along))
+    candidates = [z for z in found if z is not None]
     if not candidates:
         return FixedWrench(0.0, np.zeros(2), None, np.zeros(n), feasible=False)
     z = max(candidates, key=lambda z: wrench_norm(z[:2], w, norm))
@@ -224,7 +228,7 @@ class _ZonotopePolygon:
 
     def __init__(self, zlp: ZonotopeLP, g, E):
         self.z, self.g, self.E = zlp, g, E
-        self._pts = None
+        self._pts: np.ndarray | None = None
 
     def vertices(self) -> np.ndarray:
         if self._pts is None:

@@ -32,6 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
+from ..errors import UserInputError
 from ..models.pinocchio_model import PinocchioModel
 from ..validation import TOLERANCE
 from . import NORMS, max_wrench, wrench_norm
@@ -124,7 +125,7 @@ class WrenchLP:
 
     def __init__(self, spec, norm: str = "l1"):
         if norm not in NORMS:
-            raise ValueError(f"norm: expected one of {NORMS}, got {norm!r}")
+            raise UserInputError(f"norm: expected one of {NORMS}, got {norm!r}")
         self.spec, self.norm = spec, norm
         S = spec.thrusters.tcm
         U, s, Vt = np.linalg.svd(S)

@@ -1,8 +1,8 @@
 """The verification on Pinocchio's C++ library: build (``uvms-gym build``) and load.
 
-Every reported step is verified independently with the Pinocchio model. From Python that costs
-~40 us per point, almost all of it Python around ~5 us of Pinocchio calls; the tracker pays it
-at every pose. ``_verify_ext.cpp`` runs the same algorithms on the same models (serialized from
+Every reported step is verified independently with the Pinocchio model. From Python most of that
+cost is Python around a few Pinocchio calls, and the tracker pays it at every pose.
+``_verify_ext.cpp`` runs the same algorithms on the same models (serialized from
 the Python ones) and the same checks in C++. It needs a C++ compiler and the headers the pip
 wheels carry (Pinocchio's and Boost's in ``pin``'s dependencies, Eigen's in ``cmeel-eigen``); it
 is compiled only on request (``uvms-gym build``, run by ``make``), never on import, and without
@@ -83,11 +83,11 @@ def _source() -> bytes:
 
 
 def build() -> Path:
-    """Compile the kernel into the code-generation cache (about a minute, once per source and
-    Pinocchio version; again if the cached one fails its check); raises RuntimeError naming what
+    """Compile the kernel into the code-generation cache (once per source and Pinocchio version;
+    again if the cached one fails its check); raises RuntimeError naming what
     is missing or what failed. The library returned has passed :func:`~uvms_gym.codegen.check_library`."""
     cxx, flags, libs, missing = _command()
-    if missing:
+    if missing or cxx is None:  # (no compiler is one of the things missing)
         raise RuntimeError(f"cannot build the C++ verification: missing {missing}")
     with tempfile.TemporaryDirectory(prefix="uvms_gym_ext_") as tmp:
         src = Path(tmp) / SOURCE.name
