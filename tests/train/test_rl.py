@@ -1,4 +1,4 @@
-"""rl-train / rl-eval end to end, the pickle-free agent export, and the expert's demonstrations."""
+"""rl-train / rl-eval end to end: training with demonstrations, the learning curve, evaluation and its arguments."""
 
 import json
 
@@ -8,20 +8,8 @@ import pytest
 
 import uvms_gym.envs  # noqa: F401
 from uvms_gym.cli import main
-from uvms_gym.policies.agent import NumpyAgent, export_agent
-from uvms_gym.train.expert import collect_demos, make_expert
-from uvms_gym.train.rl import evaluate, load_rl_hyperparams
-
-
-def test_expert_demos_succeed():
-    d = collect_demos("uvms_gym/ValveTurn-v1", 2, seed=50)
-    assert d["success"].all() and d["obs"].shape[1] == 42 and d["action"].shape[1] == 8
-    assert len(d["obs"]) == len(d["action"]) == len(d["next_obs"]) and d["done"].sum() == 2
-
-
-def test_expert_refuses_an_env_without_the_setpoint_observation():
-    with pytest.raises(ValueError, match="env: the expert needs ValveTurn-v1 in set-point mode"):
-        make_expert(gym.make("uvms_gym/ValveTurn-v1", control="torque"))
+from uvms_gym.policies.agent import NumpyAgent
+from uvms_gym.train.rl import _resolve_agent, evaluate, load_rl_hyperparams
 
 
 def test_hyperparameters_in_rl_zoo_layout():
@@ -54,88 +42,6 @@ def test_rl_train_and_eval_end_to_end(tmp_path, capsys, algo):
     ev = json.loads(report.read_text())
     assert set(ev) >= {"success_rate", "mean_return", "episodes"} and [e["seed"] for e in ev["episodes"]] == [3, 4]
     capsys.readouterr()
-
-
-def test_exported_agent_matches_the_sb3_actor_and_checks_its_hashes(tmp_path):
-    from stable_baselines3 import SAC
-
-    model = SAC(
-        "MlpPolicy", gym.make("uvms_gym/ValveTurn-v1"), policy_kwargs={"net_arch": [16, 16]}, device="cpu", seed=0
-    )
-    card = export_agent(model, "sac", tmp_path / "agent", {"env": "uvms_gym/ValveTurn-v1"})
-    agent = NumpyAgent.load(card)
-    obs = np.random.default_rng(0).uniform(-1, 1, (5, 42)).astype(np.float32)
-    np.testing.assert_allclose(agent(obs), model.predict(obs, deterministic=True)[0], atol=1e-5)
-    npz = tmp_path / "agent.npz"
-    raw = bytearray(npz.read_bytes())
-    raw[-20] ^= 1
-    npz.write_bytes(bytes(raw))
-    with pytest.raises(ValueError, match="weights_sha256"):
-        NumpyAgent.load(card)
-    edited = json.loads(card.read_text())
-    edited["algo"] = "td3"
-    card.write_text(json.dumps(edited))
-    with pytest.raises(ValueError, match="card_sha256"):
-        NumpyAgent.load(card)
-
-
-def test_expert_evaluation_succeeds():
-    out = evaluate("expert", episodes=3, seed=7)
-    assert out["success_rate"] == 1.0 and out["mean_return"] > 20
-
-
-@pytest.mark.parametrize("scene", ["bluerov2_heavy_alpha5", "valve_panel"])
-def test_expert_turns_the_valve_on_the_second_platform(scene):
-    """Its wrist turns the valve the other way round (turn_sign -1) and its roll is actuated."""
-    kwargs = {"spec": "bluerov2_heavy_alpha5", "scene": scene}
-    assert make_expert(gym.make("uvms_gym/ValveTurn-v1", **kwargs).unwrapped).turn_sign == -1.0
-    out = evaluate("expert", episodes=3, seed=7, env_kwargs=kwargs)
-    assert out["success_rate"] == 1.0 and out["mean_return"] > 20
-
-
-def _no_unpickling(monkeypatch):
-    import pickle
-
-    def refuse(*args, **kwargs):
-        raise AssertionError("the shipped agent must load without unpickling")
-
-    for name in ("load", "loads", "Unpickler"):
-        monkeypatch.setattr(pickle, name, refuse)
-
-
-def test_shipped_agent_loads_without_unpickling_and_succeeds(monkeypatch):
-    _no_unpickling(monkeypatch)
-    agent = NumpyAgent.load("shipped")
-    card = agent.card
-    assert card["env"] == "uvms_gym/ValveTurn-v1" and card["algo"] in ("ppo", "sac", "td3")
-    assert card["metrics"]["heldout_episodes"] == 100 and card["metrics"]["success_rate"] >= 0.9
-    assert {"rl_steps", "seeds", "cpu_time_s", "demos"} <= set(card["training"])
-    seed = card["metrics"]["heldout_seeds_from"]  # one short seeded held-out episode
-    failures = set(card["metrics"].get("failed_seeds", []))
-    seed = next(s for s in range(seed, seed + 100) if s not in failures)
-    out = evaluate(agent, episodes=1, seed=seed)
-    assert out["success_rate"] == 1.0 and out["episodes"][0]["length"] < 300
-
-
-def test_shipped_agent_refuses_tampered_files(tmp_path):
-    from importlib import resources
-
-    src = resources.files("uvms_gym") / "data" / "policies"
-    for name in ("valveturn_v1.json", "valveturn_v1.npz"):
-        (tmp_path / name).write_bytes((src / name).read_bytes())
-    card = tmp_path / "valveturn_v1.json"
-    assert NumpyAgent.load(card).card["card_sha256"] == NumpyAgent.load("shipped").card["card_sha256"]
-    raw = bytearray((tmp_path / "valveturn_v1.npz").read_bytes())
-    raw[len(raw) // 2] ^= 0x10
-    (tmp_path / "valveturn_v1.npz").write_bytes(bytes(raw))
-    with pytest.raises(ValueError, match="weights_sha256"):
-        NumpyAgent.load(card)
-    (tmp_path / "valveturn_v1.npz").write_bytes((src / "valveturn_v1.npz").read_bytes())
-    edited = json.loads(card.read_text())
-    edited["metrics"]["heldout_episodes"] += 900  # a card claiming more evaluation than was done
-    card.write_text(json.dumps(edited))
-    with pytest.raises(ValueError, match="card_sha256"):
-        NumpyAgent.load(card)
 
 
 def test_rl_eval_shipped(tmp_path, capsys):
@@ -194,23 +100,44 @@ def test_ppo_critic_warmup_keeps_the_clone(tmp_path):
         assert same == (not k.startswith(("mlp_extractor.value_net", "value_net"))), k
 
 
-def test_merge_keeps_both_runs_with_their_eval_settings_and_the_second_ship(tmp_path):
-    from uvms_gym.train.baselines import merge_curves
+@pytest.mark.parametrize(
+    ("kwargs", "named"),
+    [
+        ({"env_id": "nonexistent/Env-v0"}, r"^env: unknown environment id 'nonexistent/Env-v0'"),
+        ({"env_id": "uvms_gym/NoSuchEnv-v0"}, r"^env: unknown environment id"),
+        ({"seed": -5}, r"^seed: expected a non-negative integer, got -5"),
+        ({"seed": 1.5}, r"^seed: expected a non-negative integer"),
+        ({"seed": True}, r"^seed: expected a non-negative integer"),
+    ],
+)
+def test_evaluate_names_a_bad_env_or_seed(kwargs, named):
+    with pytest.raises(ValueError, match=named):
+        evaluate("expert", episodes=1, **kwargs)
 
-    def doc(n_demos, freq, episodes, best):
-        run = {"algo": "ppo", "seed": 0, "from_scratch": n_demos == 0, "demos": n_demos, "curve": []}
-        return {
-            "runs": [run],
-            "conditions": [[n_demos, None, 10]],
-            "eval": {"freq_env_steps": freq, "episodes": episodes, "seeds_from": "10_000 + seed"},
-            "meta": {"command": f"c{n_demos}", "wall_time_s": 10.0},
-            "best": {"run": best},
-        }
 
-    (tmp_path / "a.json").write_text(json.dumps(doc(0, 25000, 20, "scratch")))
-    (tmp_path / "b.json").write_text(json.dumps(doc(20, 10000, 10, "demos")))
-    m = merge_curves(tmp_path / "a.json", tmp_path / "b.json", tmp_path / "m.json")
-    assert [(r["demos"], r["eval_freq"], r["eval_episodes"]) for r in m["runs"]] == [(0, 25000, 20), (20, 10000, 10)]
-    assert m["best"]["run"] == "demos" and m["best_of_first"]["run"] == "scratch"
-    assert m["meta"]["wall_time_s"] == 20.0 and len(m["meta"]["made_by"]) == 2
-    assert json.loads((tmp_path / "m.json").read_text()) == m
+@pytest.mark.parametrize(
+    ("argv", "named"),
+    [
+        (["--env", "nonexistent/Env-v0"], "uvms-gym: error: env: unknown environment id"),
+        (["--seed", "-5"], "uvms-gym: error: seed: expected a non-negative integer"),
+    ],
+)
+def test_rl_eval_cli_gives_a_one_line_error(capsys, argv, named):
+    assert main(["rl-eval", "--agent", "expert", "--episodes", "1", *argv]) == 2
+    err = capsys.readouterr().err
+    assert named in err and "Traceback" not in err
+
+
+def test_evaluate_resolves_an_sb3_zip_to_sb3s_own_predict(tmp_path):
+    from stable_baselines3 import SAC
+
+    env = gym.make("uvms_gym/ValveTurn-v1")
+    model = SAC("MlpPolicy", env, policy_kwargs={"net_arch": [16]}, buffer_size=1, device="cpu", seed=0)
+    model.save(tmp_path / "m.zip")
+    obs = np.random.default_rng(0).uniform(-1, 1, (5, 42)).astype(np.float32)
+    np.testing.assert_array_equal(
+        _resolve_agent(str(tmp_path / "m.zip"), env)(obs), model.predict(obs, deterministic=True)[0]
+    )
+    with pytest.raises(ValueError, match="agent: expected 'shipped', 'expert', an agent card"):
+        _resolve_agent(str(tmp_path / "m.txt"), env)
+    env.close()
