@@ -70,7 +70,7 @@ def test_build_reports_what_it_compiled(capsys):
 
     if not fastverify.available():
         pytest.skip("the C++ verification is not built here; `uvms-gym build` would take a minute")
-    assert main(["build"]) == 0  # cached: seconds
+    assert main(["build"]) == 0  # (cached)
     out = capsys.readouterr().out
     assert "C++ verification:" in out and ".so" in out and "NLP and tracker functions" in out
 

@@ -1,4 +1,4 @@
-"""Faults of the command line (issue #21, item 13): outputs checked before the work and written
+"""Faults of the command line: outputs checked before the work and written
 atomically, bad counts refused naming the flag, special files refused as inputs at once."""
 
 import json
@@ -11,6 +11,7 @@ import sys
 import pytest
 
 from uvms_gym.cli import main
+from uvms_gym.errors import UserInputError
 
 PROBE_BYTES = 64 * 1024  # what the output probe writes (uvms_gym.cli.PROBE_BYTES)
 
@@ -51,9 +52,9 @@ def test_benchmark_refuses_multistart_k_0(tmp_path, capsys):
     from uvms_gym.eval.benchmark import run_benchmark
     from uvms_gym.tasks import load_tasks
 
-    with pytest.raises(ValueError, match="^multistart_k: expected a positive integer, got 0"):
+    with pytest.raises(UserInputError, match="^multistart_k: expected a positive integer, got 0"):
         run_benchmark(load_tasks(tasks), starts=("multistart",), multistart_k=0)
-    with pytest.raises(ValueError, match="^workers: expected a positive integer, got 0"):
+    with pytest.raises(UserInputError, match="^workers: expected a positive integer, got 0"):
         run_benchmark(load_tasks(tasks), workers=0)
 
 

@@ -7,6 +7,7 @@ import threading
 
 import pytest
 
+from uvms_gym.errors import UserInputError
 from uvms_gym.fileio import atomic_open, atomic_write, read_bytes, read_text
 
 
@@ -51,7 +52,7 @@ def test_text_and_bytes_round_trip(tmp_path):
 def test_a_file_over_the_cap_is_refused_naming_it(tmp_path):
     big = tmp_path / "big.toml"
     big.write_bytes(b"x" * 101)
-    with pytest.raises(ValueError, match=r"^spec '.*big.toml': 101 bytes exceeds the 100 bytes limit"):
+    with pytest.raises(UserInputError, match=r"^spec '.*big.toml': 101 bytes exceeds the 100 bytes limit"):
         read_bytes(big, 100, "spec")
     assert read_bytes(big, 101, "spec") == b"x" * 101
 
@@ -66,7 +67,7 @@ def test_devices_fifos_and_directories_are_refused_unread(tmp_path):
         for path in ("/dev/zero", str(fifo), str(tmp_path)):
             try:
                 read_bytes(path, 1 << 30, "spec")
-            except ValueError as exc:
+            except UserInputError as exc:
                 result[path] = str(exc)
 
     t = threading.Thread(target=read_all, daemon=True)
@@ -78,8 +79,8 @@ def test_devices_fifos_and_directories_are_refused_unread(tmp_path):
 
 
 def test_a_missing_or_non_utf8_file_is_one_error_naming_it(tmp_path):
-    with pytest.raises(ValueError, match=r"cannot read scene '.*nope': No such file"):
+    with pytest.raises(UserInputError, match=r"cannot read scene '.*nope': No such file"):
         read_text(tmp_path / "nope", 10, "scene")
     (tmp_path / "bin").write_bytes(b"\xff\xfe")
-    with pytest.raises(ValueError, match=r"scene '.*bin': not UTF-8 text"):
+    with pytest.raises(UserInputError, match=r"scene '.*bin': not UTF-8 text"):
         read_text(tmp_path / "bin", 10, "scene")

@@ -1,7 +1,8 @@
 """Property tests with hostile input: malformed specs, task files, CLI arguments, env actions/options.
 
-Whatever comes in, the package either returns a valid result or raises its documented error type
-(SpecError, TaskFileError, ValueError; exit status 2 at the CLI) with a message naming the field.
+Whatever comes in, the package either returns a valid result or raises a
+:class:`~uvms_gym.errors.UserInputError` (SpecError and TaskFileError are ones; exit status 2 at the
+CLI) with a message naming the field.
 Never another exception, never a NaN in an observation or a reward, and never a ``success`` whose
 recomputed violation exceeds 1e-6.
 """
@@ -23,6 +24,7 @@ from hypothesis import strategies as st
 
 import uvms_gym
 from uvms_gym.cli import main
+from uvms_gym.errors import UserInputError
 from uvms_gym.optim import HoverProblem, verify_configuration
 from uvms_gym.spec import SpecError, spec_from_dict
 from uvms_gym.tasks import TaskFileError, parse_tasks
@@ -144,7 +146,7 @@ def test_hover_config_never_returns_nan(hover_env, action):
     hover_env.reset(seed=0)
     try:
         obs, reward, *_, info = hover_env.step(action)
-    except ValueError as exc:
+    except UserInputError as exc:
         assert str(exc).startswith("action")
         return
     assert np.all(np.isfinite(obs)) and math.isfinite(reward)
@@ -159,7 +161,7 @@ def test_hover_config_never_returns_nan(hover_env, action):
 def test_hover_config_options_are_validated(hover_env, options):
     try:
         obs, info = hover_env.reset(seed=0, options=options)
-    except ValueError as exc:
+    except UserInputError as exc:
         assert str(exc).startswith("options")
         return
     assert np.all(np.isfinite(obs))
@@ -182,13 +184,13 @@ def valve_env():
 def test_valve_turn_never_returns_nan(valve_env, options, action):
     try:
         obs, _ = valve_env.reset(seed=0, options=options)
-    except ValueError as exc:
+    except UserInputError as exc:
         assert str(exc).startswith("options")
         return
     assert np.all(np.isfinite(obs))
     try:
         obs, reward, *_ = valve_env.step(action)
-    except ValueError as exc:
+    except UserInputError as exc:
         assert str(exc).startswith("action")
         return
     assert np.all(np.isfinite(obs)) and math.isfinite(reward)
@@ -198,7 +200,7 @@ def test_valve_turn_never_returns_nan(valve_env, options, action):
 def test_valve_turn_refuses_bad_kwargs(kwargs):
     from uvms_gym.envs.valve_turn import ValveTurnEnv
 
-    with pytest.raises(ValueError, match=next(iter(kwargs))):
+    with pytest.raises(UserInputError, match=next(iter(kwargs))):
         ValveTurnEnv(**kwargs)
 
 
@@ -231,9 +233,9 @@ def test_a_success_is_verified_when_recomputed(problem, pose, w):
 
 
 def test_w_true_and_string_poses_are_refused(problem):
-    with pytest.raises(ValueError, match="^w"):
+    with pytest.raises(UserInputError, match="^w"):
         problem.solve([0] * 6, w=True)
-    with pytest.raises(ValueError, match="^pose"):
+    with pytest.raises(UserInputError, match="^pose"):
         problem.solve(["0"] * 6)
 
 
@@ -260,7 +262,7 @@ def _toml(data: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-# --- issue #21: the CLI on inputs that are not regular files, and URDF numbers as urdfdom reads them ---
+# --- the CLI on inputs that are not regular files, and URDF numbers as urdfdom reads them ---
 _CLI_ON_DEV_ZERO = """
 import contextlib, io, json, resource, sys
 resource.setrlimit(resource.RLIMIT_AS, (3 << 30, 3 << 30))  # a regression fails here, not the machine

@@ -1,4 +1,4 @@
-"""Expert data and training commands end to end on a tiny problem (seconds, not minutes)."""
+"""Expert data and training commands end to end on a tiny problem."""
 
 import json
 
@@ -6,7 +6,7 @@ import pytest
 
 from uvms_gym.cli import main
 from uvms_gym.policies import NearestNeighbourStart, WarmStart
-from uvms_gym.train.dataset import load_dataset
+from uvms_gym.train.store import load_dataset
 
 
 def test_dataset_resumes_and_train_exports(tmp_path):
@@ -100,3 +100,92 @@ def test_relabel_keeps_verified_labels_within_the_tolerance(tmp_path, capsys):
     assert changed >= 1
     assert main(["dataset-relabel", str(data), "--out", str(relabelled), "--tol", "1.5"]) != 0
     assert "tol" in capsys.readouterr().err
+
+
+# ---------------------------------------------------------------- rl-baselines, rl-ship, rl-merge
+def test_rl_baselines_passes_its_flags_and_the_command_line(tmp_path, capsys, monkeypatch):
+    from uvms_gym.train import baselines
+
+    calls = []
+
+    def fake(*args, **kwargs):
+        calls.append((args, kwargs))
+        return {"best": {"run": "r"}, "meta": {"wall_time_s": 1.5}}
+
+    monkeypatch.setattr(baselines, "baselines", fake)
+    out = tmp_path / "rl"
+    argv = ["rl-baselines", "--out", str(out), "--steps", "10", "--seeds", "3", "4", "--condition", "0"]
+    argv += ["--condition", "5:hp.yml:7", "--curves-json", str(tmp_path / "c.json"), "--jobs", "2"]
+    assert main(argv) == 0
+    assert json.loads(capsys.readouterr().out) == {"best": {"run": "r"}, "wall_time_s": 1.5}
+    (args, kwargs) = calls[0]
+    assert args == (str(out), "ppo", 10, (3, 4), 20, 5000, 10, 100, str(tmp_path / "c.json"), None, 2)
+    assert kwargs == {"command": "uvms-gym " + " ".join(argv), "conditions": [(0, None, None), (5, "hp.yml", 7)]}
+    assert out.is_dir()  # the output directory was checked (created) before the runs
+
+
+@pytest.mark.parametrize("condition", ["x", "1:a:b", "1:2:3:4", ""])
+def test_rl_baselines_refuses_a_bad_condition_in_one_line(tmp_path, capsys, condition):
+    assert main(["rl-baselines", "--out", str(tmp_path / "rl"), "--condition", condition]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("uvms-gym: error: --condition: expected DEMOS[:YAML[:STEPS]]") and err.count("\n") == 1
+
+
+def test_rl_ship_reads_the_run_summary(tmp_path, capsys, monkeypatch):
+    from uvms_gym.train import baselines
+
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "summary.json").write_text(json.dumps({"algo": "sac", "env": "uvms_gym/ValveTurn-v1"}))
+    calls = []
+    monkeypatch.setattr(
+        baselines, "ship_agent", lambda *a: calls.append(a) or {"heldout_success_rate": 1.0, "heldout_failures": [3]}
+    )
+    assert main(["rl-ship", "--model", str(run / "best_model.zip"), "--out", str(tmp_path / "agent")]) == 0
+    assert json.loads(capsys.readouterr().out) == {"heldout_success_rate": 1.0}
+    model, algo, summary, episodes, ship = calls[0]
+    assert (str(model), algo, summary["algo"], episodes, ship) == (
+        str(run / "best_model.zip"),
+        "sac",
+        "sac",
+        100,
+        str(tmp_path / "agent"),
+    )
+
+
+@pytest.mark.parametrize(
+    "summary, match",
+    [
+        (None, "cannot read summary"),
+        ("{not json", "not valid JSON"),
+        ('["ppo"]', "algo: missing"),
+        ('{"env": "uvms_gym/ValveTurn-v1"}', "algo: missing"),
+    ],
+)
+def test_rl_ship_refuses_a_bad_summary_in_one_line(tmp_path, capsys, summary, match):
+    if summary is not None:
+        (tmp_path / "summary.json").write_text(summary)
+    assert main(["rl-ship", "--model", str(tmp_path / "model.zip"), "--out", str(tmp_path / "agent")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("uvms-gym: error:") and match in err and err.count("\n") == 1
+
+
+def test_rl_merge_writes_one_curves_json(tmp_path, capsys):
+    def doc(n_demos, best):
+        run = {"algo": "ppo", "seed": 0, "from_scratch": n_demos == 0, "demos": n_demos, "curve": []}
+        return {
+            "runs": [run],
+            "conditions": [[n_demos, None, 10]],
+            "eval": {"freq_env_steps": 1000, "episodes": 5, "seeds_from": "10_000 + seed"},
+            "meta": {"command": f"c{n_demos}", "wall_time_s": 1.0},
+            "best": {"run": best},
+        }
+
+    (tmp_path / "a.json").write_text(json.dumps(doc(0, "scratch")))
+    (tmp_path / "b.json").write_text(json.dumps(doc(20, "demos")))
+    out = tmp_path / "merged" / "m.json"
+    assert main(["rl-merge", str(tmp_path / "a.json"), str(tmp_path / "b.json"), "--out", str(out)]) == 0
+    assert capsys.readouterr().out == f"{out}: 2 runs\n"
+    assert [r["demos"] for r in json.loads(out.read_text())["runs"]] == [0, 20]
+    assert main(["rl-merge", str(tmp_path / "a.json"), str(tmp_path / "nope.json"), "--out", str(out)]) == 2
+    assert "nope.json" in capsys.readouterr().err

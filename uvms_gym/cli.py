@@ -332,7 +332,8 @@ def _cmd_report(args) -> int:
 
 # ---------------------------------------------------------------- expert data and the warm-start policy
 def _cmd_dataset(args) -> int:
-    from .train.dataset import build_dataset, load_dataset, warnings_to_stderr
+    from .train.dataset import build_dataset
+    from .train.store import load_dataset, warnings_to_stderr
 
     with warnings_to_stderr("uvms-gym: warning: "):
         path = build_dataset(
@@ -357,7 +358,8 @@ def _cmd_dataset(args) -> int:
 
 
 def _cmd_dataset_relabel(args) -> int:
-    from .train.dataset import relabel_dataset, warnings_to_stderr
+    from .train.dataset import relabel_dataset
+    from .train.store import warnings_to_stderr
 
     with warnings_to_stderr("uvms-gym: warning: "):
         n, k = relabel_dataset(
@@ -368,7 +370,8 @@ def _cmd_dataset_relabel(args) -> int:
 
 
 def _cmd_dataset_merge(args) -> int:
-    from .train.dataset import merge_datasets, warnings_to_stderr
+    from .train.dataset import merge_datasets
+    from .train.store import warnings_to_stderr
 
     with warnings_to_stderr("uvms-gym: warning: "):
         n, improved = merge_datasets(args.inputs, args.out, spec=args.spec)

@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from ..errors import UserInputError
 from ..fileio import MAX_RESULTS_BYTES, atomic_open, read_text
 
 __all__ = ["kind", "render", "sweep_table", "intervene_table", "push_table", "push_plot"]
@@ -143,9 +144,22 @@ def push_plot(outs: list[dict], path: Path) -> None:
     plt.close(fig)
 
 
-def _load(base: Path, entry) -> list[dict]:
+def _load_one(path: Path) -> dict:
+    """One closed-loop JSON a bundle names, or a UserInputError naming the file."""
+    try:
+        out = json.loads(read_text(path, MAX_RESULTS_BYTES, "closed-loop JSON"))
+    except json.JSONDecodeError as exc:
+        raise UserInputError(f"closed-loop JSON '{path}': not valid JSON ({exc.msg}, line {exc.lineno})") from None
+    if not isinstance(out, dict):
+        raise UserInputError(f"closed-loop JSON '{path}': expected a JSON object, got a {type(out).__name__}")
+    return out
+
+
+def _load(base: Path, name: str, entry) -> list[dict]:
     names = entry if isinstance(entry, list) else [entry]
-    return [json.loads(read_text(base / n, MAX_RESULTS_BYTES, "closed-loop JSON")) for n in names]
+    if not names or not all(isinstance(n, str) for n in names):
+        raise UserInputError(f"closed_loop.{name}: expected a file name or a list of them, got {entry!r}")
+    return [_load_one(base / n) for n in names]
 
 
 def render(out: dict, json_path: str | Path, readme_dir: Path, plots_dir: str | None) -> list[str] | None:
@@ -155,7 +169,9 @@ def render(out: dict, json_path: str | Path, readme_dir: Path, plots_dir: str | 
         return None
     base = Path(json_path).parent
     parts = out["closed_loop"] if k == "bundle" else {k: None}
-    data = {name: (_load(base, entry) if k == "bundle" else [out]) for name, entry in parts.items()}
+    if not isinstance(parts, dict):
+        raise UserInputError(f"{json_path}: closed_loop: expected an object of command names to files")
+    data = {name: (_load(base, name, entry) if k == "bundle" else [out]) for name, entry in parts.items()}
     lines = [f"Made from `{json_path}` (closed loop: `uvms-gym intervene`, `valve-sweep`, `push-test`).", ""]
     for name in ("intervene", "valve_sweep", "push_test"):
         if name not in data:
