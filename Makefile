@@ -23,9 +23,9 @@ format: $(STAMP)
 	$(VENV)/bin/ruff format uvms_gym tests
 	$(VENV)/bin/ruff check --fix uvms_gym tests
 
-# mypy on the statics, optim, models and envs layers (the files and settings: [tool.mypy] in pyproject.toml).
+# mypy on the layers [tool.mypy] in pyproject.toml names (statics, optim, models, envs), with its settings.
 type: $(STAMP)
-	$(VENV)/bin/mypy --ignore-missing-imports --follow-imports=silent uvms_gym/statics uvms_gym/optim uvms_gym/models uvms_gym/envs
+	$(VENV)/bin/mypy
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
