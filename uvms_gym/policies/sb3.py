@@ -20,7 +20,7 @@ from .card import MAX_LAYERS, MAX_NPZ_BYTES, PolicyLoadError, parse_card_json
 
 __all__ = ["load_sb3_agent"]
 
-MAX_SB3_ZIP_BYTES = 64 << 20  # the archive (a 64x64 PPO model is ~0.1 MB)
+MAX_SB3_ZIP_BYTES = 64 << 20  # the archive
 MAX_SB3_MEMBERS = 64
 MAX_SB3_DATA_BYTES = MAX_CONFIG_BYTES  # the ``data`` JSON, uncompressed
 MAX_SB3_POLICY_BYTES = MAX_NPZ_BYTES  # ``policy.pth``, uncompressed
