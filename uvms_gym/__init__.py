@@ -6,6 +6,8 @@ Pinocchio (``numeric_model``) and MuJoCo (dynamics, rendering).
 
 import os as _os
 
+__version__ = "0.2.0"  # the one place the version is written: pyproject.toml reads it, CHANGELOG.md records it
+
 # Offscreen rendering on a headless machine: OSMesa unless the user chose a backend.
 if "MUJOCO_GL" not in _os.environ and not _os.environ.get("DISPLAY"):
     _os.environ["MUJOCO_GL"] = "osmesa"
@@ -31,4 +33,3 @@ __all__ = [
     "plan",
     "verify",
 ]
-__version__ = "0.1.0"
