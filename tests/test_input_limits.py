@@ -1,4 +1,4 @@
-"""Input limits (issue #21, items 5 and 7): every spec, scene, distribution, task file and URDF is read
+"""Input limits: every spec, scene, distribution, task file and URDF is read
 as a regular file of bounded size, and a TOML nested too deep is one line naming the file.
 
 A device (``/dev/zero``) or a FIFO is refused before anything is read: within a second, without

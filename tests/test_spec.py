@@ -118,7 +118,7 @@ def test_user_file_roundtrip(tmp_path):
     assert spec.source == str(path)
 
 
-# --- issue #21 item 11: inertias no rigid body has, and vanishing masses, refused at load (no MuJoCo) ---
+# --- inertias no rigid body has, and vanishing masses, refused at load (no MuJoCo) ---
 # spec_hash of the shipped specs before the checks were added (commit 0407d3c): they must not move
 GIRONA_HASH = "1713ab7760b3957d0a13bd84e80240c35aee3da0651c10648b566a4648936f5b"
 BLUEROV_HASH = "fb197c6566a9c63402984f6040eeeb41b57265684ef5f9d7f0df120aaba8f654"
@@ -217,3 +217,15 @@ def test_the_checks_are_fast_and_leave_the_shipped_specs_as_they_were(bluerov_ra
     # the shipped specs' hashes (what policy cards and datasets record) are unchanged
     assert spec_hash(uvms_gym.load_spec("girona500_arm5e")) == GIRONA_HASH
     assert spec_hash(uvms_gym.load_spec("bluerov2_heavy_alpha5")) == BLUEROV_HASH
+
+
+def test_spec_hash_is_of_the_content(tmp_path):
+    text = (resources.files("uvms_gym") / "data" / "girona500_arm5e.toml").read_text(encoding="utf-8")
+    copy = tmp_path / "copy.toml"
+    copy.write_text("# a comment\n" + text, encoding="utf-8")
+    heavier = tmp_path / "heavier.toml"  # one value changed: vehicle mass 148.5 -> 149.0 kg
+    assert "mass = 148.5 " in text
+    heavier.write_text(text.replace("mass = 148.5 ", "mass = 149.0 ", 1), encoding="utf-8")
+    default = spec_hash(uvms_gym.load_spec())
+    assert len(default) == 64 and default == spec_hash(uvms_gym.load_spec(copy))  # the source is not content
+    assert spec_hash(uvms_gym.load_spec(heavier)) != default

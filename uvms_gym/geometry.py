@@ -183,7 +183,7 @@ def so3_log(R: np.ndarray) -> np.ndarray:
 
 
 def rotation_angle(R) -> float:
-    """|so3_log(R)| = atan2(|vee(R)|, (trace R - 1) / 2) in float math (~5x faster than numpy on a 3x3)."""
+    """|so3_log(R)| = atan2(|vee(R)|, (trace R - 1) / 2) in scalar float math (no numpy linear algebra on a 3x3)."""
     (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = np.asarray(R, dtype=float).tolist()
     w0, w1, w2 = (r21 - r12) / 2, (r02 - r20) / 2, (r10 - r01) / 2
     return math.atan2(math.sqrt(w0 * w0 + w1 * w1 + w2 * w2), (r00 + r11 + r22 - 1) / 2)

@@ -1,4 +1,4 @@
-"""Faults of the benchmark and its report (issue #21): workers orphaned by a kill -9, results and
+"""Faults of the benchmark and its report: workers orphaned by a kill -9, results and
 README written atomically, special files as the results JSON refused at once."""
 
 import json

@@ -235,7 +235,7 @@ def test_malformed_urdf_names_the_element(toy_raw, tmp_path):
             spec_from_dict(raw)
 
 
-# --- issue #21: no laxer than urdfdom (items 6, 9) and inertias a rigid body can have (item 11) ---
+# --- no laxer than urdfdom, and inertias a rigid body can have ---
 L2_INERTIA = '<inertia ixx="2e-4" ixy="0" ixz="0" iyy="4e-3" iyz="0" izz="4e-3"/>'
 DUPLICATE_L2 = (
     '<link name="l2"><inertial><mass value="99"/>'
@@ -253,7 +253,7 @@ def _with_urdf(toy_raw, tmp_path, text):
 @pytest.mark.parametrize(
     "old, new, match",
     [
-        # item 9: the last duplicate used to win (l2 read 99 kg), and 1_2 was read as 12
+        # the last duplicate used to win (l2 read 99 kg), and 1_2 was read as 12
         ('<link name="camera">', DUPLICATE_L2, r"^arm.urdf: link 'l2': two <link>s named 'l2'"),
         ('<joint name="camera_joint"', '<joint name="j2"', r"^arm.urdf: joint 'j2': two <joint>s named 'j2'"),
         ('xyz="0.25 0 0"', 'xyz="0.25 1_2 0"', r"^arm.urdf: joint 'j3'.origin.xyz: .*'1_2' is not a decimal number"),
@@ -262,14 +262,14 @@ def _with_urdf(toy_raw, tmp_path, text):
         ('xyz="0.25 0 0"', 'xyz="0.25 nan 0"', r"joint 'j3'.origin.xyz: .*'nan' is not a decimal number"),
         ('xyz="0.25 0 0"', 'xyz="0.25 infinity 0"', r"joint 'j3'.origin.xyz: .*'infinity' is not a decimal"),
         ('izz="4e-3"/>', 'izz="0x1p-8"/>', r"link 'l2'.inertial.inertia.izz: .*'0x1p-8' is not a decimal"),
-        # item 6: the spec's magnitude bound (1e6) holds for URDF numbers too
+        # the spec's magnitude bound (1e6) holds for URDF numbers too
         ('<mass value="1.2"/>', '<mass value="1e300"/>', r"link 'l2'.inertial.mass.value: magnitude above 1e\+06"),
         ('<mass value="1.2"/>', '<mass value="1e8"/>', r"link 'l2'.inertial.mass.value: magnitude above 1e\+06"),
         ('xyz="0.25 0 0"', 'xyz="1e300 0 0"', r"joint 'j3'.origin.xyz: magnitude above 1e\+06"),
         ('xyz="0.25 0 0"', 'xyz="0.25 1e8 0"', r"joint 'j3'.origin.xyz: magnitude above 1e\+06"),
         ('izz="4e-3"/>', 'izz="1e8"/>', r"link 'l2'.inertial.inertia.izz: magnitude above 1e\+06"),
         ('effort="15"', 'effort="1e8"', r"joint 'j3'.limit.effort: magnitude above 1e\+06"),
-        # item 11: inertias no rigid body has, and a moving body too light or too thin to simulate
+        # inertias no rigid body has, and a moving body too light or too thin to simulate
         (L2_INERTIA, L2_INERTIA.replace('ixx="2e-4"', 'ixx="2e-2"'), r"link 'l2'.inertial.inertia: .* triangle"),
         (
             L2_INERTIA,

@@ -18,7 +18,8 @@ ray = pytest.importorskip("ray", reason="the optional 'ray' extra is not install
 
 from uvms_gym.eval.benchmark import run_benchmark  # noqa: E402
 from uvms_gym.tasks import sample_tasks  # noqa: E402
-from uvms_gym.train.dataset import build_dataset, load_dataset  # noqa: E402
+from uvms_gym.train.dataset import build_dataset  # noqa: E402
+from uvms_gym.train.store import load_dataset  # noqa: E402
 
 pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="finds Ray workers through /proc")
 

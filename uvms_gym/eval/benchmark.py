@@ -48,9 +48,11 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
+from ..errors import UserInputError
 from ..optim import HoverProblem
 from ..optim.auto import route
 from ..optim.multistart import best_of
+from ..parallel import chunked, run_jobs
 from ..spec import DEFAULT_SPEC, UVMSSpec, load_spec, spec_hash
 from ..tasks import Task
 
@@ -104,7 +106,7 @@ def _solve_one(problem: HoverProblem, task: Task, start: str, solver: str, k: in
         best, sols = best_of(problem, task.pose, [problem.random_start(task.pose, rng) for _ in range(k)], **kwargs)
         best.iterations = sum(s.iterations for s in sols)  # a multistart costs all its solves
         return best, k
-    raise ValueError(f"start: expected one of {STARTS}, got {start!r}")
+    raise UserInputError(f"start: expected one of {STARTS}, got {start!r}")
 
 
 def _outcome(sol) -> tuple:
@@ -177,18 +179,17 @@ def run_benchmark(
     ``floor``: add the physical floor (module docstring); default: when ``solvers`` include ``auto``.
     """
     from ..scene import get_scene
-    from ..train.dataset import run_jobs
 
     scene_obj = get_scene(scene)  # a name, a TOML file or a Scene
 
     if not (isinstance(repeat, int | np.integer) and repeat >= 1):
-        raise ValueError(f"repeat: expected a positive integer, got {repeat!r}")
+        raise UserInputError(f"repeat: expected a positive integer, got {repeat!r}")
     for name, value in (("workers", workers), ("multistart_k", multistart_k)):  # (k = 0: every row an error)
         if not (isinstance(value, int | np.integer) and not isinstance(value, bool) and value >= 1):
-            raise ValueError(f"{name}: expected a positive integer, got {value!r}")
+            raise UserInputError(f"{name}: expected a positive integer, got {value!r}")
     for s in starts:
         if s not in STARTS:
-            raise ValueError(f"starts: unknown start {s!r} (expected some of {STARTS})")
+            raise UserInputError(f"starts: unknown start {s!r} (expected some of {STARTS})")
     spec_obj = spec if isinstance(spec, UVMSSpec) else load_spec(spec)  # fail early on a bad spec
     providers = {}
     if policy is not None:  # loaded (and checked against the spec) here, shipped to the workers
@@ -204,7 +205,7 @@ def run_benchmark(
     jobs = [
         (
             spec_obj,
-            indexed[i : i + chunk],
+            items,
             tuple(starts),
             tuple(solvers),
             multistart_k,
@@ -213,7 +214,7 @@ def run_benchmark(
             int(repeat),
             providers,
         )
-        for i in range(0, len(indexed), chunk)
+        for items in chunked(indexed, chunk)
     ]
     rows: list[dict] = []
     for out in run_jobs(_run_chunk, jobs, workers, backend, ray_address):

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import UserInputError
 from ..fileio import atomic_write
 from ..geometry import rot_z
 from ..optim import HoverProblem, Solution
@@ -271,7 +272,7 @@ def run_case_study(
         spec: the UVMS (default: ``load_spec()``; ignored when ``problem`` is given).
     """
     if n not in CASES:
-        raise ValueError(f"n: expected a case number in {sorted(CASES)}, got {n!r}")
+        raise UserInputError(f"n: expected a case number in {sorted(CASES)}, got {n!r}")
     case = CASES[n]
     if problem is None:
         problem = HoverProblem(spec if spec is not None else load_spec(), w=case.w)

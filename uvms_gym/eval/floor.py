@@ -45,9 +45,9 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from ..optim._fastverify import fast_verifier
+from ..errors import UserInputError
 from ..optim.polish import TOL, interior_point
-from ..optim.verify import _limits
+from ..optim.verify import has_fast_verifier
 from ..tasks import Task
 
 __all__ = ["FLOOR_REPEAT", "physical_floor", "kkt_point"]
@@ -58,14 +58,14 @@ FLOOR_REPEAT = 20  # timed runs of (a) and (b) per optimum; the fastest is kept
 def kkt_point(problem, solution, P) -> tuple:
     """(x, y, v, s, mu) of the interior point's Newton system at a solution (module docstring)."""
     if solution.x is None or solution.lam_x is None or solution.lam_g is None:
-        raise ValueError("physical_floor: every solution needs its point and multipliers (x, lam_x, lam_g)")
+        raise UserInputError("physical_floor: every solution needs its point and multipliers (x, lam_x, lam_g)")
     ip = interior_point(problem)
     x = np.asarray(solution.x, float)
     lam = np.concatenate([np.asarray(solution.lam_g, float), np.asarray(solution.lam_x, float)])  # [g; x]
     mu = TOL / 10  # the interior point's final barrier
     y = lam[ip.eq]
     v_opt = np.maximum(0.0, -ip.sgn * lam[ip.rows])  # E_v[rows_j, j] = -sgn_j
-    c = np.maximum(ip._c0(x, P), 0.0)  # >= 0 up to rounding at a verified optimum
+    c = np.maximum(ip.constraints(x, P), 0.0)  # >= 0 up to rounding at a verified optimum
     active = v_opt > c  # the multiplier is the larger of the pair: keep it, the slack goes to mu / v
     s = np.where(active, mu / np.where(active, v_opt, 1.0), np.maximum(c, mu))
     v = np.where(active, v_opt, mu / s)
@@ -78,16 +78,16 @@ def physical_floor(problem, solutions: Sequence, tasks: Sequence[Task], repeat: 
     ``solutions[i]`` solved ``tasks[i]`` (its pose, weight and axes: verification needs them).
     """
     if problem.norm == "linf":
-        raise ValueError("physical_floor: the linf norm (two weight sets per solve) is not supported")
+        raise UserInputError("physical_floor: the linf norm (two weight sets per solve) is not supported")
     if not (isinstance(repeat, int | np.integer) and repeat >= 1):
-        raise ValueError(f"repeat: expected a positive integer, got {repeat!r}")
+        raise UserInputError(f"repeat: expected a positive integer, got {repeat!r}")
     if len(solutions) != len(tasks):
-        raise ValueError(f"physical_floor: {len(solutions)} solutions for {len(tasks)} tasks")
+        raise UserInputError(f"physical_floor: {len(solutions)} solutions for {len(tasks)} tasks")
     if not solutions:
-        raise ValueError("physical_floor: no solutions")
+        raise UserInputError("physical_floor: no solutions")
     for i, sol in enumerate(solutions):
         if not sol.success:
-            raise ValueError(f"physical_floor: solution {i} is not a success ({sol.status})")
+            raise UserInputError(f"physical_floor: solution {i} is not a success ({sol.status})")
     ip = interior_point(problem)
     clock = time.perf_counter
     verify_times, kkt_times, size = [], [], 0
@@ -133,10 +133,10 @@ def _verify(problem, args) -> bool:
 
 def _kkt(ip, P, x, y, v, s, mu) -> np.ndarray:
     """(b): the interior point's Newton system at (x, y, v, s, mu), assembled in one call and solved."""
-    M, rhs = ip._assemble(x, P, y, v, s, mu)[:2]
+    M, rhs = ip.assemble(x, P, y, v, s, mu)[:2]
     return np.linalg.solve(M, rhs)
 
 
 def _fast_verifier(problem) -> bool:
     """Whether verification runs the C++ kernel for this problem's model."""
-    return fast_verifier(problem.numeric, _limits(problem.numeric)) is not None
+    return has_fast_verifier(problem.numeric)

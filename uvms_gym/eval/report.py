@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from ..errors import UserInputError
 from ..fileio import MAX_RESULTS_BYTES, atomic_write, read_text
 
 __all__ = ["results_table", "floor_line", "update_readme", "BEGIN", "END"]
@@ -124,7 +125,7 @@ def paths_table(out: dict) -> str:
     return "\n".join(["| quantity | value |", "|---|---:|"] + [f"| {a} | {b} |" for a, b in rows])
 
 
-class ReportError(ValueError):
+class ReportError(UserInputError):
     """A results JSON that ``uvms-gym report`` cannot render; the message names the problem."""
 
 
@@ -233,7 +234,7 @@ def update_readme(
     if closed_loop is not None:
         text = _readme_text(readme)
         if begin not in text or end not in text:
-            raise ValueError(f"{readme}: no '{block}' block (add the lines '{begin}' and '{end}')")
+            raise ReportError(f"{readme}: no '{block}' block (add the lines '{begin}' and '{end}')")
         head, rest = text.split(begin, 1)
         atomic_write(readme, head + "\n".join([begin, "", *closed_loop, end]) + rest.split(end, 1)[1])
         return
@@ -241,7 +242,7 @@ def update_readme(
     if rl is not None:
         text = _readme_text(readme)
         if begin not in text or end not in text:
-            raise ValueError(f"{readme}: no '{block}' block (add the lines '{begin}' and '{end}')")
+            raise ReportError(f"{readme}: no '{block}' block (add the lines '{begin}' and '{end}')")
         head, rest = text.split(begin, 1)
         atomic_write(readme, head + "\n".join([begin, "", *rl, end]) + rest.split(end, 1)[1])
         return
@@ -287,7 +288,7 @@ def update_readme(
     lines.append(end)
     text = _readme_text(readme)
     if begin not in text or end not in text:
-        raise ValueError(f"{readme}: no '{block}' block (add the lines '{begin}' and '{end}')")
+        raise ReportError(f"{readme}: no '{block}' block (add the lines '{begin}' and '{end}')")
     head, rest = text.split(begin, 1)
     _, tail = rest.split(end, 1)
     atomic_write(readme, head + "\n".join(lines) + tail)
