@@ -15,6 +15,7 @@ import io
 import json
 from importlib import resources
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -40,6 +41,10 @@ from .card import (
 )
 from .warm_start import mlp_forward
 
+if TYPE_CHECKING:
+    import gymnasium as gym
+    from stable_baselines3.common.base_class import BaseAlgorithm
+
 __all__ = [
     "RL_ALGOS",
     "CARD_FORMAT",
@@ -59,7 +64,7 @@ CARD_FORMAT = "uvms_gym.rl_agent/1"
 SHIPPED_AGENT = "valveturn_v1"  # uvms_gym/data/policies/<name>.json + .npz
 
 
-def check_env_id(env_id) -> None:
+def check_env_id(env_id: object) -> None:
     """A registered Gymnasium id, or one UserInputError naming ``env`` (not gymnasium's traceback)."""
     import gymnasium as gym
 
@@ -85,7 +90,7 @@ def _env_name(env) -> str:
     return repr(spec.id) if spec is not None else type(env.unwrapped).__name__
 
 
-def check_sizes(path, n_in: int, n_out: int, env, field: str) -> None:
+def check_sizes(path: str | Path, n_in: int, n_out: int, env: gym.Env, field: str) -> None:
     """Refuse an agent whose input / output widths are not the env's observation / action sizes."""
     want_in = _box_size(env.observation_space, "observation", env)
     want_out = _box_size(env.action_space, "action", env)
@@ -111,7 +116,7 @@ def _linear_layers(model, algo: str):
     return [m for m in modules if isinstance(m, nn.Linear)], act, out
 
 
-def export_actor(model, algo: str) -> tuple[list[tuple[np.ndarray, np.ndarray]], str, str]:
+def export_actor(model: BaseAlgorithm, algo: str) -> tuple[list[tuple[np.ndarray, np.ndarray]], str, str]:
     """The actor's deterministic map as numpy (W, b) layers, hidden activation and output squashing."""
     layers, act, out = _linear_layers(model, algo)
     weights = [
@@ -236,7 +241,7 @@ def _check_env_kwargs(card: dict, path: Path) -> None:
         raise PolicyLoadError(f"agent: {path}: {where}{msg}") from None
 
 
-def export_agent(model, algo: str, path: str | Path, card_extra: dict | None = None) -> Path:
+def export_agent(model: BaseAlgorithm, algo: str, path: str | Path, card_extra: dict | None = None) -> Path:
     """Write ``path``.npz (layer weights W0, b0, W1, ...) and ``path``.json (card with both SHA-256); returns the card path.
 
     The card is validated (:func:`validate_agent_card`) before anything is written, and both files
@@ -278,7 +283,7 @@ class NumpyAgent:
         self.weights, self.card = weights, card
 
     @classmethod
-    def load(cls, path: str | Path = "shipped", env=None) -> NumpyAgent:
+    def load(cls, path: str | Path = "shipped", env: gym.Env | None = None) -> NumpyAgent:
         """Load an agent card (``.json``) and its weights, or the ``"shipped"`` one.
 
         Nothing is trusted before it is checked: the card's size and nesting, every field
@@ -316,7 +321,7 @@ class NumpyAgent:
             check_sizes(path, sizes[0], sizes[-1], env, "architecture.layers")
         return cls(weights, card)
 
-    def __call__(self, obs) -> np.ndarray:
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
         arch = self.card["architecture"]
         return mlp_forward(np.asarray(obs, dtype=float), self.weights, arch["activation"], arch["output"]).astype(
             np.float32

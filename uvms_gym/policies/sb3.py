@@ -13,10 +13,15 @@ import re
 import zipfile
 import zlib
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from ..fileio import MAX_CONFIG_BYTES, read_bytes
 from .agent import check_sizes
 from .card import MAX_LAYERS, MAX_NPZ_BYTES, PolicyLoadError, parse_card_json
+
+if TYPE_CHECKING:
+    import gymnasium as gym
+    from stable_baselines3.common.base_class import BaseAlgorithm
 
 __all__ = ["load_sb3_agent"]
 
@@ -241,7 +246,7 @@ def _spaces_env(env):
     return _SpacesEnv()
 
 
-def load_sb3_agent(path: str | Path, env, algo: str | None = None):
+def load_sb3_agent(path: str | Path, env: gym.Env, algo: str | None = None) -> BaseAlgorithm:
     """An SB3 PPO / SAC / TD3 ``MlpPolicy`` model from its ``.zip``, read without unpickling anything.
 
     SB3's own ``load`` unpickles the zip's ``data`` entry (and so runs any code a crafted file

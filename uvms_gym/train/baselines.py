@@ -194,7 +194,9 @@ def _best_model_file(s: dict, run_dir: Path) -> Path:
     return model_file if model_file.is_file() else run_dir / "model.zip"
 
 
-def select_best(candidates: list[tuple[dict, Path]], algo: str, validation_episodes: int = 100):
+def select_best(
+    candidates: list[tuple[dict, Path]], algo: str, validation_episodes: int = 100
+) -> tuple[dict, Path, dict]:
     """The run (summary, run dir) whose best model to ship: highest eval-curve success; ties by validation.
 
     The curve's evaluations are ``eval_episodes`` (10) episodes, so several runs tie at the top;
@@ -237,7 +239,9 @@ def _load_run_model(model_file: Path, summary: dict, algo: str):
         env.close()
 
 
-def ship_agent(model_file: str | Path, algo: str, summary: dict, heldout_episodes: int = 100, ship=None) -> dict:
+def ship_agent(
+    model_file: str | Path, algo: str, summary: dict, heldout_episodes: int = 100, ship: str | Path | None = None
+) -> dict:
     """Evaluate an SB3 model on ``heldout_episodes`` seeds from 100_000; with ``ship``, export it with that card."""
     env_id = summary["env"]
     model_file = Path(model_file)

@@ -10,10 +10,14 @@ its episodes as transitions for behaviour cloning and replay buffers.
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..errors import UserInputError
+
+if TYPE_CHECKING:
+    import gymnasium as gym
 
 __all__ = ["SetpointExpert", "make_expert", "collect_demos"]
 
@@ -29,7 +33,7 @@ class SetpointExpert:
     yaw. Any n joints.
     """
 
-    def __init__(self, env, turn_margin: float = 0.1):
+    def __init__(self, env: gym.Env, turn_margin: float = 0.1):
         u = env.unwrapped
         if getattr(u, "control", None) != "setpoint" or getattr(getattr(u, "task", None), "version", 0) < 1:
             raise UserInputError(
@@ -82,7 +86,7 @@ def _turn_sign(env) -> float:
     return 1.0 if float(d.xaxis[last] @ d.xaxis[valve]) >= 0.0 else -1.0
 
 
-def make_expert(env) -> SetpointExpert:
+def make_expert(env: gym.Env) -> SetpointExpert:
     """The closed-loop expert for ``env`` (raises UserInputError naming ``env`` when there is none for it)."""
     return SetpointExpert(env)
 
