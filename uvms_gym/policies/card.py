@@ -223,7 +223,7 @@ def _env_parameters() -> set[str]:
 
     from ..envs.hover_config import HoverConfigEnv
 
-    return {p for p in inspect.signature(HoverConfigEnv.__init__).parameters if p != "self"}
+    return {p for p in inspect.signature(HoverConfigEnv).parameters if p != "self"}
 
 
 def _check_decoder_kwargs(kwargs: dict) -> None:
