@@ -6,8 +6,9 @@ so ``HoverProblem.solve(start="policy")`` works without the optim layer importin
 """
 
 from ..optim.starts import register_start
+from .card import PolicyLoadError
 from .nearest import NearestNeighbourStart
-from .warm_start import PolicyLoadError, WarmStart
+from .warm_start import WarmStart
 
 __all__ = ["NearestNeighbourStart", "PolicyLoadError", "WarmStart"]
 
