@@ -339,15 +339,8 @@ def _check_normalisation(card: dict, n_in: int) -> None:
 
 def _check_platform(card: dict) -> None:
     """``spec`` (name and hash), ``scene`` and ``distribution`` (their own validators)."""
-    if "spec" in card:
-        rec = card["spec"]
-        if (
-            not isinstance(rec, dict)
-            or set(rec) != {"name", "sha256"}
-            or not isinstance(rec["name"], str)
-            or not is_sha256(rec["sha256"])
-        ):
-            raise PolicyLoadError("spec: expected {'name': the spec's name, 'sha256': its spec_hash}")
+    if "spec" in card and not _is_record(card["spec"], name=lambda v: isinstance(v, str), sha256=is_sha256):
+        raise PolicyLoadError("spec: expected {'name': the spec's name, 'sha256': its spec_hash}")
     try:
         if "scene" in card:
             scene_from_dict(card["scene"], "card")
@@ -357,18 +350,19 @@ def _check_platform(card: dict) -> None:
         raise PolicyLoadError(str(exc).removeprefix("card: ")) from None
 
 
+def _is_file_name(v) -> bool:
+    return isinstance(v, str) and Path(v).name == v
+
+
+def _is_record(value, **fields) -> bool:
+    """Whether ``value`` is an object with exactly ``fields``, each passing its check."""
+    return isinstance(value, dict) and set(value) == set(fields) and all(ok(value[k]) for k, ok in fields.items())
+
+
 def _check_expert_memory(card: dict) -> None:
     """``expert_memory``: a file name beside the card and its SHA-256."""
-    if "expert_memory" in card:
-        mem = card["expert_memory"]
-        if (
-            not isinstance(mem, dict)
-            or set(mem) != {"file", "sha256"}
-            or not isinstance(mem["file"], str)
-            or Path(mem["file"]).name != mem["file"]
-            or not is_sha256(mem["sha256"])
-        ):
-            raise PolicyLoadError("expert_memory: expected {'file': a file name, 'sha256': a SHA-256 hex digest}")
+    if "expert_memory" in card and not _is_record(card["expert_memory"], file=_is_file_name, sha256=is_sha256):
+        raise PolicyLoadError("expert_memory: expected {'file': a file name, 'sha256': a SHA-256 hex digest}")
 
 
 def validate_card(card) -> None:
