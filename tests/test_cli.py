@@ -201,3 +201,48 @@ def test_help_imports_no_solver_simulator_or_learner():
     )
     assert proc.returncode == 0, proc.stderr
     assert not set(json.loads(proc.stdout)) & set(HEAVY)
+
+
+def _fake(module, name, result, calls):
+    """Replace ``module.name`` by a stub that checks its arguments bind to the real function's."""
+    import inspect
+
+    real = inspect.signature(getattr(module, name))
+
+    def stub(*args, **kwargs):
+        real.bind(*args, **kwargs)
+        calls.append((name, kwargs))
+        return result
+
+    return stub
+
+
+def test_the_closed_loop_commands_pass_their_flags_and_write_their_outputs(tmp_path, capsys, monkeypatch):
+    from uvms_gym import control
+    from uvms_gym.control import experiments
+
+    calls = []
+    out = {"summary": {"success_rate": 1.0}, "configuration": "nominal", "predicted": 2.0, "measured_margin": 1.0}
+    for name in ("run_intervention", "valve_sweep", "push_test"):
+        monkeypatch.setattr(control, name, _fake(control, name, out, calls))
+    monkeypatch.setattr(experiments, "sweep_plot", _fake(experiments, "sweep_plot", None, calls))
+
+    argv = ["intervene", "--episodes", "2", "--valve-friction", "0.5", "--json", str(tmp_path / "i.json")]
+    assert main(argv) == 0
+    assert json.loads(capsys.readouterr().out) == out["summary"]
+    assert json.loads((tmp_path / "i.json").read_text()) == out
+    name, kwargs = calls.pop()
+    assert name == "run_intervention" and kwargs["episodes"] == 2 and kwargs["valve_friction"] == 0.5
+    assert kwargs["command"] == "uvms-gym " + " ".join(argv) and kwargs["configuration"] == "optimal"
+
+    assert main(["valve-sweep", "--frictions", "0.1, 0.2", "--plot", str(tmp_path / "s.png")]) == 0
+    assert [c[0] for c in calls] == ["valve_sweep", "sweep_plot"] and calls[0][1]["frictions"] == [0.1, 0.2]
+    calls.clear()
+
+    assert main(["push-test", "--configuration", "nominal", "--w", "0.5"]) == 0
+    assert json.loads(capsys.readouterr().out.splitlines()[-1]) == {
+        "configuration": "nominal",
+        "predicted": 2.0,
+        "measured_margin": 1.0,
+    }
+    assert calls[-1][1]["w"] == 0.5 and calls[-1][1]["configuration"] == "nominal"

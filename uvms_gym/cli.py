@@ -470,7 +470,7 @@ def _cmd_valve_sweep(args) -> int:
     _check_closed_loop(w=args.w, episodes=args.episodes)
     frictions = _parse_frictions(args.frictions)
     from .control import valve_sweep
-    from .control.intervention import sweep_plot
+    from .control.experiments import sweep_plot
 
     out = valve_sweep(
         spec=args.spec,

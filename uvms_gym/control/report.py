@@ -189,7 +189,7 @@ def render(out: dict, json_path: str | Path, readme_dir: Path, plots_dir: str | 
         if plots_dir:
             target = readme_dir / plots_dir
             if name == "valve_sweep":
-                from .intervention import sweep_plot
+                from .experiments import sweep_plot
 
                 sweep_plot(outs[0], target / "valve_sweep.png", tuple(outs[1:]))
                 lines += [f"![Valve sweep]({plots_dir.rstrip('/')}/valve_sweep.png)", ""]
