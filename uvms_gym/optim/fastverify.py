@@ -221,9 +221,9 @@ class FastVerifier:
         a_f,
         a_mu,
         scene_limits: tuple[float, float, float, float] | None,
-        allocation,
-        fix_roll_pitch,
-    ):
+        allocation: bool,
+        fix_roll_pitch: bool,
+    ) -> np.ndarray:
         """The kernel's outputs (a view: copy what you keep); inputs validated by the caller.
 
         ``scene_limits``: (panel limit x, seabed limit z, arm-hull clearance, panel plane x), None without

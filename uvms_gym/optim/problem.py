@@ -292,7 +292,7 @@ class HoverProblem:
         return self.providers[name]
 
     @property
-    def policy(self):
+    def policy(self) -> starts.StartProvider | None:
         """The warm-start policy ``start="policy"`` uses (the shipped one on first use)."""
         return self.providers.get("policy")
 
@@ -301,7 +301,7 @@ class HoverProblem:
         self.providers["policy"] = value
 
     @property
-    def memory(self):
+    def memory(self) -> starts.StartProvider | None:
         """The expert memory ``start="nearest"`` uses (the shipped one on first use)."""
         return self.providers.get("nearest")
 

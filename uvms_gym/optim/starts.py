@@ -170,7 +170,7 @@ class ConfigurationDecoder:
         axes = (task.force_axis, task.moment_axis)
         return self.lp.solve(st.g, E, task.w, model=self.numeric, eta=eta, q=q, axes=axes, slack=slack)
 
-    def decode(self, task: Task, a: np.ndarray, slack: float = 0.0):
+    def decode(self, task: Task, a: np.ndarray, slack: float = 0.0) -> tuple[np.ndarray, ...]:
         """(eta, q, lam, thrust) of a validated action: the configuration, and the LP's wrench and thrusts.
 
         The same numbers as :meth:`configuration` and :meth:`wrench` give, through their lean forms

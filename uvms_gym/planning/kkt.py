@@ -183,7 +183,7 @@ class ActiveSet:
         ]
 
 
-def active_rows(values, lo, hi, mult, tol_active: float, tol_mult: float):
+def active_rows(values, lo, hi, mult, tol_active: float, tol_mult: float) -> tuple[np.ndarray, ...]:
     """Split rows of one kind (g or x) into the active set, weakly active rows and KKT failures.
 
     Active: equalities, and inequalities whose multiplier pushes on the bound they sit at. A

@@ -86,7 +86,9 @@ class Linearization:
         """dz = -U^-1 r with U factorised at this linearization's point (a chord step elsewhere)."""
         return -(self._U_inv @ r)
 
-    def chord(self, z: np.ndarray, P: np.ndarray, tol: np.ndarray, kmin: int, kmax: int):
+    def chord(
+        self, z: np.ndarray, P: np.ndarray, tol: np.ndarray, kmin: int, kmax: int
+    ) -> tuple[int, np.ndarray, np.ndarray, float]:
         """Chord-Newton steps from z: (k, z_k, g(z_k), max |r(z_k)| when k == -1, else 0).
 
         k >= kmin is the number of steps after which every |r_i| <= tol_i held; -1 if that had

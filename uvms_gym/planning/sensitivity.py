@@ -157,7 +157,9 @@ class ReducedHessian:
         return self.Z @ self.eigenvectors[:, self.eigenvalues <= tol * self.scale]
 
 
-def reduced_hessian(H: np.ndarray, A: np.ndarray, rank_tol: float | None = None, vectors: bool = False):
+def reduced_hessian(
+    H: np.ndarray, A: np.ndarray, rank_tol: float | None = None, vectors: bool = False
+) -> ReducedHessian | None:
     """Z^T H Z with Z a basis of null(A), or None when A has as many rows as x has entries or more.
 
     ``rank_tol``: singular values of A at or below ``rank_tol * max(1, sigma_max)`` count as zero
