@@ -1,5 +1,5 @@
 """The build cache is trusted only if nobody else can write it, what is loaded is what was checked,
-and a library is loaded only under the key it was built for (issue #21, items 2 and 12).
+and a library is loaded only under the key it was built for.
 
 A record proves integrity, not authorship: anyone who can write the cache can plant a library with a
 matching record. Each attack below plants one, compiled here with a constructor that writes a marker

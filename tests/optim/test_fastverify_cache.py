@@ -84,7 +84,7 @@ def tiny_build(stub_kernel, monkeypatch):
     import uvms_gym.optim
     import uvms_gym.planning
 
-    class TinyProblem:  # the hovering NLP and the tracker take ~15 s to compile; tiny ones take the same path
+    class TinyProblem:  # the hovering NLP and the tracker are slow to compile; tiny ones take the same path
         def __init__(self, spec, compiled):
             self.spec = spec
 

@@ -1,4 +1,4 @@
-"""The planners' exact solves run the certified ``auto`` route by default (issue #17), IPOPT behind it."""
+"""The planners' exact solves run the certified ``auto`` route by default, IPOPT behind it."""
 
 import json
 
