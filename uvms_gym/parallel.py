@@ -60,13 +60,13 @@ def kept_from_workers(fd: int) -> Iterator[None]:
         _PARENT_ONLY_FDS.discard(fd)
 
 
-def check_backend(backend) -> None:
+def check_backend(backend: object) -> None:
     """Refuse a ``backend`` other than ``process`` and ``ray``."""
     if backend not in BACKENDS:
         raise UserInputError(f"backend: expected 'process' or 'ray', got {backend!r}")
 
 
-def check_workers(workers) -> None:
+def check_workers(workers: object) -> None:
     """Refuse a ``workers`` count that is not a positive integer."""
     if not (isinstance(workers, (int, np.integer)) and not isinstance(workers, bool)) or workers < 1:
         raise UserInputError(f"workers: expected a positive integer, got {workers!r}")

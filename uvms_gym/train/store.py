@@ -34,7 +34,7 @@ import shutil
 import stat
 import sys
 import warnings
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 
 from ..errors import UserInputError
@@ -92,7 +92,7 @@ def _show(key: str, value) -> str:
     return json.dumps(value) if isinstance(value, (str, dict, list)) or value is None else str(value)
 
 
-def differences(old: dict, new: dict, keys=None) -> str:
+def differences(old: dict, new: dict, keys: Iterable[str] | None = None) -> str:
     """'seed=5, not 6; n=3, not 4' for the keys whose values differ (old = the file's)."""
     parts = []
     for key in keys or new:
