@@ -439,7 +439,9 @@ def _reason(exc: BaseException) -> str:
     return (codes or lines or [type(exc).__name__])[-1 if codes else 0]
 
 
-def load_prebuilt(lib: str | os.PathLike[str], opener: Callable[[str], T], fallback: str, key: str | None = None) -> T | None:
+def load_prebuilt(
+    lib: str | os.PathLike[str], opener: Callable[[str], T], fallback: str, key: str | None = None
+) -> T | None:
     """``open_library(lib, opener, key)`` for a library this process does not rebuild (the C++
     kernel, slow to compile); None, after one warning naming ``fallback``, if it fails the check
     or will not load."""
