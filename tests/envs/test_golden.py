@@ -2,7 +2,7 @@
 
 Each env is rolled out with fixed seeds and fixed actions; the SHA-256 of the observations,
 rewards, termination flags and the physics-bearing info entries is compared with a digest
-recorded from the code before issue #21's input checks were added. A change in the dynamics,
+recorded from the code before the envs' input checks were added. A change in the dynamics,
 the reward, the observation or the random-number stream shows up here as a different digest.
 
 The digests are of IEEE doubles, so they hold on the platform they were recorded on (x86-64

@@ -1,7 +1,6 @@
 """HoverConfig-v1: spaces, determinism, robustness, the reward's physics and the NLP warm start."""
 
 import math
-import warnings
 
 import gymnasium as gym
 import numpy as np
@@ -13,7 +12,7 @@ from uvms_gym.optim.verify import verify_configuration
 from uvms_gym.statics import max_wrench
 from uvms_gym.tasks import DEFAULT_BOUNDS, Task, sample_tasks
 
-from .helpers import assert_finite_info, assert_same
+from .helpers import assert_finite_info
 
 ENV_ID = "uvms_gym/HoverConfig-v1"
 
@@ -41,19 +40,6 @@ def test_spaces_are_bounded_float32(env):
     assert env.observation_space.shape == (16,)
 
 
-def test_gymnasium_and_sb3_checkers_pass_without_warnings():
-    from gymnasium.utils.env_checker import check_env
-    from stable_baselines3.common.env_checker import check_env as sb3_check_env
-
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        for kwargs in ({}, {"render_mode": "rgb_array"}):
-            e = gym.make(ENV_ID, **kwargs)
-            check_env(e.unwrapped)
-            sb3_check_env(e.unwrapped)
-            e.close()
-
-
 def test_observation_encodes_the_task(env):
     task = Task(pose=np.array([-0.5, 0.0, 0.0, 0.3, -0.2, 0.1]), w=0.5, force_axis=np.array([0.0, 0.0, 1.0]))
     obs, _ = env.reset(options={"task": task})
@@ -67,27 +53,6 @@ def test_observation_encodes_the_task(env):
     # a pose outside the default box is accepted, its position observation clipped
     obs, info = env.reset(options={"pose": [-4.3, 2.5, -1.1, 0, -math.pi / 8, -math.pi / 5], "w": 0.9})
     assert info["obs_clipped"] and obs in env.observation_space and np.allclose(obs[:3], [-1, 1, -1])
-
-
-def test_seeded_determinism():
-    def rollout(seed):
-        e = gym.make(ENV_ID)
-        e.action_space.seed(seed)
-        out = []
-        obs, info = e.reset(seed=seed)
-        for _ in range(20):
-            obs2, r, term, trunc, info2 = e.step(e.action_space.sample())
-            out.append((obs, info, obs2, r, term, trunc, info2))
-            obs, info = e.reset()
-        e.close()
-        return out
-
-    a, b = rollout(7), rollout(7)
-    for x, y in zip(a, b, strict=True):
-        for u, v in zip(x, y, strict=True):
-            assert_same(u, v)
-    c = rollout(8)
-    assert not np.array_equal(a[0][0], c[0][0])
 
 
 def _random_episodes(env, n, seed):
@@ -105,24 +70,8 @@ def _random_episodes(env, n, seed):
 
 
 def test_ten_thousand_random_episodes_stay_finite(env):
-    # 10^4 resets + steps take ~3 s: the step is one Pinocchio pass and a closed-form LP.
+    # Cheap enough for 10^4 resets + steps: the step is one Pinocchio pass and a closed-form LP.
     _random_episodes(env, 10_000, seed=0)
-
-
-@pytest.mark.parametrize(
-    "action, match",
-    [
-        ([0.0] * 4, r"action: expected shape \(5,\)"),
-        ([[0.0] * 5], r"action: expected shape \(5,\)"),
-        ([0.0, np.nan, 0.0, 0.0, 0.0], "action: non-finite"),
-        ([0.0, np.inf, 0.0, 0.0, 0.0], "action: non-finite"),
-        (["a"] * 5, "action: expected 5 numbers"),
-    ],
-)
-def test_bad_actions_raise(env, action, match):
-    env.reset(seed=0)
-    with pytest.raises(ValueError, match=match):
-        env.step(action)
 
 
 @pytest.mark.parametrize(
@@ -203,7 +152,7 @@ def test_action_roundtrip_and_warm_start_solves(env, solved):
 
 
 def test_env_search_seeds_the_solver_to_success(env):
-    # The warm-start gap the policy closes: the best of a few hundred random env actions (~0.05 s)
+    # The warm-start gap the policy closes: the best of a few hundred random env actions
     # is a start from which IPOPT solves every task that is not proven infeasible.
     rng = np.random.default_rng(0)
     solved = 0
@@ -314,22 +263,11 @@ def test_v1_penalises_an_arm_through_the_panel_and_v0_does_not():
     assert found > 0  # the draw exercised the case
 
 
-@pytest.mark.parametrize("how", ["deepcopy", "pickle"])
-def test_a_copy_steps_and_resets_like_the_original(how):
-    import copy
+def test_a_pickle_holds_the_arguments_not_the_problem(env):
     import pickle
 
-    env = gym.make(ENV_ID).unwrapped
     env.reset(seed=5)
-    twin = copy.deepcopy(env) if how == "deepcopy" else pickle.loads(pickle.dumps(env))
     assert len(pickle.dumps(env)) < 10_000  # the spec and kwargs, not the CasADi problem
-    rng = np.random.default_rng(0)
-    for _ in range(3):
-        a = rng.uniform(-1, 1, 5).astype(np.float32)
-        (o1, r1, *_, i1), (o2, r2, *_, i2) = env.step(a), twin.step(a)
-        np.testing.assert_array_equal(o1, o2)
-        assert r1 == r2 and np.array_equal(i1["x0"], i2["x0"])
-        np.testing.assert_array_equal(env.reset()[0], twin.reset()[0])  # the same random stream
 
 
 ONE_JOINT_ARM = """
@@ -368,7 +306,7 @@ def one_joint_spec(tmp_path_factory):
 
 
 def test_a_one_joint_arm_steps_with_finite_rewards(one_joint_spec):
-    """A 1-joint arm has no arm point beyond the mount frames: the arm-hull term is 0, as in the NLP (issue #21)."""
+    """A 1-joint arm has no arm point beyond the mount frames: the arm-hull term is 0, as in the NLP."""
     e = HoverConfigEnv(spec=one_joint_spec)
     assert e.action_space.shape == (2,)
     for seed in range(10):

@@ -1,4 +1,4 @@
-"""Every reset option and every physical argument of the envs is bounded (issue #21, item 14).
+"""Every reset option and every physical argument of the envs is bounded.
 
 Finite values used to be accepted wherever they blew up the physics: a 1e160 m/s current gave 24
 NaN observation entries, an EE offset of -1e300 m an infinite distance, an OU correlation time

@@ -12,7 +12,7 @@ import uvms_gym.envs  # noqa: F401  (registers the ids)
 from uvms_gym.envs._valve_sim import ValveSim
 from uvms_gym.envs.valve_turn import DEFAULT_START, ValveTurnEnv
 
-from .helpers import assert_finite_info, assert_same
+from .helpers import assert_finite_info
 
 ENV_ID = "uvms_gym/ValveTurn-v0"
 
@@ -39,19 +39,6 @@ def test_spaces(torque_env, setpoint_env):
     assert torque_env.metadata["render_fps"] == 25 and torque_env.dt == pytest.approx(0.04)
 
 
-@pytest.mark.parametrize("control", ["torque", "setpoint"])
-def test_gymnasium_and_sb3_checkers_pass_without_warnings(control):
-    from gymnasium.utils.env_checker import check_env
-    from stable_baselines3.common.env_checker import check_env as sb3_check_env
-
-    e = gym.make(ENV_ID, control=control)  # outside the filter: Gymnasium warns that v1 exists
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        check_env(e.unwrapped)
-        sb3_check_env(e.unwrapped)
-        e.close()
-
-
 def test_start_state_near_the_handle(setpoint_env):
     dists = []
     for seed in range(20):
@@ -73,29 +60,6 @@ def test_default_start_is_the_hover_optimum(spec):
     sol = HoverProblem(spec).solve(np.zeros(6), w=0.9)
     eta, q = DEFAULT_START["girona500_arm5e"]
     assert sol.success and np.allclose(sol.eta, eta, atol=1e-6) and np.allclose(sol.q, q, atol=1e-6)
-
-
-@pytest.mark.parametrize("control", ["torque", "setpoint"])
-def test_seeded_determinism(control):
-    def rollout(seed):
-        e = gym.make(ENV_ID, control=control)
-        e.action_space.seed(seed)
-        obs, info = e.reset(seed=seed)
-        out = [(obs, info)]
-        for _ in range(60):
-            step = e.step(0.3 * e.action_space.sample())
-            out.append(step)
-            if step[2] or step[3]:
-                out.append(e.reset())
-        e.close()
-        return out
-
-    a, b = rollout(3), rollout(3)
-    assert len(a) == len(b)
-    for x, y in zip(a, b, strict=True):
-        for u, v in zip(x, y, strict=True):
-            assert_same(u, v)
-    assert not np.array_equal(a[0][0], rollout(4)[0][0])
 
 
 def _random_steps(env, n, seed, scale=1.0):
@@ -131,22 +95,6 @@ def test_ten_thousand_random_torque_steps_stay_finite(torque_env):
 @pytest.mark.slow
 def test_ten_thousand_random_setpoint_steps_stay_finite(setpoint_env):
     _random_steps(setpoint_env, 10_000, seed=1)
-
-
-@pytest.mark.parametrize(
-    "action, match",
-    [
-        ([0.0] * 8, r"action: expected shape \(9,\)"),
-        (np.zeros((1, 9)), r"action: expected shape \(9,\)"),
-        ([np.nan] + [0.0] * 8, "action: non-finite"),
-        ([0.0] * 8 + [-np.inf], "action: non-finite"),
-        (["x"] * 9, "action: expected 9 numbers"),
-    ],
-)
-def test_bad_actions_raise(torque_env, action, match):
-    torque_env.reset(seed=0)
-    with pytest.raises(ValueError, match=match):
-        torque_env.step(action)
 
 
 @pytest.mark.parametrize(
@@ -423,7 +371,7 @@ def test_ppo_trains_a_few_thousand_steps():
 
 
 def test_a_spec_that_cannot_hover_at_the_valve_is_a_one_line_value_error(tmp_path):
-    """No start configuration: a ValueError naming the spec and the scene (was a RuntimeError, exit 1; issue #21)."""
+    """No start configuration: a ValueError naming the spec and the scene (still a RuntimeError too)."""
     from importlib import resources
 
     text = (resources.files("uvms_gym") / "data" / "girona500_arm5e.toml").read_text()

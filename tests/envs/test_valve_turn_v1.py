@@ -12,7 +12,7 @@ import pytest
 
 import uvms_gym.envs  # noqa: F401  (registers the ids)
 from uvms_gym.envs.valve_turn_v1 import HORIZON, ValveTurnV1Env
-from uvms_gym.train.rl import SetpointExpert
+from uvms_gym.train.expert import SetpointExpert
 
 from .helpers import assert_same
 
@@ -39,16 +39,18 @@ def test_registration_and_time_limit():
     e.close()
 
 
-@pytest.mark.parametrize("control", ["torque", "setpoint"])
-def test_checkers_pass_without_warnings(control):
+@pytest.mark.parametrize(("env_id", "control"), [(ENV_ID, "torque"), ("uvms_gym/ValveTurn-v0", "setpoint")])
+def test_checkers_pass_in_the_other_control_mode(env_id, control):
+    """The registry test checks each id's default mode; the other one here."""
     from gymnasium.utils.env_checker import check_env
     from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
-    e = gym.make(ENV_ID, control=control).unwrapped
+    e = gym.make(env_id, control=control).unwrapped  # outside the filter: Gymnasium warns that v1 exists
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         check_env(e)
         sb3_check_env(e)
+    e.close()
 
 
 def test_observation_table(v1):

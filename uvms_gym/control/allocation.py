@@ -22,6 +22,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import lsq_linear
 
+from ..errors import UserInputError
+
 __all__ = ["Allocation", "ThrustAllocator"]
 
 _RANK_TOL = 1e-10
@@ -45,13 +47,13 @@ class ThrustAllocator:
         S = np.asarray(tcm, dtype=float)
         lo, hi = np.asarray(u_min, dtype=float).ravel(), np.asarray(u_max, dtype=float).ravel()
         if S.ndim != 2 or S.shape[0] != 6 or S.shape[1] < 1:
-            raise ValueError(f"tcm: expected shape (6, p) with p >= 1, got {S.shape}")
+            raise UserInputError(f"tcm: expected shape (6, p) with p >= 1, got {S.shape}")
         if lo.shape != (S.shape[1],) or hi.shape != (S.shape[1],):
-            raise ValueError(f"u_min, u_max: expected {S.shape[1]} values each, got {lo.shape} and {hi.shape}")
+            raise UserInputError(f"u_min, u_max: expected {S.shape[1]} values each, got {lo.shape} and {hi.shape}")
         if not (np.all(np.isfinite(S)) and np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
-            raise ValueError("tcm, u_min, u_max: must be finite")
+            raise UserInputError("tcm, u_min, u_max: must be finite")
         if np.any(lo > 0) or np.any(hi < 0) or np.any(lo >= hi):
-            raise ValueError("u_min, u_max: need u_min <= 0 <= u_max and u_min < u_max for every thruster")
+            raise UserInputError("u_min, u_max: need u_min <= 0 <= u_max and u_min < u_max for every thruster")
         self.tcm, self.u_min, self.u_max, self.tol = S, lo, hi, float(tol)
         U, s, _ = np.linalg.svd(S)
         rank = int(np.sum(s > _RANK_TOL * max(1.0, s[0])))
@@ -68,7 +70,7 @@ class ThrustAllocator:
         """Thrusts for the body-frame generalized force ``tau_v`` (6,), within the limits."""
         tau = np.asarray(tau_v, dtype=float).ravel()
         if tau.shape != (6,) or not np.all(np.isfinite(tau)):
-            raise ValueError(f"tau_v: expected 6 finite numbers, got {tau_v!r}")
+            raise UserInputError(f"tau_v: expected 6 finite numbers, got {tau_v!r}")
         target = self.P @ tau
         u = self._pinv @ tau
         used = False

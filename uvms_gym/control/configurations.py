@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import minimize
 
+from ..errors import UserInputError
 from ..geometry import rpy_to_matrix, so3_log
 from ..models.pinocchio_model import PinocchioModel
 from ..optim.problem import HoverProblem
@@ -48,7 +49,7 @@ __all__ = [
 CONFIGURATIONS = ("optimal", "nominal")
 
 
-class GraspPoseError(ValueError, RuntimeError):
+class GraspPoseError(UserInputError, RuntimeError):
     """No configuration of the asked kind exists for the spec at the grasp pose.
 
     A ValueError (the spec is what cannot do it: ``uvms-gym`` reports one line and exits 2), and a
@@ -211,7 +212,7 @@ def grasp_configuration(
 ) -> GraspConfiguration:
     """The ``optimal`` or ``nominal`` configuration for the grasp ``pose`` (see the module docstring)."""
     if name not in CONFIGURATIONS:
-        raise ValueError(f"configuration: expected one of {CONFIGURATIONS}, got {name!r}")
+        raise UserInputError(f"configuration: expected one of {CONFIGURATIONS}, got {name!r}")
     w = HoverProblem.check_w(w)
     pose = np.asarray(pose, float)
     model = PinocchioModel(spec)

@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import math
 
+from ..errors import UserInputError
+
 __all__ = ["set_valve_friction", "stiffen_grasp"]
 
 NOSLIP_ITERATIONS = 10
@@ -28,7 +30,7 @@ def set_valve_friction(sim, friction: float | None = None) -> float:
     """Coulomb stiction up to ``friction`` N m on the valve hinge (default: the scene's value); returns it."""
     if friction is not None:
         if not (isinstance(friction, (int, float)) and math.isfinite(friction) and friction >= 0):
-            raise ValueError(f"valve_friction: expected a finite non-negative number (N m), got {friction!r}")
+            raise UserInputError(f"valve_friction: expected a finite non-negative number (N m), got {friction!r}")
         sim.model.dof_frictionloss[sim.valve_dadr] = float(friction)
     sim.model.opt.noslip_iterations = max(int(sim.model.opt.noslip_iterations), NOSLIP_ITERATIONS)
     return float(sim.model.dof_frictionloss[sim.valve_dadr])

@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..errors import UserInputError
 from ..geometry import rpy_to_matrix, so3_log
 from ..models.mujoco_model import MujocoModel
 from ..statics import wrench_map
@@ -115,12 +116,14 @@ class WholeBodyController:
         compensate_unactuated: bool = True,
     ):
         if not (np.isfinite(dt) and dt > 0):
-            raise ValueError(f"dt: expected a positive control period, got {dt!r}")
+            raise UserInputError(f"dt: expected a positive control period, got {dt!r}")
         spec = sim.spec
         self.sim, self.spec, self.dt = sim, spec, float(dt)
         self.n, self.p = spec.n_joints, spec.n_thrusters
         if sim.nu != self.n + self.p:
-            raise ValueError(f"sim: expected {self.p} thrusters + {self.n} motors, the model has {sim.nu} actuators")
+            raise UserInputError(
+                f"sim: expected {self.p} thrusters + {self.n} motors, the model has {sim.nu} actuators"
+            )
         self.gains = Gains.default(spec) if gains is None else gains
         self.force_axis = np.asarray(force_axis, float)
         self.moment_axis = np.asarray(moment_axis, float)

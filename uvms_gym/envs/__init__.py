@@ -17,13 +17,15 @@ Example::
 
 from __future__ import annotations
 
+from typing import Any
+
 import gymnasium
 
 __all__ = ["HoverConfigEnv", "ValveTurnEnv", "ValveTurnV1Env", "register_envs", "ENV_IDS"]
 
 ENV_IDS = ("uvms_gym/HoverConfig-v0", "uvms_gym/HoverConfig-v1", "uvms_gym/ValveTurn-v0", "uvms_gym/ValveTurn-v1")
 
-_REGISTRATIONS = {
+_REGISTRATIONS: dict[str, dict[str, Any]] = {
     # v0 is kept as it was (the arm may pass through the panel unpenalised) for reproducibility.
     "uvms_gym/HoverConfig-v0": {
         "entry_point": "uvms_gym.envs.hover_config:HoverConfigEnv",

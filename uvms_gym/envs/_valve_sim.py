@@ -35,6 +35,12 @@ class ValveSim(MujocoModel):
     """Valve-panel MuJoCo model with a runtime grasp weld (see the module docstring)."""
 
     TIMESTEP = 0.002  # s, the default physics step (the envs' ``dt`` is ``frame_skip`` of them)
+    scene: Scene  # never None: the constructor refuses a scene-less model
+
+    @property
+    def valve_angle(self) -> float:
+        """The valve hinge angle, rad (the model always has the valve)."""
+        return float(self.data.qpos[self.valve_qadr])
 
     def __init__(self, spec: UVMSSpec, timestep: float = TIMESTEP, scene: str | Scene = "valve_panel"):
         n = spec.n_joints

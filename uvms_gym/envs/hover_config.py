@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
@@ -20,12 +20,16 @@ from ..tasks import Task, TaskDistribution, get_distribution
 from ..validation import check_axis, check_vector, check_weight, wrap_angle
 from .options import EnvOptions, option, signature, with_arguments
 
+if TYPE_CHECKING:
+    from ..models.mujoco_model import MujocoModel
+
 __all__ = ["HoverConfigEnv", "HoverConfigOptions", "HOVER_DEFAULTS", "MAX_POSE_DISTANCE", "MAX_WEIGHT"]
 
 _OPTION_KEYS = ("pose", "w", "force_axis", "moment_axis", "task")
 
 MAX_POSE_DISTANCE = 1000.0  # m, |each coordinate of a task's EE position|: the scene is metres across
 MAX_WEIGHT = 1e6  # per reward weight: every weighted term (and their sum) stays finite
+SUCCESS_ORIENTATION_ERROR = 0.01  # rad: a configuration within it (feasible, clear) answers the task
 WEIGHT_NAMES = ("margin_weight", "orientation_weight", "actuation_weight", "clearance_weight")
 
 
@@ -192,6 +196,9 @@ class HoverConfigEnv(gym.Env):
 
     ## Version History
 
+    * v0, v1 (revision, same ids): ``info["is_success"]`` from ``reset()`` (False) and ``step()``:
+      the LP is feasible, no clearance is violated and the EE orientation error is at most
+      ``SUCCESS_ORIENTATION_ERROR`` (0.01 rad). Rewards unchanged.
     * v0, v1 (revision, same ids): weights bounded to [0, 1e6] and a given EE position to +-1000 m
       (the reward stays finite); a 1-joint arm is accepted (no arm point beyond the mount: the
       arm-hull term is 0, as in the NLP). Rewards of every accepted input are unchanged.
@@ -229,7 +236,7 @@ class HoverConfigEnv(gym.Env):
             )
         self.distribution = get_distribution(o.distribution)
         self.problem = HoverProblem(spec_u, norm=norm, actuators="allocation", scene=scene_obj)
-        self.scene = self.problem.scene
+        self.scene: Scene = scene_obj  # the problem's scene (get_scene returns a Scene as is)
         # The action <-> configuration map and the LP, shared with the warm-start policies; the
         # observation is normalised to the task distribution's box.
         self.decoder = ConfigurationDecoder(
@@ -245,8 +252,8 @@ class HoverConfigEnv(gym.Env):
         self._task: Task | None = None
         self._R_d = np.eye(3)
         self._last: tuple[np.ndarray, np.ndarray] | None = None
-        self._render_sim = None
-        self._hold_sim = None
+        self._render_sim: MujocoModel | None = None
+        self._hold_sim: MujocoModel | None = None
 
     def _check_options(self, o: HoverConfigOptions) -> None:
         """Refuse bad arguments (UserInputError naming the argument) before anything is built."""
@@ -270,6 +277,11 @@ class HoverConfigEnv(gym.Env):
     @property
     def task(self) -> Task | None:
         """The current task (None before the first reset)."""
+        return self._task
+
+    def _require_task(self, what: str) -> Task:
+        if self._task is None:
+            raise RuntimeError(f"call reset() before {what}")
         return self._task
 
     def _sample_task(self) -> Task:
@@ -306,10 +318,10 @@ class HoverConfigEnv(gym.Env):
         return Task(pose=np.array(pose, dtype=float), w=w, force_axis=axes[0], moment_axis=axes[1])
 
     def _observation(self) -> tuple[np.ndarray, bool]:
-        return self.decoder.observation(self._task)
+        return self.decoder.observation(self._require_task("the observation"))
 
     def _task_info(self) -> dict[str, Any]:
-        t = self._task
+        t = self._require_task("the task info")
         return {
             "task_pose": t.pose.copy(),
             "task_w": float(t.w),
@@ -319,12 +331,14 @@ class HoverConfigEnv(gym.Env):
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
-        self._task = self._sample_task() if options is None else self._task_from_options(options)
-        self._R_d = rpy_to_matrix(self._task.pose[3:6])
+        task = self._sample_task() if options is None else self._task_from_options(options)
+        self._task = task
+        self._R_d = rpy_to_matrix(task.pose[3:6])
         self._last = None
         obs, clipped = self._observation()
         info = self._task_info()
         info["obs_clipped"] = clipped
+        info["is_success"] = False
         return obs, info
 
     # ----------------------------------------------------------------------------- actions
@@ -388,7 +402,8 @@ class HoverConfigEnv(gym.Env):
         vee = 0.5 * np.array([M[2, 1] - M[1, 2], M[0, 2] - M[2, 0], M[1, 0] - M[0, 1]])
         orientation_error = math.atan2(math.sqrt(float(vee @ vee)), 0.5 * (M[0, 0] + M[1, 1] + M[2, 2] - 1.0))
 
-        res = self.decoder.wrench(self._task, eta, q, st)
+        task = self._require_task("evaluate()")
+        res = self.decoder.wrench(task, eta, q, st)
         margin = res.objective if res.feasible else 0.0
         infeasibility = 0.0 if res.feasible else res.roll_imbalance + res.thrust_excess + res.torque_excess
 
@@ -402,9 +417,9 @@ class HoverConfigEnv(gym.Env):
             gap = np.maximum(0.0, np.maximum(self._hull_lo - pts, pts - self._hull_hi))
             arm_hull = max(0.0, sc.arm_hull_clearance - float(np.sqrt((gap * gap).sum(axis=1)).min()))
             # Arm points and the EE (at the task position) on the UVMS side of the panel plane (v1).
-            front = max(float((eta[0] + pts @ Rz[0, :]).max()), float(self._task.pose[0]))
+            front = max(float((eta[0] + pts @ Rz[0, :]).max()), float(task.pose[0]))
         else:  # a 1-joint arm has only the mount frames {0}, {1}, which the NLP leaves out too: the EE alone
-            arm_hull, front = 0.0, float(self._task.pose[0])
+            arm_hull, front = 0.0, float(task.pose[0])
         arm_panel = max(0.0, front - sc.panel_x) if self.arm_panel else 0.0
         clearance = panel + seabed + arm_hull + arm_panel
 
@@ -432,6 +447,7 @@ class HoverConfigEnv(gym.Env):
             "arm_hull_violation": arm_hull,
             "arm_panel_violation": arm_panel,
             "clearance_violation": clearance,
+            "is_success": bool(res.feasible and clearance == 0.0 and orientation_error <= SUCCESS_ORIENTATION_ERROR),
             **terms,
             "eta": eta,
             "q": q,
@@ -457,7 +473,7 @@ class HoverConfigEnv(gym.Env):
         if self._hold_sim is None:
             self._hold_sim = MujocoModel(self.spec_uvms, scene=None)
         sim = self._hold_sim
-        task = self._task
+        task = self._require_task("the dynamics check")
         if res.feasible:
             R_E = Rz @ st.R_E
             h_e = np.concatenate([res.lam[0] * (R_E @ task.force_axis), res.lam[1] * (R_E @ task.moment_axis)])
@@ -489,6 +505,7 @@ class HoverConfigEnv(gym.Env):
 
         if self._render_sim is None:
             self._render_sim = MujocoModel(self.spec_uvms, scene=self.scene)
+        render_sim = self._render_sim
         if self._last is not None:
             eta, q = self._last
         elif self._task is not None:
@@ -496,8 +513,8 @@ class HoverConfigEnv(gym.Env):
         else:
             eta = np.array([-1.5, 0.0, 0.0, 0.0, 0.0, 0.0])
             q = 0.5 * (self.spec_uvms.arm.joint_lower + self.spec_uvms.arm.joint_upper)
-        self._render_sim.set_state(eta, q)
-        return self._render_sim.render(self.width, self.height, self.camera)
+        render_sim.set_state(eta, q)
+        return render_sim.render(self.width, self.height, self.camera)
 
     # ------------------------------------------------------------------------ copy / pickle
     def __getstate__(self) -> dict[str, Any]:
@@ -511,7 +528,7 @@ class HoverConfigEnv(gym.Env):
         }
 
     def __setstate__(self, state: dict[str, Any]) -> None:
-        self.__init__(**state["init_kwargs"])
+        type(self).__init__(self, **state["init_kwargs"])
         self._np_random, self._np_random_seed = state["np_random"], state["np_random_seed"]
         self._task, self._last = state["task"], state["last"]
         if self._task is not None:

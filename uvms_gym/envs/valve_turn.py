@@ -315,7 +315,7 @@ class ValveTurnEnv(gym.Env):
     * truncated: after ``max_episode_steps`` = 1000 env steps (40 s at the default
       ``frame_skip`` = 20 and 2 ms physics steps, i.e. a 25 Hz agent), by the TimeLimit of the registration.
 
-    ``info`` reports ``success``, ``collision``, ``out_of_workspace``, ``grasped``,
+    ``info`` reports ``success`` (also as ``is_success``, from ``reset()`` too), ``collision``, ``out_of_workspace``, ``grasped``,
     ``valve_angle``, ``ee_distance``, ``effort``, ``saturation`` and the current.
 
     ## Arguments
@@ -347,6 +347,8 @@ class ValveTurnEnv(gym.Env):
 
     ## Version History
 
+    * v0 (revision, same id): ``info["is_success"]`` (from ``reset()`` and ``step()``, equal to
+      ``success``); the arguments come from :class:`ValveTurnOptions`. Dynamics unchanged.
     * v0 (revision, same id): arguments and reset options bounded to physical ranges (above);
       the dynamics of every accepted input are unchanged.
     * v0 (revision, same id): ``scene`` argument; set-point gains bounded per DOF by the
@@ -511,6 +513,7 @@ class ValveTurnEnv(gym.Env):
             "current": sim.current,
             "ctrl": np.zeros(sim.nu),
             "setpoint": self.controller.setpoint.copy(),
+            "is_success": False,
         }
 
     # ------------------------------------------------------------------------------ step
@@ -554,6 +557,7 @@ class ValveTurnEnv(gym.Env):
             "ee_distance": ev.dist,
             "grasped": ev.grasped,
             "success": ev.success,
+            "is_success": ev.success,
             "collision": ev.collision,
             "out_of_workspace": ev.outside,
             "effort": ev.effort,

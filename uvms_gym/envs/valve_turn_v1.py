@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from dataclasses import replace
 from typing import Any, ClassVar
 
 import numpy as np
@@ -25,7 +24,7 @@ V1_WEIGHTS = {
     "success_bonus": 20.0,
     "failure_penalty": 20.0,
 }
-V1_DEFAULTS = replace(V0_DEFAULTS, control="setpoint", **V1_WEIGHTS)
+V1_DEFAULTS = V0_DEFAULTS.bind("ValveTurnV1Env", (), {"control": "setpoint", **V1_WEIGHTS})
 
 
 class ValveTurnV1Env(ValveTurnEnv):
@@ -144,6 +143,8 @@ class ValveTurnV1Env(ValveTurnEnv):
 
     ## Version History
 
+    * v1 (revision, same id): the arguments come from :class:`~uvms_gym.envs.valve_turn.ValveTurnOptions`
+      (:data:`V1_DEFAULTS`); ``env.observation_structure`` names the observation's parts. Dynamics unchanged.
     * v1 (revision, same id): arguments and reset options bounded to physical ranges (as v0);
       the dynamics of every accepted input are unchanged.
     * v1 (revision, same id): ``scene`` argument (a shipped scene name, a TOML path or a
@@ -161,6 +162,7 @@ class ValveTurnV1Env(ValveTurnEnv):
     """
 
     _task_cls = ValveTaskV1
+    task: ValveTaskV1
     defaults: ClassVar[ValveTurnOptions] = V1_DEFAULTS
     __doc__ = with_arguments(__doc__, defaults)
     __signature__ = signature(defaults)
@@ -197,6 +199,5 @@ class ValveTurnV1Env(ValveTurnEnv):
 
     def _get_info(self, ev: StepEvents, ctrl: np.ndarray, reward_info: dict[str, float]) -> dict[str, Any]:
         info = super()._get_info(ev, ctrl, reward_info)
-        info["is_success"] = ev.success
         info["potential"] = self.task.prev_potential
         return info

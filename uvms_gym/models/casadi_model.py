@@ -157,13 +157,13 @@ class CasadiModel:
         g = ca.vertcat(-f_V, -m_V, *g_arm)
 
         hull = ca.horzcat(*[eta[:3] + R @ ca.DM(c) for c in veh.hull_corners]).T
-        links = ca.horzcat(*origins).T
+        link_points = ca.horzcat(*origins).T
 
         self.eta, self.q = eta, q
         self.fk_fun = ca.Function("fk", [eta, q], [p_E, R_E], ["eta", "q"], ["p", "R"])
         self.jacobian_fun = ca.Function("jacobian", [eta, q], [J], ["eta", "q"], ["J"])
         self.restoring_fun = ca.Function("restoring", [eta, q], [g], ["eta", "q"], ["g"])
-        self.points_fun = ca.Function("points", [eta, q], [hull, links], ["eta", "q"], ["hull", "links"])
+        self.points_fun = ca.Function("points", [eta, q], [hull, link_points], ["eta", "q"], ["hull", "links"])
         self.tcm = spec.thrusters.tcm.copy()
 
     def fk(self, eta, q) -> tuple[np.ndarray, np.ndarray]:

@@ -105,8 +105,8 @@ class Hydrodynamics:
 
         ``xmat``: the vehicle's R_IV (row-major), ``qvel``: its free-joint velocity, ``current``: the
         water current in {I}. Damping acts on the velocity relative to the current (thesis eq. 2.27
-        with nu_r). Python floats: for 3-vectors several times faster than numpy calls, and this
-        runs every physics step.
+        with nu_r). Written in Python floats rather than numpy calls on 3-vectors: this runs every
+        physics step.
         """
         r00, r01, r02, r10, r11, r12, r20, r21, r22 = xmat
         vx, vy, vz, wx, wy, wz = qvel

@@ -106,13 +106,13 @@ def _camera(worldbody, name: str, pos: Sequence[float], target: Sequence[float],
     The orientation is given as explicit xyaxes: x (image right) = forward x up, y (image up) =
     z_cam x x_cam, where the camera looks along its -z axis.
     """
-    pos, target = np.asarray(pos, float), np.asarray(target, float)
-    forward = (target - pos) / np.linalg.norm(target - pos)
+    p, aim = np.asarray(pos, float), np.asarray(target, float)
+    forward = (aim - p) / np.linalg.norm(aim - p)
     up = np.array([0.0, 0.0, -1.0])
     x_axis = np.cross(forward, up)
     x_axis /= np.linalg.norm(x_axis)
     y_axis = np.cross(-forward, x_axis)
-    cam = worldbody.add_camera(name=name, pos=pos.tolist())
+    cam = worldbody.add_camera(name=name, pos=p.tolist())
     cam.alt.type = mujoco.mjtOrientation.mjORIENTATION_XYAXES
     cam.alt.xyaxes = np.concatenate([x_axis, y_axis]).tolist()
     cam.fovy = fovy
@@ -163,7 +163,7 @@ def _add_vehicle_visuals(vehicle, spec: UVMSSpec) -> None:
         rgba=_DARK,
     )
     t = spec.thrusters
-    if t.positions is not None:
+    if t.positions is not None and t.directions is not None:
         for k, (p, d) in enumerate(zip(t.positions, t.directions, strict=True)):
             _add_geom(
                 vehicle,
@@ -334,7 +334,7 @@ def build_mjspec(spec: UVMSSpec, scene: str | Scene | None = "valve_panel") -> m
 
     # Thrusters: site-based motors, so that their generalized forces are [d; r x d] (or the TCM column).
     for k in range(thr.count):
-        if thr.positions is not None:
+        if thr.positions is not None and thr.directions is not None:
             vehicle.add_site(name=f"thruster{k}", pos=thr.positions[k].copy(), size=[0.02, 0, 0], group=4)
             gear = np.concatenate([thr.directions[k], np.zeros(3)])
         else:

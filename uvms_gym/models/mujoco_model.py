@@ -30,6 +30,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
+from ..errors import UserInputError
 from ..geometry import matrix_to_rpy, rpy_to_matrix
 from ..scene import Scene, get_scene
 from ..spec import UVMSSpec
@@ -82,7 +83,7 @@ class MujocoModel:
         customize: Callable[[mujoco.MjSpec], None] | None = None,
     ):
         if not (np.isfinite(timestep) and timestep > 0):
-            raise ValueError(f"timestep: must be a positive number, got {timestep!r}")
+            raise UserInputError(f"timestep: must be a positive number, got {timestep!r}")
         self.spec = spec
         self.scene = get_scene(scene)
         self.model = build_model(spec, self.scene, timestep, customize)
@@ -290,10 +291,10 @@ class MujocoModel:
     def state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The simulation state as (eta, q, zeta)."""
         d = self.data
-        R = np.zeros(9)
+        flat = np.zeros(9)
         quat = d.qpos[self._vq + 3 : self._vq + 7].copy()
-        mujoco.mju_quat2Mat(R, quat / np.linalg.norm(quat))
-        R = R.reshape(3, 3)
+        mujoco.mju_quat2Mat(flat, quat / np.linalg.norm(quat))
+        R = flat.reshape(3, 3)
         eta = np.concatenate([d.qpos[self._vq : self._vq + 3], matrix_to_rpy(R)])
         qvel = d.qvel
         zeta = np.concatenate([R.T @ qvel[self._vd : self._vd + 3], qvel[self._vd + 3 : self._vd + 6], qvel[self._ad]])
@@ -354,7 +355,7 @@ class MujocoModel:
         ctrl = self._check_ctrl(ctrl)
         ee = self._check_wrench(ee_wrench)
         if int(n_steps) != n_steps or n_steps < 0:
-            raise ValueError(f"n_steps: expected a non-negative integer, got {n_steps!r}")
+            raise UserInputError(f"n_steps: expected a non-negative integer, got {n_steps!r}")
         if ee is None:
             self.advance(ctrl, int(n_steps))
             return

@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
+from ..errors import UserInputError
 from ..geometry import rpy_to_quaternion
 from ..spec import UVMSSpec
 from ..validation import check_vector
@@ -166,7 +167,7 @@ class PinocchioModel:
             ids = tuple(self.model.getFrameId(n) for n in key)
             for name, i in zip(key, ids, strict=True):
                 if i >= self.model.nframes:
-                    raise ValueError(f"frames: unknown frame {name!r}")
+                    raise UserInputError(f"frames: unknown frame {name!r}")
             self._frame_id_cache[key] = ids
         return ids
 

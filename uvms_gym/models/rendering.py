@@ -21,6 +21,8 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from ..errors import UserInputError
+
 __all__ = ["CameraConfig", "Renderer"]
 
 
@@ -44,9 +46,9 @@ class Renderer:
         config = CameraConfig() if config is None else config
         camera, width, height = config.camera, int(config.width), int(config.height)
         if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera) < 0:
-            raise ValueError(f"camera: unknown camera '{camera}'")
+            raise UserInputError(f"camera: unknown camera '{camera}'")
         if width <= 0 or height <= 0:
-            raise ValueError(f"width, height: must be positive, got {width} x {height}")
+            raise UserInputError(f"width, height: must be positive, got {width} x {height}")
         self.model = model
         self.config = CameraConfig(camera, width, height)
         vis = model.vis.global_
