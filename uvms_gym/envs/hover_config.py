@@ -388,7 +388,8 @@ class HoverConfigEnv(gym.Env):
         """
         if self._task is None:
             raise RuntimeError("call reset() before decode()")
-        return self.decoder.decode(self._task, self._check_action(action), slack)
+        eta, q, lam, thrust = self.decoder.decode(self._task, self._check_action(action), slack)
+        return eta, q, lam, thrust
 
     # ------------------------------------------------------------------------------ reward
     def evaluate(self, action) -> tuple[float, dict[str, Any]]:
