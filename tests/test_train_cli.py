@@ -136,7 +136,7 @@ def test_rl_ship_reads_the_run_summary(tmp_path, capsys, monkeypatch):
 
     run = tmp_path / "run"
     run.mkdir()
-    (run / "summary.json").write_text(json.dumps({"algo": "sac", "env": "uvms_gym/ValveTurn-v1"}))
+    (run / "summary.json").write_text(json.dumps(SUMMARY | {"algo": "sac"}))
     calls = []
     monkeypatch.setattr(
         baselines, "ship_agent", lambda *a: calls.append(a) or {"heldout_success_rate": 1.0, "heldout_failures": [3]}
@@ -153,13 +153,17 @@ def test_rl_ship_reads_the_run_summary(tmp_path, capsys, monkeypatch):
     )
 
 
+SUMMARY = {"algo": "ppo", "env": "uvms_gym/ValveTurn-v1", "steps": 10, "curve": []}
+
+
 @pytest.mark.parametrize(
     "summary, match",
     [
         (None, "cannot read summary"),
         ("{not json", "not valid JSON"),
-        ('["ppo"]', "algo: missing"),
-        ('{"env": "uvms_gym/ValveTurn-v1"}', "algo: missing"),
+        ('["ppo"]', "expected a JSON object"),
+        *[(json.dumps({k: v for k, v in SUMMARY.items() if k != key}), f"{key}: missing") for key in SUMMARY],
+        (json.dumps(SUMMARY | {"steps": "10"}), "steps: missing or not an integer"),
     ],
 )
 def test_rl_ship_refuses_a_bad_summary_in_one_line(tmp_path, capsys, summary, match):
@@ -189,3 +193,23 @@ def test_rl_merge_writes_one_curves_json(tmp_path, capsys):
     assert [r["demos"] for r in json.loads(out.read_text())["runs"]] == [0, 20]
     assert main(["rl-merge", str(tmp_path / "a.json"), str(tmp_path / "nope.json"), "--out", str(out)]) == 2
     assert "nope.json" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["intervene", "--seed", "-1"],
+        ["valve-sweep", "--seed", "-2"],
+        ["train", "--seed", "-1"],
+        ["rl-train", "--steps", "1", "--out", "o", "--seed", "-1"],
+        ["rl-eval", "--seed", "-1"],
+        ["rl-baselines", "--out", "o", "--seeds", "0", "-1"],
+    ],
+)
+def test_a_negative_seed_is_refused_naming_the_flag(argv, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    err = capsys.readouterr().err
+    assert exc.value.code == 2 and "expected a non-negative integer, got -" in err and "--seed" in err
+    assert not any(tmp_path.iterdir())  # refused before anything was written

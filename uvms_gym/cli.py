@@ -554,17 +554,34 @@ def _cmd_rl_baselines(args) -> int:
     return 0
 
 
+# What rl-ship reads from the summary.json that rl-train writes beside its models.
+_SUMMARY_FIELDS = {
+    "algo": (str, "a string"),
+    "env": (str, "a string"),
+    "steps": (int, "an integer"),
+    "curve": (list, "a list"),
+}
+
+
+def _run_summary(path: Path) -> dict:
+    """The summary.json of an rl-train output directory, or a one-line error naming the file and field."""
+    try:
+        summary = json.loads(read_text(path, MAX_RESULTS_BYTES, "summary"))
+    except json.JSONDecodeError as exc:
+        raise CLIError(f"summary '{path}': not valid JSON ({exc.msg}, line {exc.lineno})") from None
+    if not isinstance(summary, dict):
+        raise CLIError(f"summary '{path}': expected a JSON object (is this an rl-train output directory?)")
+    for key, (kind, what) in _SUMMARY_FIELDS.items():
+        if not isinstance(summary.get(key), kind):
+            raise CLIError(f"summary '{path}': {key}: missing or not {what} (not an rl-train summary?)")
+    return summary
+
+
 def _cmd_rl_ship(args) -> int:
     from .train.baselines import ship_agent
 
     model = Path(args.model)
-    summary_file = model.parent / "summary.json"
-    try:
-        summary = json.loads(read_text(summary_file, MAX_RESULTS_BYTES, "summary"))
-    except json.JSONDecodeError as exc:
-        raise CLIError(f"summary '{summary_file}': not valid JSON ({exc.msg}, line {exc.lineno})") from None
-    if not isinstance(summary, dict) or not isinstance(summary.get("algo"), str):
-        raise CLIError(f"summary '{summary_file}': algo: missing (not an rl-train output directory)")
+    summary = _run_summary(model.parent / "summary.json")
     res = ship_agent(model, summary["algo"], summary, args.heldout_episodes, args.out)
     print(json.dumps({k: v for k, v in res.items() if k != "heldout_failures"}))
     return 0
@@ -742,7 +759,7 @@ def _add_training_commands(sub) -> None:
     p.add_argument("--steps", type=int, help="RL fine-tuning steps (default: the hyperparameter file's)")
     p.add_argument("--bc-data", help="expert data (JSONL) for behaviour cloning and validation")
     p.add_argument("--out", default="out/policy")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=_non_negative, default=0)
     p.add_argument("--hyperparams", help="YAML in rl-zoo3's layout (default: the package's)")
     p.add_argument("--quiet", action="store_true")
     p.add_argument("--spec", default=DEFAULT_SPEC, help="the platform (must be the one --bc-data was made for)")
@@ -754,7 +771,7 @@ def _add_closed_loop_commands(sub) -> None:
     """intervene, valve-sweep, push-test: configuration, w and friction are checked before any planning."""
     p = sub.add_parser("intervene", help="plan, approach, grasp and turn the valve in MuJoCo (K seeded episodes)")
     p.add_argument("--episodes", type=int, default=10)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=_non_negative, default=0)
     p.add_argument("--configuration", default="optimal", help="optimal (the NLP's) or nominal (level, IK)")
     p.add_argument("--valve-friction", type=float, help="valve dry friction, N m (default: the scene's)")
     p.add_argument("--w", type=float, default=1.0, help="moment weight of the plan in [0, 1] (default 1)")
@@ -765,7 +782,7 @@ def _add_closed_loop_commands(sub) -> None:
 
     p = sub.add_parser("valve-sweep", help="success rate against valve friction, optimal vs nominal")
     p.add_argument("--episodes", type=int, default=10, help="episodes per configuration and friction")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=_non_negative, default=0)
     p.add_argument("--frictions", help="comma-separated N m (default: 0.2x..1.6x the optimal predicted margin)")
     p.add_argument("--w", type=float, default=1.0)
     p.add_argument("--spec", default=DEFAULT_SPEC)
@@ -787,7 +804,7 @@ def _add_rl_commands(sub) -> None:
     p.add_argument("--env", default="uvms_gym/ValveTurn-v1")
     p.add_argument("--algo", choices=RL_ALGOS, default="ppo")
     p.add_argument("--steps", type=int, required=True, help="env steps")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=_non_negative, default=0)
     p.add_argument("--n-envs", type=int, default=1, help="workers (SubprocVecEnv when > 1)")
     p.add_argument("--demos", type=int, default=0, help="expert episodes: behaviour cloning (+ replay buffer)")
     p.add_argument("--eval-freq", type=int, default=5000, help="env steps between evaluations")
@@ -806,7 +823,7 @@ def _add_rl_commands(sub) -> None:
     )
     p.add_argument("--env", default="uvms_gym/ValveTurn-v1")
     p.add_argument("--episodes", type=int, default=100)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=_non_negative, default=0)
     p.add_argument("--json", help="output JSON: success_rate, mean_return, episodes")
     p.set_defaults(func=_cmd_rl_eval, outputs={"json": "file"})
 
@@ -816,7 +833,7 @@ def _add_rl_commands(sub) -> None:
     p.add_argument("--out", required=True, help="output directory (a run directory per condition and seed)")
     p.add_argument("--algo", choices=RL_ALGOS, default="ppo")
     p.add_argument("--steps", type=int, default=20_000)
-    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    p.add_argument("--seeds", type=_non_negative, nargs="+", default=[0, 1, 2])
     p.add_argument("--demos", type=int, default=20)
     p.add_argument("--eval-freq", type=int, default=5000)
     p.add_argument("--eval-episodes", type=int, default=10)
