@@ -102,7 +102,7 @@ HOLD_POSES = {
 
 @pytest.mark.every_spec
 def test_mujoco_holds_the_nlp_optimum_with_its_wrench(spec):
-    # DESIGN sec. 7: the optimiser's thrusts and joint torques, with h_e applied at the EE, hold
+    # The optimiser's thrusts and joint torques, with h_e applied at the EE, hold
     # the UVMS still in MuJoCo (hydrostatics applied explicitly): the statics are physics.
     from uvms_gym.optim import HoverProblem
 

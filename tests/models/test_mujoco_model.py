@@ -1,4 +1,4 @@
-"""Tests of the MuJoCo UVMS model against the spec and the numpy geometry (DESIGN.md sec. 7)."""
+"""Tests of the MuJoCo UVMS model against the spec and the numpy geometry (hydrostatics, frames, stepping)."""
 
 import os
 

@@ -111,7 +111,7 @@ def test_train_refuses_data_of_another_platform(platform, args, message, capsys)
 
 
 def test_dataset_rows_record_the_distribution_and_scene_and_refuse_others(platform, capsys):
-    from uvms_gym.train.dataset import load_dataset
+    from uvms_gym.train.store import load_dataset
 
     d = platform
     rows = load_dataset(d / "expert.jsonl", successful_only=False)

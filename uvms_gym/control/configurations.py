@@ -182,7 +182,8 @@ def _seeded_solve(problem: HoverProblem, pose, w: float):
     set on ``problem.policy`` and passed as ``problem``), not a flag.
     """
     if problem.policy is None:  # the shipped one is loaded on first use: is there one for this spec?
-        from ..policies.warm_start import PolicyLoadError, policy_for_spec
+        from ..policies.card import PolicyLoadError
+        from ..policies.warm_start import policy_for_spec
 
         try:
             policy_for_spec(problem.spec)

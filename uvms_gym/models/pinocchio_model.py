@@ -112,7 +112,7 @@ class PinocchioModel:
             parent = jid
         m.addFrame(pin.Frame(f"frame{n}", parent, placement, pin.FrameType.OP_FRAME))
         ee = placement * _se3(pin.rpy.rpyToMatrix(arm.ee_rpy), arm.ee_translation)
-        self._ee = m.addFrame(pin.Frame("ee", parent, ee, pin.FrameType.OP_FRAME))
+        self.ee_frame = m.addFrame(pin.Frame("ee", parent, ee, pin.FrameType.OP_FRAME))
         if ch.has_base:  # a body fixed to the arm base: part of the vehicle's rigid body
             base_cg, base_cb = mount.act(ch.base_com), mount.act(ch.base_cob)
             R0 = mount.rotation
@@ -132,8 +132,8 @@ class PinocchioModel:
         self.data = m.createData()
         self.tcm = spec.thrusters.tcm.copy()
         self._g_vec = np.array([0.0, 0.0, spec.fluid.g])
-        self._buoyancy_model = self._make_buoyancy_model(cb_points)
-        self._buoyancy_data = self._buoyancy_model.createData()
+        self.buoyancy_model = self._make_buoyancy_model(cb_points)
+        self.buoyancy_data = self.buoyancy_model.createData()
         self._frame_id_cache: dict[tuple[str, ...], tuple[int, ...]] = {}
 
     def _make_buoyancy_model(self, cb_points: list[tuple[int, np.ndarray]]) -> pin.Model:
@@ -154,7 +154,7 @@ class PinocchioModel:
             seen.add(jid)
         return b
 
-    def _frame_ids(self, names) -> tuple[int, ...]:
+    def frame_ids(self, names) -> tuple[int, ...]:
         """Pinocchio ids of named frames, cached per tuple of names (the lookup is by string).
 
         Raises:
@@ -194,13 +194,13 @@ class PinocchioModel:
     def fk(self, eta, q) -> tuple[np.ndarray, np.ndarray]:
         """End-effector position (3,) and rotation I_R_E (3, 3) in {I}."""
         self._update(eta, q)
-        oMe = self.data.oMf[self._ee]
+        oMe = self.data.oMf[self.ee_frame]
         return oMe.translation.copy(), oMe.rotation.copy()
 
     def jacobian(self, eta, q) -> np.ndarray:
         """Geometric Jacobian (6, 6+n): zeta -> [EE linear velocity; EE angular velocity] in {I}."""
         qpin = self.configuration(eta, q)
-        return pin.computeFrameJacobian(self.model, self.data, qpin, self._ee, _LWA).copy()
+        return pin.computeFrameJacobian(self.model, self.data, qpin, self.ee_frame, _LWA).copy()
 
     def point_jacobians(self, eta, q, which: str = "cb") -> list[np.ndarray]:
         """Linear (3, 6+n) Jacobians of every body's CG ("cg") or CB ("cb") point in {I}."""
@@ -237,14 +237,14 @@ class PinocchioModel:
         qpin = self.configuration(eta, q)
         m, d = self.model, self.data
         # The EE Jacobian as jacobian() computes it, with the forward kinematics.
-        J = pin.computeFrameJacobian(m, d, qpin, self._ee, _LWA)  # a new array
+        J = pin.computeFrameJacobian(m, d, qpin, self.ee_frame, _LWA)  # a new array
         # Only the frames asked for: one updateFramePlacement call each is also cheaper than
         # indexing data.oMf.
-        oMe = pin.updateFramePlacement(m, d, self._ee)
-        ids = self._frame_ids(frames)
+        oMe = pin.updateFramePlacement(m, d, self.ee_frame)
+        ids = self.frame_ids(frames)
         positions = np.array([pin.updateFramePlacement(m, d, i).translation for i in ids]).reshape(len(ids), 3)
         g = pin.computeGeneralizedGravity(m, d, qpin) + pin.computeGeneralizedGravity(
-            self._buoyancy_model, self._buoyancy_data, qpin
+            self.buoyancy_model, self.buoyancy_data, qpin
         )  # a new array (computeGeneralizedGravity returns copies of data.g)
         return {
             "p": oMe.translation.copy(),
@@ -267,7 +267,7 @@ class PinocchioModel:
     def frame_positions(self, eta, q, names: list[str]) -> np.ndarray:
         """World positions of named frames (e.g. "ee", "cg2"), shape (len(names), 3)."""
         self._update(eta, q)
-        return np.array([self.data.oMf[i].translation for i in self._frame_ids(names)])
+        return np.array([self.data.oMf[i].translation for i in self.frame_ids(names)])
 
 
 def numeric_model(spec: UVMSSpec) -> PinocchioModel:

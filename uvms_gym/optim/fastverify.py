@@ -165,8 +165,8 @@ class FastVerifier:
         spec = model.spec
         n, p = spec.n_joints, spec.n_thrusters
         self.n, self.p, self._lib = n, p, lib
-        blobs = [m.saveToString().encode() for m in (model.model, model._buoyancy_model)]
-        frames = np.array(model._frame_ids(lim.frames), dtype=np.int64)
+        blobs = [m.saveToString().encode() for m in (model.model, model.buoyancy_model)]
+        frames = np.array(model.frame_ids(lim.frames), dtype=np.int64)
         limits = np.concatenate(
             [
                 lim.q_lo,
@@ -191,7 +191,7 @@ class FastVerifier:
             len(blobs[0]),
             blobs[1],
             len(blobs[1]),
-            int(model._ee),
+            int(model.ee_frame),
             frames.ctypes.data,
             n,
             p,

@@ -43,7 +43,6 @@ from .store import (
     TASK_KEYS,
     DatasetError,
     differences,
-    load_dataset,  # noqa: F401  TEMPORARY: keeps train/policy.py's import working; remove once it imports .store
     locked,
     read_rows,
     warn_line,

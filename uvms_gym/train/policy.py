@@ -26,7 +26,7 @@ from ..provenance import package_commit
 from ..scene import VALVE_PANEL, Scene, get_scene, scene_from_dict
 from ..spec import DEFAULT_SPEC, UVMSSpec, load_spec, spec_hash
 from ..tasks import TaskDistribution, get_distribution, parse_tasks
-from .dataset import DatasetError, load_dataset
+from .store import DatasetError, load_dataset
 
 __all__ = ["ALGOS", "load_hyperparams", "expert_arrays", "train_policy", "behaviour_clone", "make_model"]
 
