@@ -196,20 +196,20 @@ def test_rl_merge_writes_one_curves_json(tmp_path, capsys):
 
 
 @pytest.mark.parametrize(
-    "argv",
+    "argv, flag",
     [
-        ["intervene", "--seed", "-1"],
-        ["valve-sweep", "--seed", "-2"],
-        ["train", "--seed", "-1"],
-        ["rl-train", "--steps", "1", "--out", "o", "--seed", "-1"],
-        ["rl-eval", "--seed", "-1"],
-        ["rl-baselines", "--out", "o", "--seeds", "0", "-1"],
+        (["intervene", "--seed", "-1"], "--seed"),
+        (["valve-sweep", "--seed", "-2"], "--seed"),
+        (["train", "--seed", "-1"], "--seed"),
+        (["rl-train", "--steps", "1", "--out", "o", "--seed", "-1"], "--seed"),
+        (["rl-eval", "--seed", "-1"], "--seed"),
+        (["rl-baselines", "--out", "o", "--seeds", "0", "-1"], "--seeds"),
+        (["rl-baselines", "--out", "o", "--jobs", "0"], "--jobs"),
     ],
 )
-def test_a_negative_seed_is_refused_naming_the_flag(argv, capsys, tmp_path, monkeypatch):
+def test_a_negative_seed_or_no_jobs_is_refused_naming_the_flag(argv, flag, capsys, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     with pytest.raises(SystemExit) as exc:
         main(argv)
-    err = capsys.readouterr().err
-    assert exc.value.code == 2 and "expected a non-negative integer, got -" in err and "--seed" in err
+    assert exc.value.code == 2 and f"argument {flag}: expected a" in capsys.readouterr().err
     assert not any(tmp_path.iterdir())  # refused before anything was written

@@ -840,7 +840,7 @@ def _add_rl_commands(sub) -> None:
     p.add_argument("--heldout-episodes", type=int, default=100)
     p.add_argument("--curves-json", help="output curves JSON")
     p.add_argument("--ship", help="path stem of the exported best agent (.json card + .npz)")
-    p.add_argument("--jobs", type=int, default=1)
+    p.add_argument("--jobs", type=_positive, default=1, help="runs at a time (processes)")
     p.add_argument(
         "--condition",
         action="append",
