@@ -241,6 +241,10 @@ def test_the_reward_at_an_exact_optimum_is_its_wrench_margin():
         _, info = env.evaluate(env.action_from_configuration(sol.eta, sol.q))
         assert info["feasible"]
         assert info["margin"] == pytest.approx(sol.objective, rel=1e-5)
+        assert info["is_success"]  # a verified optimum is a hovering configuration for its task
+        a = env.action_from_configuration(sol.eta, sol.q)
+        a[1] += 0.05  # a joint off the optimum: the EE no longer has the task's orientation
+        assert not env.evaluate(a)[1]["is_success"]
         checked += 1
     assert checked >= 5
 

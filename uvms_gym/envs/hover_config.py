@@ -17,7 +17,7 @@ from ..optim.starts import OBS_HIGH, OBS_LOW, ConfigurationDecoder
 from ..scene import Scene, get_scene
 from ..spec import DEFAULT_SPEC, UVMSSpec, load_spec
 from ..tasks import Task, TaskDistribution, get_distribution
-from ..validation import check_axis, check_vector, check_weight, wrap_angle
+from ..validation import TOLERANCE, check_axis, check_vector, check_weight, wrap_angle
 from .options import EnvOptions, option, signature, with_arguments
 
 if TYPE_CHECKING:
@@ -29,7 +29,6 @@ _OPTION_KEYS = ("pose", "w", "force_axis", "moment_axis", "task")
 
 MAX_POSE_DISTANCE = 1000.0  # m, |each coordinate of a task's EE position|: the scene is metres across
 MAX_WEIGHT = 1e6  # per reward weight: every weighted term (and their sum) stays finite
-SUCCESS_ORIENTATION_ERROR = 0.01  # rad: a configuration within it (feasible, clear) answers the task
 WEIGHT_NAMES = ("margin_weight", "orientation_weight", "actuation_weight", "clearance_weight")
 
 
@@ -197,8 +196,10 @@ class HoverConfigEnv(gym.Env):
     ## Version History
 
     * v0, v1 (revision, same ids): ``info["is_success"]`` from ``reset()`` (False) and ``step()``:
-      the LP is feasible, no clearance is violated and the EE orientation error is at most
-      ``SUCCESS_ORIENTATION_ERROR`` (0.01 rad). Rewards unchanged.
+      the configuration is itself a hovering configuration for the task, as a solver's success
+      is: the LP is feasible and the clearance and EE orientation errors are at most
+      ``TOLERANCE`` (1e-6, SI). A good warm start is usually not one; ``margin`` and the reward
+      grade those. Rewards unchanged.
     * v0, v1 (revision, same ids): weights bounded to [0, 1e6] and a given EE position to +-1000 m
       (the reward stays finite); a 1-joint arm is accepted (no arm point beyond the mount: the
       arm-hull term is 0, as in the NLP). Rewards of every accepted input are unchanged.
@@ -448,7 +449,7 @@ class HoverConfigEnv(gym.Env):
             "arm_hull_violation": arm_hull,
             "arm_panel_violation": arm_panel,
             "clearance_violation": clearance,
-            "is_success": bool(res.feasible and clearance == 0.0 and orientation_error <= SUCCESS_ORIENTATION_ERROR),
+            "is_success": bool(res.feasible and clearance <= TOLERANCE and orientation_error <= TOLERANCE),
             **terms,
             "eta": eta,
             "q": q,
