@@ -155,7 +155,7 @@ def wrap_angle(a: float) -> float:
     return (a + math.pi) % (2 * math.pi) - math.pi
 
 
-def floats(values) -> list[float]:
+def floats(values) -> list[float] | None:
     """A numpy array (or None) as a JSON-ready list of Python floats (or None)."""
     return None if values is None else np.asarray(values, dtype=float).ravel().tolist()
 

@@ -25,6 +25,12 @@ from ..spec import DEFAULT_SPEC
 __all__ = ["hover_config_speed", "valve_turn_speed", "measure", "speed_table"]
 
 
+def _action_size(env) -> int:
+    shape = env.action_space.shape
+    assert shape is not None  # (a Box)
+    return int(shape[0])
+
+
 def hover_config_speed(n_tasks: int = 20, steps_per_task: int = 50, seed: int = 0, spec: str = DEFAULT_SPEC) -> dict:
     """Median cold-solve time vs median HoverConfig step time over ``n_tasks`` default tasks.
 
@@ -53,13 +59,17 @@ def hover_config_speed(n_tasks: int = 20, steps_per_task: int = 50, seed: int = 
         env.step(env.action_space.sample())
         wrapped.step(env.action_space.sample())
 
-    solve_s, step_s, wrapped_step_s, successes = [], [], [], 0
+    solve_s: list[float] = []
+    step_s: list[float] = []
+    wrapped_step_s: list[float] = []
+    successes = 0
+    n_act = _action_size(env)
     for task in tasks:
         t0 = time.perf_counter()
         sol = problem.solve(task.pose, start="cold", w=task.w)
         solve_s.append(time.perf_counter() - t0)
         successes += bool(sol.success)
-        actions = rng.uniform(-1.0, 1.0, size=(steps_per_task, env.action_space.shape[0])).astype(np.float32)
+        actions = rng.uniform(-1.0, 1.0, size=(steps_per_task, n_act)).astype(np.float32)
         for target, out in ((env, step_s), (wrapped, wrapped_step_s)):
             target.reset(options={"task": task})
             times = []
@@ -106,7 +116,7 @@ def valve_turn_speed(
         hover.close()
         action = np.where(ctrl >= 0, ctrl / env.sim.ctrl_hi, ctrl / -env.sim.ctrl_lo).astype(np.float32)
     else:
-        action = np.zeros(env.action_space.shape[0], dtype=np.float32)
+        action = np.zeros(_action_size(env), dtype=np.float32)
     env_per_phys, raw_per_phys, resets = [], [], 0
     for block in range(blocks + 1):  # block 0 warms up
         raw = copy.copy(env.sim.data)
