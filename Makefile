@@ -36,7 +36,7 @@ $(STAMP): pyproject.toml | $(PY)
 	$(PY) -m pip install torch==2.13.0
 	@# ray: the optional cluster backend (dataset/benchmark --backend ray); CI tests it on a local 2-CPU cluster.
 	$(PY) -m pip install -e ".[dev,ray]"
-	@# The C++ verification (compiled once; optional: without a C++ compiler the Python checks stand in).
+	@# The C++ verification (about 75 s to compile, once; optional: without a C++ compiler the Python checks stand in).
 	$(VENV)/bin/uvms-gym build || echo "warning: uvms-gym build failed; verification stays in Python"
 	touch $(STAMP)
 
@@ -60,6 +60,7 @@ clean:
 #            best label per task, train again;
 #   rounds 2-3: where the current policy's start reaches an optimum within 0.3 % of a task's best
 #            label, make that the label (smooth targets on a flat optimal set), train again.
+#   Expect about 32 minutes on 2 cores.
 POLICY_TASKS ?= 2000
 DATA := data_build/expert_$(POLICY_TASKS)
 # Another platform: `make train SPEC=my_uvms.toml DISTRIBUTION=my_tasks.toml [SCENE=my_scene.toml]
@@ -97,8 +98,8 @@ train: $(STAMP)
 	cp out/policy/warm_start.npz out/policy/warm_start.json out/policy/expert_memory.npz uvms_gym/data/policies/
 endif
 
-# Regenerate the README's warm-start, path and environment-speed results (run it on an otherwise
-# idle machine: the tables report wall-clock medians).
+# Regenerate the README's warm-start, path and environment-speed results (expect about 10 minutes
+# on 2 cores; run it on an otherwise idle machine: the tables report wall-clock medians).
 UG := $(VENV)/bin/uvms-gym
 results: $(STAMP)
 	$(UG) benchmark --tasks docs/results/tasks_200.json --starts cold,policy,nearest,multistart --solvers ipopt \
@@ -116,12 +117,13 @@ results: $(STAMP)
 	$(UG) report --json docs/results/warm_200_compiled.json --readme README.md --block warm-compiled
 	$(UG) report --json docs/results/paths_50_compiled.json --readme README.md --block paths-compiled
 
-# ValveTurn-v1 RL baselines and the shipped agent (uvms_gym.train.baselines):
+# ValveTurn-v1 RL baselines and the shipped agent (uvms_gym.train.baselines; expect about
+# 2 hours on 2 cores):
 #   1. PPO from scratch (valveturn_ppo.yml), seeds 0-2, 1M env steps each, 3 runs at a time,
-#      evaluated every 25k steps on 20 episodes;
+#      evaluated every 25k steps on 20 episodes (about 80 min);
 #   2. PPO with 20 expert demos (behaviour cloning, then valveturn_ppo.yml), 120k env steps, and with
 #      100 demos and valveturn_ppo_finetune.yml (lower learning rate, clip 0.05, target KL, critic
-#      warm-up), 60k; seeds 0-2, evaluated every 10k steps on 10 episodes.
+#      warm-up), 60k; seeds 0-2, evaluated every 10k steps on 10 episodes (about 35 min).
 # Curves -> docs/results/rl_valveturn.json (both merged), the README's `rl` block and
 # docs/figures/rl/learning_curves.png. The best run of step 2 by its eval curve is evaluated on 100
 # held-out seeds (from 100000) and exported pickle-free to uvms_gym/data/policies/valveturn_v1.{json,npz}
