@@ -140,3 +140,26 @@ def test_outputs_are_written_whole(tmp_path, capsys):
 
     assert json.loads(out.read_text()) == [t.to_dict() for t in sample_tasks(3, seed=2)]  # the format kept
     assert out.read_text().endswith("]\n") and sorted(os.listdir(tmp_path)) == ["t.json"]
+
+
+def test_bad_hyperparameters_curves_and_solvers_are_one_line_naming_the_file_or_flag(tmp_path, capsys):
+    """YAML that does not parse, a JSON that is not a curves file, an unknown solver: exit 2, one line."""
+    bad_yaml = tmp_path / "h.yml"
+    bad_yaml.write_text("a: [\n")
+    not_curves = tmp_path / "c.json"
+    not_curves.write_text('{"runs": 1}')
+    not_json = tmp_path / "j.json"
+    not_json.write_text("{")
+    tasks = tmp_path / "t.json"
+    assert main(["tasks", "--n", "1", "--out", str(tasks)]) == 0
+    cases = [
+        (["train", "--hyperparams", str(bad_yaml), "--out", str(tmp_path / "p")], "not valid YAML"),
+        (["rl-train", "--hyperparams", str(bad_yaml), "--steps", "8", "--out", str(tmp_path / "r")], "not valid YAML"),
+        (["rl-merge", str(not_curves), str(not_curves), "--out", str(tmp_path / "m.json")], "runs: missing or not"),
+        (["rl-merge", str(not_json), str(not_json), "--out", str(tmp_path / "m.json")], "not valid JSON"),
+        (["benchmark", "--tasks", str(tasks), "--solvers", "bogus", "--json", str(tmp_path / "b.json")], "solvers"),
+    ]
+    for argv, named in cases:
+        err = _refused(argv, capsys)
+        assert named in err and len(err.strip().splitlines()) == 1, err
+    assert not (tmp_path / "b.json").exists() and not (tmp_path / "m.json").exists()

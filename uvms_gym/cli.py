@@ -237,7 +237,9 @@ def _cmd_benchmark(args) -> int:
     tasks = load_tasks(args.tasks)  # (a regular file, capped at fileio.MAX_TASKS_BYTES)
     starts = [s for s in args.starts.split(",") if s]
     solvers = [s for s in args.solvers.split(",") if s]
-    with tqdm(total=len(tasks), desc="tasks", unit="task", disable=args.quiet) as bar:
+    with tqdm(
+        total=len(tasks), desc="tasks", unit="task", disable=args.quiet, delay=1.0
+    ) as bar:  # (delay: a refusal prints no bar)
         out = run_benchmark(
             tasks,
             starts=starts,
@@ -290,7 +292,7 @@ def _cmd_benchmark_paths(args) -> int:
 
     from .eval.paths import run_path_benchmark
 
-    with tqdm(total=args.n, desc="paths", unit="path", disable=args.quiet) as bar:
+    with tqdm(total=args.n, desc="paths", unit="path", disable=args.quiet, delay=1.0) as bar:
         out = run_path_benchmark(
             args.n,
             seed=args.seed,

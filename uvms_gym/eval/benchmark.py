@@ -52,6 +52,7 @@ from ..errors import UserInputError
 from ..optim import HoverProblem
 from ..optim.auto import route
 from ..optim.multistart import best_of
+from ..optim.solvers import SOLVERS
 from ..parallel import chunked, run_jobs
 from ..spec import DEFAULT_SPEC, UVMSSpec, load_spec, spec_hash
 from ..tasks import Task
@@ -190,6 +191,9 @@ def run_benchmark(
     for s in starts:
         if s not in STARTS:
             raise UserInputError(f"starts: unknown start {s!r} (expected some of {STARTS})")
+    for s in solvers:
+        if s not in SOLVERS:
+            raise UserInputError(f"solvers: unknown solver {s!r} (expected some of {SOLVERS})")
     spec_obj = spec if isinstance(spec, UVMSSpec) else load_spec(spec)  # fail early on a bad spec
     providers = {}
     if policy is not None:  # loaded (and checked against the spec) here, shipped to the workers

@@ -157,12 +157,37 @@ def baselines(
     return result
 
 
+def _read_curves(path: str | Path) -> dict:
+    """A curves JSON written by :func:`baselines`, checked for the fields a merge reads."""
+    try:
+        doc = json.loads(read_text(path, MAX_RESULTS_BYTES, "curves JSON"))
+    except (ValueError, RecursionError) as exc:
+        if isinstance(exc, UserInputError):
+            raise
+        raise UserInputError(f"curves JSON '{path}': not valid JSON ({exc})") from None
+    shape = {"runs": list, "conditions": list, "eval": dict, "meta": dict}
+    for key, kind in shape.items():
+        if not isinstance(doc, dict) or not isinstance(doc.get(key), kind):
+            raise UserInputError(
+                f"curves JSON '{path}': {key}: missing or not a {kind.__name__} (not a baselines file)"
+            )
+    for key in ("freq_env_steps", "episodes", "seeds_from"):
+        if key not in doc["eval"]:
+            raise UserInputError(f"curves JSON '{path}': eval.{key}: missing")
+    for key in ("command", "wall_time_s"):
+        if key not in doc["meta"]:
+            raise UserInputError(f"curves JSON '{path}': meta.{key}: missing")
+    if not all(isinstance(r, dict) for r in doc["runs"]):
+        raise UserInputError(f"curves JSON '{path}': runs: expected objects")
+    return doc
+
+
 def merge_curves(first: str | Path, second: str | Path, out: str | Path) -> dict:
     """One curves JSON from two :func:`baselines` runs made with different settings (e.g. 1M-step
     runs from scratch and short runs with demonstrations): the runs of both, each with its own
     eval settings; ``second``'s selection and shipped agent; ``first``'s best under
     ``"best_of_first"``; both commands in ``meta.made_by``."""
-    a, b = (json.loads(read_text(p, MAX_RESULTS_BYTES, "curves JSON")) for p in (first, second))
+    a, b = (_read_curves(p) for p in (first, second))
     for doc in (a, b):
         for r in doc["runs"]:
             r.setdefault("eval_freq", doc["eval"]["freq_env_steps"])

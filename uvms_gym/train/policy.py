@@ -34,21 +34,38 @@ ALGOS = ("td3", "sac", "ppo")
 ENV_ID = "uvms_gym/HoverConfig-v1"
 
 
-def load_hyperparams(algo: str, path: str | Path | None = None) -> dict:
-    """Hyperparameters for ``algo`` from a YAML file in rl-zoo3's layout (env id -> settings)."""
+def read_hyperparams(path: str | Path | None, shipped: str, env_id: str) -> dict:
+    """The settings of ``env_id`` in a YAML file in rl-zoo3's layout (env id -> settings): ``path``,
+    or the package's ``train/hyperparams/<shipped>`` when ``path`` is None.
+
+    Raises:
+        UserInputError: the file is not YAML (``yaml.safe_load``: no tags that build objects), or
+            has no mapping of settings for ``env_id``.
+    """
     import yaml
 
+    if path:
+        text, source = read_text(path, MAX_CONFIG_BYTES, "hyperparameters"), f"hyperparameters '{path}'"
+    else:
+        text = (resources.files("uvms_gym") / "train" / "hyperparams" / shipped).read_text(encoding="utf-8")
+        source = f"hyperparameters '{shipped}'"
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise UserInputError(f"{source}: not valid YAML ({' '.join(str(exc).split())})") from None
+    if not isinstance(data, dict) or env_id not in data:
+        have = sorted(map(str, data)) if isinstance(data, dict) else []
+        raise UserInputError(f"{source}: no entry for env '{env_id}' (have {have})")
+    if not isinstance(data[env_id], dict):
+        raise UserInputError(f"{source}: {env_id}: expected a mapping of settings")
+    return dict(data[env_id])
+
+
+def load_hyperparams(algo: str, path: str | Path | None = None) -> dict:
+    """Hyperparameters for ``algo`` from a YAML file in rl-zoo3's layout (env id -> settings)."""
     if algo not in ALGOS:
         raise UserInputError(f"algo: expected one of {ALGOS}, got {algo!r}")
-    text = (
-        read_text(path, MAX_CONFIG_BYTES, "hyperparameters")
-        if path
-        else (resources.files("uvms_gym") / "train" / "hyperparams" / f"{algo}.yml").read_text(encoding="utf-8")
-    )
-    data = yaml.safe_load(text)
-    if not isinstance(data, dict) or ENV_ID not in data:
-        raise UserInputError(f"hyperparameters: expected a mapping with the key '{ENV_ID}'")
-    return dict(data[ENV_ID])
+    return read_hyperparams(path, f"{algo}.yml", ENV_ID)
 
 
 def expert_arrays(rows: list[dict], env) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -13,17 +13,16 @@ import json
 import resource
 import time
 from functools import partial
-from importlib import resources
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import UserInputError
-from ..fileio import MAX_CONFIG_BYTES, MAX_RESULTS_BYTES, atomic_open, atomic_write, read_bytes, read_text
+from ..fileio import MAX_RESULTS_BYTES, atomic_open, atomic_write, read_bytes
 from ..policies.agent import RL_ALGOS, NumpyAgent, check_env_id
 from ..policies.sb3 import load_sb3_agent
 from .expert import collect_demos, make_expert
-from .policy import behaviour_clone, make_model
+from .policy import behaviour_clone, make_model, read_hyperparams
 
 __all__ = [
     "RL_ALGOS",
@@ -39,18 +38,9 @@ __all__ = [
 # ------------------------------------------------------------------------------ hyperparameters
 def load_rl_hyperparams(algo: str, env_id: str, path: str | Path | None = None) -> dict:
     """Settings for ``env_id`` from a YAML file in rl-zoo3's layout (env id -> settings)."""
-    import yaml
-
     if algo not in RL_ALGOS:
         raise UserInputError(f"algo: expected one of {RL_ALGOS}, got {algo!r}")
-    if path:
-        text = read_text(path, MAX_CONFIG_BYTES, "hyperparameters")
-    else:
-        text = (resources.files("uvms_gym") / "train" / "hyperparams" / f"valveturn_{algo}.yml").read_text("utf-8")
-    data = yaml.safe_load(text)
-    if not isinstance(data, dict) or env_id not in data:
-        raise UserInputError(f"hyperparameters: no entry for env '{env_id}' (have {sorted(data or {})})")
-    return dict(data[env_id])
+    return read_hyperparams(path, f"valveturn_{algo}.yml", env_id)
 
 
 # ------------------------------------------------------------------------------------ train
