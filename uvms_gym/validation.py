@@ -27,6 +27,7 @@ else:  # pragma: no cover
 __all__ = [
     "TOLERANCE",
     "UserInputError",
+    "is_int",
     "MAX_MAGNITUDE",
     "as_numbers",
     "check_vector",
@@ -52,6 +53,11 @@ MAX_MAGNITUDE = 1e6
 # (a thin rod or a flat plate sits on the boundary and must not fall off it by an ulp).
 _TRIANGLE_SLACK = 1e-9
 _MAX_TOML_DEPTH = 32  # as as_numbers' nesting bound
+
+
+def is_int(v) -> bool:
+    """A Python integer that is not a bool (JSON and TOML integers: counts, indices, seeds)."""
+    return isinstance(v, int) and not isinstance(v, bool)
 
 
 def _is_number(x) -> bool:

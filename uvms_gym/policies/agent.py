@@ -21,6 +21,7 @@ import numpy as np
 
 from ..errors import UserInputError
 from ..fileio import MAX_CONFIG_BYTES, atomic_write
+from ..validation import is_int
 from .card import (
     MAX_LAYERS,
     MAX_NPZ_BYTES,
@@ -33,7 +34,6 @@ from .card import (
     check_file_name,
     check_layers,
     check_objects,
-    is_int,
     is_number,
     parse_card_json,
     read_bounded,

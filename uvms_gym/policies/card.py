@@ -26,6 +26,7 @@ from ..errors import UserInputError
 from ..fileio import read_bytes
 from ..scene import SceneError, scene_from_dict
 from ..tasks import DistributionError, distribution_from_dict
+from ..validation import is_int
 
 __all__ = [
     "ACTIVATIONS",
@@ -47,7 +48,6 @@ __all__ = [
     "check_file_name",
     "check_layers",
     "check_objects",
-    "is_int",
     "is_number",
     "is_sha256",
     "non_finite",
@@ -108,10 +108,6 @@ def card_sha256(card: dict) -> str:
 
 def is_sha256(v) -> bool:
     return isinstance(v, str) and len(v) == 64 and set(v) <= _HEX
-
-
-def is_int(v) -> bool:
-    return isinstance(v, int) and not isinstance(v, bool)
 
 
 def is_number(v) -> bool:

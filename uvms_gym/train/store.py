@@ -42,6 +42,7 @@ from ..fileio import MAX_DATASET_BYTES, atomic_open, read_bytes
 from ..parallel import kept_from_workers
 from ..scene import SceneError, scene_from_dict
 from ..tasks import TaskFileError, get_distribution, parse_tasks, sample_tasks
+from ..validation import is_int
 
 try:
     import fcntl
@@ -110,10 +111,6 @@ def differences(old: dict, new: dict, keys: Iterable[str] | None = None) -> str:
     return "; ".join(parts)
 
 
-def _is_int(v) -> bool:
-    return isinstance(v, int) and not isinstance(v, bool)
-
-
 def _settings_problem(s) -> str | None:
     """Why ``s`` is not a well-formed settings object (None when it is)."""
     if not isinstance(s, dict):
@@ -134,10 +131,10 @@ def _settings_problem(s) -> str | None:
     if len(s["spec_hash"]) != 64:
         return f"settings.spec_hash must be a SHA-256 hex digest, got {s['spec_hash']!r}"
     for key in ("seed", "n"):
-        if not _is_int(s.get(key)) or s[key] < 0:
+        if not is_int(s.get(key)) or s[key] < 0:
             return f"settings.{key} must be a non-negative integer, got {s.get(key)!r}"
     if s["made_by"] == "dataset":
-        if not _is_int(s.get("multistart_k")) or s["multistart_k"] < 0:
+        if not is_int(s.get("multistart_k")) or s["multistart_k"] < 0:
             return f"settings.multistart_k must be a non-negative integer, got {s.get('multistart_k')!r}"
         if not isinstance(s.get("with_policy"), bool):
             return f"settings.with_policy must be true or false, got {s.get('with_policy')!r}"
@@ -163,7 +160,7 @@ def _row_problem(row: dict) -> str | None:
     if not isinstance(row.get("success"), bool):
         return f"'success' must be true or false, got {row.get('success')!r}"
     for key in ("n_starts", "n_success"):
-        if not _is_int(row.get(key)) or row[key] < 0:
+        if not is_int(row.get(key)) or row[key] < 0:
             return f"'{key}' must be a non-negative integer, got {row.get(key)!r}"
     if row["success"]:
         obj = row.get("objective")
@@ -203,7 +200,7 @@ def _parse_line(path: Path, lineno: int, line: bytes, prefix: str) -> dict | Non
         )
         return None
     index = row.get("index")
-    if not _is_int(index) or index < 0:
+    if not is_int(index) or index < 0:
         warn_line(path, lineno, f"'index' must be a non-negative integer, got {index!r}", stacklevel=5)
         return None
     if "format" not in row and "settings" not in row:
