@@ -119,3 +119,16 @@ def test_cli_refuses_another_specs_policy_with_exit_2(tmp_path, spec, other, cap
     err = capsys.readouterr().err
     assert f"trained for spec '{spec.name}'" in err and "not for spec 'weak_copy'" in err
     assert spec_record(spec)["name"] == spec.name
+
+
+def test_a_changed_spec_under_a_shipped_name_says_its_contents_differ(spec):
+    # The user's spec keeps the shipped name but not its contents: the message says the contents
+    # (hash) differ from the spec the policy was trained on, and how to train one.
+    changed = dataclasses.replace(spec, thrusters=dataclasses.replace(spec.thrusters, u_max=0.9 * spec.thrusters.u_max))
+    assert changed.name == spec.name
+    for start in ("policy", "nearest"):
+        with pytest.raises(
+            PolicyLoadError, match=r"contents \(sha256 \w+\) differ.*trained on.*make train SPEC="
+        ) as err:
+            HoverProblem(changed).solve([-0.3, 0, 0, 0, 0, 0], start=start)
+        assert "no policy was trained" not in str(err.value)

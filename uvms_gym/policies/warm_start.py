@@ -125,7 +125,7 @@ def policy_for_spec(spec: UVMSSpec) -> Path:
     want = spec_record(spec)
     default = _shipped_dir() / "warm_start"
     cards = [default.with_suffix(".json"), *sorted(_shipped_dir().glob("*/warm_start.json"))]
-    shipped = []
+    shipped: dict[str, str] = {}  # name -> the hash of the spec a shipped policy was trained on
     for path in cards:
         try:
             card = read_card(path)
@@ -134,11 +134,20 @@ def policy_for_spec(spec: UVMSSpec) -> Path:
         if "spec" in card:
             if card["spec"]["sha256"] == want["sha256"]:
                 return path.with_suffix("")
-            shipped.append(card["spec"]["name"])
+            shipped.setdefault(card["spec"]["name"], card["spec"]["sha256"])
+    how = (
+        "train one for it (`make train SPEC=FILE DISTRIBUTION=FILE`, or `uvms-gym dataset --spec FILE ...` then "
+        "`uvms-gym train --spec FILE --bc-data DATA --out DIR`) and pass --policy DIR/warm_start "
+        "(or problem.policy = WarmStart.load(...))"
+    )
+    if want["name"] in shipped:
+        raise PolicyLoadError(
+            f"spec {want['name']!r}: its contents (sha256 {want['sha256'][:12]}) differ from those of the shipped "
+            f"spec of that name the policy was trained on (sha256 {shipped[want['name']][:12]}), so the shipped "
+            f"policy does not apply: {how}"
+        )
     raise PolicyLoadError(
-        f"no policy was trained for {_describe(want)} (the shipped ones are for {sorted(set(shipped))}): "
-        "train one with `uvms-gym train --spec FILE --distribution FILE --bc-data DATA --out DIR` "
-        "and pass --policy DIR/warm_start (or problem.policy = WarmStart.load(...))"
+        f"no policy was trained for {_describe(want)} (the shipped ones are for {sorted(shipped)}): {how}"
     )
 
 
