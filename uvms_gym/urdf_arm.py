@@ -114,10 +114,8 @@ def _body_volume(
 ) -> tuple[float, np.ndarray]:
     """The volume a body displaces and its centre of buoyancy (each link's CB at its CoM: URDF has no buoyancy)."""
     total, moment = 0.0, np.zeros(3)
-    for name, mass, com in zip(body.links, body.masses, body.coms, strict=True):
-        if name not in volumes:
-            if mass > 0:
-                raise error(f"arm.link_volume.{name}: missing (link '{name}' has mass {mass:g} kg)")
+    for name, com in zip(body.links, body.coms, strict=True):
+        if name not in volumes:  # (a massless link: _check_volume_table found every link with mass)
             continue
         vol = float(as_array("arm", f"link_volume.{name}", volumes[name], (), {}))
         if vol < 0:
@@ -130,10 +128,26 @@ def _body_volume(
 def _check_volume_table(volumes, parsed: UrdfChain, error: type[ValueError]) -> None:
     if not isinstance(volumes, dict):
         raise error("arm.link_volume: a URDF arm needs a table keyed by link name ([arm.link_volume])")
-    known = {name for body in (parsed.base, *parsed.bodies) for name in body.links}
+    bodies = (parsed.base, *parsed.bodies)
+    known = {name for body in bodies for name in body.links}
     for name in volumes:
         if name not in known:
             raise error(f"arm.link_volume.{name}: no such link between base_link and tip_link")
+    missing = [
+        (name, mass)
+        for body in bodies
+        for name, mass in zip(body.links, body.masses, strict=True)
+        if mass > 0 and name not in volumes
+    ]
+    if len(missing) == 1:
+        name, mass = missing[0]
+        raise error(f"arm.link_volume.{name}: missing (link '{name}' has mass {mass:g} kg)")
+    if missing:
+        listed = ", ".join(f"'{name}' ({mass:g} kg)" for name, mass in missing)
+        raise error(
+            f"arm.link_volume: missing for {len(missing)} links with mass: {listed} "
+            "(give each its displaced volume, m^3, under [arm.link_volume])"
+        )
 
 
 def urdf_arm(table: dict, base_dir: Path | None, as_array: EntryCheck, error: type[ValueError]) -> UrdfArm:

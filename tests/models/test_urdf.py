@@ -220,6 +220,18 @@ def test_bad_urdf_arm_names_the_element(toy_raw, edit, match):
         spec_from_dict(raw, base_dir=DATA)
 
 
+def test_every_missing_link_volume_is_named_in_one_error(toy_raw):
+    raw = copy.deepcopy(toy_raw)
+    raw["arm"]["link_volume"] = {"l2": 8e-4}  # 8 of the 9 links with mass left out
+    with pytest.raises(SpecError) as info:
+        spec_from_dict(raw, base_dir=DATA)
+    message = str(info.value)
+    assert "\n" not in message and message.startswith("arm.link_volume: missing for 8 links with mass")
+    for name in TOY_VOLUMES.keys() - {"l2"}:
+        assert f"'{name}' (" in message, name
+    assert "'l2'" not in message
+
+
 def test_malformed_urdf_names_the_element(toy_raw, tmp_path):
     text = (DATA / "toy5_arm.urdf").read_text()
     for bad, match in (
