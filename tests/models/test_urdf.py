@@ -9,6 +9,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+import uvms_gym
 from tests.conftest import random_configurations
 from uvms_gym.geometry import link_points
 from uvms_gym.models.casadi_model import CasadiModel
@@ -340,3 +341,16 @@ def test_duplicate_names_beyond_the_chain_are_refused_too(toy_raw, tmp_path):
     dup = text.replace('<link name="jaw_right">', '<link name="jaw_left"/>\n  <link name="jaw_right">')
     with pytest.raises(SpecError, match="link 'jaw_left': two <link>s named 'jaw_left'"):
         spec_from_dict(_with_urdf(toy_raw, tmp_path, dup))
+
+
+def test_the_example_urdf_arm_loads_and_has_the_arm5e_kinematics(girona):
+    """The README's URDF example (uvms_gym/data/examples): its joint geometry is the ARM 5E's DH table."""
+    example = resources.files("uvms_gym") / "data" / "examples" / "girona500_example_arm4.toml"
+    spec = uvms_gym.load_spec(str(example))
+    assert spec.arm.chain.joint_names == ("slew", "elevation", "elbow", "wrist_roll")
+    assert spec.arm.chain.base_mass == 0.5  # base_link, welded to the vehicle
+    np.testing.assert_allclose(spec.arm.link_mass, [1.0, 4.0, 1.5, 1.3])  # the fixed tool lumped into the wrist
+    a, b = PinocchioModel(spec), PinocchioModel(girona)
+    for eta, q in random_configurations(girona, 5, seed=3):
+        for x, y in zip(a.fk(eta, q), b.fk(eta, q), strict=True):
+            np.testing.assert_allclose(x, y, atol=1e-12)
