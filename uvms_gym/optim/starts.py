@@ -7,11 +7,13 @@ normalised action [relative yaw, joint angles] to a full start: a level vehicle 
 closes the EE pose, and lam and the thrusts from the fixed-configuration LP. The warm-start
 policies predict such actions; they decode through this class, so nothing here builds an env or
 a second NLP. Named starts ("policy", "nearest") resolve through :func:`register_start`, which
-:mod:`uvms_gym.policies` fills: the optim layer never imports the policies.
+:mod:`uvms_gym.policies` fills when it is imported; the registry imports that package (by name,
+on the first lookup of one of its names) so that they work whatever was imported before.
 """
 
 from __future__ import annotations
 
+import importlib
 import math
 from collections.abc import Callable
 from typing import Any, Protocol
@@ -206,6 +208,10 @@ class StartProvider(Protocol):
 
 _PROVIDERS: dict[str, Callable[[Any], StartProvider]] = {}
 
+# Named starts a higher layer registers when imported: the name and the module whose import
+# registers it (imported on the name's first lookup, so this layer never imports it up front).
+_PLUGINS: dict[str, str] = {"policy": "uvms_gym.policies", "nearest": "uvms_gym.policies"}
+
 
 def register_start(name: str, factory: Callable[[Any], StartProvider]) -> None:
     """Make ``start=name`` mean the provider ``factory(problem)`` builds (once per problem)."""
@@ -216,11 +222,13 @@ def register_start(name: str, factory: Callable[[Any], StartProvider]) -> None:
 
 def start_names() -> tuple[str, ...]:
     """The start names :meth:`HoverProblem.solve` accepts."""
-    return ("cold", *_PROVIDERS)
+    return ("cold", *_PROVIDERS, *(n for n in _PLUGINS if n not in _PROVIDERS))
 
 
 def start_provider(name: str, problem) -> StartProvider:
     """The registered provider for ``name``, built for ``problem``."""
+    if name not in _PROVIDERS and name in _PLUGINS:
+        importlib.import_module(_PLUGINS[name])  # (registers it)
     if name not in _PROVIDERS:
         raise UserInputError(
             f"start: expected one of {list(start_names())}, a Solution, a start provider or an x0 array"
