@@ -89,6 +89,7 @@ _PROBE = """
 import json, sys
 from tests.test_codegen import _function, _tiny_nlp, _X, _P
 from uvms_gym import codegen
+codegen._notice = lambda name: None  # stderr: the warnings only (the compile notices have their own test)
 if sys.argv[1] == "fun":
     fast = codegen.compiled(_function())
     print(json.dumps({"external": fast.is_a("External"), "y": fast(_X, _P).full().ravel().tolist()}))
@@ -267,3 +268,30 @@ def test_a_garbage_chord_library_is_rebuilt(cache, caplog):
         zn, kn = zn - U_inv @ r, kn + 1
     assert k == kn > 0
     np.testing.assert_allclose(ctx.z, zn, rtol=0, atol=1e-14)
+
+
+@pytest.mark.skipif(codegen.compiler() is None, reason="no C compiler")
+def test_a_compile_is_announced_once_and_a_cache_hit_is_quiet(cache, capfd, tmp_path):
+    fun = _function("uvms_test_notice")
+    cg = ca.CodeGenerator("uvms_test_notice.c", {"with_header": False})
+    cg.add(fun)
+    cg.generate(str(tmp_path) + os.sep)  # the source codegen.compiled writes
+    source = (tmp_path / "uvms_test_notice.c").read_bytes()
+    assert codegen.needs_compiling("uvms_test_notice", source)
+    before = len(codegen.compile_events())
+    codegen.compiled(fun)
+    err = capfd.readouterr().err
+    assert err.count("uvms-gym: compiling") == 1 and "uvms_test_notice" in err, err
+    assert [name for name, _ in codegen.compile_events()[before:]] == ["uvms_test_notice"]
+    assert not codegen.needs_compiling("uvms_test_notice", source)
+    codegen.compiled(fun)  # the cache hits: nothing is said
+    assert "compiling" not in capfd.readouterr().err
+    assert len(codegen.compile_events()) == before + 1
+
+
+def test_the_notice_names_what_is_compiled():
+    assert codegen.describe_library("uvms_hover_nlp")[0] == "the NLP's C code"
+    assert codegen.describe_library("uvms_verify_ext")[0] == "the C++ verification kernel"
+    assert codegen.describe_library("uvms_ipl_loop")[0] == "the interior point loop"
+    assert codegen.describe_library("uvms_kkt_residual_chord")[0] == "the tracker's chord corrector"
+    assert "minute" in codegen.describe_library("uvms_verify_ext")[1]

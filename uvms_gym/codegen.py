@@ -41,7 +41,9 @@ import re
 import shutil
 import stat
 import subprocess
+import sys
 import tempfile
+import time
 import uuid
 from collections.abc import Callable
 from pathlib import Path
@@ -72,6 +74,9 @@ __all__ = [
     "DamagedLibrary",
     "NOT_BUILT",
     "MAX_LIBRARY_BYTES",
+    "describe_library",
+    "needs_compiling",
+    "compile_events",
 ]
 
 _log = logging.getLogger(__name__)
@@ -89,6 +94,48 @@ class DamagedLibrary(OSError):
     def __init__(self, lib: str | os.PathLike[str], why: str):
         super().__init__(f"{Path(lib).name}: {why}")
         self.lib, self.why = Path(lib), why
+
+
+# ---------------------------------------------------------------- what is compiled, said before it is
+# (name prefix or suffix, what it is, roughly how long its compile takes); the first match wins.
+_KNOWN = (
+    ("uvms_verify_ext", "the C++ verification kernel", "about a minute, once per Pinocchio version"),
+    ("uvms_hover_nlp", "the NLP's C code", "10-20 s, once per spec and problem settings"),
+    ("uvms_ipl", "the interior point loop", "a few seconds, once per spec"),
+    ("uvms_ip", "the interior point functions", "a few seconds, once per spec"),
+    ("_chord", "the tracker's chord corrector", "a few seconds, once per spec"),
+    ("uvms_kkt", "the tracker's KKT functions", "a few seconds, once per spec"),
+)
+_EVENTS: list[tuple[str, float]] = []  # (library name, seconds) compiled by this process
+
+
+def describe_library(name: str) -> tuple[str, str]:
+    """(what the library ``name`` is, roughly how long compiling it takes) for the compile notice."""
+    for key, what, duration in _KNOWN:
+        if name.startswith(key) or name.endswith(key):
+            return what, duration
+    return f"the C code of {name}", "a few seconds"
+
+
+def _notice(name: str) -> None:
+    """One line on stderr before a compile (a cache miss); a cache hit prints nothing."""
+    what, duration = describe_library(name)
+    print(f"uvms-gym: compiling {what} ({duration})...", file=sys.stderr, flush=True)
+
+
+def compile_events() -> list[tuple[str, float]]:
+    """Every library this process compiled so far, as (name, seconds), oldest first (a copy): what
+    a caller reports as set-up."""
+    return list(_EVENTS)
+
+
+def needs_compiling(name: str, source: bytes, command: tuple[str, ...] = FLAGS) -> bool:
+    """Whether the library ``name`` built from ``source`` with ``command`` (flags and libraries;
+    :data:`FLAGS` for the C code) would be compiled now: a compiler is configured and the cache holds
+    no library of that key passing :func:`check_library`. Nothing is compiled or loaded."""
+    if compiler() is None:
+        return False
+    return check_library(library_path(name, source, command), library_key(name, source, command)) is not None
 
 
 # ---------------------------------------------------------------- where the cache is, and whether to trust it
@@ -476,9 +523,15 @@ def _publish(dest: Path, data: bytes) -> None:
     atomic_write(dest, data, permissions=0o600)
 
 
-def _compile(lib: Path, src: Path, cc: str, flags: tuple[str, ...], libs: tuple[str, ...], key: str) -> None:
+def _compile(
+    lib: Path, src: Path, cc: str, flags: tuple[str, ...], libs: tuple[str, ...], key: str, name: str = ""
+) -> None:
     """Compile ``src`` (with ``key`` embedded) in a private directory, then publish the library and its
-    hash record (the library first: a reader never finds a record without its library)."""
+    hash record (the library first: a reader never finds a record without its library). Says what
+    it compiles on stderr first (``name``, see :func:`describe_library`) and records it."""
+    name = name or lib.stem
+    _notice(name)
+    t0 = time.perf_counter()
     _make_dirs(lib.parent)
     with tempfile.TemporaryDirectory(prefix="uvms_gym_cc_") as work:
         keyed = Path(work) / src.name
@@ -494,6 +547,7 @@ def _compile(lib: Path, src: Path, cc: str, flags: tuple[str, ...], libs: tuple[
         data = out.read_bytes()
     _publish(lib, data)
     _publish(hash_record(lib), f"{hashlib.sha256(data).hexdigest()}  {lib.name}\nkey {key}\n".encode("ascii"))
+    _EVENTS.append((name, time.perf_counter() - t0))
 
 
 def build_library(name: str, src: Path, cc: str, flags: tuple[str, ...], libs: tuple[str, ...] = ()) -> Path:
@@ -504,7 +558,7 @@ def build_library(name: str, src: Path, cc: str, flags: tuple[str, ...], libs: t
     key = library_key(name, source, (*flags, *libs))
     lib = library_path(name, source, (*flags, *libs))
     if check_library(lib, key) is not None:
-        _compile(lib, src, cc, flags, libs, key)
+        _compile(lib, src, cc, flags, libs, key, name)
         why = check_library(lib, key)
         if why is not None:
             raise OSError(f"{lib.name} fails its check right after building: {why}")
@@ -548,7 +602,7 @@ def compiled_library(
                     trouble.append(f"loading {lib.name} failed ({_reason(exc)})")
                     discard_library(lib)  # never left to be loaded again
                 if attempt < 2:
-                    _compile(lib, src, cc, FLAGS, (), key)
+                    _compile(lib, src, cc, FLAGS, (), key, name)
                     built = True
         except (OSError, subprocess.SubprocessError) as exc:
             trouble.append(f"codegen of {name} failed ({exc})")

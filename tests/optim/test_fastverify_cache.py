@@ -151,3 +151,13 @@ def test_build_does_not_call_a_planted_kernel_healthy(tiny_build, monkeypatch, c
     else:  # repaired in place
         assert f"repaired {kernel}" in out and f"C++ verification: {kernel}" in out
         assert codegen.check_library(kernel) is None and kernel.stat().st_uid == os.geteuid()
+
+
+def test_needs_build_says_whether_build_compiles_and_build_announces_it(stub_kernel, capfd):
+    assert fastverify.needs_build()
+    fastverify.build()
+    err = capfd.readouterr().err
+    assert "uvms-gym: compiling the C++ verification kernel (about a minute" in err, err
+    assert not fastverify.needs_build()
+    fastverify.build()  # a cache hit: quiet
+    assert "compiling" not in capfd.readouterr().err

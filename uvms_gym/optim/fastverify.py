@@ -28,9 +28,9 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from ..codegen import build_library, library_key, library_path, load_prebuilt
+from ..codegen import build_library, check_library, library_key, library_path, load_prebuilt
 
-__all__ = ["FastVerifier", "build", "available", "fast_verifier"]
+__all__ = ["FastVerifier", "build", "needs_build", "available", "fast_verifier"]
 
 SOURCE = Path(__file__).with_name("_verify_ext.cpp")
 _NAME = "uvms_verify_ext"
@@ -98,6 +98,16 @@ def build() -> Path:
             raise RuntimeError(f"building the C++ verification failed: {exc}") from None
     _LIB.clear()  # load it on next use
     return path
+
+
+def needs_build() -> bool:
+    """Whether :func:`build` would compile the kernel now: everything it needs is there and the cache
+    holds no kernel for this source and Pinocchio version passing its check (nothing is compiled)."""
+    cxx, flags, libs, missing = _command()
+    if missing or cxx is None:
+        return False
+    source, command = _source(), (*flags, *libs)
+    return check_library(library_path(_NAME, source, command), library_key(_NAME, source, command)) is not None
 
 
 def _library_file() -> Path | None:
