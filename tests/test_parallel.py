@@ -84,3 +84,23 @@ def test_pool_workers_hold_no_lock_and_die_with_their_parent(tmp_path, hold):
     assert os.getpid() not in {pid for pid, _, _ in states}  # (run in workers)
     assert not any(holds for _, holds, _ in states)  # the lock is the parent's only
     assert all(sig == signal.SIGKILL for _, _, sig in states)  # and the workers die with it
+
+
+def _marked(x):
+    """The warm-up job (a directory) leaves a mark per call; a job returns its worker's pid."""
+    if isinstance(x, str):
+        with open(os.path.join(x, f"{os.getpid()}-{len(os.listdir(x))}"), "w"):
+            pass
+        return None
+    return os.getpid(), x * x
+
+
+def test_a_warm_up_job_runs_once_in_each_worker_before_its_jobs(tmp_path):
+    for workers, sub in ((1, "one"), (2, "pool")):
+        d = tmp_path / sub
+        d.mkdir()
+        out = list(run_jobs(_marked, list(range(6)), workers, "process", warmup=str(d)))
+        warmed = [int(p.name.split("-")[0]) for p in d.iterdir()]
+        assert len(warmed) == len(set(warmed)) >= 1  # once per worker
+        assert {pid for pid, _ in out} <= set(warmed) and sorted(x for _, x in out) == [x * x for x in range(6)]
+    assert list(run_jobs(_square, [2], 1, "process")) == [4]  # no warm-up job: nothing extra runs

@@ -9,6 +9,12 @@ must be a deterministic function of the job for both to give the same results; a
 worker dies is retried (``RAY_MAX_RETRIES``), and a result is yielded only once its job has
 returned, so a caller that writes what it is given writes a retried job's result once.
 
+Timings taken inside a job exclude the workers' start-up on both backends: with a ``warmup`` job,
+every worker runs ``fn(warmup)`` once (its result dropped) before its first job, and on Ray the
+driver waits for one warm-up on each of the cluster's CPUs (on distinct workers, held together by
+a barrier) before it submits a job, so no timed job shares the machine with a worker still
+starting (Ray's own processes, imports, a problem being built).
+
 Pool workers live exactly as long as the process that started them: each drops its inherited
 copies of the descriptors registered with :func:`kept_from_workers` (a lock stays the parent's) and
 dies with its parent (``PR_SET_PDEATHSIG`` on Linux, a watchdog on the parent's pid elsewhere), so
@@ -24,6 +30,7 @@ import signal
 import sys
 import threading
 import time
+import uuid
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 
@@ -48,6 +55,8 @@ RAY_MAX_RETRIES = 3
 _PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
 
 _PARENT_ONLY_FDS: set[int] = set()  # descriptors a forked pool worker points at /dev/null
+_WARMED: set[str] = set()  # the warm-ups (by run) this process has run
+RAY_BARRIER_S = 60.0  # a Ray warm-up waits at most this long for the others to start (then goes on)
 
 
 @contextlib.contextmanager
@@ -107,7 +116,51 @@ def _watch_parent(parent: int) -> None:
         time.sleep(0.5)
 
 
-def _worker_init(parent: int) -> None:
+def _warm(token: str, fn: Callable, warmup) -> None:
+    """``fn(warmup)`` once per process and run (``token``); nothing without a warm-up job."""
+    if warmup is not None and token not in _WARMED:
+        fn(warmup)
+        _WARMED.add(token)
+
+
+def _call(token: str, fn: Callable, warmup, job):
+    """A Ray task: the warm-up first if this worker has not run it (a worker started late, a retry)."""
+    _warm(token, fn, warmup)
+    return fn(job)
+
+
+def _warm_ray_workers(ray, token: str, fn: Callable, warmup) -> list[int]:
+    """One warm-up per CPU of the cluster, each on its own worker (they wait for each other at a
+    barrier, at most ``RAY_BARRIER_S``), finished before any job is submitted; their pids."""
+    n = max(1, int(ray.cluster_resources().get("CPU", 1)))
+
+    @ray.remote(num_cpus=0)
+    class Barrier:
+        def __init__(self):
+            self.pids: set[int] = set()
+
+        def arrive(self, pid: int) -> int:
+            self.pids.add(pid)
+            return len(self.pids)
+
+    barrier = Barrier.remote()  # type: ignore[attr-defined]
+
+    def start(barrier, n: int) -> int:
+        from uvms_gym import parallel
+
+        deadline = time.monotonic() + parallel.RAY_BARRIER_S
+        while ray.get(barrier.arrive.remote(os.getpid())) < n and time.monotonic() < deadline:
+            time.sleep(0.05)
+        parallel._warm(token, fn, warmup)
+        return os.getpid()
+
+    try:
+        return ray.get([ray.remote(max_retries=RAY_MAX_RETRIES)(start).remote(barrier, n) for _ in range(n)])
+    finally:
+        ray.kill(barrier)
+
+
+def _worker_init(parent: int, token: str = "", fn: Callable | None = None, warmup=None) -> None:
     """Run first in every pool worker: tie its life to its parent's and drop inherited descriptors.
 
     A forked worker holds copies of the parent's descriptors, so without this a locked file stays
@@ -133,26 +186,37 @@ def _worker_init(parent: int) -> None:
         os._exit(1)
     if not tied:
         threading.Thread(target=_watch_parent, args=(parent,), daemon=True, name="uvms-gym-parent-watch").start()
+    if fn is not None:
+        _warm(token, fn, warmup)
 
 
-def run_jobs(fn: Callable, jobs: list, workers: int, backend: str, ray_address: str | None = None) -> Iterator:
+def run_jobs(
+    fn: Callable, jobs: list, workers: int, backend: str, ray_address: str | None = None, warmup=None
+) -> Iterator:
     """``fn(job)`` for every job, yielded as each finishes: in this process (``workers`` <= 1), a
     process pool whose workers die with this process (:func:`_worker_init`), or Ray tasks retried
-    on worker failure (``RAY_MAX_RETRIES``)."""
+    on worker failure (``RAY_MAX_RETRIES``). ``warmup``: a job each worker (this process when
+    ``workers`` <= 1) runs once first, its result dropped (the set-up a job's timing must not
+    include, e.g. a chunk of no tasks); on Ray the workers start and warm up before any job
+    (module docstring)."""
     check_backend(backend)
     check_workers(workers)
+    token = uuid.uuid4().hex
     if backend == "ray":
         with ray_cluster(ray_address, workers) as ray:
-            remote = ray.remote(max_retries=RAY_MAX_RETRIES)(fn)
-            pending = [remote.remote(j) for j in jobs]
+            _warm_ray_workers(ray, token, fn, warmup)
+            remote = ray.remote(max_retries=RAY_MAX_RETRIES)(_call).options(name=getattr(fn, "__name__", "job"))
+            pending = [remote.remote(token, fn, warmup, j) for j in jobs]
             while pending:
                 ready, pending = ray.wait(pending, num_returns=1)
                 yield ray.get(ready[0])
         return
     if workers <= 1:
+        _warm(token, fn, warmup)
         for j in jobs:
             yield fn(j)
         return
-    with ProcessPoolExecutor(max_workers=workers, initializer=_worker_init, initargs=(os.getpid(),)) as pool:
+    init = (os.getpid(), token, fn, warmup)
+    with ProcessPoolExecutor(max_workers=workers, initializer=_worker_init, initargs=init) as pool:
         for fut in as_completed([pool.submit(fn, j) for j in jobs]):
             yield fut.result()

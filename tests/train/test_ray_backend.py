@@ -123,3 +123,21 @@ def test_benchmark_on_ray_gives_the_process_backend_results():
         return [{k: v for k, v in r.items() if k != "solve_time_s"} for r in out["results"]]
 
     assert strip(on_ray) == strip(local)
+
+
+def test_ray_workers_warm_up_once_each_before_any_job_and_the_results_are_unchanged(tmp_path):
+    from uvms_gym.parallel import run_jobs
+
+    def job(x):  # a local function: Ray ships it by value
+        if isinstance(x, str):  # the warm-up job: leave a mark naming this worker and the moment
+            Path(x, f"{os.getpid()}-{time.monotonic_ns()}").touch()
+            return None
+        return os.getpid(), time.monotonic_ns(), x * x
+
+    out = list(run_jobs(job, list(range(8)), 2, "ray", warmup=str(tmp_path)))
+    marks = [tuple(int(v) for v in p.name.split("-")) for p in tmp_path.iterdir()]
+    warmed = [pid for pid, _ in marks]
+    assert len(warmed) == len(set(warmed)) == 2  # once on each of the cluster's 2 CPUs' workers
+    assert sorted(x for _, _, x in out) == [x * x for x in range(8)]  # the process backend's results
+    assert {pid for pid, _, _ in out} <= set(warmed)  # every job ran on a warmed worker...
+    assert min(t for _, t, _ in out) > max(t for _, t in marks)  # ...after every warm-up had finished
