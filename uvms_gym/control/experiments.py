@@ -260,8 +260,10 @@ def sweep_plot(out: dict, path: str | Path, extra: tuple[dict, ...] = ()) -> Non
     bx.set_xlabel("valve dry friction (N m)")
     bx.set_ylabel("peak thrust / limit over the episodes")
     bx.set_ylim(0, 1.05)
-    ax.set_title("vertical lines: predicted margin (solid level, dotted free attitude)", fontsize=8)
-    ax.legend()
+    ax.plot([], [], color="0.4", ls="-", lw=0.8, label="predicted margin (level)")
+    ax.plot([], [], color="0.4", ls=":", lw=1.2, label="predicted margin (free attitude)")
+    ax.legend(fontsize=8)
+    fig.suptitle("Valve sweep: grasp-and-turn success and peak thrust against valve friction")
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()
     with atomic_open(path, "wb") as fh:  # the format from the suffix, as savefig(path) would

@@ -8,7 +8,29 @@ import numpy as np
 
 from ..fileio import atomic_open
 
-__all__ = ["save_figure", "benchmark_plots", "path_plots", "rl_curve_plot"]
+__all__ = ["save_figure", "series_styles", "benchmark_plots", "path_plots", "rl_curve_plot"]
+
+_LINESTYLES = ("-", "--", ":", "-.", (0, (5, 1, 1, 1, 1, 1)), (0, (1, 3)), (0, (8, 2)))
+_MARKERS = ("o", "s", "^", "D", "v", "P", "X")
+
+
+def series_styles(keys) -> dict[tuple[str, str], tuple[str, object, str]]:
+    """(colour, line style, marker) per (start, solver) series: a colour per start and a line style and
+    marker per solver, so every series differs from every other (up to 20 starts, 7 solvers)."""
+    import matplotlib
+
+    keys = list(dict.fromkeys(keys))
+    starts = list(dict.fromkeys(k[0] for k in keys))
+    solvers = list(dict.fromkeys(k[1] for k in keys))
+    palette = matplotlib.colormaps["tab10" if len(starts) <= 10 else "tab20"].colors
+    return {
+        (a, b): (
+            matplotlib.colors.to_hex(palette[starts.index(a) % len(palette)]),
+            _LINESTYLES[solvers.index(b) % len(_LINESTYLES)],
+            _MARKERS[solvers.index(b) % len(_MARKERS)],
+        )
+        for a, b in keys
+    }
 
 
 def save_figure(fig, path: str | Path, dpi: int = 120) -> Path:
@@ -30,22 +52,26 @@ def benchmark_plots(out: dict, directory: str | Path) -> list[Path]:
 
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
-    groups: dict[str, list[dict]] = {}
+    by_series: dict[tuple[str, str], list[dict]] = {}
     for r in out["results"]:
-        groups.setdefault(f"{r['start']}/{r['solver']}", []).append(r)
+        by_series.setdefault((r["start"], r["solver"]), []).append(r)
+    styles = series_styles(by_series)
+    groups = {f"{a}/{b}": rs for (a, b), rs in by_series.items()}
+    style = {f"{a}/{b}": v for (a, b), v in styles.items()}
     paths = []
 
-    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    fig, ax = plt.subplots(figsize=(7.2, 4.6))
     for key, rs in groups.items():
         t = np.sort([1e3 * r["solve_time_s"] for r in rs if r["success"]])
         if len(t):
-            ax.step(t, np.arange(1, len(t) + 1) / len(rs), where="post", label=key)
+            colour, ls, _ = style[key]
+            ax.step(t, np.arange(1, len(t) + 1) / len(rs), where="post", label=key, color=colour, ls=ls)
     ax.set_xscale("log")
     ax.set_xlabel("solve time of successful solves [ms]")
     ax.set_ylabel("fraction of tasks solved")
     ax.set_ylim(0, 1)
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=7, ncol=2 if len(groups) > 8 else 1, title="start/solver (colour/line)", title_fontsize=7)
     ax.set_title("Solve-time CDF (verified successes)")
     paths.append(save_figure(fig, directory / "solve_time_cdf.png"))
 
@@ -70,7 +96,8 @@ def benchmark_plots(out: dict, directory: str | Path) -> list[Path]:
         pts = [(best[r["task"]], r["objective"]) for r in rs if r["success"]]
         if pts:
             b, o = np.array(pts).T
-            ax.scatter(b, o, s=8, label=key, alpha=0.7)
+            colour, _, marker = style[key]
+            ax.scatter(b, o, s=10, label=key, alpha=0.7, color=colour, marker=marker)
     lim = max(best.values(), default=1.0) * 1.05
     ax.plot([0, lim], [0, lim], "k--", lw=0.8)
     ax.set_xlabel("best verified objective of the task")
@@ -88,9 +115,11 @@ def benchmark_plots(out: dict, directory: str | Path) -> list[Path]:
             sel = [r for r in sel if not r.get("proven_infeasible")]
             if not sel:
                 continue
-            axes[0].hist([r["iterations"] for r in sel], bins=np.arange(0, 101, 2), histtype="step", label=label)
+            colour, ls, _ = style[key]
+            kw = dict(histtype="step", label=label, color=colour, ls=ls)
+            axes[0].hist([r["iterations"] for r in sel], bins=np.arange(0, 101, 2), **kw)
             t = np.array([1e3 * r["solve_time_s"] for r in sel])
-            axes[1].hist(t, bins=np.logspace(-1, 3, 60), histtype="step", label=label)
+            axes[1].hist(t, bins=np.logspace(-1, 3, 60), **kw)
     axes[0].set_xlabel("iterations")
     axes[1].set_xlabel("solve time [ms]")
     axes[1].set_xscale("log")
