@@ -74,3 +74,43 @@ def test_close_is_idempotent_and_final(sim, gl):
     r.close()
     with pytest.raises(RuntimeError, match="closed"):
         r.render(sim.data)
+
+
+def test_a_following_camera_looks_at_the_vehicle_wherever_it_is(sim, gl):
+    vehicle = sim.model.body("vehicle").id
+    for eta in (HERE, THERE):
+        sim.set_state(eta, np.zeros(N))
+        with Renderer(sim.model, CameraConfig("overview", 160, 120, follow="vehicle", distance=4.0)) as r:
+            image = r.render(sim.data)
+            pos, forward = r.camera_pose()
+            np.testing.assert_allclose(r.lookat(), sim.data.xpos[vehicle], atol=1e-12)
+        aim = sim.data.xpos[vehicle] - pos
+        assert abs(np.linalg.norm(aim) - 4.0) < 1e-3  # from the distance asked
+        np.testing.assert_allclose(aim / np.linalg.norm(aim), forward / np.linalg.norm(forward), atol=1e-4)
+        assert image.std() > 5  # not a blank frame
+    with Renderer(sim.model, CameraConfig("overview", 160, 120)) as fixed:  # a named camera stays where it is
+        fixed.render(sim.data)
+        assert fixed.lookat() is None
+        np.testing.assert_allclose(
+            fixed.camera_pose()[0], sim.model.cam_pos[sim.model.camera("overview").id], atol=1e-4
+        )
+
+
+def test_an_unknown_followed_body_or_a_bad_distance_is_refused(sim):
+    with pytest.raises(ValueError, match="follow"):
+        Renderer(sim.model, CameraConfig("overview", follow="nope"))
+    with pytest.raises(ValueError, match="distance"):
+        Renderer(sim.model, CameraConfig("overview", follow="vehicle", distance=-1.0))
+
+
+def test_a_snapshot_carries_its_caption_at_the_image_size(tmp_path):
+    from PIL import Image
+
+    from uvms_gym.models.rendering import captioned, save_snapshot
+
+    image = np.full((90, 160, 3), 30, np.uint8)
+    fig = captioned(image, "step 20/99, t = 0.42 s")
+    assert [t.get_text() for t in fig.axes[0].texts] == ["step 20/99, t = 0.42 s"]
+    save_snapshot(image, "step 20/99, t = 0.42 s", tmp_path / "s.png")
+    drawn = np.asarray(Image.open(tmp_path / "s.png").convert("RGB"))
+    assert drawn.shape == image.shape and (drawn != 30).any()  # same size, the caption drawn on it

@@ -23,16 +23,25 @@ import numpy as np
 
 from ..errors import UserInputError
 
-__all__ = ["CameraConfig", "Renderer"]
+__all__ = ["CameraConfig", "Renderer", "follow_vehicle", "captioned", "save_snapshot"]
+
+FOLLOW_DISTANCE_HULLS = 3.0  # a following camera's distance, in hull diagonals (vehicle and arm in view)
 
 
 @dataclass(frozen=True)
 class CameraConfig:
-    """Which fixed camera of the model renders, and the image size in pixels."""
+    """Which fixed camera of the model renders, and the image size in pixels.
+
+    ``follow``: a body name; the camera then keeps the named camera's orientation but is moved,
+    each frame, to look at that body from ``distance`` m (a camera that follows the vehicle).
+    ``distance`` None: the named camera's distance to the origin of {I} (the valve).
+    """
 
     camera: str = "overview"
     width: int = 640
     height: int = 480
+    follow: str | None = None
+    distance: float | None = None
 
 
 class Renderer:
@@ -49,8 +58,18 @@ class Renderer:
             raise UserInputError(f"camera: unknown camera '{camera}'")
         if width <= 0 or height <= 0:
             raise UserInputError(f"width, height: must be positive, got {width} x {height}")
+        self._cam = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera)
+        self._body = -1
+        if config.follow is not None:
+            self._body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, config.follow)
+            if self._body < 0:
+                raise UserInputError(f"follow: unknown body '{config.follow}'")
+        distance = config.distance
+        if distance is not None and not (np.isfinite(distance) and distance > 0):
+            raise UserInputError(f"distance: must be a positive number, got {distance!r}")
         self.model = model
-        self.config = CameraConfig(camera, width, height)
+        self.config = CameraConfig(camera, width, height, config.follow, distance)
+        self._lookat: np.ndarray | None = None
         vis = model.vis.global_
         vis.offwidth, vis.offheight = max(vis.offwidth, width), max(vis.offheight, height)
         self._data = mujoco.MjData(model)  # the rendered state: the caller's data is never touched
@@ -65,8 +84,27 @@ class Renderer:
         rd.eq_active[:] = data.eq_active
         rd.mocap_pos[:], rd.mocap_quat[:] = data.mocap_pos, data.mocap_quat
         mujoco.mj_fwdPosition(self.model, rd)  # kinematics of the current state (mj_step leaves them stale)
+        if self._body >= 0:  # the named camera's view, moved to look at the followed body
+            forward = -rd.cam_xmat[self._cam].reshape(3, 3)[:, 2]  # a camera looks along its -z axis
+            d = self.config.distance
+            if d is None:
+                d = float(np.linalg.norm(rd.cam_xpos[self._cam]))
+            self._lookat = rd.xpos[self._body].copy()
+            rd.cam_xpos[self._cam] = self._lookat - d * forward
         self._renderer.update_scene(rd, camera=self.config.camera)
         return self._renderer.render().copy()
+
+    def lookat(self) -> np.ndarray | None:
+        """The point in {I} the last image looked at when following a body (else None)."""
+        return None if self._lookat is None else self._lookat.copy()
+
+    def camera_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """(position, viewing direction) in {I} of the camera of the last image (OpenGL's, as drawn)."""
+        if self._renderer is None:
+            raise RuntimeError("Renderer.camera_pose: the renderer is closed")
+        cams = self._renderer.scene.camera
+        pos = 0.5 * (np.asarray(cams[0].pos) + np.asarray(cams[1].pos))
+        return pos, np.asarray(cams[0].forward, float).copy()
 
     def close(self) -> None:
         """Free the OpenGL context (idempotent)."""
@@ -79,3 +117,44 @@ class Renderer:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def follow_vehicle(spec, width: int, height: int, camera: str = "overview") -> CameraConfig:
+    """A camera with ``camera``'s orientation that follows the vehicle from a distance sized to it
+    (``FOLLOW_DISTANCE_HULLS`` hull diagonals): the snapshots of the case studies and the demo."""
+    v = spec.vehicle
+    distance = FOLLOW_DISTANCE_HULLS * float(np.linalg.norm(np.asarray(v.hull_max) - np.asarray(v.hull_min)))
+    return CameraConfig(camera, width, height, follow="vehicle", distance=distance)
+
+
+def captioned(image: np.ndarray, caption: str):
+    """A matplotlib Figure of exactly the image's size showing ``image`` with ``caption`` drawn in its
+    top-left corner (white on a dark box); no pyplot, so no backend or window is involved."""
+    from matplotlib.figure import Figure
+
+    height, width = image.shape[:2]
+    fig = Figure(figsize=(width / 100, height / 100), dpi=100)
+    ax = fig.add_axes((0.0, 0.0, 1.0, 1.0))
+    ax.imshow(image, interpolation="nearest")
+    ax.set_axis_off()
+    ax.text(
+        0.012,
+        0.985,
+        caption,
+        transform=ax.transAxes,
+        ha="left",
+        va="top",
+        color="white",
+        fontsize=max(8.0, height / 45),
+        bbox={"facecolor": "black", "alpha": 0.55, "edgecolor": "none", "pad": 4},
+    )
+    return fig
+
+
+def save_snapshot(image: np.ndarray, caption: str, path) -> None:
+    """Write ``image`` with its caption (:func:`captioned`) as a PNG of the same size, atomically."""
+    from ..fileio import atomic_open
+
+    fig = captioned(image, caption)
+    with atomic_open(path, "wb") as fh:
+        fig.savefig(fh, format="png", dpi=100)
