@@ -246,3 +246,172 @@ def test_the_closed_loop_commands_pass_their_flags_and_write_their_outputs(tmp_p
         "measured_margin": 1.0,
     }
     assert calls[-1][1]["w"] == 0.5 and calls[-1][1]["configuration"] == "nominal"
+
+
+POSE = ["--pose", "0", "0", "0", "0", "0", "0"]
+
+
+def test_solve_policy_takes_the_apis_route_and_names_it(capsys):
+    # No --solver: the API's choice (auto for the policy start), and the output names the route.
+    assert main(["solve", *POSE, "--start", "policy", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["solver"] == "auto" and out["route"] in ("interior", "ipopt", "multistart")
+    assert main(["solve", *POSE, "--start", "policy"]) == 0
+    assert f"auto (route {out['route']})" in capsys.readouterr().out
+    assert main(["solve", *POSE, "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["solver"] == "ipopt"
+
+
+@pytest.mark.parametrize("z", ["0", "5"])  # (5: proven infeasible before any solve)
+def test_solve_reports_set_up_apart_from_the_solve(capsys, z):
+    pose = ["--pose", "0", "0", z, "0", "0", "0"]
+    main(["solve", *pose, "--json"])
+    out = json.loads(capsys.readouterr().out)
+    assert out["setup_ms"] >= 0 and out["solve_ms"] == pytest.approx(1e3 * out["solve_time_s"])
+    main(["solve", *pose])
+    text = capsys.readouterr().out
+    assert "set-up " in text and ", solve " in text
+
+
+def test_solve_says_on_stderr_when_it_compiles(capsys, monkeypatch):
+    # An empty C cache is announced before the first solve; codegen's compile notices (INFO) reach stderr.
+    import logging
+
+    from uvms_gym import cli, codegen
+    from uvms_gym.optim import HoverProblem
+
+    monkeypatch.setattr(codegen, "compiler", lambda: "cc")
+    monkeypatch.setattr(cli, "_library_count", lambda: 0)
+    real = HoverProblem.solve
+
+    def solve(self, *args, **kwargs):
+        logging.getLogger("uvms_gym.codegen").info("compiling uvms_ip_loop.c")
+        return real(self, *args, **kwargs)
+
+    monkeypatch.setattr(HoverProblem, "solve", solve)
+    assert main(["solve", *POSE]) == 0
+    err = capsys.readouterr().err
+    assert "is empty: compiling" in err and "uvms-gym: compiling uvms_ip_loop.c" in err
+
+
+def _subparsers():
+    from uvms_gym.cli import build_parser
+
+    parser = build_parser()
+    return parser, parser._subparsers._group_actions[0].choices
+
+
+def test_every_flag_has_help_and_shows_its_default():
+    import argparse
+
+    parser, commands = _subparsers()
+    for name, sub in commands.items():
+        text = sub.format_help()
+        for action in sub._actions:
+            if isinstance(action, argparse._HelpAction):
+                continue
+            assert action.help, f"{name} {action.dest}: no help"
+            if action.option_strings and action.default not in (None, False):
+                assert "default" in (action.help or "") or "(default: " in text, f"{name} {action.dest}"
+        for flag in ("--pose", "--norm", "--n", "--seed", "--out", "--workers"):
+            if flag in sub._option_string_actions:
+                assert sub._option_string_actions[flag].help, f"{name} {flag}"
+    assert "``" not in parser.format_help()  # (no reST in the description)
+
+
+def test_the_benchmark_help_lists_every_start_and_solver():
+    from uvms_gym import cli
+    from uvms_gym.eval.benchmark import STARTS
+    from uvms_gym.optim import SOLVERS
+
+    assert cli.BENCHMARK_STARTS == STARTS
+    text = " ".join(_subparsers()[1]["benchmark"].format_help().split())
+    assert ",".join(STARTS) in text and ",".join(SOLVERS) in text
+
+
+def test_a_mistyped_command_gets_a_suggestion(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["slove", *POSE])
+    assert exc.value.code == 2
+    assert "did you mean 'solve'?" in capsys.readouterr().err
+
+
+def test_benchmark_paths_prints_the_readmes_percentages(capsys, monkeypatch):
+    from uvms_gym.eval import paths
+
+    summary = {
+        "paths": 3,
+        "resolve_success_rate": 2 / 3,
+        "tracker_success_rate": 1.0,
+        "median_resolve_step_s": 2e-4,
+        "median_tracker_step_s": 1e-4,
+        "speedup_at_tracked_steps": 2.0,
+        "tracked_step_fraction": 0.9,
+        "tracker_resolves_total": 4,
+        "max_objective_gap": 1.66e-9,
+        "paths_within_0p5pct": 1.0,
+        "max_violation": 1e-12,
+    }
+    monkeypatch.setattr(paths, "run_path_benchmark", lambda *a, **k: {"paths": [], "summary": summary, "meta": {}})
+    assert main(["benchmark-paths", "--n", "1", "--quiet"]) == 0
+    out = capsys.readouterr().out
+    assert "| max objective gap tracker vs re-solve | 1.66e-07 % |" in out and "90" in out and "0.00166" not in out
+
+
+def test_the_long_commands_take_quiet_and_pass_a_progress_callback(tmp_path, capsys, monkeypatch):
+    from uvms_gym import control
+
+    calls = []
+    out = {"summary": {"success_rate": 1.0}}
+
+    def fake(name):
+        def run(**kwargs):
+            calls.append((name, kwargs))
+            kwargs["progress"]({"episodes": 1})
+            return out
+
+        return run
+
+    for name in ("run_intervention", "valve_sweep"):
+        monkeypatch.setattr(control, name, fake(name))
+    assert main(["intervene", "--episodes", "1", "--quiet"]) == 0
+    assert main(["valve-sweep", "--episodes", "1", "--frictions", "0.1", "--quiet"]) == 0
+    assert [c[0] for c in calls] == ["run_intervention", "valve_sweep"]
+    _, commands = _subparsers()
+    for name in ("benchmark", "benchmark-paths", "dataset", "intervene", "valve-sweep", "rl-eval", "rl-train", "train"):
+        assert "--quiet" in commands[name]._option_string_actions, name
+    capsys.readouterr()
+
+
+def test_build_says_what_it_compiles_before_it_starts(capsys, monkeypatch):
+    from uvms_gym import codegen
+
+    def stop():
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(codegen, "damaged_libraries", stop)
+    with pytest.raises(KeyboardInterrupt):
+        main(["build"])
+    assert "about a minute" in capsys.readouterr().out
+
+
+@pytest.mark.slow
+def test_an_interrupted_benchmark_leaves_a_valid_partial_json(tmp_path):
+    import os
+    import signal
+    import time
+
+    tasks, out = tmp_path / "tasks.json", tmp_path / "bench.json"
+    assert main(["tasks", "--n", "400", "--seed", "0", "--out", str(tasks)]) == 0
+    cmd = [sys.executable, "-m", "uvms_gym.cli", "benchmark", "--tasks", str(tasks), "--json", str(out), "--quiet"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while not out.exists() and time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.05)
+    assert proc.poll() is None, proc.communicate()
+    os.kill(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    data = json.loads(out.read_text())
+    assert data["partial"] is True and 1 <= data["tasks_done"] < 400 and "interrupted" in err
+    assert len({r["task"] for r in data["results"]}) == data["tasks_done"] and "cold/ipopt" in data["summary"]

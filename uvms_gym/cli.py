@@ -11,11 +11,14 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import difflib
 import json
 import math
 import os
+import signal
 import sys
 import tempfile
+import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
@@ -41,7 +44,31 @@ NORMS = ("l1", "l2", "linf")
 ACTUATORS = ("allocation", "box")
 SOLVERS = ("ipopt", "sqp", "slsqp", "auto")
 STARTS = ("cold", "policy", "nearest")
+BENCHMARK_STARTS = ("cold", "policy", "nearest", "multistart")  # eval.benchmark.STARTS
 RL_ALGOS = ("ppo", "sac", "td3")
+
+DESCRIPTION = (
+    "Optimal hovering configurations, planners, Gymnasium envs and RL for underwater vehicle-manipulator "
+    "systems. One entry point with subcommands; --json for scripts."
+)
+EPILOG = "Run 'uvms-gym COMMAND --help' for a command's flags. Long commands show a progress bar (--quiet: none)."
+
+
+class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Every flag's default in its help, except where there is none to show (None, a switch's False)
+    or the help already says it."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        if action.default in (None, False, argparse.SUPPRESS) or "default" in text:
+            return text
+        return super()._get_help_string(action) or text
+
+
+class _Parser(argparse.ArgumentParser):
+    def __init__(self, *args, **kwargs) -> None:
+        kwargs.setdefault("formatter_class", _HelpFormatter)
+        super().__init__(*args, **kwargs)
 
 
 def _int_at_least(low: int, what: str) -> Callable[[str], int]:
@@ -100,12 +127,15 @@ def _cmd_build(args) -> int:
     """Compile the optional native pieces now instead of at first use. Every cached library is
     checked first; a damaged one that this builds is rebuilt, any other is removed (it is rebuilt
     when next needed), and each is reported."""
-    import time
-
     from . import codegen
     from .optim import HoverProblem, fastverify
     from .planning import kkt_functions
 
+    print(
+        f"compiling the C++ verification kernel and the NLP and tracker C functions of {args.spec} "
+        "(about a minute; once: they are cached)...",
+        flush=True,
+    )
     damaged = codegen.damaged_libraries()
     t0 = time.perf_counter()
     status = 0
@@ -159,7 +189,7 @@ def _cmd_demo(args) -> int:
     return 0
 
 
-def _print_solution(sol) -> None:
+def _print_solution(sol, setup_s: float) -> None:
     import numpy as np
 
     print(f"status: {sol.status} ({sol.message})")
@@ -169,15 +199,57 @@ def _print_solution(sol) -> None:
     if sol.thrust is not None:
         print(f"  thrust = {np.round(sol.thrust, 3).tolist()} N")
     print(f"  joint torque = {np.round(sol.joint_torque, 3).tolist()} N m")
-    print(
-        f"  {sol.solver}: {sol.iterations} iterations, {sol.solve_time_s * 1e3:.1f} ms, max violation {sol.max_violation:.2e}"
-    )
+    how = "proven infeasible before any solve" if sol.proven_infeasible else f"{sol.iterations} iterations"
+    solver = f"{sol.solver} (route {sol.route})" if sol.route else sol.solver
+    print(f"  {solver}: {how}, solve {sol.solve_time_s * 1e3:.1f} ms, max violation {sol.max_violation:.2e}")
+    print(f"  set-up {setup_s * 1e3:.0f} ms (building the problem, loading the start, building the solver once)")
+
+
+def _library_count() -> int:
+    """How many compiled libraries the C cache holds (0 when it is missing)."""
+    from . import codegen
+
+    with contextlib.suppress(OSError):
+        return sum(1 for f in codegen.library_dir().iterdir() if f.suffix == ".so")
+    return 0
+
+
+@contextlib.contextmanager
+def _compile_notices() -> Iterator[None]:
+    """Compile notices of uvms_gym.codegen (its INFO records) to stderr while a command runs."""
+    import logging
+
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(logging.Formatter("uvms-gym: %(message)s"))
+    handler.addFilter(lambda record: record.levelno == logging.INFO)
+    log = logging.getLogger("uvms_gym.codegen")
+    level = log.level
+    log.addHandler(handler)
+    if log.getEffectiveLevel() > logging.INFO:
+        log.setLevel(logging.INFO)
+    try:
+        yield
+    finally:
+        log.removeHandler(handler)
+        log.setLevel(level)
 
 
 def _cmd_solve(args) -> int:
+    """One solve, its set-up timed apart: the problem is built, the named start loaded and the
+    pre-check made, then the pose is solved twice; the first solve builds (or compiles, or loads)
+    the solver's functions, the second is the solve a built problem costs, and is reported."""
+    from . import codegen
     from .optim import HoverProblem
 
+    t0 = time.perf_counter()
     spec = load_spec(args.spec)
+    if codegen.compiler() is not None and _library_count() == 0:
+        print(
+            f"uvms-gym: the C cache ({codegen.cache_dir()}) is empty: compiling the solver's functions "
+            "first (up to a minute, once)",
+            file=sys.stderr,
+            flush=True,
+        )
     problem = HoverProblem(
         spec,
         w=args.w,
@@ -187,11 +259,19 @@ def _cmd_solve(args) -> int:
         scene=_scene(args),
     )
     _use_policy(problem, args.policy, [args.start])
-    sol = problem.solve(args.pose, start=args.start, solver=args.solver)
+    if args.start != "cold":
+        problem.provider(args.start)  # (loaded now: set-up)
+    problem.unreachable_reason(args.pose)  # (the pre-check's tables, made on first use)
+    with _compile_notices():
+        sol = problem.solve(args.pose, start=args.start, solver=args.solver)
+    solves = 1 if sol.proven_infeasible else 2
+    if solves == 2:
+        sol = problem.solve(args.pose, start=args.start, solver=args.solver)
+    setup_s = max(0.0, time.perf_counter() - t0 - solves * sol.solve_time_s)  # (what the first solve cost beyond it)
     if args.json:
-        print(json.dumps(sol.to_dict()))
+        print(json.dumps(sol.to_dict() | {"setup_ms": 1e3 * setup_s, "solve_ms": 1e3 * sol.solve_time_s}))
     else:
-        _print_solution(sol)
+        _print_solution(sol, setup_s)
     return 0 if sol.success else 1
 
 
@@ -237,9 +317,20 @@ def _cmd_benchmark(args) -> int:
     tasks = load_tasks(args.tasks)  # (a regular file, capped at fileio.MAX_TASKS_BYTES)
     starts = [s for s in args.starts.split(",") if s]
     solvers = [s for s in args.solvers.split(",") if s]
-    with tqdm(
-        total=len(tasks), desc="tasks", unit="task", disable=args.quiet, delay=1.0
-    ) as bar:  # (delay: a refusal prints no bar)
+
+    def checkpoint(partial: dict) -> None:  # the finished tasks, valid JSON at every moment
+        partial["meta"]["command"] = _command_line(args)
+        _write_json(args.json, partial)
+
+    with (
+        _interruptible(args.json, "benchmark") as stop_here,
+        tqdm(total=len(tasks), desc="tasks", unit="task", disable=args.quiet, delay=1.0) as bar,
+    ):  # (delay: a refusal prints no bar)
+
+        def progress(n: int) -> None:
+            bar.update(n)
+            stop_here()
+
         out = run_benchmark(
             tasks,
             starts=starts,
@@ -248,7 +339,7 @@ def _cmd_benchmark(args) -> int:
             workers=args.workers,
             multistart_k=args.multistart_k,
             seed=args.seed,
-            progress=bar.update,
+            progress=progress,
             compiled=args.compiled,
             repeat=args.repeat,
             policy=args.policy,
@@ -256,6 +347,7 @@ def _cmd_benchmark(args) -> int:
             ray_address=args.ray_address,
             scene=_scene(args),
             floor=args.floor,
+            checkpoint=checkpoint,
         )
     out["meta"]["command"] = _command_line(args)
     _write_json(args.json, out)
@@ -271,28 +363,45 @@ def _cmd_benchmark(args) -> int:
     return 0
 
 
-def _print_path_summary(s: dict) -> None:
-    def ms(v):
-        return "n/a" if v is None else f"{1e3 * v:.2f} ms"
+@contextlib.contextmanager
+def _interruptible(path: str, what: str) -> Iterator[Callable[[], None]]:
+    """Ctrl-C and SIGTERM stop the run after the tasks in progress; yields the check to call between
+    tasks (it raises KeyboardInterrupt once asked to stop; the library then writes the finished
+    tasks). A second Ctrl-C stops at once. An interrupted run says where its results are, exit 130.
 
-    print(
-        f"{s['paths']} paths: re-solve success {100 * s['resolve_success_rate']:.0f}%, tracker success {100 * s['tracker_success_rate']:.0f}%"
-    )
-    print(
-        f"  median step: re-solve {ms(s['median_resolve_step_s'])}, tracker {ms(s['median_tracker_step_s'])} (tracked steps)"
-    )
-    print(
-        f"  speed-up at tracked steps {s['speedup_at_tracked_steps'] or 0:.1f}x; tracked fraction {100 * s['tracked_step_fraction']:.0f}%; re-solves {s['tracker_resolves_total']}"
-    )
-    print(f"  max objective gap {s['max_objective_gap']}, max violation {s['max_violation']}")
+    (The solvers' C code swallows a KeyboardInterrupt raised inside a solve as a failed solve: the
+    signal is only noted there, and acted on between tasks.)
+    """
+    asked: list[int] = []
+
+    def note(signum, frame):
+        asked.append(signum)
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+        print(f"\nuvms-gym: stopping {what} after the tasks in progress (Ctrl-C again: now)", file=sys.stderr)
+
+    def check() -> None:
+        if asked:
+            raise KeyboardInterrupt
+
+    previous = {sig: signal.signal(sig, note) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield check
+    except KeyboardInterrupt:
+        print(f'uvms-gym: {what} interrupted; the finished tasks are in {path} ("partial": true)', file=sys.stderr)
+        raise SystemExit(130) from None
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
 
 
 def _cmd_benchmark_paths(args) -> int:
     from tqdm import tqdm
 
     from .eval.paths import run_path_benchmark
+    from .eval.report import paths_table
 
-    with tqdm(total=args.n, desc="paths", unit="path", disable=args.quiet, delay=1.0) as bar:
+    total = args.n + (0 if args.no_cases else 2)  # (the case-study paths 1 and 2)
+    with tqdm(total=total, desc="paths", unit="path", disable=args.quiet, delay=1.0) as bar:
         out = run_path_benchmark(
             args.n,
             seed=args.seed,
@@ -309,7 +418,7 @@ def _cmd_benchmark_paths(args) -> int:
     out["meta"]["command"] = _command_line(args)
     if args.json:
         _write_json(args.json, out)
-    _print_path_summary(out["summary"])
+    print(paths_table(out))  # (the README's table)
     return 0
 
 
@@ -450,18 +559,22 @@ def _parse_frictions(text: str | None) -> list[float] | None:
 
 def _cmd_intervene(args) -> int:
     _check_closed_loop(args.configuration, args.w, args.valve_friction, args.episodes)
+    from tqdm import tqdm
+
     from .control import run_intervention
 
-    out = run_intervention(
-        spec=args.spec,
-        episodes=args.episodes,
-        seed=args.seed,
-        configuration=args.configuration,
-        valve_friction=args.valve_friction,
-        w=args.w,
-        frames_dir=args.frames,
-        command=_command_line(args),
-    )
+    with tqdm(total=args.episodes, desc="episodes", unit="ep", disable=args.quiet, delay=1.0) as bar:
+        out = run_intervention(
+            spec=args.spec,
+            episodes=args.episodes,
+            seed=args.seed,
+            configuration=args.configuration,
+            valve_friction=args.valve_friction,
+            w=args.w,
+            frames_dir=args.frames,
+            command=_command_line(args),
+            progress=lambda _episode: bar.update(1),
+        )
     if args.json:
         _write_json(args.json, out)
     print(json.dumps(out["summary"]))
@@ -471,17 +584,22 @@ def _cmd_intervene(args) -> int:
 def _cmd_valve_sweep(args) -> int:
     _check_closed_loop(w=args.w, episodes=args.episodes)
     frictions = _parse_frictions(args.frictions)
-    from .control import valve_sweep
-    from .control.experiments import sweep_plot
+    from tqdm import tqdm
 
-    out = valve_sweep(
-        spec=args.spec,
-        episodes=args.episodes,
-        seed=args.seed,
-        frictions=frictions,
-        w=args.w,
-        command=_command_line(args),
-    )
+    from .control import CONFIGURATIONS, valve_sweep
+    from .control.experiments import DEFAULT_FRICTION_FRACTIONS, sweep_plot
+
+    cells = len(CONFIGURATIONS) * len(frictions or DEFAULT_FRICTION_FRACTIONS)
+    with tqdm(total=cells * args.episodes, desc="episodes", unit="ep", disable=args.quiet, delay=1.0) as bar:
+        out = valve_sweep(
+            spec=args.spec,
+            episodes=args.episodes,
+            seed=args.seed,
+            frictions=frictions,
+            w=args.w,
+            command=_command_line(args),
+            progress=lambda row: bar.update(row["episodes"]),
+        )
     if args.json:
         _write_json(args.json, out)
     if args.plot:
@@ -517,16 +635,28 @@ def _cmd_rl_train(args) -> int:
         hyperparams=args.hyperparams,
         eval_freq=args.eval_freq,
         eval_episodes=args.eval_episodes,
-        progress_bar=not args.no_progress,
+        progress_bar=not (args.no_progress or args.quiet),
     )
     print(json.dumps({k: summary[k] for k in ("algo", "seed", "steps", "demos", "wall_time_s", "best")}))
+    saved = summary["saved"]
+    print(f"saved {saved['model']} (the policy after the last step)")
+    if "best_model" in saved:
+        print(f"saved {saved['best_model']} (the best evaluation's policy)")
+    else:
+        print(
+            f"no best_model.zip: it is written at evaluations (every --eval-freq {args.eval_freq} env steps), "
+            f"and none ran in {args.steps} steps"
+        )
     return 0
 
 
 def _cmd_rl_eval(args) -> int:
+    from tqdm import tqdm
+
     from .train.rl import evaluate
 
-    out = evaluate(args.agent, args.env, args.episodes, args.seed)
+    with tqdm(total=args.episodes, desc="episodes", unit="ep", disable=args.quiet, delay=1.0) as bar:
+        out = evaluate(args.agent, args.env, args.episodes, args.seed, progress=lambda _row: bar.update(1))
     if args.json:
         _write_json(args.json, out)
     print(json.dumps({k: out[k] for k in ("env", "episodes_n", "success_rate", "mean_return")}))
@@ -598,6 +728,26 @@ def _cmd_rl_merge(args) -> int:
 
 
 # ---------------------------------------------------------------- the parser
+SPEC_HELP = "shipped spec name or TOML path"
+_DEMO_HELP = (
+    "the first run: the spec's summary, a MuJoCo snapshot at the valve panel, thesis case studies 1 "
+    "(re-solve every pose) and 4 (KKT-sensitivity tracker) with their JSON, plots and snapshots, and a "
+    "20-task table of cold IPOPT vs the shipped policy's warm start (a few minutes)"
+)
+
+
+def _choices(names) -> str:
+    return ",".join(names)
+
+
+def _add_spec(p, help: str = SPEC_HELP) -> None:
+    p.add_argument("--spec", default=DEFAULT_SPEC, help=help)
+
+
+def _add_quiet(p) -> None:
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
 def _add_platform(p, scene: bool = True, distribution: bool = False) -> None:
     """--scene FILE and --distribution FILE (TOML files, see uvms_gym.scene and uvms_gym.tasks)."""
     if scene:
@@ -609,46 +759,69 @@ def _add_platform(p, scene: bool = True, distribution: bool = False) -> None:
 
 
 def _add_backend(p) -> None:
-    p.add_argument("--backend", choices=["process", "ray"], default="process")
+    p.add_argument("--backend", choices=["process", "ray"], default="process", help="how the workers run")
     p.add_argument("--ray-address", help="Ray cluster address (default: $RAY_ADDRESS, else a local cluster)")
 
 
 def _add_problem_commands(sub) -> None:
     """spec, solve, build, case-study, demo."""
     p = sub.add_parser("spec", help="print the UVMS spec summary")
-    p.add_argument("--spec", default=DEFAULT_SPEC, help="shipped spec name or TOML path")
+    _add_spec(p)
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_cmd_spec)
 
-    p = sub.add_parser("solve", help="optimal hovering configuration for one EE pose")
-    p.add_argument("--pose", nargs=6, type=float, required=True, metavar=("X", "Y", "Z", "ROLL", "PITCH", "YAW"))
-    p.add_argument("--w", type=float, default=0.9, help="moment weight in [0, 1] (default 0.9)")
-    p.add_argument("--norm", choices=NORMS, default="l1")
-    p.add_argument("--actuators", choices=ACTUATORS, default="allocation")
-    p.add_argument("--solver", choices=SOLVERS, default="ipopt")
-    p.add_argument("--start", choices=STARTS, default="cold", help="cold (default), policy or nearest")
+    p = sub.add_parser(
+        "solve",
+        help="optimal hovering configuration for one EE pose",
+        description="Optimal hovering configuration for one EE pose. The set-up (building the problem, "
+        "loading the start, building or compiling the solver) is timed apart from the solve.",
+    )
+    p.add_argument(
+        "--pose",
+        nargs=6,
+        type=float,
+        required=True,
+        metavar=("X", "Y", "Z", "ROLL", "PITCH", "YAW"),
+        help="desired EE pose in the inertial frame: position (m) and ZYX Euler angles (rad)",
+    )
+    p.add_argument("--w", type=float, default=0.9, help="moment weight in [0, 1] (force weight 1 - w)")
+    p.add_argument("--norm", choices=NORMS, default="l1", help="norm of the wrench that is maximised")
+    p.add_argument("--actuators", choices=ACTUATORS, default="allocation", help="thruster allocation or a wrench box")
+    p.add_argument(
+        "--solver",
+        choices=SOLVERS,
+        default=None,
+        help="the API's choice when not given: auto for --start policy, ipopt otherwise",
+    )
+    p.add_argument("--start", choices=STARTS, default="cold", help="the NLP's start")
     p.add_argument("--free-attitude", action="store_true", help="let roll/pitch move within the spec's limits")
-    p.add_argument("--spec", default=DEFAULT_SPEC, help="shipped spec name or TOML path")
+    _add_spec(p)
     p.add_argument("--policy", help="trained policy (stem or .json) for --start policy/nearest")
     _add_platform(p)
-    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--json", action="store_true", help="print one JSON object (with setup_ms and solve_ms)")
     p.set_defaults(func=_cmd_solve)
 
-    p = sub.add_parser("build", help="compile the C++ verification and the default problem's C code now")
-    p.add_argument("--spec", default=DEFAULT_SPEC)
+    p = sub.add_parser(
+        "build", help="compile the C++ verification and the default problem's C code now (about a minute)"
+    )
+    _add_spec(p)
     p.set_defaults(func=_cmd_build)
 
     p = sub.add_parser("case-study", help="thesis case study N (1-4): JSON, plots, snapshots")
     p.add_argument("n", type=int, help="case number 1..4")
     p.add_argument("--out", default="out/case-study", help="output directory")
-    p.add_argument("--steps", type=int, default=100, help="poses along the path (default 100)")
+    p.add_argument("--steps", type=int, default=100, help="poses along the path")
     p.add_argument("--no-render", action="store_true", help="skip the MuJoCo snapshots")
-    p.add_argument("--spec", default=DEFAULT_SPEC)
+    _add_spec(p)
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     p.set_defaults(func=_cmd_case_study, outputs={"out": "dir"})
 
-    p = sub.add_parser("demo", help="the main job: spec summary, snapshot, case studies 1 and 4")
-    p.add_argument("--spec", default=DEFAULT_SPEC, help="shipped spec name or TOML path")
+    p = sub.add_parser(
+        "demo",
+        help="the first run: spec summary, snapshot, case studies 1 and 4, warm-start table (a few minutes)",
+        description=_DEMO_HELP[0].upper() + _DEMO_HELP[1:] + ".",
+    )
+    _add_spec(p)
     p.add_argument("--out", default="out/demo", help="output directory")
     p.set_defaults(func=_cmd_demo, outputs={"out": "dir"})
 
@@ -656,26 +829,32 @@ def _add_problem_commands(sub) -> None:
 def _add_benchmark_commands(sub) -> None:
     """tasks, benchmark, benchmark-paths, env-speed, report."""
     p = sub.add_parser("tasks", help="write a seeded task suite (JSON)")
-    p.add_argument("--n", type=_non_negative, required=True)
-    p.add_argument("--seed", type=_non_negative, default=0)
+    p.add_argument("--n", type=_non_negative, required=True, help="number of tasks")
+    p.add_argument("--seed", type=_non_negative, default=0, help="seed of the sampler")
     p.add_argument("--distribution", default="default", help="'default' or a TOML file ([tasks] table)")
-    p.add_argument("--spec", default=DEFAULT_SPEC)
-    p.add_argument("--out", required=True)
+    _add_spec(p, "the platform the suite is meant for (checked)")
+    p.add_argument("--out", required=True, help="output JSON file")
     p.set_defaults(func=_cmd_tasks, outputs={"out": "file"})
 
-    p = sub.add_parser("benchmark", help="solve a task suite from several starts with several solvers")
-    p.add_argument("--tasks", required=True, help="task file (JSON list of {pose, w})")
-    p.add_argument("--starts", default="cold", help="comma-separated: cold,multistart")
-    p.add_argument("--solvers", default="ipopt", help="comma-separated: ipopt,sqp,slsqp")
-    p.add_argument("--workers", type=_positive, default=1)
+    p = sub.add_parser(
+        "benchmark",
+        help="solve a task suite from several starts with several solvers",
+        description="Solve a task suite from several starts with several solvers. The --json file holds "
+        'the finished tasks as the run goes ("partial": true until it completes), so an interrupted run '
+        "(Ctrl-C, SIGTERM) leaves valid results.",
+    )
+    p.add_argument("--tasks", required=True, help="task file (JSON list of {pose, w}; `uvms-gym tasks`)")
+    p.add_argument("--starts", default="cold", help=f"comma-separated, some of: {_choices(BENCHMARK_STARTS)}")
+    p.add_argument("--solvers", default="ipopt", help=f"comma-separated, some of: {_choices(SOLVERS)}")
+    p.add_argument("--workers", type=_positive, default=1, help="worker processes")
     p.add_argument("--multistart-k", type=_positive, default=8, help="random starts per multistart")
     p.add_argument("--seed", type=_non_negative, default=0, help="seed of the multistart's random starts")
-    p.add_argument("--spec", default=DEFAULT_SPEC)
-    p.add_argument("--json", required=True, help="output JSON")
+    _add_spec(p)
+    p.add_argument("--json", required=True, help="output JSON (written as the run goes)")
     p.add_argument("--plots", help="directory for PNG plots")
     p.add_argument("--compiled", action="store_true", help="IPOPT on the NLP compiled to C (needs a C compiler)")
     p.add_argument("--repeat", type=int, default=1, help="runs per single solve; the fastest is timed")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_quiet(p)
     p.add_argument("--policy", help="trained policy (stem or .json) for the policy/nearest starts")
     p.add_argument(
         "--floor",
@@ -690,29 +869,29 @@ def _add_benchmark_commands(sub) -> None:
 
     p = sub.add_parser("benchmark-paths", help="re-solve vs sensitivity tracker along reach-to-grasp paths")
     p.add_argument("--n", type=int, default=50, help="random paths (plus the case-study paths)")
-    p.add_argument("--seed", type=_non_negative, default=0)
+    p.add_argument("--seed", type=_non_negative, default=0, help="seed of the random paths")
     p.add_argument("--steps", type=int, default=50, help="poses per random path")
     p.add_argument("--no-cases", action="store_true", help="skip the case-study paths")
     p.add_argument("--no-policy", action="store_true", help="skip the policy-seeded tracker")
     p.add_argument("--compiled", action="store_true", help="exact solves on the NLP compiled to C")
-    p.add_argument("--spec", default=DEFAULT_SPEC)
+    _add_spec(p)
     p.add_argument("--policy", help="trained policy (stem or .json) seeding the policy tracker")
     _add_platform(p, distribution=True)
     p.add_argument("--json", help="output JSON")
-    p.add_argument("--quiet", action="store_true")
+    _add_quiet(p)
     p.set_defaults(func=_cmd_benchmark_paths, outputs={"json": "file"})
 
     p = sub.add_parser(
         "env-speed", help="HoverConfig step vs cold solve, ValveTurn step vs raw mj_step, measured side by side"
     )
-    p.add_argument("--tasks", type=_positive, default=20, help="tasks of the default distribution (default 20)")
-    p.add_argument("--seed", type=_non_negative, default=0)
+    p.add_argument("--tasks", type=_positive, default=20, help="tasks of the default distribution")
+    p.add_argument("--seed", type=_non_negative, default=0, help="seed of the tasks")
     p.add_argument("--json", metavar="OUT", help="also write the numbers as JSON")
     p.set_defaults(func=_cmd_env_speed, outputs={"json": "file"})
 
     p = sub.add_parser("report", help="regenerate the README's results section from a benchmark JSON")
-    p.add_argument("--json", required=True)
-    p.add_argument("--readme", default="README.md")
+    p.add_argument("--json", required=True, help="benchmark results JSON (`uvms-gym benchmark --json`)")
+    p.add_argument("--readme", default="README.md", help="Markdown file whose generated block is replaced")
     p.add_argument("--plots", help="directory of the plots to link (relative to the README)")
     p.add_argument("--block", default="results", help="name of the generated block to replace")
     p.set_defaults(func=_cmd_report, outputs={"readme": "existing"})
@@ -721,50 +900,50 @@ def _add_benchmark_commands(sub) -> None:
 def _add_training_commands(sub) -> None:
     """dataset, dataset-relabel, dataset-merge, train."""
     p = sub.add_parser("dataset", help="expert data: multistart optima of seeded tasks (resumable JSONL)")
-    p.add_argument("--n", type=_non_negative, required=True)
-    p.add_argument("--seed", type=_non_negative, default=1)
-    p.add_argument("--out", required=True)
-    p.add_argument("--workers", type=_positive, default=2)
-    p.add_argument("--multistart-k", type=_non_negative, default=8)
+    p.add_argument("--n", type=_non_negative, required=True, help="number of tasks")
+    p.add_argument("--seed", type=_non_negative, default=1, help="seed of the tasks and the random starts")
+    p.add_argument("--out", required=True, help="output JSONL (an existing one is resumed)")
+    p.add_argument("--workers", type=_positive, default=2, help="worker processes")
+    p.add_argument("--multistart-k", type=_non_negative, default=8, help="random starts per task")
     _add_backend(p)
     p.add_argument("--with-policy", action="store_true", help="also start from the policy (relabelling round)")
     p.add_argument(
         "--policy", default="default", help="--with-policy's policy: 'default' (the spec's shipped) or a path"
     )
-    p.add_argument("--spec", default=DEFAULT_SPEC)
+    _add_spec(p)
     p.add_argument("--distribution", default="default", help="'default' or a TOML file ([tasks] table)")
     _add_platform(p)
-    p.add_argument("--quiet", action="store_true")
+    _add_quiet(p)
     p.set_defaults(func=_cmd_dataset, outputs={"out": "file"})
 
     p = sub.add_parser(
         "dataset-relabel", help="prefer, per task, the optimum the policy's start reaches when it is nearly as good"
     )
-    p.add_argument("input")
-    p.add_argument("--out", required=True)
+    p.add_argument("input", help="dataset JSONL to relabel")
+    p.add_argument("--out", required=True, help="output JSONL")
     p.add_argument("--policy", default="default", help="policy path (stem, .npz or .json) or 'default'")
     p.add_argument("--tol", type=float, default=0.003, help="relative margin a relabelled task may lose")
-    p.add_argument("--spec", default=DEFAULT_SPEC)
-    p.add_argument("--quiet", action="store_true")
+    _add_spec(p)
+    _add_quiet(p)
     p.set_defaults(func=_cmd_dataset_relabel, outputs={"out": "file"})
 
     p = sub.add_parser(
         "dataset-merge", help="best label per task over datasets of the same tasks (every label verified again)"
     )
-    p.add_argument("inputs", nargs="+")
-    p.add_argument("--out", required=True)
+    p.add_argument("inputs", nargs="+", help="dataset JSONL files of the same tasks")
+    p.add_argument("--out", required=True, help="output JSONL")
     p.add_argument("--spec", help="the spec the datasets were made with (default: the shipped spec they name)")
     p.set_defaults(func=_cmd_dataset_merge, outputs={"out": "file"})
 
     p = sub.add_parser("train", help="train the warm-start policy (behaviour cloning + SB3 RL on CPU)")
-    p.add_argument("--algo", choices=["td3", "sac", "ppo"], default="td3")
+    p.add_argument("--algo", choices=["td3", "sac", "ppo"], default="td3", help="SB3 algorithm of the fine-tuning")
     p.add_argument("--steps", type=int, help="RL fine-tuning steps (default: the hyperparameter file's)")
     p.add_argument("--bc-data", help="expert data (JSONL) for behaviour cloning and validation")
-    p.add_argument("--out", default="out/policy")
-    p.add_argument("--seed", type=_non_negative, default=0)
+    p.add_argument("--out", default="out/policy", help="output directory (warm_start.npz, .json card, memory)")
+    p.add_argument("--seed", type=_non_negative, default=0, help="training seed")
     p.add_argument("--hyperparams", help="YAML in rl-zoo3's layout (default: the package's)")
-    p.add_argument("--quiet", action="store_true")
-    p.add_argument("--spec", default=DEFAULT_SPEC, help="the platform (must be the one --bc-data was made for)")
+    _add_quiet(p)
+    _add_spec(p, "the platform (must be the one --bc-data was made for)")
     _add_platform(p, distribution=True)
     p.set_defaults(func=_cmd_train, outputs={"out": "dir"})
 
@@ -772,47 +951,56 @@ def _add_training_commands(sub) -> None:
 def _add_closed_loop_commands(sub) -> None:
     """intervene, valve-sweep, push-test: configuration, w and friction are checked before any planning."""
     p = sub.add_parser("intervene", help="plan, approach, grasp and turn the valve in MuJoCo (K seeded episodes)")
-    p.add_argument("--episodes", type=int, default=10)
-    p.add_argument("--seed", type=_non_negative, default=0)
+    p.add_argument("--episodes", type=int, default=10, help="seeded episodes (seeds SEED .. SEED + K - 1)")
+    p.add_argument("--seed", type=_non_negative, default=0, help="first episode's seed")
     p.add_argument("--configuration", default="optimal", help="optimal (the NLP's) or nominal (level, IK)")
     p.add_argument("--valve-friction", type=float, help="valve dry friction, N m (default: the scene's)")
-    p.add_argument("--w", type=float, default=1.0, help="moment weight of the plan in [0, 1] (default 1)")
-    p.add_argument("--spec", default=DEFAULT_SPEC)
+    p.add_argument("--w", type=float, default=1.0, help="moment weight of the plan in [0, 1]")
+    _add_spec(p)
     p.add_argument("--json", help="output JSON")
     p.add_argument("--frames", help="directory for PNG frames and an animated GIF of the first episode")
+    _add_quiet(p)
     p.set_defaults(func=_cmd_intervene, outputs={"json": "file", "frames": "dir"})
 
     p = sub.add_parser("valve-sweep", help="success rate against valve friction, optimal vs nominal")
     p.add_argument("--episodes", type=int, default=10, help="episodes per configuration and friction")
-    p.add_argument("--seed", type=_non_negative, default=0)
+    p.add_argument("--seed", type=_non_negative, default=0, help="first episode's seed")
     p.add_argument("--frictions", help="comma-separated N m (default: 0.2x..1.6x the optimal predicted margin)")
-    p.add_argument("--w", type=float, default=1.0)
-    p.add_argument("--spec", default=DEFAULT_SPEC)
+    p.add_argument("--w", type=float, default=1.0, help="moment weight of the plan in [0, 1]")
+    _add_spec(p)
     p.add_argument("--json", help="output JSON")
     p.add_argument("--plot", help="output PNG")
+    _add_quiet(p)
     p.set_defaults(func=_cmd_valve_sweep, outputs={"json": "file", "plot": "file"})
 
     p = sub.add_parser("push-test", help="ramp an external EE wrench; largest held vs the LP's prediction")
     p.add_argument("--configuration", default="optimal", help="optimal or nominal")
-    p.add_argument("--w", type=float, default=1.0)
-    p.add_argument("--spec", default=DEFAULT_SPEC)
+    p.add_argument("--w", type=float, default=1.0, help="moment weight of the plan in [0, 1]")
+    _add_spec(p)
     p.add_argument("--json", help="output JSON")
     p.set_defaults(func=_cmd_push_test, outputs={"json": "file"})
 
 
 def _add_rl_commands(sub) -> None:
     """rl-train, rl-eval, rl-baselines, rl-ship, rl-merge: SB3 with rl-zoo3-style YAML, EvalCallback on is_success."""
-    p = sub.add_parser("rl-train", help="train PPO/SAC/TD3 on a ValveTurn env (SB3, K workers, eval on is_success)")
-    p.add_argument("--env", default="uvms_gym/ValveTurn-v1")
-    p.add_argument("--algo", choices=RL_ALGOS, default="ppo")
+    p = sub.add_parser(
+        "rl-train",
+        help="train PPO/SAC/TD3 on a ValveTurn env (SB3, K workers, eval on is_success)",
+        description="Train PPO/SAC/TD3 on a ValveTurn env. OUT/model.zip is the policy after the last step; "
+        "OUT/best_model.zip the best evaluation's, written only when an evaluation runs (every --eval-freq "
+        "env steps).",
+    )
+    p.add_argument("--env", default="uvms_gym/ValveTurn-v1", help="Gymnasium env id")
+    p.add_argument("--algo", choices=RL_ALGOS, default="ppo", help="SB3 algorithm")
     p.add_argument("--steps", type=int, required=True, help="env steps")
-    p.add_argument("--seed", type=_non_negative, default=0)
+    p.add_argument("--seed", type=_non_negative, default=0, help="training seed (evaluation seeds: 10000 + SEED)")
     p.add_argument("--n-envs", type=int, default=1, help="workers (SubprocVecEnv when > 1)")
     p.add_argument("--demos", type=int, default=0, help="expert episodes: behaviour cloning (+ replay buffer)")
     p.add_argument("--eval-freq", type=int, default=5000, help="env steps between evaluations")
-    p.add_argument("--eval-episodes", type=int, default=10)
+    p.add_argument("--eval-episodes", type=int, default=10, help="episodes per evaluation")
     p.add_argument("--hyperparams", help="YAML in rl-zoo3's layout (default: train/hyperparams/valveturn_ALGO.yml)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar (as --quiet)")
+    _add_quiet(p)
     p.add_argument("--out", required=True, help="output directory")
     p.set_defaults(func=_cmd_rl_train, outputs={"out": "dir"})
 
@@ -823,23 +1011,24 @@ def _add_rl_commands(sub) -> None:
         help="shipped, expert, an agent card (.json) or an SB3 .zip (read without unpickling: its JSON fields "
         "and policy.pth as weights only)",
     )
-    p.add_argument("--env", default="uvms_gym/ValveTurn-v1")
-    p.add_argument("--episodes", type=int, default=100)
-    p.add_argument("--seed", type=_non_negative, default=0)
+    p.add_argument("--env", default="uvms_gym/ValveTurn-v1", help="Gymnasium env id")
+    p.add_argument("--episodes", type=int, default=100, help="seeded episodes (seeds SEED .. SEED + K - 1)")
+    p.add_argument("--seed", type=_non_negative, default=0, help="first episode's seed")
     p.add_argument("--json", help="output JSON: success_rate, mean_return, episodes")
+    _add_quiet(p)
     p.set_defaults(func=_cmd_rl_eval, outputs={"json": "file"})
 
     p = sub.add_parser(
         "rl-baselines", help="from-scratch and with-demos runs per seed; the curves JSON; the best agent exported"
     )
     p.add_argument("--out", required=True, help="output directory (a run directory per condition and seed)")
-    p.add_argument("--algo", choices=RL_ALGOS, default="ppo")
-    p.add_argument("--steps", type=int, default=20_000)
-    p.add_argument("--seeds", type=_non_negative, nargs="+", default=[0, 1, 2])
-    p.add_argument("--demos", type=int, default=20)
-    p.add_argument("--eval-freq", type=int, default=5000)
-    p.add_argument("--eval-episodes", type=int, default=10)
-    p.add_argument("--heldout-episodes", type=int, default=100)
+    p.add_argument("--algo", choices=RL_ALGOS, default="ppo", help="SB3 algorithm")
+    p.add_argument("--steps", type=int, default=20_000, help="env steps per run")
+    p.add_argument("--seeds", type=_non_negative, nargs="+", default=[0, 1, 2], help="training seeds")
+    p.add_argument("--demos", type=int, default=20, help="expert episodes of the with-demos runs")
+    p.add_argument("--eval-freq", type=int, default=5000, help="env steps between evaluations")
+    p.add_argument("--eval-episodes", type=int, default=10, help="episodes per evaluation")
+    p.add_argument("--heldout-episodes", type=int, default=100, help="held-out episodes of the best agent")
     p.add_argument("--curves-json", help="output curves JSON")
     p.add_argument("--ship", help="path stem of the exported best agent (.json card + .npz)")
     p.add_argument("--jobs", type=_positive, default=1, help="runs at a time (processes)")
@@ -853,27 +1042,47 @@ def _add_rl_commands(sub) -> None:
 
     p = sub.add_parser("rl-ship", help="evaluate an SB3 model on held-out seeds and export it with that card")
     p.add_argument("--model", required=True, help="an SB3 .zip inside an rl-train output directory (its summary.json)")
-    p.add_argument("--heldout-episodes", type=int, default=100)
+    p.add_argument("--heldout-episodes", type=int, default=100, help="held-out evaluation episodes")
     p.add_argument("--out", required=True, help="path stem of the agent (.json card + .npz)")
     p.set_defaults(func=_cmd_rl_ship, outputs={"out": "file"})
 
     p = sub.add_parser("rl-merge", help="one curves JSON from two rl-baselines runs made with different settings")
-    p.add_argument("first")
-    p.add_argument("second")
-    p.add_argument("--out", required=True)
+    p.add_argument("first", help="curves JSON of the first run")
+    p.add_argument("second", help="curves JSON of the second run")
+    p.add_argument("--out", required=True, help="output curves JSON")
     p.set_defaults(func=_cmd_rl_merge, outputs={"out": "file"})
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The ``uvms-gym`` parser: every subcommand, each with its handler and its output flags."""
-    parser = argparse.ArgumentParser(prog="uvms-gym", description=__doc__.splitlines()[0])
-    sub = parser.add_subparsers(dest="command", required=True)
+    parser = _Parser(prog="uvms-gym", description=DESCRIPTION, epilog=EPILOG)
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=_Parser)
     _add_problem_commands(sub)
     _add_benchmark_commands(sub)
     _add_training_commands(sub)
     _add_closed_loop_commands(sub)
     _add_rl_commands(sub)
     return parser
+
+
+def _commands(parser: argparse.ArgumentParser) -> list[str]:
+    """The subcommand names of ``parser``."""
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            return list(action.choices)
+    return []
+
+
+def _check_command(parser: argparse.ArgumentParser, argv: list[str]) -> None:
+    """A mistyped subcommand: argparse's error (exit 2) with the nearest name suggested."""
+    if not argv or argv[0].startswith("-"):
+        return
+    names = _commands(parser)
+    if argv[0] in names:
+        return
+    close = difflib.get_close_matches(argv[0], names, n=1)
+    hint = f"; did you mean {close[0]!r}?" if close else f" (choose from {', '.join(names)})"
+    parser.error(f"unknown command {argv[0]!r}{hint}")
 
 
 def _check_output(flag: str, path: str, kind: str) -> None:
@@ -909,7 +1118,9 @@ def _check_output(flag: str, path: str, kind: str) -> None:
 def main(argv: list[str] | None = None) -> int:
     """Run one subcommand; its exit status (2: bad input or a path that cannot be used)."""
     argv = sys.argv[1:] if argv is None else list(argv)
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    _check_command(parser, argv)
+    args = parser.parse_args(argv)
     args.argv = argv
     try:
         for flag, kind in getattr(args, "outputs", {}).items():

@@ -192,3 +192,20 @@ def test_a_run_with_auto_measures_the_physical_floor_on_its_optima(tmp_path, cap
     assert "floor" not in run_benchmark(one, starts=("cold",), solvers=("ipopt",))
     # asked for without auto: the first pair with a success
     assert run_benchmark(one, starts=("cold",), solvers=("ipopt",), floor=True)["floor"]["source"] == "cold/ipopt"
+
+
+def test_an_interrupted_run_checkpoints_the_finished_tasks():
+    # Every checkpoint is the full schema over the finished tasks, marked partial; the interrupt's too.
+    seen = []
+
+    def progress(n):
+        if len(seen) >= 2:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run_benchmark(sample_tasks(6, seed=3), progress=progress, checkpoint=seen.append, checkpoint_every_s=0.0)
+    assert [c["tasks_done"] for c in seen] == [1, 2, 3]  # (after chunks 1 and 2; chunk 3 on the interrupt)
+    last = seen[-1]
+    assert last["partial"] is True and {r["task"] for r in last["results"]} == {0, 1, 2}
+    assert last["summary"]["cold/ipopt"]["n"] == 3 and last["meta"]["n_tasks"] == 6
+    json.dumps(last)  # (valid JSON)

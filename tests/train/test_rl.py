@@ -1,6 +1,7 @@
 """rl-train / rl-eval end to end: training with demonstrations, the learning curve, evaluation and its arguments."""
 
 import json
+import warnings
 
 import gymnasium as gym
 import numpy as np
@@ -25,8 +26,14 @@ def test_rl_train_and_eval_end_to_end(tmp_path, capsys, algo):
     out = tmp_path / algo
     argv = ["rl-train", "--algo", algo, "--steps", "300", "--seed", "0", "--n-envs", "2", "--demos", "2"]
     argv += ["--eval-freq", "150", "--eval-episodes", "1", "--no-progress", "--out", str(out)]
-    assert main(argv) == 0
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        assert main(argv) == 0
+    assert not [w for w in caught if "not of the same type" in str(w.message)]  # (SB3's EvalCallback)
+    printed = capsys.readouterr().out
+    assert f"saved {out / 'model.zip'}" in printed and f"saved {out / 'best_model.zip'}" in printed
     summary = json.loads((out / "summary.json").read_text())
+    assert summary["saved"]["best_model"] == str(out / "best_model.zip") and (out / "best_model.zip").is_file()
     assert (out / "model.zip").is_file() and (out / "bc_model.zip").is_file() and (out / "evaluations.npz").is_file()
     steps = [c["steps"] for c in summary["curve"]]
     assert steps[0] == 0 and len(steps) >= 2 and steps == sorted(steps)  # before RL, then the EvalCallback's
@@ -145,3 +152,22 @@ def test_evaluate_resolves_an_sb3_zip_to_sb3s_own_predict(tmp_path):
     with pytest.raises(ValueError, match="agent: expected 'shipped', 'expert', an agent card"):
         _resolve_agent(str(tmp_path / "m.txt"), env)
     env.close()
+
+
+@pytest.mark.parametrize("agent", ["missing.zip", "missing.json", "missing"])
+def test_rl_eval_says_a_missing_agent_file_does_not_exist(capsys, tmp_path, agent):
+    assert main(["rl-eval", "--agent", str(tmp_path / agent), "--episodes", "1", "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert f"{tmp_path / agent}' does not exist" in err and "Traceback" not in err
+
+
+def test_rl_train_says_when_no_best_model_was_written(tmp_path, capsys, monkeypatch):
+    from uvms_gym.train import rl
+
+    out = tmp_path / "run"
+    saved = {"model": str(out / "model.zip")}
+    summary = {"algo": "ppo", "seed": 0, "steps": 10, "demos": 0, "wall_time_s": 1.0, "best": {}, "saved": saved}
+    monkeypatch.setattr(rl, "train", lambda *a, **k: summary)
+    assert main(["rl-train", "--steps", "10", "--eval-freq", "5000", "--quiet", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert f"saved {out / 'model.zip'}" in printed and "no best_model.zip" in printed and "--eval-freq 5000" in printed

@@ -33,6 +33,10 @@ are deterministic) to get their optima with multipliers; the floor's keys are
               "kkt_s": float, "total_s": float, "verify_times_s": [n], "kkt_times_s": [n],
               "kkt_size": int, "fast_verifier": bool}
 
+An interrupted run's checkpoint (``checkpoint=``; ``uvms-gym benchmark`` writes it to its ``--json``
+file as it goes) has the same schema over the tasks finished so far, plus ``"partial": true`` and
+``"tasks_done": int``, and no floor.
+
 ``solvable_success_rate`` is the success rate on the tasks that some start solved.
 ``median_gap`` is the median relative objective gap to the best verified objective any start
 found for that task (successful solves only); ``within_1pct`` the fraction of tasks whose
@@ -41,6 +45,7 @@ start/solver pair succeeded within 1% of that best.
 
 from __future__ import annotations
 
+import math
 import os
 import platform
 import time
@@ -169,6 +174,8 @@ def run_benchmark(
     ray_address: str | None = None,
     scene="valve_panel",
     floor: bool | None = None,
+    checkpoint: Callable[[dict], None] | None = None,
+    checkpoint_every_s: float = 5.0,
 ) -> dict:
     """Solve every task from every start with every solver; see the module docstring for the schema.
 
@@ -178,6 +185,9 @@ def run_benchmark(
     if trained for another spec). ``backend``: ``"process"`` or ``"ray"`` (``ray_address`` or
     ``RAY_ADDRESS``, else a local cluster of ``workers`` CPUs; tasks retried on worker failure).
     ``floor``: add the physical floor (module docstring); default: when ``solvers`` include ``auto``.
+    ``checkpoint``: called with the results of the tasks finished so far (the same schema, marked
+    ``"partial": true`` with ``"tasks_done"``) at most every ``checkpoint_every_s`` seconds and once
+    more when the run is interrupted (KeyboardInterrupt, which then propagates).
     """
     from ..scene import get_scene
 
@@ -220,37 +230,66 @@ def run_benchmark(
         )
         for items in chunked(indexed, chunk)
     ]
-    rows: list[dict] = []
-    for out in run_jobs(_run_chunk, jobs, workers, backend, ray_address):
-        rows += out
-        if progress:
-            progress(len({r["task"] for r in out}))
-    rows.sort(key=lambda r: (r["task"], starts.index(r["start"]), solvers.index(r["solver"])))
-    out = {
-        "results": rows,
-        "summary": summarize(rows),
-        "meta": {
-            "n_tasks": len(indexed),
-            "starts": list(starts),
-            "solvers": list(solvers),
-            "multistart_k": multistart_k,
-            "seed": seed,
-            "workers": workers,
-            "repeat": int(repeat),
-            "spec": spec if isinstance(spec, str) else spec_obj.name,
-            "spec_hash": spec_hash(spec_obj),
-            "policy": None if policy is None else str(policy),
-            "backend": backend,
-            "compiled": bool(compiled),
-            "scene": None if scene_obj is None else scene_obj.to_dict(),
-            "machine": f"{platform.machine()} {os.cpu_count()} cores, {platform.python_implementation()} {platform.python_version()}",
-        },
+    meta = {
+        "n_tasks": len(indexed),
+        "starts": list(starts),
+        "solvers": list(solvers),
+        "multistart_k": multistart_k,
+        "seed": seed,
+        "workers": workers,
+        "repeat": int(repeat),
+        "spec": spec if isinstance(spec, str) else spec_obj.name,
+        "spec_hash": spec_hash(spec_obj),
+        "policy": None if policy is None else str(policy),
+        "backend": backend,
+        "compiled": bool(compiled),
+        "scene": None if scene_obj is None else scene_obj.to_dict(),
+        "machine": f"{platform.machine()} {os.cpu_count()} cores, {platform.python_implementation()} {platform.python_version()}",
     }
+    rows = _collect(
+        run_jobs(_run_chunk, jobs, workers, backend, ray_address),
+        progress,
+        checkpoint,
+        checkpoint_every_s,
+        lambda rows: _results(rows, starts, solvers, meta, partial=True),
+    )
+    out = _results(rows, starts, solvers, meta)
     if ("auto" in solvers) if floor is None else floor:  # after the timed runs, never inside them
         problem = _problem(spec_obj, problem_kwargs, providers)
-        found = _floor(problem, rows, indexed, starts, solvers, multistart_k, seed)
+        found = _floor(problem, out["results"], indexed, starts, solvers, multistart_k, seed)
         if found is not None:
             out["floor"] = found
+    return out
+
+
+def _collect(chunks, progress, checkpoint, every_s: float, partial: Callable[[list], dict]) -> list[dict]:
+    """The rows of every finished chunk; ``progress(tasks)`` after each, ``checkpoint(partial(rows))`` at
+    most every ``every_s`` seconds and when interrupted (the KeyboardInterrupt then propagates)."""
+    rows: list[dict] = []
+    last = -math.inf  # (the first chunk is written at once)
+    try:
+        for chunk_rows in chunks:
+            rows += chunk_rows
+            if progress:
+                progress(len({r["task"] for r in chunk_rows}))
+            if checkpoint and time.monotonic() - last >= every_s:
+                checkpoint(partial(rows))
+                last = time.monotonic()
+    except KeyboardInterrupt:
+        if checkpoint:
+            checkpoint(partial(rows))
+        raise
+    return rows
+
+
+def _results(rows: list[dict], starts, solvers, meta: dict, partial: bool = False) -> dict:
+    """The output of the rows so far (sorted by task, start, solver); ``partial``: marked as such,
+    with the number of tasks done."""
+    rows = sorted(rows, key=lambda r: (r["task"], starts.index(r["start"]), solvers.index(r["solver"])))
+    out: dict = {"results": rows, "summary": summarize(rows), "meta": dict(meta)}
+    if partial:
+        out["partial"] = True
+        out["tasks_done"] = len({r["task"] for r in rows})
     return out
 
 

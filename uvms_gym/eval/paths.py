@@ -90,6 +90,7 @@ def run_path_benchmark(
     ``distribution`` (names, TOML paths or objects) size the problem and the random paths' goals;
     ``policy`` (a trained policy's stem or card) seeds the policy tracker instead of the spec's
     shipped one, refused (``PolicyLoadError``) when it was trained for another spec.
+    ``progress(1)`` is called after each path (the case-study paths included).
     """
     problem = HoverProblem(load_spec(spec) if isinstance(spec, str) else spec, compiled=compiled, scene=scene)
     if policy is not None and with_policy:
@@ -102,6 +103,8 @@ def run_path_benchmark(
             case = CASES[number]
             poses = ee_path(case.start_pose, case.goal_pose, n=100)
             rows.append({"path": f"case-{number}"} | _compare(problem, poses, case.w, None, with_policy))
+            if progress:
+                progress(1)
     for i, (poses, w) in enumerate(random_paths(n, seed=seed, n_steps=n_steps, distribution=distribution)):
         rows.append({"path": f"random-{i}"} | _compare(problem, poses, w, None, with_policy))
         if progress:

@@ -12,6 +12,7 @@ import io
 import json
 import resource
 import time
+from collections.abc import Callable
 from functools import partial
 from pathlib import Path
 
@@ -160,9 +161,12 @@ def train(
     checkpoint_freq: int = 50_000,
     progress_bar: bool = True,
 ) -> dict:
-    """Train ``algo`` on ``env_id`` for ``steps`` env steps; writes ``out``/model.zip, best_model.zip, agent card, summary.json.
+    """Train ``algo`` on ``env_id`` for ``steps`` env steps; writes ``out``/model.zip and summary.json.
 
-    The learning curve (``summary["curve"]``: steps, success_rate, mean_return) starts with an
+    ``model.zip`` is the policy after the last step; ``best_model.zip`` (``EvalCallback``'s) the
+    policy at the evaluation with the best mean return so far, written only when an evaluation
+    runs (every ``eval_freq`` env steps: none if ``steps`` < ``eval_freq``); ``summary["saved"]``
+    lists the model files written. The learning curve (``summary["curve"]``: steps, success_rate, mean_return) starts with an
     evaluation before RL (after behaviour cloning when ``demos`` > 0) and adds one every
     ``eval_freq`` env steps (``EvalCallback``, ``eval_episodes`` held-out seeds from 10_000 + seed).
     """
@@ -202,7 +206,10 @@ def train(
         monitor_kwargs={"info_keywords": ("is_success",)},
     )
     eval_seed = 10_000 + seed
-    eval_env = make_vec_env(partial(make_env, env_id), n_envs=1, seed=eval_seed, env_kwargs=env_kwargs)
+    # The same VecEnv class as training's (EvalCallback warns otherwise); one worker.
+    eval_env = make_vec_env(
+        partial(make_env, env_id), n_envs=1, seed=eval_seed, env_kwargs=env_kwargs, vec_env_cls=vec_cls
+    )
     model = make_model(algo, venv, hp, seed, log_dir)
 
     bc_loss, n_buffer, demo_success = None, 0, None
@@ -265,6 +272,11 @@ def train(
         "cpu_time_s": round(cpu_seconds() - c0, 2),
         "curve": curve,
         "best": best,
+        "saved": {
+            name: str(out / f"{name}.zip")
+            for name in ("model", "best_model", "bc_model")
+            if (out / f"{name}.zip").is_file()
+        },
     }
     atomic_write(out / "summary.json", json.dumps(summary, indent=1))
     return summary
@@ -279,13 +291,20 @@ def _save_model(model, path: Path) -> None:
 # ------------------------------------------------------------------------------- evaluation
 
 
-def evaluate(agent, env_id: str = "uvms_gym/ValveTurn-v1", episodes: int = 100, seed: int = 0, env_kwargs=None) -> dict:
+def evaluate(
+    agent,
+    env_id: str = "uvms_gym/ValveTurn-v1",
+    episodes: int = 100,
+    seed: int = 0,
+    env_kwargs=None,
+    progress: Callable[[dict], None] | None = None,
+) -> dict:
     """Seeded episodes (seeds ``seed`` .. ``seed + episodes - 1``, registration TimeLimit): success rate and returns.
 
     ``agent``: a callable ``obs -> action``; ``"expert"``; ``"shipped"``; a path to an agent card
     (``.json``: numpy weights, validated and hashed) or to an SB3 ``.zip`` (read without
     unpickling by :func:`load_sb3_agent`). An agent whose input or output size differs from the
-    env's is refused before the first episode.
+    env's is refused before the first episode. ``progress(row)`` is called after each episode.
 
     Raises:
         UserInputError: an unknown ``env``, a negative or non-integer ``seed`` or ``episodes``, or a bad
@@ -326,6 +345,8 @@ def evaluate(agent, env_id: str = "uvms_gym/ValveTurn-v1", episodes: int = 100, 
                 "out_of_workspace": bool(info["out_of_workspace"]),
             }
         )
+        if progress is not None:
+            progress(rows[-1])
     env.close()
     return {
         "env": env_id,
@@ -349,6 +370,11 @@ def _resolve_agent(agent, env):
             f"agent: expected 'shipped', 'expert', an agent card (.json) or an SB3 .zip, got {agent!r}"
         )
     path = Path(agent)
+    if not path.exists():
+        raise UserInputError(
+            f"agent: {str(agent)!r} does not exist (expected 'shipped', 'expert', an agent card (.json) "
+            "or an SB3 .zip file)"
+        )
     if path.suffix == ".json":
         return NumpyAgent.load(path, env=env)
     if path.suffix == ".zip":
