@@ -149,6 +149,7 @@ def test_evaluate_resolves_an_sb3_zip_to_sb3s_own_predict(tmp_path):
     np.testing.assert_array_equal(
         _resolve_agent(str(tmp_path / "m.zip"), env)(obs), model.predict(obs, deterministic=True)[0]
     )
+    (tmp_path / "m.txt").write_text("not an agent")  # (a file that exists, of no agent type)
     with pytest.raises(ValueError, match="agent: expected 'shipped', 'expert', an agent card"):
         _resolve_agent(str(tmp_path / "m.txt"), env)
     env.close()
