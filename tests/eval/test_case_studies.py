@@ -86,8 +86,23 @@ def test_full_case_studies_reproduce_the_thesis_observations(tmp_path):
     assert len(checks) == 2 and all(c.startswith("PASS") for c in checks), checks
 
 
-def test_short_case_4_writes_plots_and_snapshots(tmp_path, problem):
+def test_short_case_4_writes_plots_and_snapshots(tmp_path, problem, monkeypatch):
+    from uvms_gym.models import rendering
+
+    shown, original = [], rendering.Renderer.render
+
+    def render(self, data):  # where the camera looked, and where the vehicle was
+        image = original(self, data)
+        shown.append((self.lookat(), data.xpos[self.model.body("vehicle").id].copy()))
+        return image
+
+    monkeypatch.setattr(rendering.Renderer, "render", render)
+    captions, save = [], rendering.save_snapshot
+    monkeypatch.setattr(rendering, "save_snapshot", lambda img, cap, path: (captions.append(cap), save(img, cap, path)))
     data = run_case_study(4, tmp_path, n_steps=3, render=True, problem=problem)
+    assert [c.split(", t = ")[0] for c in captions] == [f"case 4 (sensitivity), step {k}/2" for k in (0, 2)]
+    assert all(" s of planning" in c for c in captions)
+    assert len(shown) == 2 and all(np.allclose(a, v) for a, v in shown)  # the camera follows the vehicle
     assert data["method"] == "sensitivity"
     files = data["files"]["plots"] + data["files"]["snapshots"]
     assert "case-4-step-000.png" in files and "case-4-step-002.png" in files

@@ -7,6 +7,15 @@ joint angles and lambda vs step) and MuJoCo snapshots at steps 0, 20, 40, 60, 80
 The first pose is solved by a small deterministic multistart (the cold start plus starts with
 the vehicle placed behind the EE, see :func:`first_solution`), keeping the best verified optimum,
 so that a far-from-panel start pose does not depend on the cold start alone.
+
+The thesis poses (:data:`CASES`) are the Girona500's, in the default scene and distribution. A
+platform with its own shipped scene and distribution (``uvms_gym/data/scenes/<spec>.toml`` and
+``uvms_gym/data/distributions/<spec>.toml``, see :func:`platform_of`) gets the same four cases
+derived from them (:func:`cases_for`): each start position is the thesis's scaled by the panel's
+size relative to the default panel (``panel_half_size``; the BlueROV2's start ~2.5 m from its
+small panel, not ~5 m), each goal the thesis's clipped into the distribution's box, and every
+orientation clipped to the distribution's roll, pitch and yaw bounds (what the platform's arm and
+vehicle are sized to reach).
 """
 
 from __future__ import annotations
@@ -24,13 +33,17 @@ from ..geometry import rot_z
 from ..optim import HoverProblem, Solution
 from ..optim.multistart import best_of
 from ..planning import Plan, ee_path, plan
+from ..scene import VALVE_PANEL, Scene, scene_names
 from ..spec import UVMSSpec, load_spec
+from ..tasks import TaskDistribution, distribution_names, get_distribution
 from .plots import save_figure
 
 __all__ = [
     "CaseStudy",
     "CASES",
     "SNAPSHOT_STEPS",
+    "platform_of",
+    "cases_for",
     "first_solution",
     "run_case_study",
     "compare_cases",
@@ -39,6 +52,7 @@ __all__ = [
 
 PI = np.pi
 SNAPSHOT_STEPS = (0, 20, 40, 60, 80)  # plus the final step
+SAME_OPTIMUM_GAP = 1e-6  # relative objective gap within which two verified optima have the same value
 
 
 @dataclass(frozen=True)
@@ -59,6 +73,32 @@ CASES: dict[int, CaseStudy] = {
         4, (-4.3, 2.5, -1.1, 0.0, -PI / 8, -PI / 5), (0, 0, 0, 0, 0, 0), 0.9, "sensitivity", "thesis 4.3 (case 1 path)"
     ),
 }
+
+
+# ---------------------------------------------------------------------------------------- platforms
+def platform_of(spec: UVMSSpec) -> tuple[str, str]:
+    """(scene, distribution) names of the platform ``spec`` is: its shipped scene and distribution
+    (named as the spec) where they ship, else the default ``valve_panel`` and ``default``."""
+    scene = spec.name if spec.name in scene_names() else "valve_panel"
+    distribution = spec.name if spec.name in distribution_names() else "default"
+    return scene, distribution
+
+
+def cases_for(scene: Scene | None, distribution: TaskDistribution) -> dict[int, CaseStudy]:
+    """The four case studies in ``scene`` for tasks of ``distribution``: :data:`CASES` itself in the
+    default scene and distribution, else derived from them as the module docstring says."""
+    if (scene is None or scene == VALVE_PANEL) and distribution.is_default:
+        return CASES
+    scale = (scene.panel_half_size if scene is not None else VALVE_PANEL.panel_half_size) / VALVE_PANEL.panel_half_size
+    lo, hi = distribution.bounds[:, 0], distribution.bounds[:, 1]
+
+    def derived(case: CaseStudy) -> CaseStudy:
+        start = np.concatenate([scale * np.asarray(case.start_pose[:3]), np.clip(case.start_pose[3:], lo[3:], hi[3:])])
+        goal = np.clip(np.asarray(case.goal_pose, float), lo, hi)
+        title = f"{case.title}, derived for scene {getattr(scene, 'name', None)!r}, distribution {distribution.name!r}"
+        return CaseStudy(case.number, tuple(map(float, start)), tuple(map(float, goal)), case.w, case.method, title)
+
+    return {n: derived(c) for n, c in CASES.items()}
 
 
 # ---------------------------------------------------------------------------------------- first pose
@@ -130,7 +170,8 @@ def _summary(spec: UVMSSpec, case: CaseStudy, result: Plan) -> dict:
 
 
 def compare_cases(results: dict[int, dict]) -> list[str]:
-    """Cross-case thesis observations: cases 1 and 2 end alike except q4; case 4 ends where case 1 does.
+    """Cross-case thesis observations: cases 1 and 2 end alike except q4; case 4 ends where case 1 does
+    (or, where the optimum is not unique, at the same optimal value).
 
     Args:
         results: case number -> the dict returned by :func:`run_case_study` (or its JSON).
@@ -155,9 +196,14 @@ def compare_cases(results: dict[int, dict]) -> list[str]:
         d = float(max(np.max(np.abs(e1 - e4)), np.max(np.abs(q1 - q4))))
         o1, o4 = results[1]["summary"]["final_objective"], results[4]["summary"]["final_objective"]
         gap = abs(o1 - o4) / max(abs(o1), 1e-12)
-        ok = d <= 1e-4 and gap <= 5e-3
+        same_point = d <= 1e-4 and gap <= 5e-3
+        # Where the optimum is not unique (a bound-limited wrench margin, a flat set of optimal
+        # configurations, as for the BlueROV2's Alpha 5), the tracker may end at another point of
+        # the set: the same optimal value to the solvers' precision is then the observation.
+        same_value = gap <= SAME_OPTIMUM_GAP and results[4]["summary"]["all_success"]
+        where = "ends where case 1 ends" if same_point or not same_value else "ends at case 1's optimum value"
         out.append(
-            f"{'PASS' if ok else 'FAIL'}: case 4 (sensitivity tracker) ends where case 1 ends "
+            f"{'PASS' if same_point or same_value else 'FAIL'}: case 4 (sensitivity tracker) {where} "
             f"(max |d eta|, |d q| = {d:.2e}, objective gap {100 * gap:.2e} %)"
         )
     return out
@@ -235,21 +281,25 @@ def _plots(spec: UVMSSpec, case: CaseStudy, result: Plan, out_dir: Path) -> list
     return files
 
 
-def _snapshots(spec: UVMSSpec, case: CaseStudy, result: Plan, out_dir: Path, width=800, height=600) -> list[str]:
-    import matplotlib.pyplot as plt
-
+def _snapshots(
+    spec: UVMSSpec, case: CaseStudy, result: Plan, out_dir: Path, scene=None, width=800, height=600
+) -> list[str]:
+    """Captioned MuJoCo snapshots (case, step, planning time so far) from a camera following the vehicle."""
     from ..models.mujoco_model import MujocoModel
+    from ..models.rendering import Renderer, follow_vehicle, save_snapshot
 
     last = len(result.steps) - 1
     steps = sorted({s for s in SNAPSHOT_STEPS if s <= last} | {last})
-    model = MujocoModel(spec)
+    elapsed = np.cumsum([s.time_s for s in result.steps])
+    model = MujocoModel(spec, scene=scene)
     files = []
-    for s in steps:
-        st = result.steps[s]
-        model.set_state(st.eta, st.q)
-        img = model.render(width, height, camera="wide")
-        files.append(f"case-{case.number}-step-{s:03d}.png")
-        plt.imsave(out_dir / files[-1], img)
+    with Renderer(model.model, follow_vehicle(spec, width, height)) as renderer:
+        for s in steps:
+            st = result.steps[s]
+            model.set_state(st.eta, st.q)
+            caption = f"case {case.number} ({result.method}), step {s}/{last}, t = {elapsed[s]:.2f} s of planning"
+            files.append(f"case-{case.number}-step-{s:03d}.png")
+            save_snapshot(renderer.render(model.data), caption, out_dir / files[-1])
     return files
 
 
@@ -268,15 +318,19 @@ def run_case_study(
         out_dir: output directory (created if missing).
         n_steps: poses on the EE path (the thesis uses 100).
         render: also write the PNG plots and MuJoCo snapshots (steps 0, 20, 40, 60, 80, last).
-        problem: a HoverProblem to reuse (default: a new one for the default spec).
+        problem: a HoverProblem to reuse (default: a new one for ``spec`` in its platform's scene).
         spec: the UVMS (default: ``load_spec()``; ignored when ``problem`` is given).
+
+    The poses are the thesis's (:data:`CASES`) in the default scene and distribution, else derived
+    from the problem's scene and the spec's platform distribution (:func:`cases_for`).
     """
     if n not in CASES:
         raise UserInputError(f"n: expected a case number in {sorted(CASES)}, got {n!r}")
-    case = CASES[n]
     if problem is None:
-        problem = HoverProblem(spec if spec is not None else load_spec(), w=case.w)
+        spec = spec if spec is not None else load_spec()
+        problem = HoverProblem(spec, w=CASES[n].w, scene=platform_of(spec)[0])
     spec = problem.spec
+    case = cases_for(problem.scene, get_distribution(platform_of(spec)[1]))[n]
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     poses = ee_path(case.start_pose, case.goal_pose, n_steps)
@@ -289,6 +343,7 @@ def run_case_study(
         "method": case.method,
         "w": case.w,
         "title": case.title,
+        "scene": None if problem.scene is None else problem.scene.name,
         "start_pose": [float(v) for v in case.start_pose],
         "goal_pose": [float(v) for v in case.goal_pose],
         "steps": [s.to_dict() for s in result.steps],
@@ -296,6 +351,7 @@ def run_case_study(
     }
     data["summary"]["first_pose_multistart_time_s"] = t_first
     if render:
-        data["files"] = {"plots": _plots(spec, case, result, out), "snapshots": _snapshots(spec, case, result, out)}
+        snapshots = _snapshots(spec, case, result, out, scene=problem.scene)
+        data["files"] = {"plots": _plots(spec, case, result, out), "snapshots": snapshots}
     atomic_write(out / f"case-{n}.json", json.dumps(data, indent=1) + "\n")
     return data
