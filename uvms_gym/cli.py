@@ -433,11 +433,11 @@ def _cmd_env_speed(args) -> int:
 
 
 def _cmd_report(args) -> int:
-    from .eval.report import update_readme
+    from .eval.report import report
 
-    with _writing(args.readme):
-        update_readme(args.json, args.readme, plots_dir=args.plots, block=args.block)
-    print(f"updated {args.readme} from {args.json}")
+    with _writing(args.readme or args.out or "the report"):
+        text = report(args.json, out=args.out, readme=args.readme, block=args.block, plots_dir=args.plots)
+    print(text, end="")
     return 0
 
 
@@ -889,12 +889,31 @@ def _add_benchmark_commands(sub) -> None:
     p.add_argument("--json", metavar="OUT", help="also write the numbers as JSON")
     p.set_defaults(func=_cmd_env_speed, outputs={"json": "file"})
 
-    p = sub.add_parser("report", help="regenerate the README's results section from a benchmark JSON")
-    p.add_argument("--json", required=True, help="benchmark results JSON (`uvms-gym benchmark --json`)")
-    p.add_argument("--readme", default="README.md", help="Markdown file whose generated block is replaced")
-    p.add_argument("--plots", help="directory of the plots to link (relative to the README)")
-    p.add_argument("--block", default="results", help="name of the generated block to replace")
-    p.set_defaults(func=_cmd_report, outputs={"readme": "existing"})
+    p = sub.add_parser(
+        "report",
+        help="Markdown tables from a results JSON: printed, written to --out FILE, or put in one named README block",
+    )
+    p.add_argument(
+        "--json",
+        required=True,
+        metavar="RESULTS",
+        help="the JSON of benchmark, benchmark-paths, intervene, valve-sweep, push-test or rl-merge",
+    )
+    p.add_argument("--out", metavar="FILE", help="write the Markdown to FILE (default: print it)")
+    p.add_argument(
+        "--readme", metavar="FILE", help="instead, replace one generated block of this README in place (needs --block)"
+    )
+    p.add_argument(
+        "--block",
+        metavar="NAME",
+        help="the README block to replace: NAME of its '<!-- NAME:begin ... -->' line (e.g. warm, auto, paths)",
+    )
+    p.add_argument(
+        "--plots",
+        metavar="DIR",
+        help="also draw the figures into DIR and link them (DIR relative to the README or --out file's folder)",
+    )
+    p.set_defaults(func=_cmd_report, outputs={"out": "file", "readme": "existing"})
 
 
 def _add_training_commands(sub) -> None:

@@ -84,7 +84,7 @@ def test_report_refuses_a_device_or_fifo_as_the_results_json_at_once(tmp_path):
     os.mkfifo(fifo)
     code = "import sys; from uvms_gym.cli import main; sys.exit(main(sys.argv[1:]))"
     for path in ("/dev/zero", str(fifo)):
-        proc = _capped(code, "report", "--json", path, "--readme", str(readme))
+        proc = _capped(code, "report", "--json", path, "--readme", str(readme), "--block", "results")
         assert proc.returncode == 2, proc.stderr[-2000:]
         assert f"uvms-gym: error: results JSON '{path}': not a regular file" in proc.stderr, proc.stderr[-2000:]
     assert readme.read_text() == README
@@ -101,8 +101,8 @@ def test_a_readme_that_does_not_fit_is_left_whole(tmp_path):
     readme.write_text(README + "padding\n" * 40_000)  # 320 kB: the probe (64 kB) fits, the README does not
     before = readme.read_bytes()
     code = "import sys; from uvms_gym.cli import main; sys.exit(main(sys.argv[1:]))"
-    proc = _capped(code, "report", "--json", str(results), "--readme", str(readme), fsize=200_000)
+    proc = _capped(code, "report", "--json", str(results), "--readme", str(readme), "--block", "results", fsize=200_000)
     assert proc.returncode == 2 and f"uvms-gym: error: cannot write {readme}" in proc.stderr, proc.stderr[-2000:]
     assert readme.read_bytes() == before and sorted(os.listdir(tmp_path)) == ["README.md", "r.json"]
-    assert main(["report", "--json", str(results), "--readme", str(readme)]) == 0  # (the report itself works)
+    assert main(["report", "--json", str(results), "--readme", str(readme), "--block", "results"]) == 0  # (it works)
     assert "cold/ipopt" in readme.read_text().split("<!-- results:end -->")[0]
