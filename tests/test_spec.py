@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import uvms_gym
-from uvms_gym.spec import SpecError, spec_from_dict, spec_hash
+from uvms_gym.spec import SpecError, load_spec, spec_from_dict, spec_hash
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -229,3 +229,10 @@ def test_spec_hash_is_of_the_content(tmp_path):
     default = spec_hash(uvms_gym.load_spec())
     assert len(default) == 64 and default == spec_hash(uvms_gym.load_spec(copy))  # the source is not content
     assert spec_hash(uvms_gym.load_spec(heavier)) != default
+
+
+def test_a_shipped_example_spec_finds_its_urdf_beside_it():
+    """A spec shipped in a subfolder of data/ (data/examples/) resolves its URDF from that folder, by name as by path."""
+    by_name = load_spec("examples/girona500_example_arm4")
+    by_path = load_spec(resources.files("uvms_gym") / "data" / "examples" / "girona500_example_arm4.toml")
+    assert by_name.n_joints == 4 and spec_hash(by_name) == spec_hash(by_path)

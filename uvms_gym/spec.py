@@ -615,7 +615,7 @@ def load_spec(name_or_path: str | Path = DEFAULT_SPEC) -> UVMSSpec:
         if not shipped.is_file():
             raise SpecError(f"no shipped spec named '{name_or_path}' and no such file")
         text, source = shipped.read_text(encoding="utf-8"), f"uvms_gym/data/{name_or_path}.toml"
-        base_dir = Path(str(resources.files("uvms_gym") / "data"))
+        base_dir = Path(str(shipped)).parent  # (a spec under data/examples/ finds its URDF beside it)
     else:
         # a regular file of at most MAX_CONFIG_BYTES: /dev/zero or a FIFO is refused at once
         text, source = read_text(path, MAX_CONFIG_BYTES, "spec file", SpecError), str(path)
