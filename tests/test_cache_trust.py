@@ -130,7 +130,7 @@ def _assert_genuine_run(cache: Path, out, err) -> None:
 
 def _warnings(err: str) -> list[str]:
     """The probe's warnings (logging's last-resort handler prints each as one line on stderr)."""
-    return [ln for ln in err.splitlines() if ln.strip()]
+    return [ln for ln in err.splitlines() if ln.strip() and not ln.startswith("uvms-gym: compiling")]
 
 
 def test_the_cache_is_created_0700_whatever_the_umask(cache):

@@ -415,3 +415,13 @@ def test_an_interrupted_benchmark_leaves_a_valid_partial_json(tmp_path):
     data = json.loads(out.read_text())
     assert data["partial"] is True and 1 <= data["tasks_done"] < 400 and "interrupted" in err
     assert len({r["task"] for r in data["results"]}) == data["tasks_done"] and "cold/ipopt" in data["summary"]
+
+
+def test_demo_exits_non_zero_when_a_check_fails(tmp_path, monkeypatch):
+    """The demo's status is the command's: a failed check is not exit 0."""
+    import uvms_gym.eval.demo as demo
+
+    monkeypatch.setattr(demo, "run_demo", lambda spec, out: 1)
+    assert main(["demo", "--out", str(tmp_path / "d")]) == 1
+    monkeypatch.setattr(demo, "run_demo", lambda spec, out: 0)
+    assert main(["demo", "--out", str(tmp_path / "d")]) == 0

@@ -183,10 +183,10 @@ def _cmd_demo(args) -> int:
     from .eval.demo import run_demo
 
     try:
-        run_demo(load_spec(args.spec), Path(args.out))
+        status = run_demo(load_spec(args.spec), Path(args.out))
     except RuntimeError as exc:  # offscreen rendering unavailable: one line, not a C traceback
         raise CLIError(str(exc)) from None
-    return 0
+    return status  # 1 when a check failed
 
 
 def _print_solution(sol, setup_s: float) -> None:

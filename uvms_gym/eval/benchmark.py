@@ -247,7 +247,10 @@ def run_benchmark(
         "machine": f"{platform.machine()} {os.cpu_count()} cores, {platform.python_implementation()} {platform.python_version()}",
     }
     rows = _collect(
-        run_jobs(_run_chunk, jobs, workers, backend, ray_address),
+        # (the warm-up, a chunk of no tasks, builds each worker's problem before any timed solve)
+        run_jobs(
+            _run_chunk, jobs, workers, backend, ray_address, warmup=(jobs[0][0], [], *jobs[0][2:]) if jobs else None
+        ),
         progress,
         checkpoint,
         checkpoint_every_s,

@@ -15,7 +15,7 @@ from ..optim import HoverProblem
 from ..planning import ee_path, plan
 from ..spec import DEFAULT_SPEC, load_spec
 from ..tasks import get_distribution, sample_tasks
-from .case_studies import CASES, first_solution
+from .case_studies import cases_for, first_solution
 
 __all__ = ["random_paths", "run_path_benchmark"]
 
@@ -99,8 +99,9 @@ def run_path_benchmark(
         problem.policy = WarmStart.load(policy, spec=problem.spec)
     rows = []
     if include_cases:
+        cases = cases_for(problem.scene, get_distribution(distribution))  # the platform's own case paths
         for number in (1, 2):
-            case = CASES[number]
+            case = cases[number]
             poses = ee_path(case.start_pose, case.goal_pose, n=100)
             rows.append({"path": f"case-{number}"} | _compare(problem, poses, case.w, None, with_policy))
             if progress:
