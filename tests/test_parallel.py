@@ -104,3 +104,20 @@ def test_a_warm_up_job_runs_once_in_each_worker_before_its_jobs(tmp_path):
         assert len(warmed) == len(set(warmed)) >= 1  # once per worker
         assert {pid for pid, _ in out} <= set(warmed) and sorted(x for _, x in out) == [x * x for x in range(6)]
     assert list(run_jobs(_square, [2], 1, "process")) == [4]  # no warm-up job: nothing extra runs
+
+
+def _slow_mark(args):
+    import time
+
+    folder, i = args
+    time.sleep(0.2)
+    open(os.path.join(folder, str(i)), "w").close()
+    return i
+
+
+def test_a_run_stopped_early_does_not_run_its_queued_jobs(tmp_path):
+    """Closing the results (Ctrl-C in the caller) cancels the jobs not yet started, instead of running them all."""
+    results = run_jobs(_slow_mark, [(str(tmp_path), i) for i in range(40)], 2, "process")
+    next(results)
+    results.close()  # GeneratorExit in run_jobs, as a KeyboardInterrupt in the consumer's loop would end it
+    assert len(os.listdir(tmp_path)) < 10  # the 2 running (and a few started) finish; the rest never run

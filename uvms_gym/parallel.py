@@ -218,5 +218,9 @@ def run_jobs(
         return
     init = (os.getpid(), token, fn, warmup)
     with ProcessPoolExecutor(max_workers=workers, initializer=_worker_init, initargs=init) as pool:
-        for fut in as_completed([pool.submit(fn, j) for j in jobs]):
-            yield fut.result()
+        try:
+            for fut in as_completed([pool.submit(fn, j) for j in jobs]):
+                yield fut.result()
+        except (KeyboardInterrupt, GeneratorExit):  # stopped early: the queued jobs are not run on exit
+            pool.shutdown(wait=False, cancel_futures=True)
+            raise
