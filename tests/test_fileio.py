@@ -84,3 +84,15 @@ def test_a_missing_or_non_utf8_file_is_one_error_naming_it(tmp_path):
     (tmp_path / "bin").write_bytes(b"\xff\xfe")
     with pytest.raises(UserInputError, match=r"scene '.*bin': not UTF-8 text"):
         read_text(tmp_path / "bin", 10, "scene")
+
+
+def test_a_json_object_or_one_error_naming_the_file(tmp_path):
+    from uvms_gym.errors import UserInputError
+    from uvms_gym.fileio import read_json_object
+
+    good = atomic_write(tmp_path / "ok.json", '{"a": 1}')
+    assert read_json_object(good, 100, "curves JSON") == {"a": 1}
+    for text, problem in [("{", "not valid JSON"), ("[1]", "expected a JSON object, got a list"), ("[" * 100_000, "")]:
+        bad = atomic_write(tmp_path / "bad.json", text)
+        with pytest.raises(UserInputError, match=rf"^curves JSON '.*bad.json': .*{problem}"):
+            read_json_object(bad, 1 << 20, "curves JSON")

@@ -23,7 +23,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 
 from .errors import UserInputError
-from .fileio import MAX_RESULTS_BYTES, atomic_write, read_text
+from .fileio import MAX_RESULTS_BYTES, atomic_write, read_json_object
 from .spec import DEFAULT_SPEC, load_spec
 
 __all__ = ["CLIError", "build_parser", "main"]
@@ -697,12 +697,7 @@ _SUMMARY_FIELDS = {
 
 def _run_summary(path: Path) -> dict:
     """The summary.json of an rl-train output directory, or a one-line error naming the file and field."""
-    try:
-        summary = json.loads(read_text(path, MAX_RESULTS_BYTES, "summary"))
-    except json.JSONDecodeError as exc:
-        raise CLIError(f"summary '{path}': not valid JSON ({exc.msg}, line {exc.lineno})") from None
-    if not isinstance(summary, dict):
-        raise CLIError(f"summary '{path}': expected a JSON object (is this an rl-train output directory?)")
+    summary = read_json_object(path, MAX_RESULTS_BYTES, "summary", CLIError)
     for key, (kind, what) in _SUMMARY_FIELDS.items():
         if not isinstance(summary.get(key), kind):
             raise CLIError(f"summary '{path}': {key}: missing or not {what} (not an rl-train summary?)")

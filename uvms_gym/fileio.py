@@ -28,6 +28,7 @@ __all__ = [
     "MAX_RESULTS_BYTES",
     "read_bytes",
     "read_text",
+    "read_json_object",
     "atomic_write",
     "atomic_open",
 ]
@@ -88,6 +89,25 @@ def read_text(path: str | os.PathLike, limit: int, what: str = "file", error: ty
         return raw.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise error(f"{what} '{os.fspath(path)}': not UTF-8 text (byte {exc.start})") from None
+
+
+def read_json_object(
+    path: str | os.PathLike, limit: int, what: str = "JSON", error: type[Exception] = UserInputError
+) -> dict:
+    """The JSON object in the regular file ``path`` (:func:`read_text`), or ``error`` naming the file:
+    not JSON, nested too deeply to parse, or a JSON value that is not an object."""
+    import json
+
+    text = read_text(path, limit, what, error)
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise error(f"{what} '{os.fspath(path)}': not valid JSON ({exc.msg}, line {exc.lineno})") from None
+    except RecursionError:
+        raise error(f"{what} '{os.fspath(path)}': JSON nested too deeply") from None
+    if not isinstance(value, dict):
+        raise error(f"{what} '{os.fspath(path)}': expected a JSON object, got a {type(value).__name__}")
+    return value
 
 
 def _umask() -> int:

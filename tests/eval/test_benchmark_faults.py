@@ -7,11 +7,10 @@ import resource
 import signal
 import subprocess
 import sys
-import time
 
 import pytest
 
-from tests.proc_helpers import alive, descendants
+from tests.proc_helpers import alive, killed_with_workers
 from uvms_gym.cli import main
 from uvms_gym.tasks import sample_tasks, save_tasks
 
@@ -26,26 +25,9 @@ def test_kill_9_of_a_benchmark_leaves_no_worker(tmp_path):
     # chunks of 2 tasks x 200 random starts: each worker is busy for many seconds when the parent dies
     argv = ["benchmark", "--tasks", str(tasks), "--starts", "multistart", "--multistart-k", "200"]
     argv += ["--workers", "2", "--json", str(out), "--quiet"]
-    proc = subprocess.Popen([sys.executable, "-m", "uvms_gym.cli", *argv], stderr=subprocess.DEVNULL)
-    workers: set[int] = set()
-    try:
-        deadline = time.monotonic() + 60
-        while len(workers) < 2 and time.monotonic() < deadline and proc.poll() is None:
-            workers = descendants(proc.pid)
-            time.sleep(0.1)
-        assert len(workers) >= 2, "the pool did not start"
-        time.sleep(1.5)  # the workers are solving
-        assert proc.poll() is None
-        os.kill(proc.pid, signal.SIGKILL)
-        proc.wait()
-        deadline = time.monotonic() + 5
-        while alive(workers) and time.monotonic() < deadline:
-            time.sleep(0.1)
+    with killed_with_workers(argv) as workers:
         assert not alive(workers), f"workers {sorted(alive(workers))} outlived their parent"
-        assert not out.exists()  # (and no empty results file)
-    finally:
-        for pid in alive(workers):
-            os.kill(pid, signal.SIGKILL)
+    assert not out.exists()  # (and no empty results file)
 
 
 def _capped(code: str, *args, fsize: int | None = None) -> subprocess.CompletedProcess:

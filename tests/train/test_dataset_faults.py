@@ -2,14 +2,11 @@
 followed, and a kill -9 of a dataset run that leaves neither workers nor a lock."""
 
 import os
-import signal
-import subprocess
 import sys
-import time
 
 import pytest
 
-from tests.proc_helpers import alive, descendants
+from tests.proc_helpers import alive, killed_with_workers
 from tests.train.dataset_helpers import read_lines, run_dataset, write_lines
 from uvms_gym.cli import main
 from uvms_gym.train.dataset import merge_datasets, relabel_dataset
@@ -159,25 +156,8 @@ def test_kill_9_of_a_dataset_run_leaves_no_worker_and_no_lock(tmp_path):
         str(out),
         "--quiet",
     ]
-    proc = subprocess.Popen([sys.executable, "-m", "uvms_gym.cli", *argv], stderr=subprocess.PIPE)
-    workers: set[int] = set()
-    try:
-        deadline = time.monotonic() + 60
-        while len(workers) < 2 and time.monotonic() < deadline and proc.poll() is None:
-            workers = descendants(proc.pid)
-            time.sleep(0.1)
-        assert len(workers) >= 2, "the pool did not start"
-        time.sleep(1.5)  # the workers are solving
-        assert proc.poll() is None
-        os.kill(proc.pid, signal.SIGKILL)
-        proc.wait()
-        deadline = time.monotonic() + 5
-        while alive(workers) and time.monotonic() < deadline:
-            time.sleep(0.1)
+    with killed_with_workers(argv) as workers:
         assert not alive(workers), f"workers {sorted(alive(workers))} outlived their parent"
         assert not _lock_holders(out)
         assert out.read_bytes().count(b"\n") == 0  # no chunk had finished: any settings may resume
         assert run_dataset(out, n=1) == 0  # not refused as locked
-    finally:
-        for pid in alive(workers):
-            os.kill(pid, signal.SIGKILL)

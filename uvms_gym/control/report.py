@@ -10,11 +10,10 @@ one command's output, or a bundle that names several (paths relative to the bund
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 from ..errors import UserInputError
-from ..fileio import MAX_RESULTS_BYTES, atomic_open, read_text
+from ..fileio import MAX_RESULTS_BYTES, atomic_open, read_json_object
 
 __all__ = ["kind", "render", "sweep_table", "intervene_table", "push_table", "push_plot"]
 
@@ -146,13 +145,7 @@ def push_plot(outs: list[dict], path: Path) -> None:
 
 def _load_one(path: Path) -> dict:
     """One closed-loop JSON a bundle names, or a UserInputError naming the file."""
-    try:
-        out = json.loads(read_text(path, MAX_RESULTS_BYTES, "closed-loop JSON"))
-    except json.JSONDecodeError as exc:
-        raise UserInputError(f"closed-loop JSON '{path}': not valid JSON ({exc.msg}, line {exc.lineno})") from None
-    if not isinstance(out, dict):
-        raise UserInputError(f"closed-loop JSON '{path}': expected a JSON object, got a {type(out).__name__}")
-    return out
+    return read_json_object(path, MAX_RESULTS_BYTES, "closed-loop JSON")
 
 
 def _load(base: Path, name: str, entry) -> list[dict]:

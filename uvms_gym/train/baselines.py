@@ -12,7 +12,7 @@ import time
 from pathlib import Path
 
 from ..errors import UserInputError
-from ..fileio import MAX_CONFIG_BYTES, MAX_RESULTS_BYTES, atomic_write, read_text
+from ..fileio import MAX_CONFIG_BYTES, MAX_RESULTS_BYTES, atomic_write, read_json_object, read_text
 from ..policies.agent import export_agent
 from ..policies.sb3 import load_sb3_agent
 from .rl import cpu_seconds, evaluate_model, make_env, train
@@ -159,12 +159,7 @@ def baselines(
 
 def _read_curves(path: str | Path) -> dict:
     """A curves JSON written by :func:`baselines`, checked for the fields a merge reads."""
-    try:
-        doc = json.loads(read_text(path, MAX_RESULTS_BYTES, "curves JSON"))
-    except (ValueError, RecursionError) as exc:
-        if isinstance(exc, UserInputError):
-            raise
-        raise UserInputError(f"curves JSON '{path}': not valid JSON ({exc})") from None
+    doc = read_json_object(path, MAX_RESULTS_BYTES, "curves JSON")
     shape = {"runs": list, "conditions": list, "eval": dict, "meta": dict}
     for key, kind in shape.items():
         if not isinstance(doc, dict) or not isinstance(doc.get(key), kind):
