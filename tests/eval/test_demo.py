@@ -42,7 +42,9 @@ def test_a_case_study_of_another_platform_is_planned_in_its_own_scene(tmp_path):
 @pytest.mark.parametrize("name", SHIPPED)
 def test_the_quick_demo_passes_its_checks_on_every_shipped_spec(name, tmp_path, capsys):
     status = demo.run_demo(load_spec(name), tmp_path, n_steps=8, warm_tasks=2, render=False)
-    text = capsys.readouterr().out
+    captured = capsys.readouterr()
+    text = captured.out
+    assert "running case study 1 (8 poses)" in captured.err  # the long stage says what runs
     assert status == 0, text
     scene, distribution = platform_of(load_spec(name))
     assert f"scene {scene!r}, task distribution {distribution!r}" in text

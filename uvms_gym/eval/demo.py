@@ -9,6 +9,7 @@ them for a platform other than the thesis's Girona500 (:func:`~uvms_gym.eval.cas
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -35,7 +36,12 @@ def run_demo(spec: UVMSSpec, out: Path, n_steps: int = 100, warm_tasks: int = 20
         print(f"\nthesis {cases}:")
     else:
         print(f"\n{cases}, the thesis poses scaled to {spec.name}'s panel and clipped to its distribution:")
-    results = {n: run_case_study(n, out / f"case-{n}", n_steps=n_steps, render=render, spec=spec) for n in (1, 4)}
+    results = {}
+    for n in (1, 4):  # (the longest stage: say what runs, on stderr, so a silent minute is not a hang)
+        print(
+            f"  running case study {n} ({n_steps} poses{', plots and snapshots' if render else ''})...", file=sys.stderr
+        )
+        results[n] = run_case_study(n, out / f"case-{n}", n_steps=n_steps, render=render, spec=spec)
     print(_demo_table(results))
     checks = [c for n in (1, 4) for c in results[n]["summary"]["checks"]] + compare_cases(results)
     for line in checks:
