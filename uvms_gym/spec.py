@@ -4,6 +4,24 @@ A spec is a TOML file (see ``uvms_gym/data/girona500_arm5e.toml``). ``load_spec`
 every key and shape and raises :class:`SpecError` naming the offending key, so that a typo
 in a user's file never reaches CasADi, Pinocchio or MuJoCo. Files (the spec, an arm's URDF) are
 read through :mod:`uvms_gym.fileio`: regular files of at most ``MAX_CONFIG_BYTES`` only.
+
+Vehicle matrices: ``[vehicle] inertia`` (about the CG) is 3 principal moments, 6 numbers
+``[ixx, iyy, izz, ixy, ixz, iyz]`` (the layout of ``arm.link_inertia``) or a 3x3 matrix;
+``added_mass``, ``linear_damping`` and ``quadratic_damping`` are 6 numbers (a diagonal) or a 6x6
+matrix, body frame, ``[surge, sway, heave, roll, pitch, yaw]``. The damping wrench on the body
+velocity relative to the water is ``-(D_l nu_r + D_q (|nu_r| * nu_r))`` (Fossen's
+``D_NL(nu_r) = D_q diag(|nu_r|)``). Added mass must be symmetric positive semi-definite.
+
+Vehicle frame: the package's {V} is x fore, y starboard, z down (``frame = "frd"``, the default).
+A spec written in ROS ``base_link``'s convention (x forward, y left, z up) says ``frame = "flu"``
+at the top level; every vehicle-frame quantity is then converted once on load with
+``T = diag(1, -1, -1)``: ``cg``, ``cb``, the hull box (corners converted, min/max re-sorted),
+thruster positions and directions or the TCM's force and moment rows, the inertia ``T I T``, the
+6x6 matrices ``T6 M T6`` (``T6 = blkdiag(T, T)``; diagonals unchanged), ``pitch_limits``
+``[lo, hi] -> [-hi, -lo]`` (roll limits unchanged) and the arm mount (``mount_translation`` -> ``T t``,
+the mount rotation ``R_V0 -> T R_V0``). The arm's own frames (DH rows, link data, a URDF's
+internals, the EE offset in the tip frame) are unchanged. The loaded spec is in frd: it equals,
+hash included, the same spec written in frd by hand.
 """
 
 from __future__ import annotations
@@ -54,7 +72,7 @@ _SCHEMA: dict[str, dict[str, tuple]] = {
         "volume": (),
         "cg": (3,),
         "cb": (3,),
-        "inertia": (3,),
+        "inertia": (3,),  # or (6,) / (3, 3): _ALTERNATIVE_SHAPES
         "hull_min": (3,),
         "hull_max": (3,),
         "roll_limits": (2,),
@@ -93,6 +111,18 @@ _SCHEMA: dict[str, dict[str, tuple]] = {
         "base_volume": (),
     },
 }
+# Entries that take one of several shapes (the first is the schema's); the text is for the message.
+_ALTERNATIVE_SHAPES: dict[tuple[str, str], tuple[tuple[tuple, ...], str]] = {
+    ("vehicle", "inertia"): (((3,), (6,), (3, 3)), "3 numbers, 6 numbers [ixx iyy izz ixy ixz iyz] or a 3x3 matrix"),
+    **{
+        ("vehicle", key): (((6,), (6, 6)), "6 numbers or a 6x6 matrix")
+        for key in ("added_mass", "linear_damping", "quadratic_damping")
+    },
+}
+# The vehicle-frame conventions a spec may be written in: frd is the package's {V}; flu (ROS
+# base_link) maps to it by T = diag(1, -1, -1), a turn by pi about x.
+FRAMES = ("frd", "flu")
+_FLU_TO_FRD = np.array([1.0, -1.0, -1.0])
 # MAX_MAGNITUDE (from .validation): no physical quantity of a UVMS comes near it; larger is a typo.
 # The lightest arm body, as a fraction of the vehicle's mass, and the smallest principal moment of a
 # moving arm body's inertia, as a fraction of the vehicle's inertia scale (vehicle.mass x the
@@ -110,6 +140,7 @@ _OPTIONAL = (
     | {("arm", k) for k in ("base_mass", "base_com", "base_inertia", "base_volume")}
 )
 _TOP_LEVEL = {"name": str, "description": str}
+_TOP_LEVEL_OPTIONAL = {"frame": str}
 
 
 @dataclass(frozen=True)
@@ -118,8 +149,19 @@ class Fluid:
     g: float
 
 
+# A matrix field of Vehicle whose diagonal is a vector field: the vector is what most readers use,
+# the matrix what the dynamics use. spec_hash leaves a diagonal matrix out (the vector holds it).
+def _diagonal_of(vector: str):
+    return field(default=None, metadata={"diagonal_of": vector})
+
+
 @dataclass(frozen=True)
 class Vehicle:
+    """The vehicle, in {V} (x fore, y starboard, z down). ``inertia``, ``added_mass``,
+    ``linear_damping`` and ``quadratic_damping`` are the diagonals of ``inertia_tensor`` (3x3, about
+    the CG), ``added_mass_matrix``, ``linear_damping_matrix`` and ``quadratic_damping_matrix`` (6x6,
+    body frame [surge sway heave roll pitch yaw]); a matrix left ``None`` is the diagonal one."""
+
     mass: float
     volume: float
     cg: np.ndarray
@@ -132,6 +174,27 @@ class Vehicle:
     added_mass: np.ndarray
     linear_damping: np.ndarray
     quadratic_damping: np.ndarray
+    inertia_tensor: np.ndarray = _diagonal_of("inertia")
+    added_mass_matrix: np.ndarray = _diagonal_of("added_mass")
+    linear_damping_matrix: np.ndarray = _diagonal_of("linear_damping")
+    quadratic_damping_matrix: np.ndarray = _diagonal_of("quadratic_damping")
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            vector = f.metadata.get("diagonal_of")
+            if vector is None:
+                continue
+            diag = np.asarray(getattr(self, vector), dtype=float)
+            matrix = getattr(self, f.name)
+            if matrix is None:
+                object.__setattr__(self, f.name, np.diag(diag))
+            elif not np.array_equal(np.diagonal(matrix), diag):  # e.g. dataclasses.replace of the vector alone
+                raise ValueError(f"Vehicle.{f.name}: its diagonal differs from Vehicle.{vector}")
+
+    def is_diagonal(self, name: str) -> bool:
+        """Whether the matrix field ``name`` (e.g. ``"inertia_tensor"``) has no off-diagonal term."""
+        matrix = getattr(self, name)
+        return not np.any(matrix - np.diag(np.diagonal(matrix)))
 
     @property
     def hull_corners(self) -> np.ndarray:
@@ -406,14 +469,19 @@ def _check_top_level(data) -> None:
     """The spec is a table of known sections with a name and a description."""
     if not isinstance(data, dict):
         raise SpecError(f"spec must be a table, got {type(data).__name__}")
+    known = [*_SCHEMA, *_TOP_LEVEL, *_TOP_LEVEL_OPTIONAL]
     for key in data:
-        if key not in _SCHEMA and key not in _TOP_LEVEL:
-            raise SpecError(f"unknown key '{key}' (expected one of {sorted([*_SCHEMA, *_TOP_LEVEL])})")
-    for key, typ in _TOP_LEVEL.items():
+        if key not in known:
+            raise SpecError(f"unknown key '{key}' (expected one of {sorted(known)})")
+    for key, typ in (_TOP_LEVEL | _TOP_LEVEL_OPTIONAL).items():
         if key not in data:
+            if key in _TOP_LEVEL_OPTIONAL:
+                continue
             raise SpecError(f"missing required key '{key}'")
         if not isinstance(data[key], typ):
             raise SpecError(f"{key}: expected a string, got {data[key]!r}")
+    if data.get("frame", "frd") not in FRAMES:
+        raise SpecError(f"frame: expected one of {list(FRAMES)} (the vehicle frame's axes), got {data['frame']!r}")
 
 
 def _read_section(section: str, keys: dict[str, tuple], table: dict) -> dict:
@@ -428,9 +496,23 @@ def _read_section(section: str, keys: dict[str, tuple], table: dict) -> dict:
             if (section, key) in _OPTIONAL:
                 continue
             raise SpecError(f"missing required key '{section}.{key}'")
+        if (section, key) in _ALTERNATIVE_SHAPES:
+            shape = _alternative_shape(section, key, table[key])
         arr = _as_array(section, key, table[key], shape, dims)
         values[key] = float(arr) if shape == () else arr
     return values
+
+
+def _alternative_shape(section: str, key: str, value) -> tuple:
+    """The one of an entry's alternative shapes that ``value`` has (a one-line error otherwise)."""
+    shapes, text = _ALTERNATIVE_SHAPES[(section, key)]
+    try:
+        got = as_numbers(value, f"{section}.{key}").shape
+    except ValueError as exc:
+        raise SpecError(str(exc)) from None
+    if got not in shapes:
+        raise SpecError(f"{section}.{key}: expected {text}, got shape {got}")
+    return got
 
 
 def _read_sections(data: dict, base_dir: str | Path | None) -> tuple[dict, Chain | None, list[str]]:
@@ -452,6 +534,32 @@ def _read_sections(data: dict, base_dir: str | Path | None) -> tuple[dict, Chain
     return values, urdf_chain, urdf_labels
 
 
+_VEHICLE_MATRICES = {
+    "inertia": "inertia_tensor",
+    "added_mass": "added_mass_matrix",
+    "linear_damping": "linear_damping_matrix",
+    "quadratic_damping": "quadratic_damping_matrix",
+}
+
+
+def _vehicle_matrices(ve: dict) -> None:
+    """Each vehicle matrix entry (a diagonal, 6 inertia numbers or a full matrix) as its full matrix
+    (``ve[<matrix name>]``) and its diagonal (``ve[key]``), symmetry checked where physics asks it."""
+    for key, matrix_key in _VEHICLE_MATRICES.items():
+        value = ve[key]
+        if value.ndim == 1 and key == "inertia" and value.shape == (6,):
+            matrix = _inertia6(value)
+        elif value.ndim == 1:
+            matrix = np.diag(value)
+        else:
+            matrix = value
+            if key in ("inertia", "added_mass") and not np.allclose(matrix, matrix.T, rtol=1e-12, atol=0.0):
+                asym = float(np.abs(matrix - matrix.T).max())
+                raise SpecError(f"vehicle.{key}: not symmetric (largest |M - M^T| entry {asym:.3g})")
+            matrix = 0.5 * (matrix + matrix.T) if key in ("inertia", "added_mass") else matrix
+        ve[matrix_key], ve[key] = matrix, np.diagonal(matrix).copy()
+
+
 def _check_fluid_and_vehicle(fl: dict, ve: dict) -> None:
     for key in ("rho", "g"):
         if fl[key] <= 0:
@@ -459,15 +567,50 @@ def _check_fluid_and_vehicle(fl: dict, ve: dict) -> None:
     for key in ("mass", "volume"):
         if ve[key] <= 0:
             raise SpecError(f"vehicle.{key}: must be positive, got {ve[key]}")
-    for key in ("inertia", "added_mass", "linear_damping", "quadratic_damping"):
+    _vehicle_matrices(ve)
+    for key in _VEHICLE_MATRICES:
         if np.any(ve[key] < 0):
-            raise SpecError(f"vehicle.{key}: must be non-negative, got {ve[key].tolist()}")
+            raise SpecError(f"vehicle.{key}: must be non-negative on the diagonal, got {ve[key].tolist()}")
+    added = ve["added_mass_matrix"]
+    smallest = float(np.linalg.eigvalsh(added)[0])
+    if smallest < -1e-9 * max(float(np.abs(added).max()), 1.0):
+        raise SpecError(f"vehicle.added_mass: not positive semi-definite (smallest eigenvalue {smallest:.4g})")
     if np.any(ve["hull_min"] >= ve["hull_max"]):
         raise SpecError("vehicle.hull_min: must be below vehicle.hull_max on every axis")
     for key in ("roll_limits", "pitch_limits"):
         lo, hi = ve[key]
         if not (-math.pi / 2 < lo <= hi < math.pi / 2):
             raise SpecError(f"vehicle.{key}: need -pi/2 < lower <= upper < pi/2, got {ve[key].tolist()}")
+
+
+def _flu_to_frd(ve: dict, th: dict, ar: dict) -> None:
+    """Every vehicle-frame entry of a spec written in x forward / y left / z up, in {V} (frd).
+
+    ``T = diag(1, -1, -1)``: vectors ``T v``, the box re-sorted, matrices ``T M T`` (blockwise for
+    6x6), pitch limits negated and swapped, the mount ``(T t, T R_V0)``. Flips of sign only, so a
+    converted spec equals a hand-converted one to the bit. Called after the checks, which are all
+    invariant under T (the messages then quote the user's own numbers).
+    """
+    t = _FLU_TO_FRD
+    t6 = np.concatenate([t, t])
+    for key in ("cg", "cb"):
+        ve[key] = t * ve[key]
+    lo, hi = t * ve["hull_min"], t * ve["hull_max"]
+    ve["hull_min"], ve["hull_max"] = np.minimum(lo, hi), np.maximum(lo, hi)
+    ve["inertia_tensor"] = t[:, None] * ve["inertia_tensor"] * t[None, :]
+    for key in ("added_mass_matrix", "linear_damping_matrix", "quadratic_damping_matrix"):
+        ve[key] = t6[:, None] * ve[key] * t6[None, :]
+    lo, hi = ve["pitch_limits"]
+    ve["pitch_limits"] = np.array([-hi, -lo])  # a turn about y_left is minus the turn about y_starboard
+    for key in ("positions", "directions"):
+        if key in th:
+            th[key] = th[key] * t[None, :]
+    if "tcm" in th:
+        th["tcm"] = t6[:, None] * th["tcm"]  # [force; moment] rows: both are vehicle-frame vectors
+    ar["mount_translation"] = t * ar["mount_translation"]
+    # T Rz(y) Ry(p) Rx(r) = Rz(-y) Ry(-p) Rx(r + pi): T is the turn by pi about x (roll kept in (-pi, pi])
+    r, p, y = (float(x) for x in ar["mount_rpy"])
+    ar["mount_rpy"] = np.array([r + math.pi if r <= 0 else r - math.pi, -p, -y])
 
 
 def _thrusters(th: dict) -> Thrusters:
@@ -521,6 +664,8 @@ def spec_from_dict(data: dict, source: str = "", base_dir: str | Path | None = N
     values, urdf_chain, urdf_labels = _read_sections(data, base_dir)
     fl, ve, th, ar = (values[s] for s in ("fluid", "vehicle", "thrusters", "arm"))
     _check_fluid_and_vehicle(fl, ve)
+    if data.get("frame", "frd") == "flu":
+        _flu_to_frd(ve, th, ar)
     thrusters = _thrusters(th)
     _check_arm(ar, urdf_chain)
     _check_bodies(ve, ar, urdf_chain, urdf_labels)
@@ -565,7 +710,7 @@ def _check_bodies(ve: dict, ar: dict, urdf_chain: Chain | None, urdf_labels: lis
     """Every inertia a rigid body can have, and arm bodies not vanishingly light or thin against the
     vehicle (:data:`MIN_MASS_RATIO`, :data:`MIN_INERTIA_RATIO`): what MuJoCo would refuse only after
     the models are built, refused here naming the field."""
-    check_inertia(np.diag(ve["inertia"]), "vehicle.inertia", error=SpecError)
+    check_inertia(ve["inertia_tensor"], "vehicle.inertia", error=SpecError)
     m_floor = MIN_MASS_RATIO * ve["mass"]
     i_floor = MIN_INERTIA_RATIO * ve["mass"] * float(np.min(ve["hull_max"] - ve["hull_min"])) ** 2
     m_note = f"{MIN_MASS_RATIO:g} x vehicle.mass"
@@ -628,10 +773,13 @@ def _canonical(value):
     if dataclasses.is_dataclass(value) and not isinstance(value, type):
         # Absent optional entries (None) are left out, so that a spec's hash does not change when the
         # format gains optional keys.
+        # A matrix whose diagonal is a vector field is left out when it is diagonal, for the same reason.
         return {
             f.name: _canonical(getattr(value, f.name))
             for f in dataclasses.fields(value)
-            if f.name != "source" and getattr(value, f.name) is not None
+            if f.name != "source"
+            and getattr(value, f.name) is not None
+            and not ("diagonal_of" in f.metadata and value.is_diagonal(f.name))
         }
     if isinstance(value, np.ndarray):
         return _canonical(value.tolist())

@@ -8,9 +8,11 @@ physics step.
   every arm link (sites ``cb0``, ``cb1``, ...). It goes into ``xfrc_applied`` as a force and a
   torque at each body's CoM: for the links the force row is constant, and a CB off the link's
   CoM adds a pose-dependent torque (:meth:`Hydrodynamics.apply_offset_links`).
-* **Damping** ``-(D_l + D_q |nu_r|) nu_r`` on the vehicle's body-frame velocity relative to the
-  water current, ``nu_r = [R_IV^T (v_I - current); omega]`` (thesis eq. 2.27 with nu_r), acting at
-  the {V} origin (:meth:`Hydrodynamics.vehicle_wrench`).
+* **Damping** ``-(D_l nu_r + D_NL(nu_r) nu_r)``, ``D_NL = D_q diag(|nu_r|)`` (Fossen's form; 6x6
+  ``D_l`` and ``D_q``, per-DOF terms ``-(d_l + d_q |nu_k|) nu_k`` when both are diagonal) on the
+  vehicle's body-frame velocity relative to the water current,
+  ``nu_r = [R_IV^T (v_I - current); omega]`` (thesis eq. 2.27 with nu_r), acting at the {V} origin
+  (:meth:`Hydrodynamics.vehicle_wrench`).
 * **Added mass**: joint armature on the free joint's dofs (:func:`set_added_mass`): exact for an
   isotropic translational part and for the rotational mass-matrix terms; an anisotropic
   translational part is averaged and the rotational gyroscopic term is left out (see there).
@@ -41,6 +43,8 @@ def set_added_mass(model: mujoco.MjModel, spec: UVMSSpec) -> None:
     * Rotational a_4..a_6: armature on the rotational dofs, which are body-frame angular
       velocities, so the mass-matrix term diag(a_4, a_5, a_6) is exact; **left out** is its
       gyroscopic term omega x (diag(a_4, a_5, a_6) omega), which armature does not produce.
+    * Off-diagonal terms of a full 6x6 added mass (``spec.vehicle.added_mass_matrix``) are not yet
+      applied in the dynamics: only its diagonal ``spec.vehicle.added_mass`` is used, as above.
     Statics (the NLP, verification, the static-hold test) do not depend on added mass.
     """
     jid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, "vehicle")
@@ -79,6 +83,9 @@ class Hydrodynamics:
                     self.offset_links.append((body, lever.copy(), rho_g * volume))
         v = spec.vehicle
         self._d_lin_list, self._d_quad_list = v.linear_damping.tolist(), v.quadratic_damping.tolist()
+        # Full matrices only when a coupling term exists: the per-DOF float path stays as it was.
+        diagonal = v.is_diagonal("linear_damping_matrix") and v.is_diagonal("quadratic_damping_matrix")
+        self._d_full = None if diagonal else (v.linear_damping_matrix.copy(), v.quadratic_damping_matrix.copy())
         cg = m.body_ipos[vehicle]
         self._cg_list, self._cg_offset = cg.tolist(), bool(np.abs(cg).max() > 1e-12)
         self._cb_lever = (m.site_pos[buoyant[0][2]] - cg).tolist()  # vehicle CB relative to its CoM, {V}
@@ -112,13 +119,16 @@ class Hydrodynamics:
         vx, vy, vz, wx, wy, wz = qvel
         cx, cy, cz = current
         vx, vy, vz = vx - cx, vy - cy, vz - cz
-        # Body-frame relative velocity nu = [R^T (v - current); w] and damping -(D_l + D_q |nu|) nu.
+        # Body-frame relative velocity nu = [R^T (v - current); w] and damping -(D_l nu + D_q |nu| nu).
         u = r00 * vx + r10 * vy + r20 * vz
         v = r01 * vx + r11 * vy + r21 * vz
         w = r02 * vx + r12 * vy + r22 * vz
-        (l0, l1, l2, l3, l4, l5), (k0, k1, k2, k3, k4, k5) = self._d_lin_list, self._d_quad_list
-        fu, fv, fw = -(l0 + k0 * abs(u)) * u, -(l1 + k1 * abs(v)) * v, -(l2 + k2 * abs(w)) * w
-        tu, tv, tw = -(l3 + k3 * abs(wx)) * wx, -(l4 + k4 * abs(wy)) * wy, -(l5 + k5 * abs(wz)) * wz
+        if self._d_full is None:
+            (l0, l1, l2, l3, l4, l5), (k0, k1, k2, k3, k4, k5) = self._d_lin_list, self._d_quad_list
+            fu, fv, fw = -(l0 + k0 * abs(u)) * u, -(l1 + k1 * abs(v)) * v, -(l2 + k2 * abs(w)) * w
+            tu, tv, tw = -(l3 + k3 * abs(wx)) * wx, -(l4 + k4 * abs(wy)) * wy, -(l5 + k5 * abs(wz)) * wz
+        else:
+            fu, fv, fw, tu, tv, tw = self.coupled_damping([u, v, w, wx, wy, wz])
         fx = r00 * fu + r01 * fv + r02 * fw
         fy = r10 * fu + r11 * fv + r12 * fw
         fz = r20 * fu + r21 * fv + r22 * fw
@@ -139,6 +149,12 @@ class Hydrodynamics:
             my += az * fx - ax * fz
             mz += ax * fy - ay * fx
         return (fx, fy, fz - B, mx, my, mz)
+
+    def coupled_damping(self, nu: list[float]) -> list[float]:
+        """``-(D_l nu + D_q (|nu| * nu))``, the body-frame damping wrench of full 6x6 matrices."""
+        D_l, D_q = self._d_full
+        x = np.asarray(nu, dtype=float)
+        return (-(D_l @ x + D_q @ (np.abs(x) * x))).tolist()
 
     def apply(self, d: mujoco.MjData, vehicle_dof: int, current: list[float]) -> None:
         """Write every body's ``xfrc_applied`` row (buoyancy, vehicle damping) at d's kinematics and velocities.

@@ -328,7 +328,10 @@ def build_mjspec(spec: UVMSSpec, scene: str | Scene | None = "valve_panel") -> m
     vehicle.explicitinertial = True
     vehicle.mass = v.mass
     vehicle.ipos = v.cg.copy()
-    vehicle.inertia = v.inertia.copy()
+    if v.is_diagonal("inertia_tensor"):
+        vehicle.inertia = v.inertia.copy()
+    else:  # products of inertia
+        vehicle.fullinertia = _inertia6(v.inertia_tensor)
     vehicle.add_site(name="cb0", pos=v.cb.copy(), size=[0.03, 0, 0], rgba=_CB_SITE, group=4)
     _add_vehicle_visuals(vehicle, spec)
 

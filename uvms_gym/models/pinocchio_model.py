@@ -70,7 +70,7 @@ class PinocchioModel:
         m.name = spec.name
         m.gravity.linear = np.array([0.0, 0.0, spec.fluid.g])  # NED: gravity along +z
         root = m.addJoint(0, pin.JointModelFreeFlyer(), pin.SE3.Identity(), "vehicle")
-        m.appendBodyToJoint(root, pin.Inertia(veh.mass, veh.cg, np.diag(veh.inertia)), pin.SE3.Identity())
+        m.appendBodyToJoint(root, pin.Inertia(veh.mass, veh.cg, veh.inertia_tensor), pin.SE3.Identity())
         self._cg_frames = [m.addFrame(pin.Frame("cg0", root, _se3(np.eye(3), veh.cg), pin.FrameType.OP_FRAME))]
         self._cb_frames = [m.addFrame(pin.Frame("cb0", root, _se3(np.eye(3), veh.cb), pin.FrameType.OP_FRAME))]
         self._masses = [veh.mass]
