@@ -6,6 +6,8 @@
 * ``uvms_gym/ValveTurn-v1`` (:class:`ValveTurnV1Env`; v0, :class:`ValveTurnEnv`, pays an agent
   for crashing and hides the set-point): MuJoCo dynamics: reach, grasp and turn the panel's
   T-bar valve against a water current (1000 steps per episode, the TimeLimit of the registration).
+* ``uvms_gym/ValveTurn-v2`` (:class:`ValveTurnV2Env`): v1 with the set-point controller's gains
+  from the spec (PID by pole placement, anti-windup), for platforms of any size.
 
 Example::
 
@@ -21,9 +23,15 @@ from typing import Any
 
 import gymnasium
 
-__all__ = ["HoverConfigEnv", "ValveTurnEnv", "ValveTurnV1Env", "register_envs", "ENV_IDS"]
+__all__ = ["HoverConfigEnv", "ValveTurnEnv", "ValveTurnV1Env", "ValveTurnV2Env", "register_envs", "ENV_IDS"]
 
-ENV_IDS = ("uvms_gym/HoverConfig-v0", "uvms_gym/HoverConfig-v1", "uvms_gym/ValveTurn-v0", "uvms_gym/ValveTurn-v1")
+ENV_IDS = (
+    "uvms_gym/HoverConfig-v0",
+    "uvms_gym/HoverConfig-v1",
+    "uvms_gym/ValveTurn-v0",
+    "uvms_gym/ValveTurn-v1",
+    "uvms_gym/ValveTurn-v2",
+)
 
 _REGISTRATIONS: dict[str, dict[str, Any]] = {
     # v0 is kept as it was (the arm may pass through the panel unpenalised) for reproducibility.
@@ -36,6 +44,8 @@ _REGISTRATIONS: dict[str, dict[str, Any]] = {
     "uvms_gym/ValveTurn-v0": {"entry_point": "uvms_gym.envs.valve_turn:ValveTurnEnv", "max_episode_steps": 1000},
     # max_episode_steps is valve_turn_v1.HORIZON (not imported here: registering must not import MuJoCo).
     "uvms_gym/ValveTurn-v1": {"entry_point": "uvms_gym.envs.valve_turn_v1:ValveTurnV1Env", "max_episode_steps": 1000},
+    # v2: v1 with the set-point gains from the spec (PID, anti-windup) and the integral observed.
+    "uvms_gym/ValveTurn-v2": {"entry_point": "uvms_gym.envs.valve_turn_v2:ValveTurnV2Env", "max_episode_steps": 1000},
 }
 
 
@@ -63,4 +73,8 @@ def __getattr__(name: str):
         from .valve_turn_v1 import ValveTurnV1Env
 
         return ValveTurnV1Env
+    if name == "ValveTurnV2Env":
+        from .valve_turn_v2 import ValveTurnV2Env
+
+        return ValveTurnV2Env
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

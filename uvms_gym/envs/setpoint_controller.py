@@ -38,20 +38,24 @@ from ..errors import UserInputError
 from ..validation import wrap_angle
 from ._valve_sim import ValveSim
 
-__all__ = ["SetpointController", "RHO_MAX", "hold_scale", "hold_spectral_radius"]
+__all__ = [
+    "SetpointController",
+    "RHO_MAX",
+    "CONTROLLERS",
+    "hold_scale",
+    "hold_spectral_radius",
+    "saturation_bandwidth",
+    "spec_gains",
+    "wrench_capacity",
+]
 
 
+CONTROLLERS = ("reference", "spec")  # the gains: the Girona500's reference ones, or from the spec (PID)
 RHO_MAX = 0.97  # per-hold contraction a DOF's sampled loop must reach: errors shrink >= 3% per hold
 
 
-def hold_spectral_radius(inertia, damping, hold: float, kp, kd) -> float:
-    """Spectral radius of a sampled PD loop: M v' = -C v + u, u = -Kp q_k - Kd v_k held for T.
-
-    ``inertia`` is M (k x k, or a scalar for one DOF), ``damping`` the diagonal of C, ``kp`` and
-    ``kd`` the diagonal gains. The exact zero-order-hold discretisation (the matrix exponential of
-    the augmented system), so stiff DOFs (a light wrist, I / c << T) and heavy ones are treated
-    alike; < 1 means stable.
-    """
+def _sampled_loop(inertia, damping, hold: float, kp, kd, ki=None) -> np.ndarray:
+    """The one-hold transition matrix of the sampled P(I)D loop (see :func:`hold_spectral_radius`)."""
     M = np.atleast_2d(np.asarray(inertia, float))
     k = M.shape[0]
     m_inv = np.linalg.inv(M)
@@ -61,7 +65,28 @@ def hold_spectral_radius(inertia, damping, hold: float, kp, kd) -> float:
     a[k : 2 * k, 2 * k :] = m_inv
     e = expm(a * hold)
     gain = np.hstack([np.diag(np.atleast_1d(kp)), np.diag(np.atleast_1d(kd))])
-    return float(np.max(np.abs(np.linalg.eigvals(e[: 2 * k, : 2 * k] - e[: 2 * k, 2 * k :] @ gain))))
+    phi = e[: 2 * k, : 2 * k] - e[: 2 * k, 2 * k :] @ gain
+    if ki is None:
+        return phi
+    # z_{k+1} = z_k + T q_k and u_k = ... - Ki z_k: the integrator is part of the loop's state.
+    out = np.zeros((3 * k, 3 * k))
+    out[: 2 * k, : 2 * k] = phi
+    out[: 2 * k, 2 * k :] = -e[: 2 * k, 2 * k :] @ np.diag(np.atleast_1d(np.asarray(ki, float)))
+    out[2 * k :, :k] = hold * np.eye(k)
+    out[2 * k :, 2 * k :] = np.eye(k)
+    return out
+
+
+def hold_spectral_radius(inertia, damping, hold: float, kp, kd, ki=None) -> float:
+    """Spectral radius of a sampled PD (PID with ``ki``) loop: M v' = -C v + u, u = -Kp q_k - Kd v_k
+    (- Ki z_k, z_{k+1} = z_k + T q_k) held for T.
+
+    ``inertia`` is M (k x k, or a scalar for one DOF), ``damping`` the diagonal of C, ``kp``,
+    ``kd`` (and ``ki``) the diagonal gains. The exact zero-order-hold discretisation (the matrix
+    exponential of the augmented system), so stiff DOFs (a light wrist, I / c << T) and heavy ones
+    are treated alike; < 1 means stable.
+    """
+    return float(np.max(np.abs(np.linalg.eigvals(_sampled_loop(inertia, damping, hold, kp, kd, ki)))))
 
 
 def hold_scale(inertia, damping, hold: float, kp, kd) -> float:
@@ -75,6 +100,117 @@ def hold_scale(inertia, damping, hold: float, kp, kd) -> float:
             return float(s)
         radii.append(r)
     return float(grid[int(np.argmin(radii))])
+
+
+def wrench_capacity(tcm: np.ndarray, thrust_lo: np.ndarray, thrust_hi: np.ndarray) -> np.ndarray:
+    """N (surge, sway, heave), N m (roll, pitch, yaw): the largest |tau_i| along each body axis alone
+    that the pseudo-inverse allocation u = S^+ tau keeps within the thrust limits, in either direction.
+
+    0 for an axis the allocation cannot drive (no thruster takes part in it).
+    """
+    alloc = np.linalg.pinv(np.asarray(tcm, float))  # (p, 6)
+    room = np.minimum(np.asarray(thrust_hi, float), -np.asarray(thrust_lo, float))  # the weaker side of each
+    cap = np.zeros(alloc.shape[1])
+    for i in range(alloc.shape[1]):
+        share = np.abs(alloc[:, i])
+        used = share > 1e-12 * max(share.max(), 1e-300)
+        cap[i] = float(np.min(room[used] / share[used])) if used.any() else 0.0
+    return cap
+
+
+def _pole_placement(m, d, omega) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(kp, kd, ki) putting m s^3 + (d + Kd) s^2 + Kp s + Ki at (s + omega)^3 times m_eff.
+
+    m_eff = max(m, d / (3 omega)): where the DOF's own damping already exceeds the triple pole's
+    3 m omega (a light joint), Kd is 0 and the loop is placed with the inertia that damping implies,
+    so the bandwidth stays omega instead of collapsing with m.
+    """
+    with np.errstate(divide="ignore", invalid="ignore"):
+        m_eff = np.where(omega > 0, np.maximum(m, d / (3.0 * np.where(omega > 0, omega, 1.0))), 0.0)
+    return 3.0 * m_eff * omega**2, np.maximum(3.0 * m_eff * omega - d, 0.0) * (omega > 0), m_eff * omega**3
+
+
+def saturation_bandwidth(inertia, damping, capacity, lead) -> np.ndarray:
+    """rad/s per DOF: the largest omega of :func:`spec_gains`'s placement with Kp * lead <= capacity.
+
+    Kp = max(3 m omega^2, d omega) grows with omega, so omega = min(sqrt(cap / (3 m lead)), cap / (d lead)).
+    """
+    m = np.diag(np.atleast_2d(np.asarray(inertia, float))) if np.ndim(inertia) == 2 else np.atleast_1d(inertia)
+    m, d = np.asarray(m, float), np.atleast_1d(np.asarray(damping, float))
+    cap = np.atleast_1d(np.asarray(capacity, float)) / np.broadcast_to(np.asarray(lead, float), m.shape)
+    with np.errstate(divide="ignore"):
+        by_damping = np.where(d > 0, cap / np.where(d > 0, d, 1.0), np.inf)
+    return np.minimum(np.sqrt(cap / (3.0 * m)), by_damping)
+
+
+def _continuous_decay(inertia, damping, kp, kd, ki) -> float:
+    """The slowest decay rate (1/s, > 0 when stable) of the continuous PID loop: -max Re(eig)."""
+    M = np.atleast_2d(np.asarray(inertia, float))
+    k = M.shape[0]
+    m_inv = np.linalg.inv(M)
+    a = np.zeros((3 * k, 3 * k))
+    a[:k, k : 2 * k] = np.eye(k)
+    a[k : 2 * k, :k] = -m_inv * np.atleast_1d(kp)[None, :]
+    a[k : 2 * k, k : 2 * k] = -m_inv * (np.atleast_1d(damping) + np.atleast_1d(kd))[None, :]
+    a[k : 2 * k, 2 * k :] = -m_inv * np.atleast_1d(ki)[None, :]
+    a[2 * k :, :k] = np.eye(k)
+    return float(-np.max(np.linalg.eigvals(a).real))
+
+
+def _hold_ok(inertia, damping, hold, kp, kd, ki, rho_max) -> bool:
+    """The sampled loop contracts by ``rho_max`` per hold, or (a slow loop, where the continuous
+    design itself contracts less per hold) keeps at least half the continuous design's decay rate."""
+    limit = max(rho_max, math.exp(-0.5 * _continuous_decay(inertia, damping, kp, kd, ki) * hold))
+    return hold_spectral_radius(inertia, damping, hold, kp, kd, ki) <= limit
+
+
+def spec_gains(
+    inertia, damping, capacity, lead, hold: float, rho_max: float = RHO_MAX
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """PID gains (kp, kd, ki) per DOF from the platform's own numbers, by pole placement.
+
+    Args:
+        inertia: kg or kg m^2 per DOF: the k x k inertia block (the coupled guard below uses it)
+            or its diagonal (the DOFs alone).
+        damping: N s/m or N m s/rad per DOF, the linear damping d.
+        capacity: N or N m per DOF, the force or torque it can make (:func:`wrench_capacity`,
+            motor limits); 0 leaves a DOF passive (all gains 0).
+        lead: m or rad per DOF, the largest set-point error the controller allows.
+        hold: s, the zero-order hold of the command.
+
+    Each DOF's loop m s^3 + (d + Kd) s^2 + Kp s + Ki gets a triple pole at -omega
+    (:func:`_pole_placement`), with omega the largest bandwidth at which an error of ``lead``
+    does not saturate the DOF (:func:`saturation_bandwidth`: Kp lead <= capacity, so the gains
+    grow with the platform, up as well as down), then lowered in steps of 0.8 until the sampled
+    loop passes the zero-order-hold guard (:func:`hold_spectral_radius` <= ``rho_max``, or half the
+    design's decay rate for a loop slower than that), first per DOF, then for the coupled loop of
+    every DOF with a gain (a common factor) when ``inertia`` is a matrix.
+    """
+    M = np.asarray(inertia, float)
+    m = np.diag(M) if M.ndim == 2 else np.atleast_1d(M)
+    d = np.broadcast_to(np.asarray(damping, float), m.shape).copy()
+    cap = np.broadcast_to(np.asarray(capacity, float), m.shape)
+    if not (math.isfinite(hold) and hold > 0):
+        raise UserInputError(f"hold: expected a positive number of seconds, got {hold!r}")
+    if np.any(m <= 0) or np.any(d < 0) or np.any(cap < 0):
+        raise UserInputError("spec_gains: expected positive inertias, non-negative damping and capacities")
+    omega = np.where(cap > 0, saturation_bandwidth(m, d, cap, lead), 0.0)
+    for i in np.flatnonzero(omega > 0):
+        for _ in range(200):  # 0.8^200: far below any physical bandwidth
+            kp, kd, ki = _pole_placement(m[i], d[i], omega[i])
+            if _hold_ok(m[i], d[i], hold, kp, kd, ki, rho_max):
+                break
+            omega[i] *= 0.8
+    on = np.flatnonzero(omega > 0)
+    if M.ndim == 2 and on.size > 1:
+        block, factor = M[np.ix_(on, on)], 1.0
+        for _ in range(200):
+            kp, kd, ki = _pole_placement(m[on], d[on], factor * omega[on])
+            if _hold_ok(block, d[on], hold, kp, kd, ki, rho_max):
+                break
+            factor *= 0.8
+        omega[on] *= factor
+    return _pole_placement(m, d, omega)
 
 
 class SetpointController:
@@ -103,23 +239,28 @@ class SetpointController:
     KD_VEHICLE = np.array([500.0, 500.0, 500.0, 0.0, 150.0, 150.0])
 
     def __init__(
-        self, sim: ValveSim, step=(0.02, 0.04, 0.08), lead: float = 0.3, yaw_lead: float = 0.5, hold: float = 0.04
+        self,
+        sim: ValveSim,
+        step=(0.02, 0.04, 0.08),
+        lead: float = 0.3,
+        yaw_lead: float = 0.5,
+        hold: float = 0.04,
+        gains: str = "reference",
     ):
         spec = sim.spec
         self.sim = sim
         n, self.p = spec.n_joints, spec.n_thrusters
         self.n = n
+        if gains not in CONTROLLERS:
+            raise UserInputError(f"controller: expected one of {list(CONTROLLERS)}, got {gains!r}")
+        self.gains = gains
         self.lead, self.yaw_lead = float(lead), float(yaw_lead)
         self.q_lo, self.q_hi = spec.arm.joint_lower.copy(), spec.arm.joint_upper.copy()
         self.ctrl_lo, self.ctrl_hi = sim.ctrl_lo.copy(), sim.ctrl_hi.copy()
         self.S_pinv = np.linalg.pinv(spec.thrusters.tcm)
-        # Joint gains: stiff enough to hold, soft enough for the zero-order hold at the env rate.
-        self.kp_q = np.full(n, 40.0)
-        self.kd_q = np.full(n, 4.0)
-        if n >= 2:
-            self.kp_q[-2:], self.kd_q[-2:] = [20.0, 10.0], [0.5, 0.0]
         if not (math.isfinite(hold) and hold > 0):
             raise UserInputError(f"hold: expected a positive number of seconds, got {hold!r}")
+        self.hold = float(hold)
         m = sim.model
         scratch = mujoco.MjData(m)
         scratch.qpos[:] = sim.data.qpos
@@ -128,26 +269,51 @@ class SetpointController:
         mujoco.mj_fullM(m, scratch, M)
         dofs = np.r_[np.arange(sim.dof_vehicle, sim.dof_vehicle + 6), sim.dof_joints]
         inertia, damping = M[np.ix_(dofs, dofs)], m.dof_damping[dofs]
-        kp_v, kd_v = self.KP_VEHICLE.copy(), self.KD_VEHICLE.copy()
         e_roll = np.eye(6)[3]
-        if np.linalg.norm(spec.thrusters.tcm @ (self.S_pinv @ e_roll) - e_roll) < 1e-6:
-            kp_v[3], kd_v[3] = (
-                kp_v[4],
-                kd_v[4],
-            )  # roll actuated (the TCM makes a pure roll moment): held level like pitch
-        kp, kd = np.r_[kp_v, self.kp_q], np.r_[kd_v, self.kd_q]
+        roll_actuated = bool(np.linalg.norm(spec.thrusters.tcm @ (self.S_pinv @ e_roll) - e_roll) < 1e-6)
+        # Per DOF [surge .. yaw, q1 .. qn]: N or N m each can make alone (roll 0 where it is passive).
+        self.capacity = np.r_[
+            wrench_capacity(spec.thrusters.tcm, self.ctrl_lo[: self.p], self.ctrl_hi[: self.p]),
+            np.minimum(self.ctrl_hi[self.p :], -self.ctrl_lo[self.p :]),
+        ]
+        if not roll_actuated:
+            self.capacity[3] = 0.0
+        if gains == "reference":
+            kp, kd = self._reference_gains(inertia, damping, hold, roll_actuated)
+            ki = np.zeros_like(kp)
+        else:
+            self.gain_scale = None  # (the reference gains' hold factors)
+            damping = damping.copy()
+            damping[:6] = spec.vehicle.linear_damping  # the hydrodynamic damping (MuJoCo's dof damping is the joints')
+            leads = np.r_[np.full(3, self.lead), np.full(3 + n, self.yaw_lead)]
+            kp, kd, ki = spec_gains(inertia, damping, self.capacity, leads, hold)
+        self.kp_vehicle, self.kd_vehicle, self.ki_vehicle = kp[:6], kd[:6], ki[:6]
+        self.kp_q, self.kd_q, self.ki_q = kp[6:], kd[6:], ki[6:]
+        self.step_size = np.concatenate([np.full(3, step[0]), [step[1]], np.full(n, step[2])])
+        self.setpoint = np.zeros(4 + n)
+        # The integral action, N / N m per DOF (translation in {I}, so a heading change keeps a
+        # current's force where it is; rotations and joints as commanded); zero with reference gains.
+        self.integral = np.zeros(6 + n)
+        self._ki_hold = ki * hold
+        self._err_buf, self._vel_buf, self._ctrl_buf = np.zeros(6), np.zeros(6), np.zeros(self.p + n)
+
+    def _reference_gains(self, inertia, damping, hold: float, roll_actuated: bool) -> tuple[np.ndarray, np.ndarray]:
+        """The Girona500-tuned gains, scaled down per DOF by :func:`hold_scale` (``gain_scale``)."""
+        n = self.n
+        kp_q, kd_q = np.full(n, 40.0), np.full(n, 4.0)
+        if n >= 2:
+            kp_q[-2:], kd_q[-2:] = [20.0, 10.0], [0.5, 0.0]
+        kp_v, kd_v = self.KP_VEHICLE.copy(), self.KD_VEHICLE.copy()
+        if roll_actuated:  # the TCM makes a pure roll moment: held level like pitch
+            kp_v[3], kd_v[3] = kp_v[4], kd_v[4]
+        kp, kd = np.r_[kp_v, kp_q], np.r_[kd_v, kd_q]
         # Each DOF alone, then the coupled loop of all DOFs with a gain (the arm's inertia couples
         # its joints and the vehicle): a common factor until the whole sampled loop contracts too.
-        scale = np.array([hold_scale(inertia[i, i], damping[i], hold, kp[i], kd[i]) for i in range(len(dofs))])
+        scale = np.array([hold_scale(inertia[i, i], damping[i], hold, kp[i], kd[i]) for i in range(kp.size)])
         on = np.flatnonzero((kp > 0) | (kd > 0))
         scale *= hold_scale(inertia[np.ix_(on, on)], damping[on], hold, (kp * scale)[on], (kd * scale)[on])
         self.gain_scale = scale  # per DOF [surge .. yaw, q1 .. qn]: 1 where the reference gains are kept
-        kp, kd = kp * scale, kd * scale
-        self.kp_vehicle, self.kd_vehicle = kp[:6], kd[:6]
-        self.kp_q, self.kd_q = kp[6:], kd[6:]
-        self.step_size = np.concatenate([np.full(3, step[0]), [step[1]], np.full(n, step[2])])
-        self.setpoint = np.zeros(4 + n)
-        self._err_buf, self._vel_buf, self._ctrl_buf = np.zeros(6), np.zeros(6), np.zeros(self.p + n)
+        return kp * scale, kd * scale
 
     @property
     def size(self) -> int:
@@ -155,8 +321,15 @@ class SetpointController:
         return 4 + self.n
 
     def reset(self, eta: np.ndarray, q: np.ndarray) -> None:
-        """Set-point at the configuration (eta, q): the vehicle holds where it is."""
+        """Set-point at the configuration (eta, q): the vehicle holds where it is; the integral at 0."""
         self.setpoint = np.concatenate([eta[:3], [eta[5]], q])
+        self.integral = np.zeros(6 + self.n)
+
+    def integral_body(self) -> np.ndarray:
+        """The integral action per DOF as commanded: [surge, sway, heave] ({V}, N), [roll, pitch, yaw]
+        (N m), joints (N m); within +-``capacity`` (the anti-windup clamp)."""
+        R = self.sim.data.xmat[self.sim.body_vehicle].reshape(3, 3)
+        return np.r_[self.integral[:3] @ R, self.integral[3:]]
 
     def offset(self) -> list[float]:
         """Set-point minus the current configuration: [dx, dy, dz] ({I}, m), wrapped dyaw (rad), dq (rad).
@@ -219,6 +392,27 @@ class SetpointController:
         vel[3:] = d.qvel[vd + 3 : vd + 6]
         tau_v = g[:6] + self.kp_vehicle * err - self.kd_vehicle * vel
         ctrl = self._ctrl_buf
-        ctrl[: self.p] = self.S_pinv @ tau_v
-        ctrl[self.p :] = g[6:] + self.kp_q * (sq - d.qpos[sim.qpos_joints]) - self.kd_q * d.qvel[sim.dof_joints]
+        err_q = sq - d.qpos[sim.qpos_joints]
+        if self.gains == "reference":
+            ctrl[: self.p] = self.S_pinv @ tau_v
+            ctrl[self.p :] = g[6:] + self.kp_q * err_q - self.kd_q * d.qvel[sim.dof_joints]
+            return ctrl.clip(self.ctrl_lo, self.ctrl_hi)
+        body = np.r_[self.integral[:3] @ R, self.integral[3:]]
+        ctrl[: self.p] = self.S_pinv @ (tau_v + body[:6])
+        ctrl[self.p :] = g[6:] + self.kp_q * err_q - self.kd_q * d.qvel[sim.dof_joints] + body[6:]
+        self._integrate(body, np.r_[err, err_q], ctrl, R)
         return ctrl.clip(self.ctrl_lo, self.ctrl_hi)
+
+    def _integrate(self, body: np.ndarray, err: np.ndarray, ctrl: np.ndarray, R: np.ndarray) -> None:
+        """Conditional integration with a clamp (anti-windup): a DOF integrates its error only while
+        no actuator it drives is saturated in the direction the increment would push it, and its
+        integral stays within +-``capacity``."""
+        delta = self._ki_hold * err
+        hi, lo = ctrl > self.ctrl_hi, ctrl < self.ctrl_lo
+        push = self.S_pinv * delta[None, :6]  # thruster j's share of DOF i's increment
+        p = self.p
+        blocked_v = (((push > 0) & hi[:p, None]) | ((push < 0) & lo[:p, None])).any(axis=0)
+        dq = delta[6:]
+        blocked_q = ((dq > 0) & hi[p:]) | ((dq < 0) & lo[p:])
+        body = (body + np.where(np.r_[blocked_v, blocked_q], 0.0, delta)).clip(-self.capacity, self.capacity)
+        self.integral = np.r_[R @ body[:3], body[3:]]

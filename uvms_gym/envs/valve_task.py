@@ -8,7 +8,8 @@ The physics is :class:`~uvms_gym.envs._valve_sim.ValveSim`; the set-point contro
 
 * :class:`ValveTask`: ValveTurn-v0 (per-step distance cost, failure penalty 10);
 * :class:`ValveTaskV1`: ValveTurn-v1 (potential-based shaping in which every failure returns
-  less than any full-horizon episode, the set-point offset in the observation, ``is_success``).
+  less than any full-horizon episode, the set-point offset in the observation, ``is_success``);
+* :class:`ValveTaskV2`: ValveTurn-v2 (v1 plus the set-point controller's integral action observed).
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from .setpoint_controller import SetpointController
 __all__ = [
     "ValveTask",
     "ValveTaskV1",
+    "ValveTaskV2",
     "StepEvents",
     "OPTION_KEYS",
     "MAX_CURRENT",
@@ -434,3 +436,23 @@ class ValveTaskV1(ValveTask):
             vals += self.setpoint_values(controller)
         vals += self.current_values(sim)
         return np.array([-1.0 if v < -1.0 else (1.0 if v > 1.0 else v) for v in vals], dtype=np.float32)
+
+
+class ValveTaskV2(ValveTaskV1):
+    """ValveTurn-v2's task: v1's, with the set-point controller's integral action observed.
+
+    In set-point mode the observation gets ``setpoint_integral`` (6 + n entries after v1's set-point
+    offsets): :meth:`SetpointController.integral_body` divided by each DOF's ``capacity`` (so within
+    [-1, 1] by the anti-windup clamp; 0 for a passive DOF), the rest of the controller's state.
+    """
+
+    version = 2
+
+    def setpoint_fields(self) -> list[tuple[str, int]]:
+        fields = super().setpoint_fields()
+        return fields + ([("setpoint_integral", 6 + self.n)] if fields else [])
+
+    def setpoint_values(self, controller: SetpointController) -> list[float]:
+        cap = controller.capacity
+        scaled = np.divide(controller.integral_body(), cap, out=np.zeros_like(cap), where=cap > 0)
+        return super().setpoint_values(controller) + scaled.tolist()

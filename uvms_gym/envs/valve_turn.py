@@ -22,11 +22,11 @@ from gymnasium import spaces
 from ..errors import UserInputError
 from ..models.rendering import CameraConfig, Renderer
 from ..scene import VALVE_PANEL, Scene, get_scene
-from ..spec import DEFAULT_SPEC, UVMSSpec, load_spec
+from ..spec import DEFAULT_SPEC, UVMSSpec, load_spec, spec_hash
 from ..validation import check_scalar, check_vector
 from ._valve_sim import ValveSim
 from .options import EnvOptions, option, signature, with_arguments
-from .setpoint_controller import SetpointController
+from .setpoint_controller import CONTROLLERS, SetpointController
 from .valve_task import MAX_CURRENT, MAX_CURRENT_SIGMA, MAX_TARGET_ANGLE, StepEvents, ValveTask
 
 __all__ = [
@@ -35,6 +35,7 @@ __all__ = [
     "V0_DEFAULTS",
     "WEIGHT_NAMES",
     "DEFAULT_START",
+    "RECORDED_STARTS",
     "StartConfigurationError",
     "MAX_WORKSPACE",
     "MAX_WEIGHT",
@@ -59,6 +60,20 @@ DEFAULT_START = {
         np.array([-1.24769192, 0.30696181, -0.16625466, 0.0, 0.0, -0.42166744]),
         np.array([0.42166744, 0.84079633, 0.73, 0.0]),
     )
+}
+
+# Recorded nominal-start optima of shipped specs in shipped scenes, keyed by (spec_hash, scene name)
+# and used only where the scene is the shipped one of that name: the start stays bit-identical
+# whatever the solver's numerics (the envs' golden rollouts depend on it).
+RECORDED_STARTS = {
+    ("fb197c6566a9c63402984f6040eeeb41b57265684ef5f9d7f0df120aaba8f654", "bluerov2_heavy_alpha5"): (
+        np.array([-0.5602430935777811, -1.4510236383772726e-13, -0.052005077524503486, 0.0, 0.0, 0.0]),
+        np.array([3.141592653592817, 2.819879576064755, 2.8198795760647553, 2.0943951023962186]),
+    ),
+    ("fb197c6566a9c63402984f6040eeeb41b57265684ef5f9d7f0df120aaba8f654", "valve_panel"): (
+        np.array([-0.5602323956576222, -1.4510236547566576e-13, -0.051806182159733385, 0.0, 0.0, 0.0]),
+        np.array([3.1415926535928045, 2.8185579048099494, 2.81855790480995, 2.094395102396206]),
+    ),
 }
 
 WEIGHT_NAMES = (
@@ -120,6 +135,23 @@ class ValveTurnOptions(EnvOptions):
     width: int = option(640, "image width, pixels")
     height: int = option(480, "image height, pixels")
     camera: str = option("overview", 'MuJoCo camera (``"overview"``, ``"side"``, ``"wide"``)')
+    controller: str = option(
+        "reference",
+        '``"reference"`` (the Girona500-tuned PD gains, scaled down for the zero-order hold) or ``"spec"`` '
+        "(PID gains placed from the spec's inertia, damping and thrust/torque limits, with anti-windup); "
+        "set-point mode only",
+    )
+    start: tuple | None = option(
+        None,
+        "``(eta, q)``: the start configuration (6-vector, m and rad; n joint angles within their limits) "
+        "instead of the one found from the spec and scene (see Starting State)",
+    )
+    policy: Any = option(
+        None,
+        "a warm-start policy (a path of a ``train`` output's ``warm_start``, or a loaded "
+        ":class:`~uvms_gym.policies.warm_start.WarmStart`) that seeds the start configuration's search "
+        "(default: the policy shipped for the spec, if any)",
+    )
 
     @property
     def weights(self) -> dict[str, float]:
@@ -136,21 +168,70 @@ def _display_available() -> bool:
     return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
 
 
-def _start_configuration(spec: UVMSSpec, sim: ValveSim, handle: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """A level hovering configuration with the EE at the handle, pointing into the panel (+x)."""
+def _check_start(start, spec: UVMSSpec) -> tuple[np.ndarray, np.ndarray]:
+    """The ``start`` argument: (eta, q) with a 6-vector eta and n joint angles within their limits."""
+    if not isinstance(start, (tuple, list)) or len(start) != 2:
+        raise UserInputError(f"start: expected (eta, q), a 6-vector and {spec.n_joints} joint angles, got {start!r}")
+    eta = check_vector(start[0], 6, "start[0] (eta)")
+    q = check_vector(start[1], spec.n_joints, "start[1] (q)")
+    lo, hi = spec.arm.joint_lower, spec.arm.joint_upper
+    bad = np.flatnonzero((q < lo) | (q > hi))
+    if bad.size:
+        i = int(bad[0])
+        raise UserInputError(
+            f"start[1] (q): joint {i + 1} at {q[i]:g} rad is outside its limits [{lo[i]:g}, {hi[i]:g}] rad"
+        )
+    return eta, q
+
+
+def _start_policy(spec: UVMSSpec, policy):
+    """The warm-start policy that seeds the start search: ``policy`` (a path is loaded for ``spec``),
+    else the one shipped for ``spec``, else None."""
+    from ..policies.card import PolicyLoadError
+    from ..policies.warm_start import WarmStart, policy_for_spec
+
+    if policy is not None:
+        return WarmStart.load(policy, spec=spec) if isinstance(policy, (str, os.PathLike)) else policy
+    try:
+        return WarmStart.load(policy_for_spec(spec), spec=spec)
+    except PolicyLoadError:
+        return None
+
+
+def _start_configuration(
+    spec: UVMSSpec, sim: ValveSim, handle: np.ndarray, start=None, policy=None
+) -> tuple[np.ndarray, np.ndarray]:
+    """A level hovering configuration with the EE at the handle, pointing into the panel (+x).
+
+    In order: ``start`` (validated); the recorded default start (still valid for the spec) or a
+    recorded optimum (:data:`RECORDED_STARTS`); the optimum from the nominal start; the optimum found by
+    :func:`~uvms_gym.optim.multistart.find_configuration` (the policy's start, a geometric cold
+    start, then seeded random ones). Nothing found: :class:`StartConfigurationError`.
+    """
+    if start is not None:
+        return _check_start(start, spec)
     if spec.name in DEFAULT_START and sim.scene == VALVE_PANEL:
         eta, q = DEFAULT_START[spec.name]
         p, R = sim.fk(eta, q)
         if np.linalg.norm(p - handle) < 1e-3 and R[0, 0] > 0.999:  # still valid for this (possibly edited) spec
             return eta.copy(), q.copy()
+    recorded = RECORDED_STARTS.get((spec_hash(spec), sim.scene.name))
+    if recorded is not None and sim.scene == get_scene(sim.scene.name):
+        return recorded[0].copy(), recorded[1].copy()
     from ..optim.problem import HoverProblem  # only for other specs
 
-    sol = HoverProblem(spec, scene=sim.scene).solve(np.concatenate([handle, np.zeros(3)]), w=0.9)
+    problem = HoverProblem(spec, scene=sim.scene)
+    pose = np.concatenate([handle, np.zeros(3)])
+    sol = problem.solve(pose, w=0.9)
+    if not sol.success:
+        from ..optim.multistart import find_configuration
+
+        sol = find_configuration(problem, pose, policy=_start_policy(spec, policy), k=8, seed=0)
     if not sol.success:
         raise StartConfigurationError(
-            f"spec '{spec.name}': no hovering configuration with the EE at the valve of scene '{sim.scene.name}' "
+            f"spec '{spec.name}', scene '{sim.scene.name}': no hovering configuration with the EE at the valve "
             f"({sol.message}); check that the vehicle can hover there (thrust limits against its net buoyancy, "
-            "the arm's reach past the hull to the panel)"
+            "the arm's reach past the hull to the panel) or pass start=(eta, q)"
         )
     return sol.eta.copy(), sol.q.copy()
 
@@ -388,7 +469,7 @@ class ValveTurnEnv(gym.Env):
         self.dt = float(sim.model.opt.timestep) * self.frame_skip
         self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.dt))}
         handle = sim.data.xpos[sim.body_valve].copy()
-        start = _start_configuration(self.spec_uvms, sim, handle)
+        start = _start_configuration(self.spec_uvms, sim, handle, o.start, o.policy)
         self.task = self._task_cls(
             sim,
             start,
@@ -405,7 +486,9 @@ class ValveTurnEnv(gym.Env):
             control=control,
         )
         sim.set_state(*start)  # the controller's gain bounds use the inertia at the start configuration
-        self.controller = SetpointController(sim, check_vector(o.setpoint_step, 3, "setpoint_step"), hold=self.dt)
+        self.controller = SetpointController(
+            sim, check_vector(o.setpoint_step, 3, "setpoint_step"), hold=self.dt, gains=o.controller
+        )
 
         nu = self.p + self.n
         self.action_space = spaces.Box(
@@ -424,6 +507,8 @@ class ValveTurnEnv(gym.Env):
         """Refuse bad arguments (UserInputError naming the argument) before anything is built."""
         if o.control not in ("torque", "setpoint"):
             raise UserInputError(f"control: expected 'torque' or 'setpoint', got {o.control!r}")
+        if o.controller not in CONTROLLERS:
+            raise UserInputError(f"controller: expected one of {list(CONTROLLERS)}, got {o.controller!r}")
         _check_render_mode(o.render_mode)
         frame_skip = o.frame_skip
         if isinstance(frame_skip, bool) or not isinstance(frame_skip, (int, np.integer)) or frame_skip < 1:
