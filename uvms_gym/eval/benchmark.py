@@ -3,17 +3,25 @@
 Every task is solved from every start with every solver, interleaved task by task, so that
 machine drift hits all starts alike. Times are wall-clock per solve and include whatever the
 start needs (a multistart's time is the sum of its solves). With ``repeat`` > 1 each single
-solve (not a multistart) is run that many times and its time is the fastest run, as ``timeit``
+solve (not a multistart or a fallback) is run that many times and its time is the fastest run, as ``timeit``
 reports: the solves are deterministic (the row says ``repeat_consistent``: every run gave the
 same status, iterations and objective), so the spread is the machine's, not the method's. A
 solve that raises is recorded as status ``error`` and the run goes on.
+
+Starts: ``cold`` (the plain cold start of :meth:`HoverProblem.solve`, one solve), ``policy`` and
+``nearest`` (the learned starts), ``multistart`` (the best of ``multistart_k`` random starts), and
+``fallback``: :func:`~uvms_gym.optim.multistart.find_configuration` without a policy, what the
+commands use to find a start configuration (the geometric cold start, then the first of
+``multistart_k`` seeded random starts that solves). A fallback row's ``route`` is the start that
+produced it ("cold" or "multistart"; with solver ``auto`` its path is in the message), so the
+summary's ``routes`` give the fallback's share and cost.
 
 Output schema (``run_benchmark`` and ``uvms-gym benchmark --json OUT``)::
 
     {"results": [{"task": int, "start": str, "solver": str, "success": bool, "status": str,
                   "iterations": int, "solve_time_s": float, "objective": float,
                   "max_violation": float | null, "eta": [6], "q": [n], "lam": [2],
-                  "message": str}, ...],
+                  "message": str, "proven_infeasible": bool, "route": str}, ...],
      "summary": {"<start>/<solver>": {"n": int, "success_rate": float,
                  "solvable_success_rate": float | null, "median_iterations": float, "p90_iterations": float,
                  "median_time_s": float, "p90_time_s": float,
@@ -56,7 +64,7 @@ import numpy as np
 from ..errors import UserInputError
 from ..optim import HoverProblem
 from ..optim.auto import route
-from ..optim.multistart import best_of
+from ..optim.multistart import best_of, find_configuration
 from ..optim.solvers import SOLVERS
 from ..parallel import chunked, run_jobs
 from ..spec import DEFAULT_SPEC, UVMSSpec, load_spec, spec_hash
@@ -64,7 +72,7 @@ from ..tasks import Task
 
 __all__ = ["STARTS", "run_benchmark", "summarize"]
 
-STARTS = ("cold", "policy", "nearest", "multistart")
+STARTS = ("cold", "policy", "nearest", "multistart", "fallback")
 
 _PROBLEMS: dict = {}
 
@@ -84,6 +92,9 @@ def _problem(spec: UVMSSpec, solver_kwargs: tuple, providers: dict | None = None
 
 def _row(index: int, start: str, solver: str, sol, elapsed: float) -> dict:
     d = sol.to_dict()
+    # solver "auto": the path that produced the row ("interior", "ipopt", ...); "fallback": the start
+    # that did (find_configuration's "cold" or "multistart", auto's path then in the message)
+    path = sol.route if start == "fallback" else route(sol)
     return {
         "task": index,
         "start": start,
@@ -99,7 +110,7 @@ def _row(index: int, start: str, solver: str, sol, elapsed: float) -> dict:
         "lam": d["lam"],
         "message": d["message"],
         "proven_infeasible": d["proven_infeasible"],
-        "route": route(sol),  # solver "auto": the path that produced the row ("interior", "ipopt", ...)
+        "route": path,
     }
 
 
@@ -112,6 +123,9 @@ def _solve_one(problem: HoverProblem, task: Task, start: str, solver: str, k: in
         best, sols = best_of(problem, task.pose, [problem.random_start(task.pose, rng) for _ in range(k)], **kwargs)
         best.iterations = sum(s.iterations for s in sols)  # a multistart costs all its solves
         return best, k
+    if start == "fallback":  # the geometric cold start, then up to k seeded random starts (no policy)
+        kwargs.pop("w")
+        return find_configuration(problem, task.pose, w=task.w, k=k, seed=(seed, index), **kwargs), 1
     raise UserInputError(f"start: expected one of {STARTS}, got {start!r}")
 
 
@@ -131,7 +145,7 @@ def _run_chunk(args) -> list[dict]:
                 try:
                     sol, _ = _solve_one(problem, task, start, solver, k, seed, index)
                     elapsed, same = time.perf_counter() - t0, True
-                    for _ in range(repeat - 1 if start != "multistart" else 0):
+                    for _ in range(repeat - 1 if start not in ("multistart", "fallback") else 0):
                         t0 = time.perf_counter()
                         again, _ = _solve_one(problem, task, start, solver, k, seed, index)
                         elapsed = min(elapsed, time.perf_counter() - t0)

@@ -14,19 +14,22 @@ on the first lookup of one of its names) so that they work whatever was imported
 from __future__ import annotations
 
 import importlib
+import itertools
 import math
+import weakref
 from collections.abc import Callable
 from typing import Any, Protocol
 
 import numpy as np
 
 from ..errors import UserInputError
-from ..geometry import rot_z, rpy_to_matrix
+from ..geometry import link_points, rot_z, rpy_to_matrix
 from ..models.pinocchio_model import PinocchioModel
 from ..spec import UVMSSpec
 from ..statics import LevelState, LevelStatics, WrenchLP, WrenchResult, wrench_map
 from ..tasks import DEFAULT_BOUNDS, Task
-from ..validation import as_numbers, check_scalar, check_vector, wrap_angle
+from ..validation import as_numbers, check_axis, check_scalar, check_vector, wrap_angle
+from .reach import hull_reach_bound
 
 __all__ = [
     "START_SLACK",
@@ -35,7 +38,12 @@ __all__ = [
     "ConfigurationDecoder",
     "StartProvider",
     "pack",
+    "Clearance",
     "cold_start",
+    "geometric_start",
+    "nominal_start",
+    "orientation_yaw",
+    "postures",
     "random_start",
     "register_start",
     "start_names",
@@ -67,25 +75,166 @@ def pack(problem, eta, q, lam=None, thrust=None) -> np.ndarray:
     return x
 
 
-def cold_start(problem) -> np.ndarray:
-    """The documented fixed nominal guess: eta = 0, q at mid-range, lam = 0, u = 0.
-
-    Deliberately task-independent: informed starts belong to the warm-start machinery.
-    """
-    arm = problem.spec.arm
-    return pack(problem, np.zeros(6), 0.5 * (arm.joint_lower + arm.joint_upper))
-
-
-def random_start(problem, pose, rng: np.random.Generator) -> np.ndarray:
+def random_start(problem, pose, rng: np.random.Generator, *, clear: bool = False) -> np.ndarray:
     """A random start: q uniform in its limits, vehicle yaw within 90 deg of the EE's, the level
-    vehicle placed so that the EE is at the pose (the multistart reference's sampler)."""
+    vehicle placed so that the EE is at the pose (the multistart reference's sampler).
+
+    ``clear``: a hull through the panel or the seabed is moved back and up until it clears
+    (:meth:`Clearance.repair`; the same draws, so the same starts on a given seed otherwise).
+    """
     pose = check_vector(pose, 6, "pose")
     q = rng.uniform(problem.spec.arm.joint_lower, problem.spec.arm.joint_upper)
     yaw = pose[5] + rng.uniform(-np.pi / 2, np.pi / 2)
     eta = np.array([0.0, 0.0, 0.0, 0.0, 0.0, yaw])
     p_E, _ = problem.numeric.fk(eta, q)  # EE position relative to the vehicle origin, in {I}
     eta[:3] = pose[:3] - p_E
+    if clear:
+        eta = _clearance(problem).repair(eta)
     return pack(problem, eta, q)
+
+
+# ------------------------------------------------------------------------------- the geometric start
+def nominal_start(problem) -> np.ndarray:
+    """The documented fixed nominal guess: eta = 0, q at mid-range, lam = 0, u = 0 (task-independent)."""
+    arm = problem.spec.arm
+    return pack(problem, np.zeros(6), 0.5 * (arm.joint_lower + arm.joint_upper))
+
+
+def cold_start(problem, pose=None, *, w=None, force_axis=None, moment_axis=None) -> np.ndarray:
+    """The cold start: :func:`nominal_start` without a pose; with one, :func:`geometric_start`.
+
+    ``w``, ``force_axis``, ``moment_axis``: the task's (default: the problem's), for lam and the thrusts.
+    """
+    if pose is None:
+        return nominal_start(problem)
+    return geometric_start(problem, pose, w=w, force_axis=force_axis, moment_axis=moment_axis)
+
+
+def postures(spec: UVMSSpec, max_moved: int = 2):
+    """The deterministic arm postures the geometric start tries, in order: mid-range first, then each
+    joint (then each pair of joints) moved to a quarter of its range from either limit.
+
+    Ordered by their nearness to the joint limits (every moved joint keeps a quarter of its range),
+    then by how many joints moved: the first posture that clears the scene is the one nearest mid-range.
+    """
+    lo, hi = spec.arm.joint_lower, spec.arm.joint_upper
+    n = lo.size
+    for k in range(min(max_moved, n) + 1):
+        for joints in itertools.combinations(range(n), k):
+            for signs in itertools.product((-1.0, 1.0), repeat=k):
+                f = np.full(n, 0.5)
+                f[list(joints)] += 0.25 * np.array(signs)
+                yield lo + f * (hi - lo)
+
+
+def orientation_yaw(R_V: np.ndarray, R_d: np.ndarray, fallback: float) -> float:
+    """The vehicle yaw psi that brings the EE orientation R_V (in a level {V}) closest to R_d:
+    argmax trace(R_d^T Rz(psi) R_V) = atan2(M01 - M10, M00 + M11) with M = R_V R_d^T (``fallback``
+    where every yaw is as close, i.e. the EE's heading is undefined)."""
+    M = R_V @ R_d.T
+    s, c = M[0, 1] - M[1, 0], M[0, 0] + M[1, 1]
+    return float(math.atan2(s, c)) if math.hypot(s, c) > 1e-9 else float(fallback)
+
+
+class Clearance:
+    """The scene's geometric rows of the NLP at a level vehicle, evaluated in numpy: the hull behind
+    the panel plane by its clearance, above the seabed by its clearance (the NLP's bound, valid for
+    the attitude freedom of the problem), the arm's points outside the hull box and on the UVMS side
+    of the panel. Amounts are metres by which a row is violated (0: clear)."""
+
+    def __init__(self, problem):
+        spec, sc = problem.spec, problem.scene
+        self.spec, self.scene = spec, sc
+        self.corners = spec.vehicle.hull_corners
+        self.depth = hull_reach_bound(spec, problem.fix_roll_pitch)  # (the NLP's seabed row)
+        self.hull_hi = spec.vehicle.hull_max
+
+    def hull(self, eta) -> tuple[float, float]:
+        """(panel, seabed) violations of the hull of a level vehicle at ``eta``."""
+        if self.scene is None:
+            return 0.0, 0.0
+        sc = self.scene
+        x = float(np.max(eta[0] + self.corners[:, :2] @ rot_z(eta[5])[0, :2]))
+        panel = max(0.0, x - (sc.panel_x - sc.panel_clearance))
+        seabed = max(0.0, float(eta[2]) + self.depth - (sc.seabed_z - sc.seabed_clearance))
+        return panel, seabed
+
+    def arm(self, eta, q) -> float:
+        """The worst violation of the arm's rows (outside the hull box, behind the panel) at ``eta``, ``q``."""
+        if self.scene is None:
+            return 0.0
+        links = link_points(self.spec, np.zeros(6), q)  # in {V}
+        pts = np.vstack([links[2:], 0.5 * (links[1:-1] + links[2:])])  # (the NLP's arm points)
+        outside = np.maximum(pts[:, 0] - self.hull_hi[0], pts[:, 2] - self.hull_hi[2])
+        hull = float(np.max(self.scene.arm_hull_clearance - outside, initial=0.0))
+        x = eta[0] + pts[:, :2] @ rot_z(eta[5])[0, :2]
+        return max(hull, float(np.max(x - self.scene.panel_x, initial=0.0)))
+
+    def repair(self, eta) -> np.ndarray:
+        """``eta`` with the level vehicle moved back from the panel and up from the seabed until its hull clears."""
+        panel, seabed = self.hull(eta)
+        out = np.array(eta, dtype=float)
+        out[0] -= panel
+        out[2] -= seabed
+        return out
+
+
+def geometric_start(problem, pose, *, w=None, force_axis=None, moment_axis=None) -> np.ndarray:
+    """A start from the spec's hull and arm and the problem's scene: a level vehicle whose EE is at
+    the goal position, its hull clear of the panel and the seabed.
+
+    Of :func:`postures` (mid-range first) the first whose hull and arm clear the scene with the EE at
+    the goal is taken, else the one that violates the scene's rows least, its vehicle then moved back
+    and up until the hull clears (the EE then short of the goal). The yaw is
+    :func:`orientation_yaw`: the EE's own heading, which the pose equality needs, with the arm's
+    posture taken into account; a panel-normal yaw would ignore the goal's orientation, which the
+    tasks vary by a quarter turn. lam and the thrusts are the fixed-configuration LP's at the start
+    (:class:`ConfigurationDecoder`), as a decoded policy start has them.
+    """
+    pose = check_vector(pose, 6, "pose")
+    R_d = rpy_to_matrix(pose[3:6])
+    dec = _decoder(problem)
+    clear = _clearance(problem)
+    best = None
+    for q in postures(problem.spec):
+        p_E, R_E, J, g = dec.statics.statics(q)
+        yaw = orientation_yaw(R_E, R_d, float(pose[5]))
+        eta = np.zeros(6)
+        eta[:3], eta[5] = pose[:3] - rot_z(yaw) @ p_E, yaw
+        bad = sum(clear.hull(eta)) + clear.arm(eta, q)
+        if best is None or bad < best[0]:
+            best = (bad, eta, q, J, R_E, g)
+        if bad == 0.0:
+            break
+    _, eta, q, J, R_E, g = best
+    eta = clear.repair(eta)
+    task = Task(
+        pose=pose,
+        w=problem.w if w is None else problem.check_w(w),
+        force_axis=problem.force_axis if force_axis is None else check_axis(force_axis, "force_axis"),
+        moment_axis=problem.moment_axis if moment_axis is None else check_axis(moment_axis, "moment_axis"),
+    )
+    E = wrench_map(J, R_E, task.force_axis, task.moment_axis)  # thesis eq. 3.22
+    lam, thrust = dec.lp.lam_thrust(
+        g, E, task.w, model=dec.numeric, eta=eta, q=q, axes=(task.force_axis, task.moment_axis), slack=START_SLACK
+    )
+    return pack(problem, eta, q, lam.copy(), np.clip(thrust, dec.u_lo, dec.u_hi))
+
+
+_DECODERS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()  # per problem (they go with it)
+_CLEARANCES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _decoder(problem) -> ConfigurationDecoder:
+    if problem not in _DECODERS:
+        _DECODERS[problem] = ConfigurationDecoder(problem.spec, problem.norm, numeric=problem.numeric)
+    return _DECODERS[problem]
+
+
+def _clearance(problem) -> Clearance:
+    if problem not in _CLEARANCES:
+        _CLEARANCES[problem] = Clearance(problem)
+    return _CLEARANCES[problem]
 
 
 # ------------------------------------------------------------------------------- decoding
