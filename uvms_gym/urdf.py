@@ -9,8 +9,11 @@ The chain runs from ``base_link`` to ``tip_link``:
 * every link on the path keeps its inertial (mass, centre of mass, full inertia); a link fixed to
   a moving link is lumped into it (parallel-axis theorem), links fixed to ``base_link`` form the
   base body (fixed to the vehicle);
-* links beyond ``tip_link`` or off the path (grippers, sensors), mimic and prismatic joints there,
-  and every ``visual`` / ``collision`` / mesh path are ignored.
+* every link off the path that hangs below a path link (a gripper's fingers on revolute or
+  prismatic joints, a sensor, links below ``tip_link``) is lumped, exactly (mass, centre of mass,
+  parallel-axis inertia), into the body of the path link it hangs from, its joints at position
+  zero (mimic relations are not followed); :attr:`UrdfChain.lumped` lists them;
+* every ``visual`` / ``collision`` / mesh path is ignored.
 
 Errors are :class:`UrdfError` with a one-line message naming the element. The parser is no laxer
 than urdfdom's: duplicate link or joint names are refused (the last would silently win), and a
@@ -73,6 +76,7 @@ class UrdfChain:
     tip: np.ndarray  # (4, 4)
     base: UrdfBody
     bodies: tuple[UrdfBody, ...]
+    lumped: tuple[tuple[str, str], ...] = ()  # (link off the path, the path link it hangs from)
 
 
 def _rpy(r: float, p: float, y: float) -> np.ndarray:
@@ -269,11 +273,14 @@ def parse_urdf(text: str, base_link: str, tip_link: str, source: str = "urdf") -
     base_parts: list = []
     body_parts: list[list] = []
     parts = base_parts
+    placed: dict[str, tuple[list, np.ndarray]] = {}  # path link -> (its body's parts, its frame in the body)
 
-    def add_link(name: str, T: np.ndarray) -> None:
+    def add_link(name: str, T: np.ndarray, into: list | None = None) -> None:
         m, c, inert = _inertial(links[name], name)
         R = T[:3, :3]
-        parts.append((name, m, R @ c + T[:3, 3], R @ inert @ R.T))
+        (parts if into is None else into).append((name, m, R @ c + T[:3, 3], R @ inert @ R.T))
+        if into is None:
+            placed[name] = (parts, T)
 
     add_link(base_link, acc)
     for joint in path:
@@ -299,6 +306,7 @@ def parse_urdf(text: str, base_link: str, tip_link: str, source: str = "urdf") -
         add_link(child, acc)
     if not names:
         raise UrdfError(f"{source}: no revolute joint between base_link '{base_link}' and tip_link '{tip_link}'")
+    lumped = _lump_branches(placed, links, parent_joint, add_link)
     return UrdfChain(
         joint_names=tuple(names),
         origin=np.array(origins),
@@ -309,4 +317,42 @@ def parse_urdf(text: str, base_link: str, tip_link: str, source: str = "urdf") -
         tip=acc,
         base=_lump(base_parts),
         bodies=tuple(_lump(p) for p in body_parts),
+        lumped=tuple(lumped),
     )
+
+
+def _lump_branches(
+    placed: dict[str, tuple[list, np.ndarray]],
+    links: dict[str, ET.Element],
+    parent_joint: dict[str, ET.Element],
+    add_link,
+) -> list:
+    """Add every link hanging below a path link but off the path to that path link's body parts.
+
+    ``placed``: each path link's (body parts, frame in the body frame); ``add_link(name, T, into)``
+    appends a link at T (body frame) to the parts ``into``. Joints are taken at position zero: the
+    child frame is the joint's origin. Returns (lumped link, path link it hangs from), depth first.
+    """
+    children: dict[str, list[ET.Element]] = {}
+    for joint in parent_joint.values():
+        children.setdefault(joint.find("parent").get("link"), []).append(joint)
+    lumped: list[tuple[str, str]] = []
+    seen = set(placed)
+    for path_link, (into, T_link) in list(placed.items()):
+        stack = [(joint, T_link) for joint in reversed(children.get(path_link, []))]
+        while stack:
+            joint, T_parent = stack.pop()
+            child = joint.find("child").get("link")
+            if child in seen:  # the path's own next link (or a link already lumped)
+                continue
+            seen.add(child)
+            jname, jtype = joint.get("name") or "?", joint.get("type")
+            if jtype not in _KNOWN:
+                raise UrdfError(f"joint '{jname}': unknown type {jtype!r}")
+            T = T_parent @ origin_transform(joint.find("origin"), f"joint '{jname}'")
+            if child not in links:
+                raise UrdfError(f"joint '{jname}': its child '{child}' is not a <link> of the file")
+            add_link(child, T, into)
+            lumped.append((child, path_link))
+            stack.extend((j, T) for j in reversed(children.get(child, [])))
+    return lumped

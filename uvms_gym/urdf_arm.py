@@ -7,12 +7,18 @@ override the file's. :func:`urdf_arm` reads the file (:mod:`uvms_gym.fileio`: a 
 most ``MAX_CONFIG_BYTES``), parses the chain (:func:`uvms_gym.urdf.parse_urdf`) and returns the
 arm's spec keys, the fields of its :class:`uvms_gym.spec.Chain` and a label per moving body.
 
+Links off the base-to-tip path (a gripper's fingers, sensors, links below the tip) are lumped into
+the body they hang from (:func:`uvms_gym.urdf.parse_urdf`), and a link with mass that
+``[arm.link_volume]`` leaves out displaces nothing; each is said in one line on stderr
+(``uvms-gym: ...``, once per process and message), as the package's other notices are.
+
 It sits below :mod:`uvms_gym.spec`, which passes it the spec's own entry check and error class, so
 a URDF arm's entries are held to the same rules and messages as a DH arm's.
 """
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Callable
 from pathlib import Path
 from typing import NamedTuple
@@ -40,6 +46,8 @@ _URDF_ARM: dict[str, tuple] = {
 _URDF_OPTIONAL = {"joint_lower", "joint_upper", "torque_limits", "link_radius"}
 _DEFAULT_LINK_RADIUS = 0.03  # m, visual capsules of a URDF arm without link_radius
 
+_NOTICED: set[str] = set()  # the notices this process has printed (a spec loaded again says nothing new)
+
 # The spec's check of one entry: (section, key, value, shape, dims) -> the checked array.
 EntryCheck = Callable[[str, str, object, tuple, dict], np.ndarray]
 
@@ -64,9 +72,9 @@ def _check_keys(table: dict, error: type[ValueError]) -> None:
             raise error(
                 f"unknown key 'arm.{key}' for a URDF arm (expected one of {sorted([*_URDF_ARM, *URDF_KEYS, 'link_volume'])})"
             )
-    for key in (*sorted(URDF_KEYS), "link_volume"):
+    for key in sorted(URDF_KEYS):
         if key not in table:
-            raise error(f"missing required key 'arm.{key}' (a URDF arm needs urdf, base_link, tip_link, link_volume)")
+            raise error(f"missing required key 'arm.{key}' (a URDF arm needs urdf, base_link and tip_link)")
     for key in URDF_KEYS:
         if not isinstance(table[key], str) or not table[key]:
             raise error(f"arm.{key}: expected a non-empty string, got {table[key]!r}")
@@ -115,7 +123,7 @@ def _body_volume(
     """The volume a body displaces and its centre of buoyancy (each link's CB at its CoM: URDF has no buoyancy)."""
     total, moment = 0.0, np.zeros(3)
     for name, com in zip(body.links, body.coms, strict=True):
-        if name not in volumes:  # (a massless link: _check_volume_table found every link with mass)
+        if name not in volumes:  # no volume: 0 (_notices said so for the links with mass)
             continue
         vol = float(as_array("arm", f"link_volume.{name}", volumes[name], (), {}))
         if vol < 0:
@@ -125,29 +133,44 @@ def _body_volume(
     return total, (moment / total if total > 0 else body.com.copy())
 
 
-def _check_volume_table(volumes, parsed: UrdfChain, error: type[ValueError]) -> None:
+def _notice(message: str) -> None:
+    """``uvms-gym: message`` on stderr, once per process (the package's notice convention)."""
+    if message not in _NOTICED:
+        _NOTICED.add(message)
+        print(f"uvms-gym: {message}", file=sys.stderr, flush=True)
+
+
+def _check_volume_table(volumes, parsed: UrdfChain, error: type[ValueError]) -> list[tuple[str, float]]:
+    """The (link, mass) of the links with mass the table leaves out (unknown links refused)."""
     if not isinstance(volumes, dict):
-        raise error("arm.link_volume: a URDF arm needs a table keyed by link name ([arm.link_volume])")
+        raise error("arm.link_volume: a URDF arm takes a table keyed by link name ([arm.link_volume])")
     bodies = (parsed.base, *parsed.bodies)
     known = {name for body in bodies for name in body.links}
     for name in volumes:
         if name not in known:
-            raise error(f"arm.link_volume.{name}: no such link between base_link and tip_link")
-    missing = [
+            raise error(
+                f"arm.link_volume.{name}: no such link in the arm (the links from base_link to tip_link"
+                " and those hanging below them)"
+            )
+    return [
         (name, mass)
         for body in bodies
         for name, mass in zip(body.links, body.masses, strict=True)
         if mass > 0 and name not in volumes
     ]
-    if len(missing) == 1:
-        name, mass = missing[0]
-        raise error(f"arm.link_volume.{name}: missing (link '{name}' has mass {mass:g} kg)")
+
+
+def _notices(parsed: UrdfChain, missing: list[tuple[str, float]], source: str) -> None:
+    """One line for what was lumped into what, one for the links that displace nothing."""
+    if parsed.lumped:
+        into: dict[str, list[str]] = {}
+        for link, path_link in parsed.lumped:
+            into.setdefault(path_link, []).append(f"'{link}'")
+        listed = "; ".join(f"{', '.join(links)} into '{path_link}'" for path_link, links in into.items())
+        _notice(f"arm.urdf ({source}): lumped the links off the base-to-tip path, joints at zero: {listed}")
     if missing:
         listed = ", ".join(f"'{name}' ({mass:g} kg)" for name, mass in missing)
-        raise error(
-            f"arm.link_volume: missing for {len(missing)} links with mass: {listed} "
-            "(give each its displaced volume, m^3, under [arm.link_volume])"
-        )
+        _notice(f"arm.link_volume ({source}): no volume for {listed}: taken as 0 m^3 (no buoyancy)")
 
 
 def urdf_arm(table: dict, base_dir: Path | None, as_array: EntryCheck, error: type[ValueError]) -> UrdfArm:
@@ -159,8 +182,8 @@ def urdf_arm(table: dict, base_dir: Path | None, as_array: EntryCheck, error: ty
     _check_keys(table, error)
     parsed = _parse(table, base_dir, error)
     ar = _arm_values(table, parsed, as_array, error)
-    volumes = table["link_volume"]
-    _check_volume_table(volumes, parsed, error)
+    volumes = table.get("link_volume", {})
+    _notices(parsed, _check_volume_table(volumes, parsed, error), Path(table["urdf"]).name)
     masses, vols, cobs = [], [], []
     for i, body in enumerate(parsed.bodies):
         if body.mass <= 0:

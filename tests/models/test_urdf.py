@@ -11,6 +11,7 @@ import pytest
 
 import uvms_gym
 from tests.conftest import random_configurations
+from uvms_gym import urdf_arm
 from uvms_gym.geometry import link_points
 from uvms_gym.models.casadi_model import CasadiModel
 from uvms_gym.models.mujoco_model import MujocoModel
@@ -75,14 +76,14 @@ def toy_models(toy):
 
 def test_toy_urdf_is_parsed_as_documented(toy):
     ch = toy.arm.chain
-    assert toy.n_joints == 5 and ch.joint_names == ("j1", "j2", "j3", "j4", "j5")  # jaws ignored
+    assert toy.n_joints == 5 and ch.joint_names == ("j1", "j2", "j3", "j4", "j5")  # the jaws' joints are not the arm's
     np.testing.assert_allclose(ch.axis[2], [0.0, 0.6, 0.8])
     np.testing.assert_array_equal(toy.arm.torque_limits, [12, 20, 15, 6, 4])  # URDF efforts
     np.testing.assert_array_equal(toy.arm.joint_lower[4], -np.pi)  # continuous
-    # fixed links lumped: base + plate -> base body, l3 + camera, l5 + tool
+    # fixed links lumped: base + plate -> base body, l3 + camera, l5 + tool + the two 20 g jaws below the tip
     assert ch.base_mass == pytest.approx(0.5) and ch.base_volume == pytest.approx(2.5e-4)
-    np.testing.assert_allclose(toy.arm.link_mass, [0.5, 1.2, 0.75, 0.3, 0.28])
-    np.testing.assert_allclose(toy.arm.link_volume, [3e-4, 8e-4, 5e-4, 2e-4, 1.4e-4])
+    np.testing.assert_allclose(toy.arm.link_mass, [0.5, 1.2, 0.75, 0.3, 0.32])
+    np.testing.assert_allclose(toy.arm.link_volume, [3e-4, 8e-4, 5e-4, 2e-4, 1.4e-4])  # the jaws have none
 
 
 def test_three_models_agree_on_a_urdf_arm(toy, toy_models):
@@ -109,7 +110,7 @@ def test_restoring_carries_the_base_and_fixed_link_masses(toy, toy_models):
     mass = toy.vehicle.mass + toy.arm.link_mass.sum() + ch.base_mass
     volume = toy.vehicle.volume + toy.arm.link_volume.sum() + ch.base_volume
     assert toy.arm.link_mass.sum() + ch.base_mass == pytest.approx(
-        0.4 + 0.1 + 0.5 + 1.2 + 0.6 + 0.15 + 0.3 + 0.2 + 0.08
+        0.4 + 0.1 + 0.5 + 1.2 + 0.6 + 0.15 + 0.3 + 0.2 + 0.08 + 0.02 + 0.02
     )
     for m in toy_models:
         g = m.restoring(np.zeros(6), np.array([0.3, -0.2, 0.5, 1.0, -0.7]))
@@ -157,9 +158,15 @@ def test_kinematics_match_pinocchios_own_urdf_parse(toy):
         np.testing.assert_allclose(J_ours[3:], R @ J_ref[3:, cols], atol=1e-12)
 
 
-def test_shipped_alpha5_dh_matches_its_urdf():
-    # the shipped spec's DH arm (link_com, link_inertia, base body) is the Alpha 5 URDF, re-parametrised
+def test_shipped_alpha5_dh_matches_its_urdf(tmp_path):
+    # the shipped spec's DH arm (link_com, link_inertia, base body) is the Alpha 5 URDF, re-parametrised;
+    # it leaves out the 0.1 g push rod below the tip (a prismatic jaw drive), so the check does too
     import uvms_gym
+
+    text = (DATA / "alpha5_check.urdf").read_text()
+    start, end = text.index('  <link name="push_rod">'), text.index('  <joint name="base_link_joint"')
+    jaw = text.index('  <joint name="axis_a"')
+    (tmp_path / "alpha5_check.urdf").write_text(text[:start] + text[end:jaw] + "</robot>\n")
 
     dh = uvms_gym.load_spec("bluerov2_heavy_alpha5")
     r2 = np.pi * 0.02**2
@@ -180,7 +187,7 @@ def test_shipped_alpha5_dh_matches_its_urdf():
         vols,
         joint_damping=[0.5, 0.5, 0.5, 0.2],
     )
-    urdf = spec_from_dict(raw, base_dir=DATA)
+    urdf = spec_from_dict(raw, base_dir=tmp_path)
     np.testing.assert_allclose(urdf.arm.joint_lower, dh.arm.joint_lower)
     np.testing.assert_allclose(urdf.arm.joint_upper, dh.arm.joint_upper)
     np.testing.assert_allclose(urdf.arm.torque_limits, dh.arm.torque_limits)
@@ -202,8 +209,8 @@ def test_shipped_alpha5_dh_matches_its_urdf():
 @pytest.mark.parametrize(
     "edit, match",
     [
-        (lambda a: a["link_volume"].pop("l2"), r"arm.link_volume.l2: missing \(link 'l2' has mass 1.2 kg\)"),
-        (lambda a: a["link_volume"].update(jaw_left=1e-6), "arm.link_volume.jaw_left: no such link"),
+        (lambda a: a["link_volume"].update(no_link=1e-6), "arm.link_volume.no_link: no such link in the arm"),
+        (lambda a: a["link_volume"].update(jaw_left=-1e-6), "arm.link_volume.jaw_left: must be non-negative"),
         (lambda a: a.update(tip_link="nowhere"), "tip_link: no link named 'nowhere'"),
         (lambda a: a.update(tip_link="jaw_left"), "joint 'jaw_slide': a prismatic joint between"),
         (lambda a: a.update(base_link="l3", tip_link="l1"), "tip_link: link 'l1' is not below base_link 'l3'"),
@@ -221,16 +228,23 @@ def test_bad_urdf_arm_names_the_element(toy_raw, edit, match):
         spec_from_dict(raw, base_dir=DATA)
 
 
-def test_every_missing_link_volume_is_named_in_one_error(toy_raw):
+def test_every_link_without_a_volume_displaces_nothing_and_is_named_in_one_notice(toy_raw, capsys, monkeypatch):
+    monkeypatch.setattr(urdf_arm, "_NOTICED", set())
     raw = copy.deepcopy(toy_raw)
-    raw["arm"]["link_volume"] = {"l2": 8e-4}  # 8 of the 9 links with mass left out
-    with pytest.raises(SpecError) as info:
-        spec_from_dict(raw, base_dir=DATA)
-    message = str(info.value)
-    assert "\n" not in message and message.startswith("arm.link_volume: missing for 8 links with mass")
-    for name in TOY_VOLUMES.keys() - {"l2"}:
-        assert f"'{name}' (" in message, name
-    assert "'l2'" not in message
+    raw["arm"]["link_volume"] = {"l2": 8e-4}  # 8 of the 9 links with mass (and the two jaws) left out
+    spec = spec_from_dict(raw, base_dir=DATA)
+    np.testing.assert_array_equal(spec.arm.link_volume, [0.0, 8e-4, 0.0, 0.0, 0.0])
+    assert spec.arm.chain.base_volume == 0.0
+    lines = [line for line in capsys.readouterr().err.splitlines() if "no volume" in line]
+    assert len(lines) == 1 and lines[0].startswith("uvms-gym: arm.link_volume (toy5_arm.urdf): no volume for")
+    for name in (TOY_VOLUMES.keys() - {"l2"}) | {"jaw_left", "jaw_right"}:
+        assert f"'{name}' (" in lines[0], name
+    assert "'l2'" not in lines[0]
+    # the table may be left out: every link then displaces nothing
+    del raw["arm"]["link_volume"]
+    assert spec_from_dict(raw, base_dir=DATA).arm.link_volume.sum() == 0.0
+    spec_from_dict(raw, base_dir=DATA)  # loaded again: nothing new to say
+    assert capsys.readouterr().err.count("\n") == 1
 
 
 def test_malformed_urdf_names_the_element(toy_raw, tmp_path):
@@ -354,3 +368,83 @@ def test_the_example_urdf_arm_loads_and_has_the_arm5e_kinematics(girona):
     for eta, q in random_configurations(girona, 5, seed=3):
         for x, y in zip(a.fk(eta, q), b.fk(eta, q), strict=True):
             np.testing.assert_allclose(x, y, atol=1e-12)
+
+
+# --- links off the base-to-tip path: a gripper's fingers, sensors, links below the tip ---
+GRIP6_VOLUMES = {
+    "base_link": 2.5e-4,
+    "base_cover": 1e-4,
+    "slew_link": 5e-4,
+    "upper_arm": 2e-3,
+    "forearm": 7.5e-4,
+    "camera": 1.25e-4,
+    "wrist": 3e-4,
+    "wrist_pitch_link": 2e-4,
+    "link6": 1.5e-4,
+    "gripper_base": 2e-4,
+    "finger_left": 1.5e-4,
+    "finger_left_tip": 5e-5,
+    "finger_right": 1.5e-4,
+    "tcp_marker": 2.5e-5,
+}
+# grip6_arm_lumped.urdf merges by hand: base_cover -> base_link, camera -> forearm, the three finger
+# links -> gripper_base, tcp_marker -> tcp (every link at 2000 kg/m^3, so the merged CB is the merged CoM)
+GRIP6_LUMPED_VOLUMES = {
+    "base_link": 2.5e-4 + 1e-4,
+    "slew_link": 5e-4,
+    "upper_arm": 2e-3,
+    "forearm": 7.5e-4 + 1.25e-4,
+    "wrist": 3e-4,
+    "wrist_pitch_link": 2e-4,
+    "link6": 1.5e-4,
+    "gripper_base": 2e-4 + 1.5e-4 + 5e-5 + 1.5e-4,
+    "tcp": 2.5e-5,
+}
+
+
+def _grip6(urdf: str, volumes: dict):
+    raw = _urdf_arm(_shipped("girona500_arm5e"), urdf, "base_link", "tcp", volumes, joint_damping=[1.0] * 6)
+    raw["arm"]["ee_translation"] = [0.02, 0.0, 0.12]
+    return spec_from_dict(raw, base_dir=DATA)
+
+
+def test_side_branches_are_lumped_as_by_hand(capsys, monkeypatch):
+    monkeypatch.setattr(urdf_arm, "_NOTICED", set())
+    ours, hand = _grip6("grip6_arm.urdf", GRIP6_VOLUMES), _grip6("grip6_arm_lumped.urdf", GRIP6_LUMPED_VOLUMES)
+    err = capsys.readouterr().err.splitlines()
+    assert err == [
+        "uvms-gym: arm.urdf (grip6_arm.urdf): lumped the links off the base-to-tip path, joints at zero:"
+        " 'base_cover' into 'base_link'; 'camera' into 'forearm'; 'finger_left', 'finger_left_tip', 'finger_right'"
+        " into 'gripper_base'; 'tcp_marker' into 'tcp'"
+    ]
+    a, b = ours.arm.chain, hand.arm.chain
+    assert a.joint_names == b.joint_names and ours.n_joints == 6
+    np.testing.assert_allclose(ours.arm.link_mass, hand.arm.link_mass, rtol=0, atol=1e-12)
+    assert ours.arm.link_mass[-1] == pytest.approx(0.3 + 0.4 + 0.3 + 0.1 + 0.3 + 0.05)  # the gripper is there
+    np.testing.assert_allclose(a.com, b.com, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(a.inertia, b.inertia, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(ours.arm.link_volume, hand.arm.link_volume, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(a.cob, b.cob, rtol=0, atol=1e-12)
+    for key in ("base_mass", "base_com", "base_inertia", "base_volume", "base_cob"):
+        np.testing.assert_allclose(getattr(a, key), getattr(b, key), rtol=0, atol=1e-12, err_msg=key)
+    # the frames are the path's alone: the tip and the EE do not move
+    np.testing.assert_array_equal(a.after, b.after)
+    np.testing.assert_array_equal(a.origin0, b.origin0)
+    pa, pb = PinocchioModel(ours), PinocchioModel(hand)
+    for eta, q in random_configurations(ours, 10, seed=4):
+        for x, y in zip(pa.fk(eta, q), pb.fk(eta, q), strict=True):
+            np.testing.assert_array_equal(x, y)
+        np.testing.assert_allclose(pa.restoring(eta, q), pb.restoring(eta, q), atol=1e-12)
+
+
+def test_a_side_branch_joint_of_unknown_type_or_child_is_refused(tmp_path):
+    text = (DATA / "grip6_arm.urdf").read_text()
+    for old, new, match in (
+        ('name="finger_left_tip_joint" type="revolute"', 'name="finger_left_tip_joint" type="ball"', "unknown type"),
+        ('<child link="camera"/>', '<child link="no_camera"/>', "its child 'no_camera' is not a <link>"),
+    ):
+        (tmp_path / "grip6_arm.urdf").write_text(text.replace(old, new))
+        raw = _urdf_arm(_shipped("girona500_arm5e"), "grip6_arm.urdf", "base_link", "tcp", GRIP6_VOLUMES)
+        raw["arm"]["joint_damping"] = [1.0] * 6
+        with pytest.raises(SpecError, match=match):
+            spec_from_dict(raw, base_dir=tmp_path)
