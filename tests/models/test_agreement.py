@@ -1,13 +1,30 @@
-"""The CasADi, Pinocchio and MuJoCo models agree, and each is right on its own terms."""
+"""The CasADi, Pinocchio and MuJoCo models agree, and each is right on its own terms.
+
+The ``every_spec`` tests also run on the test fixture specs of :data:`FIXTURE_SPECS` (a URDF arm
+whose gripper is a side branch, a tool offset off the tip axis, a vehicle with inertia products
+and 6x6 matrices written in flu).
+"""
+
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from tests.conftest import random_configurations
-from uvms_gym.geometry import integrate, link_points, so3_log
+from uvms_gym.geometry import integrate, link_points, rpy_to_matrix, so3_log
 from uvms_gym.models.casadi_model import CasadiModel
 from uvms_gym.models.mujoco_model import MujocoModel
 from uvms_gym.models.pinocchio_model import numeric_model
+
+DATA = Path(__file__).parent / "data"
+# Fixture specs every model-level every_spec test runs on too; SOLVED_FIXTURE_SPECS also solve the default goal.
+SOLVED_FIXTURE_SPECS = [str(DATA / "girona500_grip6_tool_offset.toml")]
+FIXTURE_SPECS = [*SOLVED_FIXTURE_SPECS, str(DATA / "flu_vehicle.toml")]
+
+
+def on_fixture_specs(names: list[str]):
+    """Parametrize ``spec`` (the conftest fixture, indirectly) over fixture spec files."""
+    return pytest.mark.parametrize("spec", names, ids=[Path(n).stem for n in names], indirect=True, scope="session")
 
 
 @pytest.fixture(scope="module")
@@ -33,11 +50,23 @@ def test_ee_at_zero_configuration(girona, girona_models):
 
 @pytest.mark.every_spec
 def test_three_models_agree_at_100_configurations(spec, models):
+    _three_models_agree(spec, models)
+
+
+@on_fixture_specs(FIXTURE_SPECS)
+def test_three_models_agree_on_the_fixture_specs(spec, models):
+    assert np.any(spec.arm.ee_translation != 0)  # what the EE check below must handle
+    _three_models_agree(spec, models)
+
+
+def _three_models_agree(spec, models):
     reference = models[1]  # Pinocchio
+    R_nE, t_nE = rpy_to_matrix(spec.arm.ee_rpy), spec.arm.ee_translation
     for eta, q in random_configurations(spec, 100, seed=1):
         p_ref, R_ref = reference.fk(eta, q)
         J_ref, g_ref = reference.jacobian(eta, q), reference.restoring(eta, q)
-        np.testing.assert_allclose(p_ref, link_points(spec, eta, q)[-1], atol=1e-9)
+        # the EE is the tip {n} moved by the tool offset, which is given in {n}: R_In = R_IE R_nE^T
+        np.testing.assert_allclose(p_ref, link_points(spec, eta, q)[-1] + R_ref @ R_nE.T @ t_nE, atol=1e-9)
         for m in (models[0], models[2]):
             p, R = m.fk(eta, q)
             np.testing.assert_allclose(p, p_ref, atol=1e-9)
@@ -50,6 +79,15 @@ def test_three_models_agree_at_100_configurations(spec, models):
 
 @pytest.mark.every_spec
 def test_jacobian_matches_finite_differences(spec, models):
+    _jacobian_matches_finite_differences(spec, models)
+
+
+@on_fixture_specs(FIXTURE_SPECS)
+def test_jacobian_matches_finite_differences_on_the_fixture_specs(spec, models):
+    _jacobian_matches_finite_differences(spec, models)
+
+
+def _jacobian_matches_finite_differences(spec, models):
     rng = np.random.default_rng(2)
     h = 1e-6
     for eta, q in random_configurations(spec, 20, seed=3):
@@ -62,6 +100,15 @@ def test_jacobian_matches_finite_differences(spec, models):
 
 @pytest.mark.every_spec
 def test_restoring_is_the_gradient_of_the_hydrostatic_potential(spec, models):
+    _restoring_is_the_gradient_of_the_potential(spec, models)
+
+
+@on_fixture_specs(FIXTURE_SPECS)
+def test_restoring_is_the_gradient_of_the_potential_on_the_fixture_specs(spec, models):
+    _restoring_is_the_gradient_of_the_potential(spec, models)
+
+
+def _restoring_is_the_gradient_of_the_potential(spec, models):
     # g . zeta = dU/dt along a motion with body velocity zeta (thesis eqs. 2.63-2.71)
     rng = np.random.default_rng(4)
     h = 1e-5
@@ -102,6 +149,15 @@ HOLD_POSES = {
 
 @pytest.mark.every_spec
 def test_mujoco_holds_the_nlp_optimum_with_its_wrench(spec):
+    _mujoco_holds_the_nlp_optimum(spec)
+
+
+@on_fixture_specs(SOLVED_FIXTURE_SPECS)
+def test_mujoco_holds_the_nlp_optimum_on_the_fixture_specs(spec):
+    _mujoco_holds_the_nlp_optimum(spec)
+
+
+def _mujoco_holds_the_nlp_optimum(spec):
     # The optimiser's thrusts and joint torques, with h_e applied at the EE, hold
     # the UVMS still in MuJoCo (hydrostatics applied explicitly): the statics are physics.
     from uvms_gym.optim import HoverProblem

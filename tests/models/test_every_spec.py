@@ -1,4 +1,5 @@
-"""Every shipped spec (and $UVMS_GYM_SPEC) solves, verifies and passes the environment checkers."""
+"""Every shipped spec (and $UVMS_GYM_SPEC), and the solvable fixture specs of test_agreement (a
+URDF arm whose gripper is a side branch, a tool offset), solve, verify and pass the environment checkers."""
 
 import warnings
 
@@ -7,11 +8,21 @@ import numpy as np
 import pytest
 
 import uvms_gym.envs  # noqa: F401  (registers the ids)
+from tests.models.test_agreement import SOLVED_FIXTURE_SPECS, on_fixture_specs
 from uvms_gym.optim import HoverProblem
 
 
 @pytest.mark.every_spec
 def test_the_default_goal_solves_and_verifies(spec):
+    _default_goal_solves(spec)
+
+
+@on_fixture_specs(SOLVED_FIXTURE_SPECS)
+def test_the_default_goal_solves_and_verifies_on_the_fixture_specs(spec):
+    _default_goal_solves(spec)
+
+
+def _default_goal_solves(spec):
     # the valve at the origin, EE x-axis into the panel: every shipped spec reaches it in the default scene
     sol = HoverProblem(spec).solve([0, 0, 0, 0, 0, 0], w=0.9)
     assert sol.success and sol.max_violation <= 1e-6, sol.message
@@ -21,6 +32,15 @@ def test_the_default_goal_solves_and_verifies(spec):
 
 @pytest.mark.every_spec
 def test_hover_config_passes_the_gymnasium_and_sb3_checkers(spec):
+    _passes_the_checkers(spec)
+
+
+@on_fixture_specs(SOLVED_FIXTURE_SPECS)
+def test_hover_config_passes_the_checkers_on_the_fixture_specs(spec):
+    _passes_the_checkers(spec)
+
+
+def _passes_the_checkers(spec):
     from gymnasium.utils.env_checker import check_env
     from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
