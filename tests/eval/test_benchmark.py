@@ -209,3 +209,22 @@ def test_an_interrupted_run_checkpoints_the_finished_tasks():
     assert last["partial"] is True and {r["task"] for r in last["results"]} == {0, 1, 2}
     assert last["summary"]["cold/ipopt"]["n"] == 3 and last["meta"]["n_tasks"] == 6
     json.dumps(last)  # (valid JSON)
+
+
+def test_the_fallback_row_says_which_start_found_each_configuration():
+    from uvms_gym.eval.report import fallback_table, route_table
+
+    tasks = sample_tasks(2, seed=2) + [Task(pose=[0, 0, 5.0, 0, 0, 0], w=0.5)]
+    out = run_benchmark(tasks, starts=("cold", "fallback"), solvers=("ipopt", "auto"), multistart_k=2, floor=False)
+    rows = {(r["start"], r["task"]): r for r in out["results"] if r["solver"] == "ipopt"}
+    assert all(rows["cold", t]["route"] == "" for t in range(3))  # the cold row: one plain solve
+    for t in range(3):
+        r = rows["fallback", t]
+        assert KEYS <= set(r) and r["route"] in ("cold", "multistart")
+    assert rows["fallback", 2]["route"] == "cold" and rows["fallback", 2]["proven_infeasible"]
+    routes = out["summary"]["fallback/ipopt"]["routes"]
+    assert sum(r["n"] for r in routes.values()) == 3 and routes["cold"]["n"] >= 1
+    table = fallback_table(out)
+    assert "| fallback/ipopt |" in table and "| fallback/auto |" in table and "geometric cold start" in table
+    # the auto paths' table keeps to the auto rows' own paths (interior, ipopt, multistart)
+    assert "| cold/auto |" in route_table(out) and "fallback/" not in route_table(out)

@@ -118,13 +118,13 @@ def postures(spec: UVMSSpec, max_moved: int = 2):
     then by how many joints moved: the first posture that clears the scene is the one nearest mid-range.
     """
     lo, hi = spec.arm.joint_lower, spec.arm.joint_upper
-    n = lo.size
-    for k in range(min(max_moved, n) + 1):
-        for joints in itertools.combinations(range(n), k):
+    mid, quarter = 0.5 * (lo + hi), 0.25 * (hi - lo)  # (mid: the nominal guess's joints, bit for bit)
+    for k in range(min(max_moved, lo.size) + 1):
+        for joints in itertools.combinations(range(lo.size), k):
             for signs in itertools.product((-1.0, 1.0), repeat=k):
-                f = np.full(n, 0.5)
-                f[list(joints)] += 0.25 * np.array(signs)
-                yield lo + f * (hi - lo)
+                q = mid.copy()
+                q[list(joints)] += np.array(signs) * quarter[list(joints)]
+                yield q
 
 
 def orientation_yaw(R_V: np.ndarray, R_d: np.ndarray, fallback: float) -> float:
