@@ -160,13 +160,15 @@ def test_mujoco_holds_the_nlp_optimum_on_the_fixture_specs(spec):
 def _mujoco_holds_the_nlp_optimum(spec):
     # The optimiser's thrusts and joint torques, with h_e applied at the EE, hold
     # the UVMS still in MuJoCo (hydrostatics applied explicitly): the statics are physics.
+    # (at poses the spec reaches, from whichever start finds them: the statics are under test, not a start)
     from uvms_gym.optim import HoverProblem
+    from uvms_gym.optim.multistart import find_configuration
 
     problem = HoverProblem(spec)
     sim = MujocoModel(spec, scene=None)
     for pose, w in HOLD_POSES.get(spec.name, (([0, 0, 0, 0, 0, 0], 0.9),)):
-        sol = problem.solve(pose, w=w)
-        assert sol.success, sol.message
+        sol = find_configuration(problem, pose, w=w)
+        assert sol.success, f"{sol.route}: {sol.message}"
         _, R_E = problem.numeric.fk(sol.eta, sol.q)
         h_e = np.concatenate([sol.lam[0] * R_E[:, 0], sol.lam[1] * R_E[:, 0]])
         sim.set_state(sol.eta, sol.q)

@@ -10,6 +10,7 @@ import pytest
 import uvms_gym.envs  # noqa: F401  (registers the ids)
 from tests.models.test_agreement import SOLVED_FIXTURE_SPECS, on_fixture_specs
 from uvms_gym.optim import HoverProblem
+from uvms_gym.optim.multistart import find_configuration
 
 
 @pytest.mark.every_spec
@@ -24,8 +25,9 @@ def test_the_default_goal_solves_and_verifies_on_the_fixture_specs(spec):
 
 def _default_goal_solves(spec):
     # the valve at the origin, EE x-axis into the panel: every shipped spec reaches it in the default scene
-    sol = HoverProblem(spec).solve([0, 0, 0, 0, 0, 0], w=0.9)
-    assert sol.success and sol.max_violation <= 1e-6, sol.message
+    # (reachability: from whichever start finds it; tests/optim/test_starts.py holds the cold start to it)
+    sol = find_configuration(HoverProblem(spec), [0, 0, 0, 0, 0, 0], w=0.9)
+    assert sol.success and sol.max_violation <= 1e-6, f"{sol.route}: {sol.message}"
     assert sol.thrust.shape == (spec.n_thrusters,) and sol.q.shape == (spec.n_joints,)
     assert sol.objective > 0
 
