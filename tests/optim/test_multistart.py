@@ -6,9 +6,7 @@ import pytest
 
 from uvms_gym.errors import UserInputError
 from uvms_gym.optim import HoverProblem
-from uvms_gym.optim import multistart as ms
 from uvms_gym.optim.multistart import ROUTES, find_configuration
-from uvms_gym.optim.starts import cold_start
 
 from .scaled_platform import BIG_SCENE, big_spec
 
@@ -24,25 +22,19 @@ def problem(girona):
 def _cold_fails(monkeypatch, problem):
     """Make the cold attempt a genuine failed solve (one IPOPT iteration) and leave the others alone."""
     real = problem.solve
-    cold = {}
-
-    def cold_start_spy(*args, **kwargs):
-        cold["x"] = cold_start(*args, **kwargs)
-        return cold["x"]
 
     def solve(pose, start="cold", **kwargs):
-        if isinstance(start, np.ndarray) and "x" in cold and start is cold["x"]:
+        if isinstance(start, str) and start == "cold":
             kwargs["max_iter"] = 1
         return real(pose, start=start, **kwargs)
 
-    monkeypatch.setattr(ms._starts, "cold_start", cold_start_spy)
     monkeypatch.setattr(problem, "solve", solve)
 
 
 def test_the_cold_start_comes_first_without_a_policy(problem):
     sol = find_configuration(problem, POSE0, w=0.9)
     assert sol.success and sol.route == "cold" and sol.solver == "ipopt"
-    direct = problem.solve(POSE0, start=cold_start(problem, POSE0, w=0.9), w=0.9)
+    direct = problem.solve(POSE0, start="cold", w=0.9)
     np.testing.assert_array_equal(sol.x, direct.x)
     assert sol.iterations == direct.iterations
 
@@ -66,7 +58,7 @@ def test_none_succeeding_returns_the_least_violating_failure(monkeypatch, proble
     _cold_fails(monkeypatch, problem)
     sol = find_configuration(problem, POSE0, w=0.9, k=2, max_iter=1)
     assert not sol.success and sol.route in ROUTES and sol.iterations >= 3
-    cold = problem.solve(POSE0, start=cold_start(problem, POSE0, w=0.9), w=0.9, max_iter=1)
+    cold = problem.solve(POSE0, start="cold", w=0.9, max_iter=1)
     assert sol.max_violation <= cold.max_violation
 
 

@@ -7,8 +7,9 @@ the start configuration every command uses).
 1. ``policy``: the warm-start policy's start, if a policy is given (a start provider, or the name
    ``"policy"`` for the shipped one of the problem's spec), solved with ``solver="auto"`` unless
    another solver is asked;
-2. ``cold``: the geometric cold start (:func:`~uvms_gym.optim.starts.geometric_start`: the level
-   vehicle behind the EE goal, its hull clear of the panel and the seabed);
+2. ``cold``: ``start="cold"``, the geometric cold start at the pose
+   (:func:`~uvms_gym.optim.starts.geometric_start`: the level vehicle behind the EE goal, its hull
+   clear of the panel and the seabed), exactly the benchmark's ``cold`` row;
 3. ``multistart``: ``k`` seeded random starts (:func:`~uvms_gym.optim.starts.random_start` with
    ``clear=True``: hulls through the panel or the seabed moved back and up), in draw order.
 
@@ -49,13 +50,13 @@ def best_of(problem, pose, starts: Iterable, **kwargs) -> tuple[Solution, list[S
     return (max(ok, key=lambda s: s.objective) if ok else sols[0]), sols  # max() keeps the first of equals
 
 
-def _attempts(problem, pose, policy, k: int, seed, task_kwargs: dict):
+def _attempts(problem, pose, policy, k: int, seed):
     """(route, start, default solver) in the order :func:`find_configuration` tries them, made lazily."""
     if policy is not None:
         if isinstance(policy, str) and policy != "policy":
             raise UserInputError(f"policy: expected a start provider or 'policy', got {policy!r}")
         yield "policy", policy, "auto"
-    yield "cold", _starts.cold_start(problem, pose, **task_kwargs), "ipopt"
+    yield "cold", "cold", "ipopt"  # (HoverProblem.solve's cold start: the geometric one, at the pose)
     rng = np.random.default_rng(seed)
     for _ in range(k):
         yield "multistart", _starts.random_start(problem, pose, rng, clear=True), "ipopt"
@@ -78,9 +79,8 @@ def find_configuration(
         raise UserInputError(f"k: expected a non-negative integer, got {k!r}")
     t0 = time.perf_counter()
     solver = solve_kwargs.pop("solver", None)
-    axes = {name: solve_kwargs[name] for name in ("force_axis", "moment_axis") if name in solve_kwargs}
     iterations, best = 0, None
-    for label, start, default in _attempts(problem, pose, policy, k, seed, dict(w=w, **axes)):
+    for label, start, default in _attempts(problem, pose, policy, k, seed):
         sol = problem.solve(pose, start=start, solver=solver or default, w=w, **solve_kwargs)
         iterations += sol.iterations
         if sol.solver == "auto" and sol.route:

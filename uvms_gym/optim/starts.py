@@ -9,6 +9,12 @@ policies predict such actions; they decode through this class, so nothing here b
 a second NLP. Named starts ("policy", "nearest") resolve through :func:`register_start`, which
 :mod:`uvms_gym.policies` fills when it is imported; the registry imports that package (by name,
 on the first lookup of one of its names) so that they work whatever was imported before.
+
+The cold start (:func:`cold_start`) is task-independent without a pose (:func:`nominal_start`:
+the vehicle at the origin, the joints mid-range), and geometric with one
+(:func:`geometric_start`): derived from the spec's hull and arm and the problem's scene only, so
+that a 2.6 m hull is not started through the panel; :class:`Clearance` is the scene's geometric
+rows of the NLP in numpy, which the geometric start and ``random_start(clear=True)`` satisfy.
 """
 
 from __future__ import annotations
