@@ -23,12 +23,18 @@ What it certifies (:attr:`PolishResult.certified`): a first-order KKT point of t
 IPOPT's ``Solve_Succeeded`` does: every equality and inequality row and every bound holds (bounds
 exactly, rows to ``tol``), the multipliers of the inequalities have the right sign (>= 0 by
 construction), and stationarity, complementarity (s_j v_j) and the constraint residual are all
-below ``tol`` (1e-9, unscaled except IPOPT's dual scaling s_d). The caller then runs the
-independent verification (:func:`~uvms_gym.optim.verify.verify_configuration`, 1e-6) on the point;
-only both together make a success. Second-order conditions are not checked (nor by IPOPT).
+below ``tol`` (1e-9, with IPOPT's dual scaling s_d). The loop runs on the problem's scaled NLP
+(``problem.scaled``, :mod:`uvms_gym.optim.scaling`: thrusts, wrench and force/torque rows in the
+platform's own magnitudes, the objective by its reference wrench), so ``tol`` is relative to the
+platform's scale and means the same on a 20 kg and a 2 t vehicle. Starts go in, and points and
+multipliers come out, in SI (CasADi's convention of ``problem.nlp``); :attr:`PolishResult.kkt_error`
+is the scaled NLP's. The caller then runs the independent verification
+(:func:`~uvms_gym.optim.verify.verify_configuration`, 1e-6 in SI) on the point; only both together
+make a success. Second-order conditions are not checked (nor by IPOPT).
 
 The KKT system of an NLP belongs to the NLP, so this lives in the optim layer and uses only
-``problem.nlp``; the tracker's machinery (:mod:`uvms_gym.planning`) is not imported.
+``problem.scaled`` (or, for an object without it, ``problem.nlp`` and its bounds unscaled); the
+tracker's machinery (:mod:`uvms_gym.planning`) is not imported.
 """
 
 from __future__ import annotations
@@ -43,10 +49,11 @@ import casadi as ca
 import numpy as np
 
 from ..codegen import Buffered, compiled, compiled_library
+from .scaling import NLPScaling
 
 __all__ = ["PolishResult", "InteriorPoint", "interior_point", "REASONS"]
 
-TOL = 1e-9  # KKT error at which a point is certified (IPOPT's tol here)
+TOL = 1e-9  # KKT error of the scaled NLP at which a point is certified (IPOPT's tol here)
 MU_INIT = 1e-2  # the initial barrier: from the policy's start, no other tried needs fewer iterations
 MAX_ITER = 30  # a good start converges well within this; beyond it the fallback is cheaper
 BOUND_PUSH = 1e-2  # relative push of the start off its bounds (IPOPT's default)
@@ -62,7 +69,7 @@ def _reason(code: int, max_iter: int) -> str:
 
 @dataclass
 class PolishResult:
-    """The interior point's end point (CasADi's multiplier convention) and its verdict."""
+    """The interior point's end point (SI, CasADi's multiplier convention) and its verdict."""
 
     x: np.ndarray
     lam_x: np.ndarray
@@ -79,12 +86,17 @@ class InteriorPoint:
     Inequalities, rows of g and bounds on x alike, are written c_j(x) = sgn_j (value_j - b_j) >= 0
     with a slack s_j > 0 and a multiplier v_j >= 0; equalities (lbg == ubg) have free multipliers
     y; variables with lbx == ubx are fixed. One compiled call assembles the whole Newton system.
+    All of it is the scaled NLP's (``problem.scaled``); :meth:`solve`, :meth:`constraints` and
+    :meth:`assemble` take x in SI, and y, v, s, mu are the loop's own (scaled) quantities.
     """
 
     def __init__(self, problem):
-        x, P, f, g = (problem.nlp[k] for k in ("x", "p", "f", "g"))
+        sp = getattr(problem, "scaled", problem)  # an object without a scaled NLP runs unscaled
+        x, P, f, g = (sp.nlp[k] for k in ("x", "p", "f", "g"))
         nx, ng = x.shape[0], g.shape[0]
-        lbx, ubx, lbg, ubg = problem.lbx, problem.ubx, problem.lbg, problem.ubg
+        self.scaling: NLPScaling = getattr(sp, "scaling", None) or NLPScaling.identity(nx, ng)
+        self.si_lbx, self.si_ubx = np.asarray(problem.lbx, float).copy(), np.asarray(problem.ubx, float).copy()
+        lbx, ubx, lbg, ubg = sp.lbx, sp.ubx, sp.lbg, sp.ubg
         self.nx, self.ng, self.n_p = nx, ng, P.numel()
         self.lbx, self.ubx = lbx.copy(), ubx.copy()
         self.fixed = lbx == ubx
@@ -158,8 +170,17 @@ class InteriorPoint:
         return self._numpy()[1]
 
     def constraints(self, x, P) -> np.ndarray:
-        """The inequality rows c(x, P) = sgn (value - bound), >= 0 where they hold, at (x, P)."""
-        return self._numpy()[2](x, P)
+        """The scaled NLP's inequality rows c = sgn (value - bound), >= 0 where they hold, at the SI point x."""
+        return self._constraints_s(self.scaling.x_to_scaled(x), P)
+
+    def _constraints_s(self, x_s, P) -> np.ndarray:
+        return self._numpy()[2](x_s, P)
+
+    def loop_multipliers(self, lam_x, lam_g) -> np.ndarray:
+        """SI multipliers (CasADi's convention) as the loop's stacked [lam_g; lam_x] of the scaled NLP
+        (its y = lam[eq], v = -sgn lam[rows])."""
+        lam_x_s, lam_g_s = self.scaling.duals_to_scaled(lam_x, lam_g)
+        return np.concatenate([lam_g_s, lam_x_s])
 
     def _numpy(self) -> tuple[Buffered, Buffered, Buffered]:
         if self._numpy_funs is None:
@@ -167,8 +188,12 @@ class InteriorPoint:
         return self._numpy_funs
 
     def assemble(self, x, P, y, v, s, mu) -> list[np.ndarray]:
-        """The Newton system's blocks at (x, y, v, s, mu): [M, rhs, Kaug, Jc, c, ceq, r_d, grad, r_fixed]
-        (M and rhs: the whole system, Kaug = K + 1e4 Je^T Je the inertia test's matrix)."""
+        """The Newton system's blocks at the SI point x and the loop's (y, v, s, mu): [M, rhs, Kaug, Jc,
+        c, ceq, r_d, grad, r_fixed] (M and rhs: the whole system, Kaug = K + 1e4 Je^T Je the inertia
+        test's matrix), all of the scaled NLP."""
+        return self._assemble_s(self.scaling.x_to_scaled(x), P, y, v, s, mu)
+
+    def _assemble_s(self, x, P, y, v, s, mu) -> list[np.ndarray]:
         flat = self._step(x, P, y, v, s, mu)
         out, off = [], 0
         for r, c in self._sizes:
@@ -181,23 +206,36 @@ class InteriorPoint:
     def solve(self, x0, P, tol: float = TOL, mu_init: float = MU_INIT, max_iter: int = MAX_ITER) -> PolishResult:
         """Run from x0 (a primal start) at parameters P; see the module docstring for the verdict.
 
-        The C loop when it is built (:attr:`native`), else the same algorithm in numpy."""
+        The C loop when it is built (:attr:`native`), else the same algorithm in numpy. x0 and the
+        result's point and multipliers are in SI; the loop runs on the scaled NLP."""
+        x0_s = self.scaling.x_to_scaled(x0)
         if self._native is not None:
-            return self._native.solve(x0, P, tol, mu_init, max_iter)
-        return self._solve_numpy(x0, P, tol, mu_init, max_iter)
+            return self._to_si(self._native.solve(x0_s, P, tol, mu_init, max_iter))
+        return self._to_si(self._numpy_loop(x0_s, P, tol, mu_init, max_iter))
 
     def _solve_numpy(self, x0, P, tol: float = TOL, mu_init: float = MU_INIT, max_iter: int = MAX_ITER) -> PolishResult:
-        """The loop in numpy around the compiled functions (the reference; ``_ip_loop.c`` mirrors it)."""
+        """:meth:`solve` on the numpy loop (the reference the C loop is held to)."""
+        return self._to_si(self._numpy_loop(self.scaling.x_to_scaled(x0), P, tol, mu_init, max_iter))
+
+    def _to_si(self, res: PolishResult) -> PolishResult:
+        """A scaled result in SI: x clipped to the SI bounds (the power-of-two scaling maps them exactly)."""
+        sc = self.scaling
+        res.x = np.clip(sc.x_to_si(res.x), self.si_lbx, self.si_ubx)
+        res.lam_x, res.lam_g = sc.duals_to_si(res.lam_x, res.lam_g)
+        return res
+
+    def _numpy_loop(self, x0, P, tol: float, mu_init: float, max_iter: int) -> PolishResult:
+        """The loop in numpy around the compiled functions on the scaled NLP (``_ip_loop.c`` mirrors it)."""
         Fr, n, m = self.free, self.n, self.m
         x = self._pushed_start(x0)
         mu = mu_init
         y = np.zeros(m)
-        c = self.constraints(x, P).copy()
+        c = self._constraints_s(x, P).copy()
         s = np.maximum(c, BOUND_PUSH * np.maximum(1.0, np.abs(self.bnd)))
         v = mu / s
         err, theta_max = np.inf, None
         for it in range(max_iter + 1):
-            M, rhs, Kaug, Jc, c, ceq, r_d, grad, r_fixed = self.assemble(x, P, y, v, s, mu)
+            M, rhs, Kaug, Jc, c, ceq, r_d, grad, r_fixed = self._assemble_s(x, P, y, v, s, mu)
             if not np.all(np.isfinite(M)):
                 return self._result(x, y, v, it, False, REASONS[REASON_NON_FINITE], np.inf)
             s_d = max(100.0, (np.abs(y).sum() + v.sum()) / (m + v.size)) / 100.0
@@ -211,7 +249,7 @@ class InteriorPoint:
                 break
             while mu > tol / 10 and max(e_d, primal, np.abs(sv - mu).max() / s_d) <= 10 * mu:
                 mu = max(tol / 10, min(0.2 * mu, mu**1.5))  # IPOPT's monotone barrier update
-                M, rhs, Kaug, Jc, c, ceq, r_d, grad, r_fixed = self.assemble(x, P, y, v, s, mu)
+                M, rhs, Kaug, Jc, c, ceq, r_d, grad, r_fixed = self._assemble_s(x, P, y, v, s, mu)
             sol = _newton_solve(M, rhs, Kaug, n, m)
             if sol is None:
                 return self._result(x, y, v, it, False, REASONS[REASON_SINGULAR], err)

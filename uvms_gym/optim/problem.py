@@ -9,6 +9,13 @@ Corrections to the thesis (README, "Where we depart from the thesis"): the wrenc
 the orientation equality is vee(skew(R_d^T R_E)) = 0 with trace(R_d^T R_E) >= 1 instead of
 Euler differences; lam >= 0 along the given axes (flip an axis for the opposite sense), which
 makes |lam| smooth; the default actuator model is the exact thrust allocation.
+
+Two objectives (``objective=``): "thesis" (default; eqs. 3.7-3.9 on lam in N and N m, what the
+Girona500 case studies use) and "normalised", the same norms of (lam_f / F_ref, lam_mu / M_ref)
+with the platform's reference wrench (:func:`uvms_gym.statics.reference.reference_wrench`), in
+which a weight w means the same on any platform. ``nlp``, its functions, bounds and multipliers
+are in SI; the solvers run on a scaled copy (``scaled``, :mod:`uvms_gym.optim.scaling`) and return
+SI points and multipliers.
 """
 
 from __future__ import annotations
@@ -25,16 +32,19 @@ from ..models.casadi_model import CasadiModel, rpy_to_matrix_sx
 from ..models.pinocchio_model import PinocchioModel
 from ..scene import Scene, get_scene
 from ..spec import UVMSSpec
-from ..statics import ACTUATORS, NORMS, box_limits, wrench_norm
+from ..statics import ACTUATORS, NORMS, box_limits, reference_wrench, wrench_norm
 from ..tasks import Task
 from ..validation import check_axis, check_vector, check_weight, wrap_angle
 from . import auto, starts
 from .reach import ReachCheck, arm_reach, hull_reach_bound
+from .scaling import NLPScaling, ScaledNLP, hover_scaling
 from .solution import Solution
 from .solvers import SOLVERS, SolverOutput, run_solver
 from .verify import VerificationReport, verify_configuration
 
-__all__ = ["HoverProblem", "Solution"]
+__all__ = ["HoverProblem", "Solution", "OBJECTIVES"]
+
+OBJECTIVES = ("thesis", "normalised")
 
 
 def _vee_skew(M):
@@ -64,6 +74,9 @@ class HoverProblem:
             faster solves, compiled once per problem structure and cached on disk).
             Without a C compiler it quietly stays on CasADi's virtual machine; the iterates are
             the same. SQP and SLSQP are not affected.
+        objective: "thesis" (eqs. 3.7-3.9 on lam in SI: the case studies' objective) or
+            "normalised" (the same norm of lam / (F_ref, M_ref), :attr:`reference`: w then weighs
+            the platform's own force and moment scales, so it means the same on any platform).
     """
 
     def __init__(
@@ -77,12 +90,17 @@ class HoverProblem:
         fix_roll_pitch: bool = True,
         scene: str | Scene | None = "valve_panel",
         compiled: bool = False,
+        objective: str = "thesis",
     ):
         if norm not in NORMS:
             raise UserInputError(f"norm: expected one of {NORMS}, got {norm!r}")
         if actuators not in ACTUATORS:
             raise UserInputError(f"actuators: expected one of {ACTUATORS}, got {actuators!r}")
+        if objective not in OBJECTIVES:
+            raise UserInputError(f"objective: expected one of {OBJECTIVES}, got {objective!r}")
         self.spec = spec
+        self.objective = objective
+        self.reference = reference_wrench(spec)  # (F_ref, M_ref): the normalisers of lam
         self.w = self.check_w(w)
         self.norm, self.actuators = norm, actuators
         self.force_axis = check_axis(force_axis, "force_axis")
@@ -108,6 +126,7 @@ class HoverProblem:
             "fix_roll_pitch": self.fix_roll_pitch,
             "scene": self.scene,
             "compiled": self.compiled,
+            "objective": self.objective,
         }
         unknown = set(changes) - set(args)
         if unknown:
@@ -117,12 +136,20 @@ class HoverProblem:
         return other
 
     def nlp_source(self) -> dict | str:
-        """What IPOPT's ``casadi.nlpsol`` gets: the symbolic NLP, or (``compiled``) its compiled library."""
+        """What IPOPT's ``casadi.nlpsol`` gets: the scaled symbolic NLP (``scaled.nlp``), or
+        (``compiled``) its compiled library."""
         if not self.compiled:
-            return self.nlp
+            return self.scaled.nlp
         if self._nlp_library is None or (self._nlp_library and check_library(self._nlp_library) is not None):
-            self._nlp_library = compiled_nlp("uvms_hover_nlp", self.nlp) or ""  # (re)built if damaged since
-        return self._nlp_library or self.nlp
+            self._nlp_library = compiled_nlp("uvms_hover_nlp", self.scaled.nlp) or ""  # (re)built if damaged since
+        return self._nlp_library or self.scaled.nlp
+
+    def objective_value(self, lam, w: float) -> float:
+        """The reported objective of lam at weight w: the thesis norm (eqs. 3.7-3.9) of lam, or for
+        ``objective="normalised"`` the same norm of lam / (F_ref, M_ref)."""
+        if self.objective == "normalised":
+            lam = np.asarray(lam, float) / np.asarray(self.reference)
+        return wrench_norm(lam, w, self.norm)
 
     # ------------------------------------------------------------------ construction
     check_w = staticmethod(check_weight)  # ``w`` as a float in [0, 1], or a ValueError naming it
@@ -205,10 +232,13 @@ class HoverProblem:
         self.ubg = np.concatenate([b[3] for b in blocks])
         gexpr = ca.vertcat(*[b[1] for b in blocks])
 
+        lam_o = lam  # the objective's wrench: lam itself (thesis), or lam / (F_ref, M_ref) (normalised)
+        if self.objective == "normalised":
+            lam_o = ca.vertcat(lam[0] / self.reference[0], lam[1] / self.reference[1])
         if self.norm == "l2":
-            f = -(c[0] * lam[0] ** 2 + c[1] * lam[1] ** 2)  # same maximiser as eq. 3.8, smooth at 0
+            f = -(c[0] * lam_o[0] ** 2 + c[1] * lam_o[1] ** 2)  # same maximiser as eq. 3.8, smooth at 0
         else:
-            f = -(c[0] * lam[0] + c[1] * lam[1])  # eq. 3.34 (lam >= 0); linf runs c = e_1 and e_2
+            f = -(c[0] * lam_o[0] + c[1] * lam_o[1])  # eq. 3.34 (lam >= 0); linf runs c = e_1 and e_2
         self._x, self._P, self._f, self._g = x, P, f, gexpr
         self.nlp = {"x": x, "p": P, "f": f, "g": gexpr}
         self.f_fun = ca.Function("f", [x, P], [f])
@@ -229,6 +259,8 @@ class HoverProblem:
         if nu:
             lbx[self.idx["u"]], ubx[self.idx["u"]] = spec.thrusters.u_min, spec.thrusters.u_max
         self.lbx, self.ubx = lbx, ubx
+        self.scaling: NLPScaling = hover_scaling(self)
+        self.scaled = ScaledNLP.of(self.nlp, lbx, ubx, self.lbg, self.ubg, self.scaling)  # what the solvers run
 
     def lam_bounds(self) -> np.ndarray:
         """Physically valid upper bounds of [lam_f, lam_mu] that keep SQP iterates from running off.
@@ -416,7 +448,8 @@ class HoverProblem:
             lam=lam.copy(),
             thrust=thrust,
             joint_torque=report.joint_torque,
-            objective=wrench_norm(lam, w, self.norm),
+            objective=self.objective_value(lam, w),
+            objective_kind=self.objective,
             iterations=out.iterations,
             solve_time_s=0.0,
             max_violation=report.max_violation,
@@ -447,6 +480,7 @@ class HoverProblem:
             thrust=None,
             joint_torque=np.zeros(n),
             objective=0.0,
+            objective_kind=self.objective,
             iterations=0,
             solve_time_s=elapsed,
             max_violation=float("inf"),

@@ -23,7 +23,7 @@ class Solution:
     lam: np.ndarray
     thrust: np.ndarray | None
     joint_torque: np.ndarray
-    objective: float  # the wrench norm (thesis eqs. 3.7-3.9), >= 0
+    objective: float  # the wrench norm (thesis eqs. 3.7-3.9) of lam, or of lam / (F_ref, M_ref): objective_kind
     iterations: int
     solve_time_s: float
     max_violation: float
@@ -37,6 +37,9 @@ class Solution:
     # "infeasible" status is only a local verdict.
     proven_infeasible: bool = False
     route: str = ""  # solver "auto": the path that produced it ("interior", "ipopt", "multistart")
+    # which objective ``objective`` is: "thesis" (the norm of lam in N and N m) or "normalised"
+    # (the norm of lam / (F_ref, M_ref), dimensionless: HoverProblem(objective="normalised"))
+    objective_kind: str = "thesis"
 
     def to_dict(self) -> dict:
         arr = floats
@@ -49,6 +52,7 @@ class Solution:
             "thrust": arr(self.thrust),
             "joint_torque": arr(self.joint_torque),
             "objective": float(self.objective),
+            "objective_kind": self.objective_kind,
             "iterations": int(self.iterations),
             "solve_time_s": float(self.solve_time_s),
             "max_violation": float(self.max_violation) if np.isfinite(self.max_violation) else None,

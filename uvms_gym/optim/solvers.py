@@ -4,6 +4,11 @@
 - ``sqp``: CasADi ``sqpmethod`` with qpOASES, an active-set QP: the closest open analogue of
   the thesis's fmincon active-set algorithm.
 - ``slsqp``: scipy's SLSQP fed exact CasADi gradients and Jacobians: the MATLAB-like baseline.
+
+All three run on the problem's scaled NLP (``problem.scaled``, :mod:`uvms_gym.optim.scaling`), so
+their tolerances (IPOPT's ``tol`` and ``constr_viol_tol`` of 1e-9) apply to rows and variables in
+the platform's own magnitudes; starts, bounds and dual starts go in, and points and multipliers
+come out, in SI and CasADi's multiplier convention (``problem.nlp``'s).
 """
 
 from __future__ import annotations
@@ -94,7 +99,9 @@ def _casadi_solver(problem, solver: str, warm: str, max_iter: int):
         else:
             opts = {
                 "qpsol": "qpoases",
-                "qpsol_options": {"printLevel": "none", "error_on_fail": False},
+                # equalities always in the working set: with them left to the homotopy, qpOASES's
+                # initial factorisation meets this NLP's degenerate linearisations (division by zero)
+                "qpsol_options": {"printLevel": "none", "error_on_fail": False, "enableEqualities": True},
                 # BFGS, as fmincon's active-set SQP; the exact (indefinite) Hessian stalls here.
                 "hessian_approximation": "limited-memory",
                 "max_iter": max_iter,
@@ -108,7 +115,7 @@ def _casadi_solver(problem, solver: str, warm: str, max_iter: int):
                 "error_on_fail": False,
             }
             with _quiet_stdout():
-                return ca.nlpsol("hover_sqp", "sqpmethod", problem.nlp, opts)  # the library holds IPOPT's functions
+                return ca.nlpsol("hover_sqp", "sqpmethod", problem.scaled.nlp, opts)  # the library holds IPOPT's
     return cache[key]
 
 
@@ -116,18 +123,36 @@ def run_solver(problem, solver: str, x0, P, duals, max_iter: int, cold: bool = F
     """Run ``solver`` on ``problem`` from x0 (and optional duals (lam_x, lam_g)).
 
     ``cold`` marks the nominal guess, which gets IPOPT's default barrier start; any other primal
-    start is treated as a warm start.
+    start is treated as a warm start. x0, duals and the output are in SI (``problem.nlp``); the solver
+    runs on ``problem.scaled``.
     """
     if solver == "auto":
         raise ValueError('run_solver: "auto" is a route of HoverProblem.solve, not a single solver')
-    x0 = np.clip(np.asarray(x0, float), problem.lbx, problem.ubx)
+    out = _run_scaled(problem, solver, x0, P, duals, max_iter, cold)
+    return _to_si(problem, out)
+
+
+def _to_si(problem, out: SolverOutput) -> SolverOutput:
+    """A scaled solver's output in SI: x (clipped to the SI bounds, which the exact power-of-two
+    scaling maps bit for bit) and the multipliers in ``problem.nlp``'s convention."""
+    sc = problem.scaled.scaling
+    out.x = np.clip(sc.x_to_si(out.x), problem.lbx, problem.ubx)
+    if out.lam_x is not None and out.lam_g is not None:
+        out.lam_x, out.lam_g = sc.duals_to_si(out.lam_x, out.lam_g)
+    return out
+
+
+def _run_scaled(problem, solver: str, x0, P, duals, max_iter: int, cold: bool) -> SolverOutput:
+    """``solver`` on the scaled NLP from the SI start x0 (and SI duals); the output is scaled."""
+    sp = problem.scaled
+    x0 = np.clip(sp.scaling.x_to_scaled(x0), sp.lbx, sp.ubx)
     if solver == "slsqp":
-        return _run_slsqp(problem, x0, P, max_iter)
+        return _run_slsqp(sp, x0, P, max_iter)
     warm = "dual" if duals is not None else ("cold" if cold else "primal")
     nlp = _casadi_solver(problem, solver, warm if solver == "ipopt" else "cold", max_iter)
-    args = dict(x0=x0, p=P, lbx=problem.lbx, ubx=problem.ubx, lbg=problem.lbg, ubg=problem.ubg)
+    args = dict(x0=x0, p=P, lbx=sp.lbx, ubx=sp.ubx, lbg=sp.lbg, ubg=sp.ubg)
     if duals is not None:
-        args["lam_x0"], args["lam_g0"] = duals
+        args["lam_x0"], args["lam_g0"] = sp.scaling.duals_to_scaled(*duals)
     try:
         res = nlp(**args)
     except RuntimeError as exc:  # evaluation errors inside the solver: a failed solve, not a crash
@@ -153,18 +178,19 @@ def run_solver(problem, solver: str, x0, P, duals, max_iter: int, cold: bool = F
     )
 
 
-def _run_slsqp(problem, x0, P, max_iter: int) -> SolverOutput:
-    """scipy SLSQP with exact CasADi derivatives; two-sided rows split into one-sided ones."""
-    lbg, ubg = problem.lbg, problem.ubg
+def _run_slsqp(sp, x0, P, max_iter: int) -> SolverOutput:
+    """scipy SLSQP on the scaled NLP ``sp`` with exact CasADi derivatives; two-sided rows split into one-sided ones."""
+    lbg, ubg = sp.lbg, sp.ubg
+    f_fun, g_fun, grad_f_fun, jac_g_fun = sp.functions()
     eq = np.flatnonzero(lbg == ubg)
     lo = np.flatnonzero((lbg != ubg) & np.isfinite(lbg))
     hi = np.flatnonzero((lbg != ubg) & np.isfinite(ubg))
 
     def g(x):
-        return np.asarray(problem.g_fun(x, P)).ravel()
+        return np.asarray(g_fun(x, P)).ravel()
 
     def jac(x):
-        return np.asarray(ca.densify(problem.jac_g_fun(x, P)))
+        return np.asarray(ca.densify(jac_g_fun(x, P)))
 
     constraints = [
         {"type": "eq", "fun": lambda x: g(x)[eq] - lbg[eq], "jac": lambda x: jac(x)[eq]},
@@ -174,14 +200,14 @@ def _run_slsqp(problem, x0, P, max_iter: int) -> SolverOutput:
             "jac": lambda x: np.vstack([jac(x)[lo], -jac(x)[hi]]),
         },
     ]
-    finite = [(a if np.isfinite(a) else None) for a in np.concatenate([problem.lbx, problem.ubx])]
-    bounds = list(zip(finite[: problem.nx], finite[problem.nx :], strict=True))
+    finite = [(a if np.isfinite(a) else None) for a in np.concatenate([sp.lbx, sp.ubx])]
+    bounds = list(zip(finite[: sp.nx], finite[sp.nx :], strict=True))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         res = minimize(
-            lambda x: float(problem.f_fun(x, P)),
+            lambda x: float(f_fun(x, P)),
             x0,
-            jac=lambda x: np.asarray(problem.grad_f_fun(x, P)).ravel(),
+            jac=lambda x: np.asarray(grad_f_fun(x, P)).ravel(),
             method="SLSQP",
             bounds=bounds,
             constraints=constraints,

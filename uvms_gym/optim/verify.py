@@ -2,7 +2,16 @@
 
 Nothing here uses the CasADi expressions the solver saw: pose error, attitude, limits,
 clearances and actuator use are recomputed from Pinocchio, so a reported ``success`` means the
-configuration really holds the wrench (violation <= 1e-6, absolute SI units).
+configuration really holds the wrench (violation <= 1e-6, absolute, in SI whatever the platform's
+size). The tolerance per check and unit (:data:`UNITS`):
+
+- 1e-6 m: the EE position (per axis), the panel, seabed, arm-hull and arm-panel clearances;
+- 1e-6 rad: the EE orientation (the angle of R_d^T R_E), the vehicle's attitude, the joint limits;
+- 1e-6 N: the thrust limits and the force rows of the allocation (wrench box), lam_f >= 0;
+- 1e-6 N m: the joint torques and the moment rows of the allocation (wrench box), lam_mu >= 0.
+
+The solvers work on a scaled NLP (:mod:`uvms_gym.optim.scaling`); this check does not: it is the
+same absolute test on a 20 kg and a 2 t vehicle.
 
 Once ``uvms-gym build`` has compiled it, the same checks run faster on Pinocchio's C++ library
 (:mod:`uvms_gym.optim.fastverify`); the Python checks below are the reference the tests hold it
@@ -36,12 +45,32 @@ __all__ = [
     "verification_limits",
     "has_fast_verifier",
     "TOLERANCE",
+    "UNITS",
 ]
+
+# The SI unit of each violation (the tolerance applies to it in that unit). "N, N m": a check over
+# force rows (N) and moment rows (N m) alike, as the allocation and the wrench box.
+UNITS: dict[str, str] = {
+    "position": "m",
+    "orientation": "rad",
+    "attitude": "rad",
+    "joint_limits": "rad",
+    "lam_sign": "N, N m",
+    "panel": "m",
+    "seabed": "m",
+    "arm_hull": "m",
+    "arm_panel": "m",
+    "joint_torque": "N m",
+    "allocation": "N, N m",
+    "thrust_limits": "N",
+    "wrench_box": "N, N m",
+}
 
 
 @dataclass
 class VerificationReport:
-    """What an independent recomputation found. ``violations`` are >= 0, in SI units."""
+    """What an independent recomputation found. ``violations`` are >= 0, each in its SI unit
+    (:attr:`units`); :attr:`ok` holds when every one is <= ``tolerance`` in that unit."""
 
     position_error: float
     orientation_error: float  # rad, angle of R_d^T R_E
@@ -55,9 +84,22 @@ class VerificationReport:
         return _nanmax(list(self.violations.values()))  # NaN if any check is (max() may skip one)
 
     @property
+    def units(self) -> dict[str, str]:
+        """The SI unit of each violation (m, rad, N, N m): the tolerance is per check in that unit."""
+        return {name: UNITS.get(name, "SI") for name in self.violations}
+
+    @property
+    def tolerance_text(self) -> str:
+        """The tolerance stated per unit, e.g. "1e-06 m (position, ...); 1e-06 rad (...)"."""
+        by_unit: dict[str, list[str]] = {}
+        for name, unit in self.units.items():
+            by_unit.setdefault(unit, []).append(name)
+        return "; ".join(f"{self.tolerance:g} {unit} ({', '.join(names)})" for unit, names in by_unit.items())
+
+    @property
     def worst(self) -> str:
         name = max(self.violations, key=self.violations.__getitem__)
-        return f"{name} = {self.violations[name]:.3g}"
+        return f"{name} = {self.violations[name]:.3g} {UNITS.get(name, 'SI')}"
 
     @property
     def ok(self) -> bool:

@@ -35,6 +35,7 @@ __all__ = [
     "FixedWrench",
     "max_wrench",
     "ZonotopeLP",
+    "reference_wrench",
 ]
 
 NORMS = ("l1", "l2", "linf")
@@ -345,3 +346,4 @@ def _pareto_vertices(best_along, tol: float = 1e-9) -> list[np.ndarray]:
 
 
 from .level import LevelState, LevelStatics, WrenchLP, WrenchResult  # noqa: E402  (it uses the above)
+from .reference import reference_wrench  # noqa: E402
