@@ -28,6 +28,8 @@ GOLDEN = {
     "uvms_gym/ValveTurn-v1": "26cb20b1122617a3e5cd922cd31e43f7a195c518e982d14009d0a60f3271fe69",
     "uvms_gym/ValveTurn-v1/setpoint/bluerov2_heavy_alpha5": "c15989e73b51b8e2a6c4a4a602f273d6da991d518f7e1d81266e7581660cc381",
     "uvms_gym/ValveTurn-v1/torque": "ddea452e907b3dfaf92826f0756ff013b0cabb68ec41442c4941a58787047610",
+    "uvms_gym/ValveTurn-v2": "b53c6e22c51f65590a142bb76076bf879b7458104f0042f1c22444c59216c53d",
+    "uvms_gym/ValveTurn-v2/setpoint/bluerov2_heavy_alpha5": "3acd7a838d0ee859e76e6218c35d3d62f1bea37b4502558dc1598e96c3acd438",
 }
 
 HOVER_EPISODES = 25  # one step each

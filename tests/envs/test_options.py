@@ -10,8 +10,14 @@ import pytest
 from uvms_gym.envs.hover_config import HOVER_DEFAULTS, HoverConfigEnv
 from uvms_gym.envs.valve_turn import V0_DEFAULTS, WEIGHT_NAMES, ValveTurnEnv
 from uvms_gym.envs.valve_turn_v1 import V1_DEFAULTS, V1_WEIGHTS, ValveTurnV1Env
+from uvms_gym.envs.valve_turn_v2 import V2_DEFAULTS, ValveTurnV2Env
 
-ENVS = [(ValveTurnEnv, V0_DEFAULTS), (ValveTurnV1Env, V1_DEFAULTS), (HoverConfigEnv, HOVER_DEFAULTS)]
+ENVS = [
+    (ValveTurnEnv, V0_DEFAULTS),
+    (ValveTurnV1Env, V1_DEFAULTS),
+    (ValveTurnV2Env, V2_DEFAULTS),
+    (HoverConfigEnv, HOVER_DEFAULTS),
+]
 
 
 def test_v1_changes_only_the_control_mode_and_the_weights():
@@ -19,6 +25,11 @@ def test_v1_changes_only_the_control_mode_and_the_weights():
     assert changed.pop("control") == "setpoint"
     assert changed == {k: v for k, v in V1_WEIGHTS.items() if v != getattr(V0_DEFAULTS, k)}
     assert set(V1_WEIGHTS) == set(WEIGHT_NAMES)
+
+
+def test_v2_changes_only_the_controller():
+    assert V2_DEFAULTS.changed(V1_DEFAULTS) == {"controller": "spec"}
+    assert V1_DEFAULTS.controller == V0_DEFAULTS.controller == "reference"
 
 
 @pytest.mark.parametrize(("cls", "defaults"), ENVS)

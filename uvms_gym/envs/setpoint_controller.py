@@ -18,6 +18,14 @@ with its inertia and damping, and then the coupled loop of all of them, must con
 (radii <= 0.951 per DOF and 0.952 coupled there; roll has no gain); a light vehicle or arm gets them scaled down (the BlueROV2's Alpha 5 wrist ~10x:
 unscaled, its sampled loops have radii 2-13 and the arm oscillates into its torque limits).
 
+With ``gains="spec"`` (ValveTurn-v2's ``controller="spec"``) the gains come from the platform's own
+numbers instead (:func:`spec_gains`): per DOF a PID placed at a triple pole whose bandwidth is the
+largest at which an error of one lead stays within the DOF's thrust or torque capacity
+(:func:`wrench_capacity`, the motor limits), bounded by the same zero-order-hold guard; so they
+scale up with a heavy vehicle as well as down with a light one. The integral (conditional
+integration at the actuator limits, clamped to the capacity: anti-windup) is then part of the
+controller's state (:attr:`SetpointController.integral`, zero at :meth:`SetpointController.reset`).
+
 The set-point is clipped to the joint limits and to within ``lead`` (0.3 m) / ``yaw_lead``
 (0.5 rad) of the current vehicle pose, so a policy cannot wind it up arbitrarily far.
 
@@ -42,6 +50,7 @@ __all__ = [
     "SetpointController",
     "RHO_MAX",
     "CONTROLLERS",
+    "dof_plant",
     "hold_scale",
     "hold_spectral_radius",
     "saturation_bandwidth",
@@ -116,6 +125,31 @@ def wrench_capacity(tcm: np.ndarray, thrust_lo: np.ndarray, thrust_hi: np.ndarra
         used = share > 1e-12 * max(share.max(), 1e-300)
         cap[i] = float(np.min(room[used] / share[used])) if used.any() else 0.0
     return cap
+
+
+def dof_plant(sim: ValveSim) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(inertia, damping, capacity) of the DOFs a set-point loop drives, [surge .. yaw, q1 .. qn].
+
+    ``inertia``: the (6 + n) x (6 + n) block of MuJoCo's joint-space mass matrix (added mass
+    included) at the sim's configuration; ``damping``: the spec's linear vehicle damping, then
+    the joint damping; ``capacity``: :func:`wrench_capacity` of the thrusters, then the motor
+    limits (the weaker side), roll 0 unless the thrusters make a pure roll moment.
+    """
+    spec, m = sim.spec, sim.model
+    p = spec.n_thrusters
+    scratch = mujoco.MjData(m)
+    scratch.qpos[:] = sim.data.qpos
+    mujoco.mj_forward(m, scratch)
+    M = np.zeros((m.nv, m.nv))
+    mujoco.mj_fullM(m, scratch, M)
+    dofs = np.r_[np.arange(sim.dof_vehicle, sim.dof_vehicle + 6), sim.dof_joints]
+    damping = np.r_[spec.vehicle.linear_damping, m.dof_damping[sim.dof_joints]]
+    lo, hi = sim.ctrl_lo, sim.ctrl_hi
+    capacity = np.r_[wrench_capacity(spec.thrusters.tcm, lo[:p], hi[:p]), np.minimum(hi[p:], -lo[p:])]
+    e_roll = np.eye(6)[3]
+    if np.linalg.norm(spec.thrusters.tcm @ (np.linalg.pinv(spec.thrusters.tcm) @ e_roll) - e_roll) >= 1e-6:
+        capacity[3] = 0.0  # roll passive: no thruster combination makes a pure roll moment
+    return M[np.ix_(dofs, dofs)], damping, capacity
 
 
 def _pole_placement(m, d, omega) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -227,6 +261,15 @@ class SetpointController:
             built (the env builds it at the start configuration), first per DOF, then for the
             coupled loop (the inertia block of every DOF with a gain; hydrodynamic damping and
             the configuration's change are not modelled).
+        gains: ``"reference"`` (the reference gains below, scaled down for the hold; no integral)
+            or ``"spec"`` (:func:`spec_gains` from the same inertia, the spec's linear damping for
+            the vehicle, ``capacity`` and the leads: ``lead`` for x, y, z, ``yaw_lead`` for the
+            attitude and the joints; with integral action).
+
+    Attributes: ``kp_vehicle``, ``kd_vehicle``, ``ki_vehicle`` (per body axis), ``kp_q``, ``kd_q``,
+    ``ki_q``; ``capacity`` (N, N m per DOF [surge .. yaw, q1 .. qn], 0 for a passive roll);
+    ``integral`` (the integral action: N in {I} for x, y, z, N m for roll, pitch, yaw and the
+    joints; :meth:`integral_body` gives it per DOF as commanded).
 
     Reference gains (``KP_VEHICLE`` ...; tuned on the Girona500, where no bound is active): vehicle Kp = [450, 450, 450] N/m and [0, 160, 160] N m/rad (roll, pitch, yaw), Kd = [500,
     500, 500] N s/m and [0, 150, 150] N m s/rad; joints Kp = 40 N m/rad and Kd = 4 N m s/rad, the
@@ -261,32 +304,16 @@ class SetpointController:
         if not (math.isfinite(hold) and hold > 0):
             raise UserInputError(f"hold: expected a positive number of seconds, got {hold!r}")
         self.hold = float(hold)
-        m = sim.model
-        scratch = mujoco.MjData(m)
-        scratch.qpos[:] = sim.data.qpos
-        mujoco.mj_forward(m, scratch)
-        M = np.zeros((m.nv, m.nv))
-        mujoco.mj_fullM(m, scratch, M)
-        dofs = np.r_[np.arange(sim.dof_vehicle, sim.dof_vehicle + 6), sim.dof_joints]
-        inertia, damping = M[np.ix_(dofs, dofs)], m.dof_damping[dofs]
-        e_roll = np.eye(6)[3]
-        roll_actuated = bool(np.linalg.norm(spec.thrusters.tcm @ (self.S_pinv @ e_roll) - e_roll) < 1e-6)
-        # Per DOF [surge .. yaw, q1 .. qn]: N or N m each can make alone (roll 0 where it is passive).
-        self.capacity = np.r_[
-            wrench_capacity(spec.thrusters.tcm, self.ctrl_lo[: self.p], self.ctrl_hi[: self.p]),
-            np.minimum(self.ctrl_hi[self.p :], -self.ctrl_lo[self.p :]),
-        ]
-        if not roll_actuated:
-            self.capacity[3] = 0.0
+        inertia, spec_damping, self.capacity = dof_plant(sim)
+        roll_actuated = bool(self.capacity[3] > 0)
         if gains == "reference":
-            kp, kd = self._reference_gains(inertia, damping, hold, roll_actuated)
+            dofs = np.r_[np.arange(sim.dof_vehicle, sim.dof_vehicle + 6), sim.dof_joints]
+            kp, kd = self._reference_gains(inertia, sim.model.dof_damping[dofs], hold, roll_actuated)
             ki = np.zeros_like(kp)
         else:
-            self.gain_scale = None  # (the reference gains' hold factors)
-            damping = damping.copy()
-            damping[:6] = spec.vehicle.linear_damping  # the hydrodynamic damping (MuJoCo's dof damping is the joints')
+            self.gain_scale: np.ndarray | None = None  # (the reference gains' hold factors)
             leads = np.r_[np.full(3, self.lead), np.full(3 + n, self.yaw_lead)]
-            kp, kd, ki = spec_gains(inertia, damping, self.capacity, leads, hold)
+            kp, kd, ki = spec_gains(inertia, spec_damping, self.capacity, leads, hold)
         self.kp_vehicle, self.kd_vehicle, self.ki_vehicle = kp[:6], kd[:6], ki[:6]
         self.kp_q, self.kd_q, self.ki_q = kp[6:], kd[6:], ki[6:]
         self.step_size = np.concatenate([np.full(3, step[0]), [step[1]], np.full(n, step[2])])

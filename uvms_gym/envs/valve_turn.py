@@ -13,6 +13,7 @@ import math
 import os
 import sys
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, ClassVar
 
 import gymnasium as gym
@@ -52,9 +53,9 @@ class StartConfigurationError(UserInputError, RuntimeError):
     """
 
 
-# The start configuration of the default spec: the HoverProblem optimum for the EE at the valve
-# handle, pointing into the panel (pose 0, w = 0.9: thesis case 1's goal). Other specs solve it
-# at construction.
+# The start configuration of the default spec: a HoverProblem optimum (local) for the EE at the
+# valve handle, pointing into the panel (pose 0, w = 0.9: thesis case 1's goal), recorded so that
+# the env's start never depends on the solver. Other specs find one at construction.
 DEFAULT_START = {
     "girona500_arm5e": (
         np.array([-1.24769192, 0.30696181, -0.16625466, 0.0, 0.0, -0.42166744]),
@@ -191,7 +192,7 @@ def _start_policy(spec: UVMSSpec, policy):
     from ..policies.warm_start import WarmStart, policy_for_spec
 
     if policy is not None:
-        return WarmStart.load(policy, spec=spec) if isinstance(policy, (str, os.PathLike)) else policy
+        return WarmStart.load(Path(policy), spec=spec) if isinstance(policy, (str, os.PathLike)) else policy
     try:
         return WarmStart.load(policy_for_spec(spec), spec=spec)
     except PolicyLoadError:
@@ -210,6 +211,8 @@ def _start_configuration(
     """
     if start is not None:
         return _check_start(start, spec)
+    if policy is not None:
+        policy = _start_policy(spec, policy)  # a bad path or a policy for another spec: refused now
     if spec.name in DEFAULT_START and sim.scene == VALVE_PANEL:
         eta, q = DEFAULT_START[spec.name]
         p, R = sim.fk(eta, q)
@@ -229,8 +232,8 @@ def _start_configuration(
         sol = find_configuration(problem, pose, policy=_start_policy(spec, policy), k=8, seed=0)
     if not sol.success:
         raise StartConfigurationError(
-            f"spec '{spec.name}', scene '{sim.scene.name}': no hovering configuration with the EE at the valve "
-            f"({sol.message}); check that the vehicle can hover there (thrust limits against its net buoyancy, "
+            f"spec '{spec.name}': no hovering configuration with the EE at the valve of scene '{sim.scene.name}' "
+            f"(route {sol.route or 'cold'}: {sol.message}); check that the vehicle can hover there (thrust limits against its net buoyancy, "
             "the arm's reach past the hull to the panel) or pass start=(eta, q)"
         )
     return sol.eta.copy(), sol.q.copy()
@@ -320,7 +323,8 @@ class ValveTurnEnv(gym.Env):
     * joints: PD on the joint error plus gravity/buoyancy compensation g_m, clipped to the motor
       limits.
 
-    Gains: vehicle Kp = [450, 450, 450] N/m and [0, 160, 160] N m/rad (roll, pitch, yaw), Kd =
+    Gains (``controller="reference"``, the default in v0 and v1; ``"spec"`` gives ValveTurn-v2's PID
+    from the platform's numbers, :func:`~uvms_gym.envs.setpoint_controller.spec_gains`): vehicle Kp = [450, 450, 450] N/m and [0, 160, 160] N m/rad (roll, pitch, yaw), Kd =
     [500, 500, 500] N s/m and [0, 150, 150] N m s/rad; joints Kp = [40, 40, 20, 10] N m/rad, Kd =
     [4, 4, 0.5, 0] N m s/rad (the light wrist joints rely on their joint damping; the gains keep
     the loop stable under the 40 ms hold).
@@ -380,7 +384,11 @@ class ValveTurnEnv(gym.Env):
     0.05) rad (within limits), and the EE displaced from the handle centre by a random vector of
     length U(0.1, 0.3) m pointing away from the panel (its x component <= -0.05 m); the vehicle
     position follows. The valve starts at angle 0 and at rest; the current is drawn as above.
-    ``reset(options=...)`` accepts ``"target_angle"`` (rad, within +-4 pi), ``"current"`` (a
+    The start configuration is ``start`` if given; else a recorded one (the shipped specs in their
+    scenes); else the HoverProblem optimum (w = 0.9) for the EE at the handle from the nominal
+    start; else the first one :func:`~uvms_gym.optim.multistart.find_configuration` finds (the
+    ``policy``'s start or the policy shipped for the spec, the geometric cold start, 8 seeded random
+    starts). ``reset(options=...)`` accepts ``"target_angle"`` (rad, within +-4 pi), ``"current"`` (a
     constant 3-vector in {I}, m/s, replacing the random mean; at most ``MAX_CURRENT`` = 5 m/s in
     norm, the strongest tidal streams) and ``"ee_offset"`` (3-vector, m, the EE start offset from
     the handle centre; handle + offset must lie inside the ``workspace`` box, e.g. x in [-4, 0.15],
@@ -424,10 +432,14 @@ class ValveTurnEnv(gym.Env):
     arguments and the MuJoCo state (about 10 kB), not the compiled model.
 
     A spec and scene with no hovering configuration at the valve raise
-    :class:`StartConfigurationError` (a ``ValueError``) naming the spec and the scene.
+    :class:`StartConfigurationError` (a ``ValueError``, one line) naming the spec and the scene;
+    ``start=(eta, q)`` supplies one.
 
     ## Version History
 
+    * v0 (revision, same id): ``controller`` (``"reference"``, these gains; ``"spec"``: ValveTurn-v2's
+      PID from the spec), ``start`` and ``policy`` arguments; a spec whose nominal start solve fails
+      gets its start from the multistart search instead of an error. Dynamics unchanged.
     * v0 (revision, same id): ``info["is_success"]`` (from ``reset()`` and ``step()``, equal to
       ``success``); the arguments come from :class:`ValveTurnOptions`. Dynamics unchanged.
     * v0 (revision, same id): arguments and reset options bounded to physical ranges (above);

@@ -143,6 +143,11 @@ class ValveTurnV1Env(ValveTurnEnv):
 
     ## Version History
 
+    * v1 (revision, same id): ``controller`` (``"reference"``, the default; ``"spec"``: the gains of
+      ValveTurn-v2, :class:`~uvms_gym.envs.valve_turn_v2.ValveTurnV2Env`), ``start`` (an explicit
+      ``(eta, q)``) and ``policy`` (seeds the start's search); a spec whose nominal start solve
+      fails gets its start from :func:`~uvms_gym.optim.multistart.find_configuration` instead of an
+      error. The dynamics of every input accepted before are unchanged.
     * v1 (revision, same id): the arguments come from :class:`~uvms_gym.envs.valve_turn.ValveTurnOptions`
       (:data:`V1_DEFAULTS`); ``env.observation_structure`` names the observation's parts. Dynamics unchanged.
     * v1 (revision, same id): arguments and reset options bounded to physical ranges (as v0);
