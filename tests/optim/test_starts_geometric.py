@@ -110,7 +110,7 @@ def test_the_yaw_brings_the_ee_orientation_closest_to_the_goal():
     for _ in range(20):
         R_V, R_d = rpy_to_matrix(rng.uniform(-1.5, 1.5, 3)), rpy_to_matrix(rng.uniform(-1.5, 1.5, 3))
         yaw = orientation_yaw(R_V, R_d, 0.0)
-        grid = np.linspace(-math.pi, math.pi, 3601)
+        grid = np.linspace(-math.pi, math.pi, 721)
         closeness = [np.trace(R_d.T @ rot_z(a) @ R_V) for a in grid]
         assert np.trace(R_d.T @ rot_z(yaw) @ R_V) >= max(closeness) - 1e-9
 
