@@ -146,3 +146,39 @@ def test_the_v1_default_and_its_reference_controller_are_unchanged():
     assert env.options.controller == "reference" and np.all(env.controller.ki_q == 0.0)
     assert "setpoint_integral" not in env.observation_structure
     env.close()
+
+
+def _expert_succeeds(env, seed: int) -> bool:
+    from uvms_gym.train.expert import make_expert
+
+    expert = make_expert(env)
+    obs, _ = env.reset(seed=seed)
+    for _ in range(1000):
+        obs, _, terminated, _, info = env.step(expert(obs))
+        if terminated:
+            break
+    return bool(info["is_success"])
+
+
+@pytest.mark.parametrize("platform", ["girona500_arm5e", "bluerov2_heavy_alpha5"])
+def test_the_expert_succeeds_on_v2(platform):
+    kwargs = {} if platform == "girona500_arm5e" else {"spec": platform, "scene": platform}
+    env = ValveTurnV2Env(**kwargs)
+    assert all(_expert_succeeds(env, seed) for seed in (0, 1))
+    env.close()
+
+
+@pytest.mark.slow
+def test_a_work_class_rov_holds_still_and_the_expert_succeeds():
+    """The shipped work-class ROV (2 t): zero action under the seeded current keeps the EE within 3 cm."""
+    env = ValveTurnV2Env(spec="rexrov2_oberon7", scene="rexrov2_oberon7")
+    sim = env.sim
+    for seed in range(3):
+        env.reset(seed=seed)
+        ee0 = sim.data.site_xpos[sim.site_ee].copy()
+        for _ in range(100):
+            _, _, terminated, _, _ = env.step(np.zeros(env.action_space.shape, dtype=np.float32))
+            assert not terminated
+            assert np.linalg.norm(sim.data.site_xpos[sim.site_ee] - ee0) < 0.03
+    assert all(_expert_succeeds(env, seed) for seed in range(3))
+    env.close()
