@@ -104,6 +104,34 @@ def test_every_platform_command_takes_the_spec_and_the_platform_files():
         assert parser.parse_args([command, *required[command], "--policy", "p"]).policy == "p", command
 
 
+CLOSED_LOOP_AND_RL = {
+    "intervene": [],
+    "valve-sweep": [],
+    "push-test": [],
+    "rl-eval": [],
+    "rl-train": ["--steps", "1", "--out", "o"],
+}
+
+
+def test_the_closed_loop_and_rl_commands_take_spec_scene_and_policy():
+    from uvms_gym.cli import build_parser
+
+    parser = build_parser()
+    for command, argv in CLOSED_LOOP_AND_RL.items():
+        args = parser.parse_args([command, *argv, "--spec", "s.toml", "--scene", "f.toml", "--policy", "p"])
+        assert (args.spec, args.scene, args.policy) == ("s.toml", "f.toml", "p"), command
+
+
+@pytest.mark.parametrize("command", sorted(CLOSED_LOOP_AND_RL))
+@pytest.mark.parametrize("flag, value, field", [("--spec", "nope", "spec"), ("--scene", "nope.toml", "scene")])
+def test_a_bad_spec_or_scene_is_one_line_exit_2_before_any_work(tmp_path, capsys, command, flag, value, field):
+    argv = [*CLOSED_LOOP_AND_RL[command], flag, value]
+    argv = [a if a != "o" else str(tmp_path / "o") for a in argv]
+    assert main([command, *argv]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and err.startswith("uvms-gym: error:") and field in err and "Traceback" not in err
+
+
 def test_the_flag_choices_are_the_libraries_own():
     """The parser spells its choices out (building it imports no solver); they agree with the libraries'."""
     from uvms_gym import cli

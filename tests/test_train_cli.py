@@ -213,3 +213,18 @@ def test_a_negative_seed_or_no_jobs_is_refused_naming_the_flag(argv, flag, capsy
         main(argv)
     assert exc.value.code == 2 and f"argument {flag}: expected a" in capsys.readouterr().err
     assert not any(tmp_path.iterdir())  # refused before anything was written
+
+
+@pytest.mark.parametrize(
+    "command",
+    [["rl-eval", "--agent", "expert", "--episodes", "1"], ["rl-train", "--steps", "10", "--out", "OUT"]],
+)
+def test_rl_commands_build_their_env_on_the_given_scene(tmp_path, capsys, command):
+    """--scene reaches the env: a panel the arm cannot reach is the env's own one-line start error, naming it."""
+    scene = tmp_path / "far.toml"
+    scene.write_text('[scene]\nname = "far_panel"\npanel_x = -5.0\n')
+    argv = [str(tmp_path / "out") if a == "OUT" else a for a in command]
+    assert main([*argv, "--quiet", "--scene", str(scene)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert err.startswith("uvms-gym: error: spec 'girona500_arm5e'") and "scene 'far_panel'" in err
+    assert "no hovering configuration" in err

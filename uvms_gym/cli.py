@@ -557,15 +557,24 @@ def _parse_frictions(text: str | None) -> list[float] | None:
     return [_finite("frictions", p, 0.0) for p in parts]
 
 
+def _platform(args) -> dict:
+    """The closed loop's --spec, --scene and --policy, checked before any planning: ``spec``, ``scene``
+    and ``policy`` keywords (a bad spec or scene file is a one-line error naming the key)."""
+    from .scene import get_scene
+
+    return {"spec": load_spec(args.spec), "scene": get_scene(args.scene or "valve_panel"), "policy": args.policy}
+
+
 def _cmd_intervene(args) -> int:
     _check_closed_loop(args.configuration, args.w, args.valve_friction, args.episodes)
+    platform = _platform(args)
     from tqdm import tqdm
 
     from .control import run_intervention
 
     with tqdm(total=args.episodes, desc="episodes", unit="ep", disable=args.quiet, delay=1.0) as bar:
         out = run_intervention(
-            spec=args.spec,
+            **platform,
             episodes=args.episodes,
             seed=args.seed,
             configuration=args.configuration,
@@ -584,6 +593,7 @@ def _cmd_intervene(args) -> int:
 def _cmd_valve_sweep(args) -> int:
     _check_closed_loop(w=args.w, episodes=args.episodes)
     frictions = _parse_frictions(args.frictions)
+    platform = _platform(args)
     from tqdm import tqdm
 
     from .control import CONFIGURATIONS, valve_sweep
@@ -592,7 +602,7 @@ def _cmd_valve_sweep(args) -> int:
     cells = len(CONFIGURATIONS) * len(frictions or DEFAULT_FRICTION_FRACTIONS)
     with tqdm(total=cells * args.episodes, desc="episodes", unit="ep", disable=args.quiet, delay=1.0) as bar:
         out = valve_sweep(
-            spec=args.spec,
+            **platform,
             episodes=args.episodes,
             seed=args.seed,
             frictions=frictions,
@@ -610,9 +620,10 @@ def _cmd_valve_sweep(args) -> int:
 
 def _cmd_push_test(args) -> int:
     _check_closed_loop(args.configuration, args.w)
+    platform = _platform(args)
     from .control import push_test
 
-    out = push_test(spec=args.spec, configuration=args.configuration, w=args.w, command=_command_line(args))
+    out = push_test(**platform, configuration=args.configuration, w=args.w, command=_command_line(args))
     if args.json:
         _write_json(args.json, out)
     keys = ("configuration", "predicted", "measured_margin", "measured_over_predicted")
@@ -621,8 +632,27 @@ def _cmd_push_test(args) -> int:
 
 
 # ---------------------------------------------------------------- RL on ValveTurn (uvms_gym.train)
+def _env_kwargs(args) -> dict:
+    """ValveTurn's spec, scene and policy keywords from --spec, --scene and --policy: only those given
+    (the env's defaults otherwise, so a run without them makes the same env as before); checked now."""
+    from .scene import get_scene
+
+    kwargs: dict = {}
+    if args.spec is not None:
+        load_spec(args.spec)
+        kwargs["spec"] = args.spec
+    if args.scene is not None:
+        get_scene(args.scene)
+        kwargs["scene"] = args.scene
+    if args.policy is not None:
+        kwargs["policy"] = args.policy
+    return kwargs
+
+
 def _cmd_rl_train(args) -> int:
     from .train.rl import train
+
+    env_kwargs = _env_kwargs(args)
 
     summary = train(
         args.env,
@@ -633,6 +663,7 @@ def _cmd_rl_train(args) -> int:
         n_envs=args.n_envs,
         demos=args.demos,
         hyperparams=args.hyperparams,
+        env_kwargs=env_kwargs,
         eval_freq=args.eval_freq,
         eval_episodes=args.eval_episodes,
         progress_bar=not (args.no_progress or args.quiet),
@@ -655,8 +686,11 @@ def _cmd_rl_eval(args) -> int:
 
     from .train.rl import evaluate
 
+    env_kwargs = _env_kwargs(args)
     with tqdm(total=args.episodes, desc="episodes", unit="ep", disable=args.quiet, delay=1.0) as bar:
-        out = evaluate(args.agent, args.env, args.episodes, args.seed, progress=lambda _row: bar.update(1))
+        out = evaluate(
+            args.agent, args.env, args.episodes, args.seed, env_kwargs=env_kwargs, progress=lambda _row: bar.update(1)
+        )
     if args.json:
         _write_json(args.json, out)
     print(json.dumps({k: out[k] for k in ("env", "episodes_n", "success_rate", "mean_return")}))
@@ -751,6 +785,23 @@ def _add_platform(p, scene: bool = True, distribution: bool = False) -> None:
         p.add_argument(
             "--distribution", help="task-distribution TOML file ([tasks] table: x..yaw as [low, high], w a list)"
         )
+
+
+_POLICY_HELP = "warm-start policy (stem or .json) for the start configuration (default: the one shipped for the spec)"
+
+
+def _add_closed_loop_platform(p) -> None:
+    """--spec, --scene and --policy of intervene, valve-sweep and push-test."""
+    _add_spec(p)
+    _add_platform(p)
+    p.add_argument("--policy", help=_POLICY_HELP + " and the plan")
+
+
+def _add_env_platform(p) -> None:
+    """--spec, --scene and --policy of the ValveTurn commands: the env's keywords, only when given."""
+    p.add_argument("--spec", help=SPEC_HELP + " (default: the env's, " + DEFAULT_SPEC + ")")
+    _add_platform(p)
+    p.add_argument("--policy", help=_POLICY_HELP)
 
 
 def _add_backend(p) -> None:
@@ -970,7 +1021,7 @@ def _add_closed_loop_commands(sub) -> None:
     p.add_argument("--configuration", default="optimal", help="optimal (the NLP's) or nominal (level, IK)")
     p.add_argument("--valve-friction", type=float, help="valve dry friction, N m (default: the scene's)")
     p.add_argument("--w", type=float, default=1.0, help="moment weight of the plan in [0, 1]")
-    _add_spec(p)
+    _add_closed_loop_platform(p)
     p.add_argument("--json", help="output JSON")
     p.add_argument("--frames", help="directory for PNG frames and an animated GIF of the first episode")
     _add_quiet(p)
@@ -981,7 +1032,7 @@ def _add_closed_loop_commands(sub) -> None:
     p.add_argument("--seed", type=_non_negative, default=0, help="first episode's seed")
     p.add_argument("--frictions", help="comma-separated N m (default: 0.2x..1.6x the optimal predicted margin)")
     p.add_argument("--w", type=float, default=1.0, help="moment weight of the plan in [0, 1]")
-    _add_spec(p)
+    _add_closed_loop_platform(p)
     p.add_argument("--json", help="output JSON")
     p.add_argument("--plot", help="output PNG")
     _add_quiet(p)
@@ -990,7 +1041,7 @@ def _add_closed_loop_commands(sub) -> None:
     p = sub.add_parser("push-test", help="ramp an external EE wrench; largest held vs the LP's prediction")
     p.add_argument("--configuration", default="optimal", help="optimal or nominal")
     p.add_argument("--w", type=float, default=1.0, help="moment weight of the plan in [0, 1]")
-    _add_spec(p)
+    _add_closed_loop_platform(p)
     p.add_argument("--json", help="output JSON")
     p.set_defaults(func=_cmd_push_test, outputs={"json": "file"})
 
@@ -1015,6 +1066,7 @@ def _add_rl_commands(sub) -> None:
     p.add_argument("--hyperparams", help="YAML in rl-zoo3's layout (default: train/hyperparams/valveturn_ALGO.yml)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar (as --quiet)")
     _add_quiet(p)
+    _add_env_platform(p)
     p.add_argument("--out", required=True, help="output directory")
     p.set_defaults(func=_cmd_rl_train, outputs={"out": "dir"})
 
@@ -1029,6 +1081,7 @@ def _add_rl_commands(sub) -> None:
     p.add_argument("--episodes", type=int, default=100, help="seeded episodes (seeds SEED .. SEED + K - 1)")
     p.add_argument("--seed", type=_non_negative, default=0, help="first episode's seed")
     p.add_argument("--json", help="output JSON: success_rate, mean_return, episodes")
+    _add_env_platform(p)
     _add_quiet(p)
     p.set_defaults(func=_cmd_rl_eval, outputs={"json": "file"})
 

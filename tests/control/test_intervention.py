@@ -1,5 +1,7 @@
 """The controller loop: a seeded intervention, the grasp configurations, the CLI's one-line errors."""
 
+import json
+
 import numpy as np
 import pytest
 
@@ -67,17 +69,24 @@ def heavy_spec_file(tmp_path_factory):
     return str(path)
 
 
-@pytest.mark.parametrize("command", [["intervene", "--episodes", "1"], ["push-test"]])
-def test_a_grasp_pose_without_optimum_exits_2_with_one_line(capsys, recwarn, heavy_spec_file, command):
+@pytest.mark.parametrize(
+    "command, what",
+    [
+        (["intervene", "--episodes", "1"], "no optimal configuration at the grasp pose"),
+        (["push-test"], "no optimal configuration at the grasp pose"),
+        (["rl-eval", "--agent", "expert", "--episodes", "1"], "no hovering configuration with the EE at the valve"),
+    ],
+)
+def test_a_start_that_cannot_be_found_exits_2_with_one_line_naming_spec_and_scene(
+    capsys, recwarn, heavy_spec_file, command, what
+):
     assert main([*command, "--spec", heavy_spec_file]) == 2
     err = capsys.readouterr().err.strip()
     assert "\n" not in err and "Traceback" not in err
-    assert err.startswith("uvms-gym: error: spec 'heavy_girona': no optimal configuration at the grasp pose")
-    assert "nominal" in err  # what to try
-    # The cold-start notice tells the truth: these commands have no --policy flag.
+    assert err.startswith("uvms-gym: error: spec 'heavy_girona'") and what in err and "scene 'valve_panel'" in err
+    # No bare cold solve and no flag that does not exist: the notices never say "pass --policy".
     notes = [str(w.message) for w in recwarn]
-    assert any("no shipped warm-start policy was trained for spec 'heavy_girona'" in m for m in notes), notes
-    assert not any("--policy" in m for m in notes), notes
+    assert not any("--policy" in m or "cold start" in m for m in notes), notes
 
 
 def test_grasp_pose_error_is_a_value_error_naming_the_spec(heavy_spec_file):
@@ -88,6 +97,38 @@ def test_grasp_pose_error_is_a_value_error_naming_the_spec(heavy_spec_file):
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        with pytest.raises(GraspPoseError, match=r"^spec 'heavy_girona': no optimal configuration") as info:
+        with pytest.raises(GraspPoseError, match=r"^spec 'heavy_girona', scene 'valve_panel': no optimal") as info:
             grasp_configuration(load_spec(heavy_spec_file), "optimal")
     assert isinstance(info.value, ValueError) and isinstance(info.value, RuntimeError)  # RuntimeError as before
+
+
+# ------------------------------------------------------------------ another platform, its scene and policy
+@pytest.mark.slow
+def test_intervene_on_another_platform_with_its_scene_runs_and_records_them(tmp_path, capsys):
+    out = tmp_path / "i.json"
+    argv = ["intervene", "--episodes", "1", "--quiet", "--json", str(out)]
+    argv += ["--spec", "bluerov2_heavy_alpha5", "--scene", "bluerov2_heavy_alpha5"]
+    assert main(argv) == 0
+    assert "Traceback" not in capsys.readouterr().err
+    res = json.loads(out.read_text())
+    assert res["meta"]["spec"] == "bluerov2_heavy_alpha5" and res["meta"]["scene"] == "bluerov2_heavy_alpha5"
+    assert res["episodes"][0]["valve_friction"] == 0.3  # the scene's valve, so the env got the scene
+    assert res["meta"]["grasp"]["start"] == "policy"  # the spec's shipped policy seeded the plan
+    assert res["summary"]["success_rate"] == 1.0 and not res["summary"]["limit_exceeded"]
+
+
+@pytest.mark.slow
+def test_intervene_passes_scene_and_policy_through_to_the_env_and_the_plan(tmp_path, capsys):
+    from importlib import resources
+
+    scene = tmp_path / "stiff_valve.toml"
+    scene.write_text('[scene]\nname = "stiff_valve"\nvalve_friction = 1.25\n')
+    policy = str(resources.files("uvms_gym") / "data" / "policies" / "warm_start")
+    out = tmp_path / "i.json"
+    argv = ["intervene", "--episodes", "1", "--quiet", "--json", str(out), "--scene", str(scene), "--policy", policy]
+    assert main(argv) == 0
+    res = json.loads(out.read_text())
+    assert res["meta"]["scene"] == "stiff_valve" and res["meta"]["policy"] == policy
+    assert res["episodes"][0]["valve_friction"] == 1.25  # the env was built on the given scene
+    assert res["meta"]["grasp"]["start"] == "policy"
+    assert res["summary"]["success_rate"] == 1.0

@@ -24,7 +24,6 @@ can reach; the level prediction is what holds without any roll excursion.
 
 from __future__ import annotations
 
-import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -34,6 +33,7 @@ from ..errors import UserInputError
 from ..geometry import rpy_to_matrix, so3_log
 from ..models.pinocchio_model import PinocchioModel
 from ..optim.problem import HoverProblem
+from ..scene import Scene, get_scene
 from ..spec import UVMSSpec
 from ..statics import max_wrench
 
@@ -73,7 +73,7 @@ class GraspConfiguration:
     predicted_margin_free: float  # N m, roll and pitch free within limits
     free_attitude: np.ndarray  # (2,) [roll, pitch] of the free prediction's best attitude
     lam_free: np.ndarray  # the LP's [lam_f, lam_mu] at that attitude
-    start: str = ""  # optimal: the NLP start used ("policy", or "cold" when the policy could not be loaded)
+    start: str = ""  # optimal: the route of the start that solved (``Solution.route``: policy, geometric, multistart)
 
     def to_dict(self) -> dict:
         return {
@@ -89,35 +89,60 @@ class GraspConfiguration:
         }
 
 
+IK_RESTARTS = 8  # seeded random joint starts tried when neither q_ref nor mid-range converges
+IK_SEED = 0
+
+
+def _orientation_ik(model: PinocchioModel, R_d: np.ndarray, att: np.ndarray, q_ref: np.ndarray, q0: np.ndarray):
+    """(q, distance to q_ref) of one SLSQP solve from ``q0``, or None when the orientation is not met."""
+    lo, hi = model.spec.arm.joint_lower, model.spec.arm.joint_upper
+
+    def orient(q):
+        return so3_log(R_d.T @ model.fk(att, q)[1])
+
+    res = minimize(
+        lambda q: float(np.sum((q - q_ref) ** 2)),
+        np.clip(q0, lo, hi),
+        method="SLSQP",
+        bounds=list(zip(lo, hi, strict=True)),
+        constraints=[{"type": "eq", "fun": orient}],
+        options={"ftol": 1e-12, "maxiter": 200},
+    )
+    q = np.clip(res.x, lo, hi)
+    return (q, float(np.sum((q - q_ref) ** 2))) if np.abs(orient(q)).max() < 1e-8 else None
+
+
 def ik_configuration(
-    model: PinocchioModel, pose, roll: float, pitch: float, yaw: float, q_ref: np.ndarray
+    model: PinocchioModel,
+    pose,
+    roll: float,
+    pitch: float,
+    yaw: float,
+    q_ref: np.ndarray,
+    restarts: int = IK_RESTARTS,
+    seed: int = IK_SEED,
 ) -> tuple[np.ndarray, np.ndarray] | None:
-    """(eta, q) with the given vehicle attitude and the EE at ``pose``; q nearest ``q_ref`` (None if unreachable)."""
+    """(eta, q) with the given vehicle attitude and the EE at ``pose``; q nearest ``q_ref`` (None if unreachable).
+
+    The joints are solved from ``q_ref`` and from mid-range; only when neither meets the EE
+    orientation, from ``restarts`` joint vectors drawn uniformly within the limits with ``seed``
+    (deterministic: one local solve can stall on a longer arm where another start converges).
+    """
     spec = model.spec
     pose = np.asarray(pose, float)
     R_d = rpy_to_matrix(pose[3:6])
     att = np.array([0.0, 0.0, 0.0, roll, pitch, yaw])
     lo, hi = spec.arm.joint_lower, spec.arm.joint_upper
-
-    def orient(q):
-        return so3_log(R_d.T @ model.fk(att, q)[1])
-
-    best = None
-    for q0 in (q_ref, 0.5 * (lo + hi)):
-        res = minimize(
-            lambda q: float(np.sum((q - q_ref) ** 2)),
-            np.clip(q0, lo, hi),
-            method="SLSQP",
-            bounds=list(zip(lo, hi, strict=True)),
-            constraints=[{"type": "eq", "fun": orient}],
-            options={"ftol": 1e-12, "maxiter": 200},
-        )
-        q = np.clip(res.x, lo, hi)
-        if np.abs(orient(q)).max() < 1e-8 and (best is None or res.fun < best[1]):
-            best = (q, res.fun)
-    if best is None:
+    q_ref = np.asarray(q_ref, float)
+    found = [_orientation_ik(model, R_d, att, q_ref, q0) for q0 in (q_ref, 0.5 * (lo + hi))]
+    found = [f for f in found if f is not None]
+    if not found and restarts > 0:
+        rng = np.random.default_rng(seed)
+        seeded = (_orientation_ik(model, R_d, att, q_ref, rng.uniform(lo, hi)) for _ in range(int(restarts)))
+        found = [f for f in seeded if f is not None]
+    if not found:
         return None
-    q = best[0]
+    q = min(found, key=lambda f: f[1])[0]  # (min keeps the first of equals)
     p_E, _ = model.fk(att, q)
     eta = att.copy()
     eta[:3] = pose[:3] - p_E
@@ -149,7 +174,7 @@ def predicted_margins(
 
     def solve(att) -> tuple[float, np.ndarray]:
         r, p = np.clip(att, lo, hi)
-        sol = ik_configuration(model, pose, float(r), float(p), float(eta[5]), q_ref)
+        sol = ik_configuration(model, pose, float(r), float(p), float(eta[5]), q_ref, restarts=0)  # near q_ref
         return (-1.0, np.zeros(2)) if sol is None else _margin(model, *sol, axes)
 
     def value(att) -> float:
@@ -174,34 +199,37 @@ def predicted_margins(
     return max(m_level, 0.0), lam, max(best_v, 0.0), best_a, lam_free
 
 
-def _seeded_solve(problem: HoverProblem, pose, w: float):
-    """The policy-seeded exact solve; a cold start only if no policy can be loaded (another platform, or retraining).
+MULTISTART_K = 8  # seeded random starts of the optimal configuration's fallback
+MULTISTART_SEED = 0
 
-    The commands built on this (``intervene``, ``valve-sweep``, ``push-test``) take no ``--policy``:
-    they use the spec's shipped policy, so the warning names what exists (a caller's own policy
-    set on ``problem.policy`` and passed as ``problem``), not a flag.
-    """
-    if problem.policy is None:  # the shipped one is loaded on first use: is there one for this spec?
-        from ..policies.card import PolicyLoadError
-        from ..policies.warm_start import policy_for_spec
 
-        try:
-            policy_for_spec(problem.spec)
-        except PolicyLoadError:
-            warnings.warn(
-                f"optimal configuration: no shipped warm-start policy was trained for spec '{problem.spec.name}'; "
-                "solving the grasp pose from a cold start (from Python, set problem.policy and pass problem= "
-                "to grasp_configuration to use your own)",
-                stacklevel=3,
-            )
-            return problem.solve(pose, start="cold", w=w), "cold"
+def _policy_for(problem: HoverProblem):
+    """The warm-start policy of ``problem``: the caller's (``problem.policy``), else the spec's shipped one,
+    else None (a platform nothing was trained for: the geometric start and the multistart stand in)."""
+    if problem.policy is not None:
+        return problem.policy
+    from ..policies.card import PolicyLoadError
+    from ..policies.warm_start import WarmStart, policy_for_spec
+
     try:
-        return problem.solve(pose, start="policy", w=w), "policy"
-    except Exception as exc:  # noqa: BLE001 - any load failure of the optional policy: say so, solve cold
-        warnings.warn(
-            f"optimal configuration: policy start unavailable ({exc}); solving from a cold start", stacklevel=3
-        )
-        return problem.solve(pose, start="cold", w=w), "cold"
+        problem.policy = WarmStart.load(policy_for_spec(problem.spec), spec=problem.spec)
+    except PolicyLoadError:
+        return None
+    return problem.policy
+
+
+def _seeded_solve(problem: HoverProblem, pose, w: float):
+    """(solution, route) at the grasp pose from the policy's start, else the geometric start, else a seeded
+    multistart (:func:`uvms_gym.optim.multistart.find_configuration`; ``route`` names the one that solved)."""
+    from ..optim.multistart import find_configuration
+
+    policy = _policy_for(problem)
+    sol = find_configuration(problem, pose, w=w, policy=policy, k=MULTISTART_K, seed=MULTISTART_SEED)
+    return sol, sol.route
+
+
+def _where(spec: UVMSSpec, scene: Scene | None) -> str:
+    return f"spec '{spec.name}', scene '{scene.name if scene is not None else 'none'}'"
 
 
 def grasp_configuration(
@@ -210,20 +238,29 @@ def grasp_configuration(
     pose=(0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
     w: float = 1.0,
     problem: HoverProblem | None = None,
+    scene: str | Scene | None = "valve_panel",
 ) -> GraspConfiguration:
-    """The ``optimal`` or ``nominal`` configuration for the grasp ``pose`` (see the module docstring)."""
+    """The ``optimal`` or ``nominal`` configuration for the grasp ``pose`` (see the module docstring).
+
+    ``problem`` (optional) is the hovering NLP to solve, with its scene and policy; otherwise one is
+    built for ``spec`` and ``scene``.
+
+    Raises:
+        GraspPoseError: no such configuration; the message names the spec and the scene.
+    """
     if name not in CONFIGURATIONS:
         raise UserInputError(f"configuration: expected one of {CONFIGURATIONS}, got {name!r}")
     w = HoverProblem.check_w(w)
     pose = np.asarray(pose, float)
     model = PinocchioModel(spec)
+    scene_obj = problem.scene if problem is not None else get_scene(scene)
     if name == "optimal":
-        problem = problem if problem is not None else HoverProblem(spec, w=w)
+        problem = problem if problem is not None else HoverProblem(spec, w=w, scene=scene_obj)
         sol, start = _seeded_solve(problem, pose, w)
         if not sol.success:
             raise GraspPoseError(
-                f"spec '{spec.name}': no optimal configuration at the grasp pose {_pose_text(pose)} "
-                f"(the hovering NLP from a {start} start, w = {w:g}: {sol.status}); check that the vehicle can "
+                f"{_where(spec, scene_obj)}: no optimal configuration at the grasp pose {_pose_text(pose)} "
+                f"(the hovering NLP from the {start} start, w = {w:g}: {sol.status}); check that the vehicle can "
                 "hover at the panel (thrust limits against its net buoyancy, the arm's reach past the hull), "
                 "or try another w or the nominal configuration"
             )
@@ -234,8 +271,9 @@ def grasp_configuration(
         sol = ik_configuration(model, pose, 0.0, 0.0, float(pose[5]), 0.5 * (lo + hi))
         if sol is None:
             raise GraspPoseError(
-                f"spec '{spec.name}': no nominal configuration at the grasp pose {_pose_text(pose)} (no joint "
-                "angles within the limits give the EE orientation with a level vehicle); try the optimal configuration"
+                f"{_where(spec, scene_obj)}: no nominal configuration at the grasp pose {_pose_text(pose)} (no "
+                "joint angles within the limits give the EE orientation with a level vehicle); try the optimal "
+                "configuration"
             )
         eta, q = sol
         axes, start = ((1.0, 0.0, 0.0), (1.0, 0.0, 0.0)), ""

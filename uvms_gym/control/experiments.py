@@ -98,14 +98,19 @@ def run_intervention(
     intervention: Intervention | None = None,
     command: str | None = None,
     progress=None,
+    scene=None,
+    policy: str | None = None,
 ) -> dict:
-    """``uvms-gym intervene``: K seeded episodes (seeds seed .. seed + K - 1): episode records, summary and meta."""
+    """``uvms-gym intervene``: K seeded episodes (seeds seed .. seed + K - 1): episode records, summary and meta.
+
+    ``scene`` and ``policy``: see :class:`~uvms_gym.control.intervention.Intervention`.
+    """
     if int(episodes) != episodes or episodes < 1:
         raise UserInputError(f"episodes: expected a positive integer, got {episodes!r}")
     if valve_friction is not None and not (math.isfinite(valve_friction) and valve_friction >= 0):
         raise UserInputError(f"valve_friction: expected a finite non-negative number (N m), got {valve_friction!r}")
     t0 = time.perf_counter()
-    iv = intervention or Intervention(spec, configuration, w, options)
+    iv = intervention or Intervention(spec, configuration, w, options, scene=scene, policy=policy)
     env = iv.make_env()
     fps = 10.0
     rows, frames_info = [], None
@@ -134,6 +139,8 @@ def run_intervention(
         command,
         {
             "spec": iv.spec.name,
+            "scene": iv.scene.name,
+            "policy": iv.policy,
             "seed": int(seed),
             "w": iv.w,
             "control_hz": 1.0 / env.dt,
@@ -157,6 +164,8 @@ def valve_sweep(
     command: str | None = None,
     progress=None,
     interventions: dict | None = None,
+    scene=None,
+    policy: str | None = None,
 ) -> dict:
     """``uvms-gym valve-sweep``: success rate against the valve's dry friction for each configuration.
 
@@ -168,7 +177,10 @@ def valve_sweep(
     t0 = time.perf_counter()
     spec = spec if isinstance(spec, UVMSSpec) else load_spec(spec)
     given = interventions or {}
-    ivs = {c: given[c] if c in given else Intervention(spec, c, w, options) for c in configurations}
+    ivs = {
+        c: given[c] if c in given else Intervention(spec, c, w, options, scene=scene, policy=policy)
+        for c in configurations
+    }
     ref = ivs["optimal"].grasp.predicted_margin if "optimal" in ivs else None
     if frictions is None:
         if not ref:
@@ -220,6 +232,8 @@ def valve_sweep(
         command,
         {
             "spec": spec.name,
+            "scene": next(iter(ivs.values())).scene.name,
+            "policy": policy,
             "seed": int(seed),
             "w": float(w),
             "frictions": frictions,
@@ -284,6 +298,8 @@ def push_test(
     control_hz: float = 50.0,
     intervention: Intervention | None = None,
     command: str | None = None,
+    scene=None,
+    policy: str | None = None,
 ) -> dict:
     """``uvms-gym push-test``: ramp an external EE wrench along the task axes; the largest held vs the LP.
 
@@ -304,12 +320,14 @@ def push_test(
     if not math.hypot(*current_v.tolist()) <= MAX_CURRENT:
         raise UserInputError(f"current: expected at most {MAX_CURRENT:g} m/s, got {current_v.tolist()}")
     t0 = time.perf_counter()
-    iv = intervention or Intervention(spec, configuration, w, InterventionOptions(control_hz=control_hz))
+    iv = intervention or Intervention(
+        spec, configuration, w, InterventionOptions(control_hz=control_hz), scene=scene, policy=policy
+    )
     g = iv.grasp
     level = g.predicted_margin >= g.predicted_margin_free - 1e-9 or g.predicted_margin > 0
     lam_star = np.asarray(g.lam if level else g.lam_free, float)
     predicted = float(lam_star[1])
-    sim = ValveSim(iv.spec)
+    sim = ValveSim(iv.spec, scene=iv.scene)
     sim.current = current_v
     ctl = WholeBodyController(sim, dt=iv.frame_skip * float(sim.model.opt.timestep))
     dt = ctl.dt
@@ -374,6 +392,8 @@ def push_test(
             command,
             {
                 "spec": iv.spec.name,
+                "scene": iv.scene.name,
+                "policy": iv.policy,
                 "ramp_time_s": ramp_time,
                 "ramp_to": ramp_to,
                 "settle_time_s": settle_time,

@@ -37,12 +37,13 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from ..envs.valve_turn import ValveTurnEnv
+from ..envs.valve_turn import StartConfigurationError, ValveTurnEnv
 from ..errors import UserInputError
 from ..geometry import matrix_to_rpy, rot_x
 from ..models.pinocchio_model import PinocchioModel
 from ..optim.problem import HoverProblem, Solution
 from ..planning import ee_path, plan, quintic
+from ..scene import VALVE_PANEL, Scene, get_scene
 from ..spec import DEFAULT_SPEC, UVMSSpec, load_spec
 from ..validation import wrap_angle
 from .configurations import (
@@ -70,9 +71,11 @@ class InterventionOptions:
     turn_rate: float = 0.3  # rad/s of the angle reference
     time_limit: float = 45.0  # s per episode
     saturation_hold: float = 1.0  # s of continuous saturation before the safe stop
-    kp_turn: float = 20.0  # N m/rad, moment per rad of angle error
-    kd_turn: float = 2.0  # N m s/rad
-    ki_turn: float = 20.0  # N m/(rad s)
+    # The valve loop's gains per unit of the configuration's predicted holding moment (``turn_moment``):
+    # the moment command reaches that moment at 0.5 rad of angle error, so the loop scales with the platform.
+    kp_turn: float = 2.0  # 1/rad: moment per rad of angle error / turn_moment
+    kd_turn: float = 0.2  # s/rad
+    ki_turn: float = 2.0  # 1/(rad s)
     turn_poses: int = 41
     nominal_ik_poses: int = 21
 
@@ -135,28 +138,51 @@ class Intervention:
         w: float = 1.0,
         options: InterventionOptions | None = None,
         grasp: GraspConfiguration | None = None,
+        scene: str | Scene | None = None,
+        policy: str | None = None,
     ):
+        """``scene``: the valve-panel scene (name, TOML path or :class:`Scene`; default the valve panel);
+        ``policy``: a warm-start policy path for the plan and the env's start (default: the spec's shipped one)."""
         if configuration not in CONFIGURATIONS:
             raise UserInputError(f"configuration: expected one of {CONFIGURATIONS}, got {configuration!r}")
         self.spec = spec if isinstance(spec, UVMSSpec) else load_spec(spec)
         self.configuration = configuration
         self.w = HoverProblem.check_w(w)
         self.options = (options or InterventionOptions()).check()
-        self.problem = HoverProblem(self.spec, w=self.w)
+        self.scene = get_scene(scene if scene is not None else VALVE_PANEL.name)
+        if self.scene is None:
+            raise UserInputError("scene: the intervention needs a valve panel scene, got None")
+        self.policy = None if policy is None else str(policy)
+        self.problem = HoverProblem(self.spec, w=self.w, scene=self.scene)
+        if self.policy is not None:
+            from ..policies.warm_start import WarmStart
+
+            self.problem.policy = WarmStart.load(self.policy, spec=self.spec)
         self.model = PinocchioModel(self.spec)
         self.grasp_pose = np.zeros(6)  # the handle centre, EE x-axis into the panel (+x of {I})
-        self.grasp = grasp if grasp is not None else grasp_configuration(self.spec, configuration, self.grasp_pose, w)
+        self.grasp = (
+            grasp
+            if grasp is not None
+            else grasp_configuration(self.spec, configuration, self.grasp_pose, w, problem=self.problem)
+        )
         self._grasp_solution: Solution | None = None
         if configuration == "optimal":
             sol = self.problem.solve(self.grasp_pose, start=self.problem.pack(self.grasp.eta, self.grasp.q), w=self.w)
             if not sol.success:
                 raise GraspPoseError(
-                    f"spec '{self.spec.name}': the optimal configuration does not re-solve at the grasp pose "
-                    f"{_pose_text(self.grasp_pose)} (w = {self.w:g}: {sol.status}); try another w or the nominal "
-                    "configuration"
+                    f"spec '{self.spec.name}', scene '{self.scene.name}': the optimal configuration does not "
+                    f"re-solve at the grasp pose {_pose_text(self.grasp_pose)} (w = {self.w:g}: {sol.status}); "
+                    "try another w or the nominal configuration"
                 )
             self._grasp_solution = sol
+        self.turn_moment = self._turn_moment()
         self.frame_skip = max(1, int(round(1.0 / (self.options.control_hz * 0.002))))
+
+    def _turn_moment(self) -> float:
+        """N m, the scale of the valve loop's gains: the configuration's predicted holding moment (the
+        larger of the level and free-attitude predictions), else the weakest joint's torque limit."""
+        m = max(self.grasp.predicted_margin, self.grasp.predicted_margin_free)
+        return float(m) if m > 0 else float(np.min(self.spec.arm.torque_limits))
 
     # ------------------------------------------------------------------ plans
     def _tracked(self, poses: np.ndarray, start: Solution) -> tuple[np.ndarray, dict]:
@@ -221,13 +247,27 @@ class Intervention:
 
     # ------------------------------------------------------------------ episode
     def make_env(self, render: bool = False, **env_kwargs) -> ValveTurnEnv:
-        return ValveTurnEnv(
-            spec=self.spec,
-            control="torque",
-            frame_skip=self.frame_skip,
-            render_mode="rgb_array" if render else None,
+        """A torque-controlled ValveTurn-v0 env on this spec and scene at the loop's rate.
+
+        Its start configuration is the env's own (from ``policy`` when given); where the env finds
+        none, the plan's grasp configuration (a verified hovering configuration with the EE at the
+        handle) is passed as its start.
+        """
+        kwargs = {
+            "spec": self.spec,
+            "scene": self.scene,
+            "control": "torque",
+            "frame_skip": self.frame_skip,
+            "render_mode": "rgb_array" if render else None,
+            **({"policy": self.policy} if self.policy is not None else {}),
             **env_kwargs,
-        )
+        }
+        try:
+            return ValveTurnEnv(**kwargs)
+        except StartConfigurationError:
+            if "start" in kwargs:
+                raise
+            return ValveTurnEnv(**kwargs, start=(self.grasp.eta.copy(), self.grasp.q.copy()))
 
     def episode(self, env: ValveTurnEnv, seed: int, valve_friction: float | None = None, frames_every: int = 0) -> dict:
         """One seeded episode; returns its episode record (plus diagnostics)."""
@@ -331,7 +371,8 @@ class Intervention:
                 moving = ref < target
                 ref = min(target, ref + opt.turn_rate * dt)
                 e = ref - theta
-                mu = max(0.0, opt.kp_turn * e + opt.kd_turn * (opt.turn_rate * moving - omega) + opt.ki_turn * integ)
+                pid = opt.kp_turn * e + opt.kd_turn * (opt.turn_rate * moving - omega) + opt.ki_turn * integ
+                mu = max(0.0, self.turn_moment * pid)
             cmd = run.step(run.setpoint(x, (self._balancing_push(run.ctl, x, mu), mu)))
             if j >= n_settle and not cmd.saturated:
                 integ += e * dt

@@ -28,9 +28,22 @@ from ..models.mujoco_model import MujocoModel
 from ..statics import wrench_map
 from .allocation import Allocation, ThrustAllocator
 
-__all__ = ["Gains", "Setpoint", "Command", "WholeBodyController", "command_fractions"]
+__all__ = ["Gains", "Setpoint", "Command", "WholeBodyController", "actuator_limits", "command_fractions"]
 
 INTEGRATION_BAND = 0.02  # m or rad: errors beyond this are not integrated
+LEAD_POSITION = 0.3  # m, a position error that may use a DOF's whole capacity (the gains' saturation bound)
+LEAD_ANGLE = 0.5  # rad, the same for attitude errors
+LEAD_JOINT = 0.25  # rad, the same for joint errors (the arm holds a grasp: stiffer than the vehicle)
+I_LIMIT = 0.5  # each integrator's contribution, as a fraction of its DOF's capacity
+
+
+def actuator_limits(sim: MujocoModel) -> tuple[np.ndarray, np.ndarray]:
+    """(lo, hi) of the commands [thrusts, joint torques]: the spec's thrust and torque limits (within
+    the model's control ranges), the budget the controller, its gains and the statics share."""
+    spec, rng = sim.spec, sim.model.actuator_ctrlrange
+    lo = np.maximum(rng[:, 0], np.concatenate([spec.thrusters.u_min, -spec.arm.torque_limits]))
+    hi = np.minimum(rng[:, 1], np.concatenate([spec.thrusters.u_max, spec.arm.torque_limits]))
+    return lo, hi
 
 
 @dataclass(frozen=True)
@@ -51,27 +64,46 @@ class Gains:
     i_limit_q: np.ndarray
 
     @classmethod
-    def default(cls, spec) -> Gains:
-        """Gains for a 50 Hz loop, scaled by the spec's actuator limits (no per-vehicle tuning table).
+    def from_dynamics(cls, sim: MujocoModel, dt: float) -> Gains:
+        """PID gains from the platform's own dynamics at the sim's configuration, by pole placement.
 
-        Vehicle: about 1.6 rad/s translational and 1.5 rad/s rotational bandwidth for a
-        Girona500-size vehicle; joints: full motor torque at 0.25 rad of error, derivative gains
-        low enough for the light distal joints under the hold (their joint damping does the rest).
+        :func:`uvms_gym.envs.setpoint_controller.spec_gains` (the env's set-point controller uses
+        the same design): per DOF the inertia (the joint-space mass matrix, added mass included),
+        the linear damping (the vehicle's hydrodynamic, the joints' own), the force or torque it
+        can make (:func:`~uvms_gym.envs.setpoint_controller.wrench_capacity` of the thrusters,
+        the motor limits) and a set-point error of ``LEAD_POSITION`` / ``LEAD_ANGLE`` that must not
+        saturate it; a triple pole at the largest such bandwidth the zero-order hold of ``dt``
+        keeps stable, so the gains grow with the platform as well as shrink. An axis no thruster
+        drives gets none; a joint's integral action is no faster than the vehicle's. Each integrator's
+        contribution is bounded by ``I_LIMIT`` of its capacity.
         """
-        n = spec.n_joints
-        t = spec.arm.torque_limits
-        kp_q = t / 0.25
-        kd_q = 0.1 * t * np.r_[np.ones(max(n - 2, 0)), np.full(min(n, 2), 0.1)][:n]
-        return cls(
-            kp_v=np.array([600.0, 600.0, 600.0, 0.0, 300.0, 300.0]),
-            kd_v=np.array([600.0, 600.0, 600.0, 0.0, 250.0, 250.0]),
-            ki_v=np.array([150.0, 150.0, 150.0, 0.0, 60.0, 60.0]),
-            kp_q=kp_q,
-            kd_q=kd_q,
-            ki_q=0.5 * kp_q,
-            i_limit_v=np.array([60.0, 60.0, 60.0, 0.0, 40.0, 40.0]),
-            i_limit_q=0.3 * t,
-        )
+        import mujoco
+
+        from ..envs.setpoint_controller import spec_gains, wrench_capacity
+
+        spec, m = sim.spec, sim.model
+        p, n = spec.n_thrusters, spec.n_joints
+        data = mujoco.MjData(m)
+        data.qpos[:] = sim.data.qpos
+        mujoco.mj_forward(m, data)
+        M = np.zeros((m.nv, m.nv))
+        mujoco.mj_fullM(m, data, M)
+        dofs = np.r_[np.arange(sim.dof_vehicle, sim.dof_vehicle + 6), sim.dof_joints]
+        damping = np.r_[spec.vehicle.linear_damping, m.dof_damping[sim.dof_joints]]
+        lo, hi = actuator_limits(sim)
+        capacity = np.r_[wrench_capacity(spec.thrusters.tcm, lo[:p], hi[:p]), np.minimum(hi[p:], -lo[p:])]
+        reach = np.linalg.norm(ThrustAllocator(spec.thrusters.tcm, lo[:p], hi[:p]).P, axis=0)
+        capacity[:6] = np.where(reach > 0.5, capacity[:6], 0.0)  # (the Girona500's roll: passive)
+        leads = np.r_[np.full(3, LEAD_POSITION), np.full(3, LEAD_ANGLE), np.full(n, LEAD_JOINT)]
+        kp, kd, ki = spec_gains(M[np.ix_(dofs, dofs)], damping, capacity, leads, float(dt))
+        # Under the grasp every joint carries the vehicle: a joint's integral is made no faster than
+        # the vehicle's slowest placed loop (the triple pole at -omega has ki / kp = omega / 3), or it
+        # winds against the vehicle's loops instead of removing an offset.
+        on = kp[:6] > 0
+        omega_vehicle = float(np.min(3.0 * ki[:6][on] / kp[:6][on])) if on.any() else 0.0
+        ki[6:] = np.minimum(ki[6:], kp[6:] * omega_vehicle / 3.0)
+        limit = I_LIMIT * capacity
+        return cls(kp[:6], kd[:6], ki[:6], kp[6:], kd[6:], ki[6:], limit[:6], limit[6:])
 
 
 @dataclass
@@ -124,13 +156,11 @@ class WholeBodyController:
             raise UserInputError(
                 f"sim: expected {self.p} thrusters + {self.n} motors, the model has {sim.nu} actuators"
             )
-        self.gains = Gains.default(spec) if gains is None else gains
+        self.gains = Gains.from_dynamics(sim, self.dt) if gains is None else gains
         self.force_axis = np.asarray(force_axis, float)
         self.moment_axis = np.asarray(moment_axis, float)
-        rng = sim.model.actuator_ctrlrange
         # The tighter of the spec's and MuJoCo's limits: a command is never clipped by MuJoCo.
-        lo = np.maximum(rng[:, 0], np.concatenate([spec.thrusters.u_min, -spec.arm.torque_limits]))
-        hi = np.minimum(rng[:, 1], np.concatenate([spec.thrusters.u_max, spec.arm.torque_limits]))
+        lo, hi = actuator_limits(sim)
         self.ctrl_lo, self.ctrl_hi = lo, hi
         self.allocator = ThrustAllocator(spec.thrusters.tcm, lo[: self.p], hi[: self.p])
         # Body axes the thrusters can push at all: only those get feedback (roll of the Girona500: none).
