@@ -44,7 +44,7 @@ NORMS = ("l1", "l2", "linf")
 ACTUATORS = ("allocation", "box")
 SOLVERS = ("ipopt", "sqp", "slsqp", "auto")
 STARTS = ("cold", "policy", "nearest")
-BENCHMARK_STARTS = ("cold", "policy", "nearest", "multistart")  # eval.benchmark.STARTS
+BENCHMARK_STARTS = ("cold", "policy", "nearest", "multistart", "fallback")  # eval.benchmark.STARTS
 RL_ALGOS = ("ppo", "sac", "td3")
 
 DESCRIPTION = (

@@ -86,3 +86,43 @@ def test_station_keeping_against_a_current(spec, sim, compensate):
         assert np.linalg.norm(p - p_sp) < 0.003 and angle < 0.003
     else:  # the EE tilts with the roll
         assert angle > 0.01
+
+
+def _heavier(k: float):
+    """The Girona500 with every mass, volume, damping and actuator limit times k: the same accelerations."""
+    from importlib import resources
+
+    import tomllib
+
+    from uvms_gym.spec import spec_from_dict
+
+    data = tomllib.loads((resources.files("uvms_gym") / "data" / "girona500_arm5e.toml").read_text())
+    v, t, a = data["vehicle"], data["thrusters"], data["arm"]
+    for table, keys in (
+        (v, ("mass", "volume", "inertia", "added_mass", "linear_damping", "quadratic_damping")),
+        (t, ("u_min", "u_max")),
+        (a, ("link_mass", "link_volume", "torque_limits", "joint_damping")),
+    ):
+        for key in keys:
+            table[key] = np.multiply(table[key], k).tolist()
+    data["name"] = "heavy_copy"
+    return spec_from_dict(data)
+
+
+def test_gains_follow_the_platform_up_as_well_as_down(spec):
+    """Pole placement on the platform's own inertia, damping and limits: a platform k times as heavy with k
+    times the actuators gets k times every gain and integrator bound (the loops' poles stay where they were)."""
+    from uvms_gym.control.whole_body import Gains
+
+    k = 12.0
+    eta, q = DEFAULT_START["girona500_arm5e"]
+    gains = []
+    for s in (spec, _heavier(k)):
+        sim = ValveSim(s)
+        sim.set_state(eta, q)
+        gains.append(Gains.from_dynamics(sim, 0.02))
+    for name, value in gains[0].__dict__.items():
+        np.testing.assert_allclose(getattr(gains[1], name), k * value, rtol=1e-6, atol=1e-9, err_msg=name)
+    g = gains[0]
+    assert g.kp_v[3] == g.kd_v[3] == g.ki_v[3] == 0.0  # the Girona500's roll: no thruster acts on it
+    assert np.all(g.ki_v[[0, 1, 2, 4, 5]] > 0) and np.all(g.ki_q > 0)  # integral action on every driven DOF

@@ -329,9 +329,9 @@ def push_test(
     predicted = float(lam_star[1])
     sim = ValveSim(iv.spec, scene=iv.scene)
     sim.current = current_v
+    sim.set_state(g.eta, g.q)  # (the controller's gains are placed at the configuration it holds)
     ctl = WholeBodyController(sim, dt=iv.frame_skip * float(sim.model.opt.timestep))
     dt = ctl.dt
-    sim.set_state(g.eta, g.q)
     p_ref, R_ref = sim.fk(g.eta, g.q)
     e_f = R_ref @ iv.problem.force_axis
     e_mu = R_ref @ iv.problem.moment_axis

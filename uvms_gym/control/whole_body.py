@@ -11,7 +11,9 @@ At every control step (zero-order hold over the physics steps in between):
   within the thrust limits), joint torques are clipped to the motor limits, so the command never
   exceeds an actuator limit. The integrators stop while anything saturates (anti-windup).
 
-Gains act per body axis; an axis the thrusters cannot push (the Girona500's roll) gets none (it
+Gains act per body axis and joint, placed from the platform's own inertia, damping and actuator
+limits (:meth:`Gains.from_dynamics`, the env's pole placement), so they grow with a heavier
+platform as well as shrink; an axis the thrusters cannot push (the Girona500's roll) gets none (it
 stays passive: buoyancy above gravity restores it). g and J are MuJoCo's own (they agree with the
 Pinocchio and CasADi models to 1e-9), evaluated at the measured state.
 """
