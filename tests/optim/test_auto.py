@@ -32,17 +32,21 @@ def _policy_start(problem, task: Task) -> np.ndarray:
 
 
 def _kkt_residuals(problem, x, lam_x, lam_g, P) -> tuple[float, float, float]:
-    """(stationarity, worst constraint violation, worst wrongly signed multiplier) in CasADi's convention."""
-    grad = np.asarray(problem.grad_f_fun(x, P)).ravel()
-    jac = np.asarray(problem.jac_g_fun(x, P).full())
-    g = np.asarray(problem.g_fun(x, P)).ravel()
+    """(stationarity, worst constraint violation, worst wrongly signed multiplier) in CasADi's convention,
+    of the scaled NLP the solvers run on (``problem.scaled``: where the interior point's certificate is
+    stated) at the SI point and multipliers."""
+    sp, sc = problem.scaled, problem.scaling
+    x = sc.x_to_scaled(x)
+    lam_x, lam_g = sc.duals_to_scaled(lam_x, lam_g)
+    _, g_fun, grad_f_fun, jac_g_fun = sp.functions()
+    grad = np.asarray(grad_f_fun(x, P)).ravel()
+    jac = np.asarray(jac_g_fun(x, P).full())
+    g = np.asarray(g_fun(x, P)).ravel()
     stat = float(np.max(np.abs(grad + jac.T @ lam_g + lam_x)))
-    viol = float(
-        max(np.max(problem.lbg - g), np.max(g - problem.ubg), np.max(problem.lbx - x), np.max(x - problem.ubx))
-    )
+    viol = float(max(np.max(sp.lbg - g), np.max(g - sp.ubg), np.max(sp.lbx - x), np.max(x - sp.ubx)))
     # a multiplier pushing on a bound that is not there (infinite) or from the wrong side
     wrong = 0.0
-    for lam, lo, hi in ((lam_g, problem.lbg, problem.ubg), (lam_x, problem.lbx, problem.ubx)):
+    for lam, lo, hi in ((lam_g, sp.lbg, sp.ubg), (lam_x, sp.lbx, sp.ubx)):
         wrong = max(wrong, float(np.max(np.where(np.isinf(hi), np.maximum(lam, 0), 0), initial=0)))
         wrong = max(wrong, float(np.max(np.where(np.isinf(lo), np.maximum(-lam, 0), 0), initial=0)))
     return stat, viol, wrong

@@ -73,8 +73,8 @@ def test_a_normalised_weight_means_the_same_at_any_scale(girona, normalised):
     b = big.solve(GOAL, start=np.concatenate([x0[:10], 1024 * x0[10:]]), solver="ipopt")
     c = normalised.solve(GOAL, start=x0, solver="ipopt")
     assert b.success and c.success
-    assert b.objective == pytest.approx(c.objective, rel=1e-12)  # dimensionless: the same number
-    np.testing.assert_allclose(b.lam, 1024 * c.lam, rtol=1e-12)
+    assert b.objective == pytest.approx(c.objective, rel=1e-9)  # dimensionless: the same number
+    np.testing.assert_allclose(b.lam, 1024 * c.lam, rtol=1e-8)
 
 
 def test_a_bad_objective_names_the_field(girona):

@@ -104,7 +104,8 @@ def test_a_large_vehicle_solves_with_its_scaled_rows_and_variables_of_order_one(
 
 @pytest.mark.parametrize("k", [1000.0, 1024.0])
 def test_the_certificate_does_not_depend_on_the_force_scale(base, girona, k):
-    """Same verdicts and routes, and the same optimum up to the scale; for a power of two, the same iterates."""
+    """Same verdicts and routes, and the same optimum up to the scale; for a power of two, the interior point's
+    iterates are the same (IPOPT's differ: its constraint tolerance also keeps the SI rows within verification's)."""
     big = HoverProblem(forces_times(girona, k))
     routes = []
     for task in TASKS:
@@ -116,7 +117,7 @@ def test_the_certificate_does_not_depend_on_the_force_scale(base, girona, k):
             routes.append(b.route)
             if a.success:
                 assert b.objective / k == pytest.approx(a.objective, rel=1e-9)
-                if k == 1024.0:  # exact: the scaled NLPs are the same
+                if k == 1024.0 and solver == "auto":  # exact: the scaled NLPs are the same
                     assert a.iterations == b.iterations and np.array_equal(a.x[:10], b.x[:10])
     assert routes.count("interior") >= 6
 

@@ -302,9 +302,10 @@ class HoverProblem:
         c = np.array([1 - w, w]) if weights is None else np.asarray(weights, float)
         return np.concatenate([pose, c, a_f, a_mu])
 
-    def cold_start(self) -> np.ndarray:
-        """The fixed nominal guess (:func:`uvms_gym.optim.starts.cold_start`)."""
-        return starts.cold_start(self)
+    def cold_start(self, pose=None, **task) -> np.ndarray:
+        """The cold start (:func:`uvms_gym.optim.starts.cold_start`): the fixed nominal guess without a
+        pose, the geometric start with one (``task``: its w, force_axis, moment_axis)."""
+        return starts.cold_start(self, pose=pose, **task)
 
     def random_start(self, pose, rng: np.random.Generator) -> np.ndarray:
         """A random level start with the EE at the pose (:func:`uvms_gym.optim.starts.random_start`)."""
@@ -347,7 +348,8 @@ class HoverProblem:
             return start.x, (start.lam_x, start.lam_g) if start.lam_x is not None else None
         if isinstance(start, str):
             if start == "cold":
-                return self.cold_start(), None
+                axes = {"force_axis": task.force_axis, "moment_axis": task.moment_axis}
+                return starts.cold_start(self, pose=task.pose, w=task.w, **axes), None
             return check_vector(self.provider(start).start(self, task), self.nx, "start"), None
         if hasattr(start, "start") and callable(start.start):
             return check_vector(start.start(self, task), self.nx, "start"), None
@@ -369,8 +371,8 @@ class HoverProblem:
 
         Args:
             pose: desired EE pose [x, y, z, roll, pitch, yaw] in {I} (ZYX Euler).
-            start: "cold" (the fixed nominal guess), a registered name ("policy": the learned
-                warm start, "nearest": the expert memory; :func:`uvms_gym.optim.starts.register_start`),
+            start: "cold" (the geometric start behind the EE goal: :func:`~uvms_gym.optim.starts.cold_start`),
+                a registered name ("policy": the learned warm start, "nearest": the expert memory; :func:`uvms_gym.optim.starts.register_start`),
                 any object with ``start(problem, task) -> x0``, an x0 array of length ``nx``, or a
                 previous :class:`Solution` (primal and dual warm start).
             solver: "ipopt", "sqp" (CasADi sqpmethod + qpOASES active-set QP), "slsqp" (scipy) or
@@ -469,7 +471,7 @@ class HoverProblem:
         return self._reach.reason(pose)
 
     def _unreachable(self, pose, w, solver, elapsed, reason: str) -> Solution:
-        x = self.cold_start()
+        x = starts.cold_start(self, pose=pose, w=w)
         n = self.spec.n_joints
         return Solution(
             status="infeasible",

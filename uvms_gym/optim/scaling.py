@@ -100,6 +100,12 @@ class ScaledNLP:
     def of(cls, nlp: dict, lbx, ubx, lbg, ubg, scaling: NLPScaling) -> ScaledNLP:
         return cls(scaling.nlp(nlp), lbx / scaling.D, ubx / scaling.D, lbg / scaling.s_g, ubg / scaling.s_g, scaling)
 
+    def row_tolerance(self, relative: float, absolute: float) -> float:
+        """A solver's tolerance on the scaled rows: ``relative`` (of the platform's own magnitudes),
+        tightened where needed so that every row also holds to ``absolute`` in SI (row i's SI
+        violation is s_g,i times its scaled one)."""
+        return float(min(relative, absolute / self.scaling.s_g.max(initial=1.0)))
+
     @property
     def nx(self) -> int:
         return int(self.nlp["x"].shape[0])

@@ -25,6 +25,8 @@ import casadi as ca
 import numpy as np
 from scipy.optimize import minimize
 
+from ..validation import TOLERANCE
+
 __all__ = ["SOLVERS", "SolverOutput", "run_solver"]
 
 SOLVERS = ("ipopt", "sqp", "slsqp", "auto")  # "auto": HoverProblem.solve's route (optim/auto.py), not run_solver's
@@ -34,7 +36,6 @@ _IPOPT_BASE: dict[str, Any] = {
     "ipopt.sb": "yes",
     "print_time": False,
     "ipopt.tol": 1e-9,
-    "ipopt.constr_viol_tol": 1e-9,
     "ipopt.acceptable_iter": 0,  # no "acceptable" early exits: converge or say so
     "ipopt.bound_relax_factor": 0.0,  # bounds hold exactly, so verification sees no slack
 }
@@ -52,6 +53,10 @@ _IPOPT_WARM: dict[str, Any] = {
 # IPOPT does not first walk away from a good point (fewer iterations than the default barrier).
 _IPOPT_PRIMAL: dict[str, Any] = {"ipopt.mu_init": 1e-3}
 _IPOPT_INFEASIBLE = {"Infeasible_Problem_Detected", "Restoration_Failed"}
+# Constraint violation on the scaled rows: 1e-9 of the platform's magnitudes, and never more than a
+# tenth of verification's absolute 1e-6 in SI (a large vehicle's force rows: see row_tolerance).
+CONSTR_VIOL_TOL = 1e-9
+PRIMAL_SI_TOL = 0.1 * TOLERANCE
 
 
 @dataclass
@@ -94,6 +99,7 @@ def _casadi_solver(problem, solver: str, warm: str, max_iter: int):
         opts: dict[str, Any]
         if solver == "ipopt":
             opts = dict(_IPOPT_BASE, **{"ipopt.max_iter": max_iter})
+            opts["ipopt.constr_viol_tol"] = problem.scaled.row_tolerance(CONSTR_VIOL_TOL, PRIMAL_SI_TOL)
             opts.update({"cold": {}, "primal": _IPOPT_PRIMAL, "dual": _IPOPT_WARM}[warm])
             cache[key] = ca.nlpsol("hover_ipopt", "ipopt", problem.nlp_source(), opts)
         else:
@@ -105,7 +111,7 @@ def _casadi_solver(problem, solver: str, warm: str, max_iter: int):
                 # BFGS, as fmincon's active-set SQP; the exact (indefinite) Hessian stalls here.
                 "hessian_approximation": "limited-memory",
                 "max_iter": max_iter,
-                "tol_pr": 1e-10,
+                "tol_pr": problem.scaled.row_tolerance(1e-10, PRIMAL_SI_TOL),
                 "tol_du": 1e-6,
                 "min_step_size": 1e-14,
                 "print_header": False,
