@@ -372,8 +372,8 @@ class HoverProblem:
         Args:
             pose: desired EE pose [x, y, z, roll, pitch, yaw] in {I} (ZYX Euler).
             start: "cold" (the geometric start behind the EE goal: :func:`~uvms_gym.optim.starts.cold_start`),
-                a registered name ("policy": the learned warm start, "nearest": the expert memory; :func:`uvms_gym.optim.starts.register_start`),
-                any object with ``start(problem, task) -> x0``, an x0 array of length ``nx``, or a
+                a registered name ("policy": the learned warm start, "nearest": the expert memory;
+                :func:`uvms_gym.optim.starts.register_start`), any object with ``start(problem, task) -> x0``, an x0 array of length ``nx``, or a
                 previous :class:`Solution` (primal and dual warm start).
             solver: "ipopt", "sqp" (CasADi sqpmethod + qpOASES active-set QP), "slsqp" (scipy) or
                 "auto" (the fastest certified path, else IPOPT: :mod:`uvms_gym.optim.auto`). Default:
