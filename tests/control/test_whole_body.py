@@ -126,3 +126,34 @@ def test_gains_follow_the_platform_up_as_well_as_down(spec):
     g = gains[0]
     assert g.kp_v[3] == g.kd_v[3] == g.ki_v[3] == 0.0  # the Girona500's roll: no thruster acts on it
     assert np.all(g.ki_v[[0, 1, 2, 4, 5]] > 0) and np.all(g.ki_q > 0)  # integral action on every driven DOF
+
+
+def _arm_radius(sim, gains, eta, q, dt):
+    """Spectral radius of the arm's coupled sampled PID loop at (eta, q) under ``gains``."""
+    from uvms_gym.control.whole_body import _inertia, _qpos
+    from uvms_gym.envs.setpoint_controller import hold_spectral_radius
+
+    dofs = np.r_[np.arange(sim.dof_vehicle, sim.dof_vehicle + 6), sim.dof_joints]
+    B = _inertia(sim, _qpos(sim, eta, q), dofs)[6:, 6:]
+    return hold_spectral_radius(B, sim.model.dof_damping[sim.dof_joints], dt, gains.kp_q, gains.kd_q, gains.ki_q)
+
+
+def test_the_arms_gains_stay_stable_at_the_configurations_the_plan_visits():
+    """A 6-joint arm placed at its start configuration goes unstable elsewhere on its approach (the inertia
+    coupling moves): given those configurations, the gains keep half their contraction there."""
+    from uvms_gym.control.whole_body import Gains
+    from uvms_gym.envs.setpoint_controller import RHO_MAX
+    from uvms_gym.spec import load_spec
+
+    sim = ValveSim(load_spec("rexrov2_oberon7"), scene="rexrov2_oberon7")
+    level = np.zeros(6)
+    start, later = (
+        np.array([-0.356, 1.397, 0.083, -1.506, -0.063, -1.594]),
+        np.array([-0.251, 0.958, 0.353, -0.869, 0.152, -2.167]),
+    )
+    sim.set_state(level, start)
+    placed = Gains.from_dynamics(sim, 0.02)
+    assert _arm_radius(sim, placed, level, later, 0.02) > 1.0  # unstable where the arm goes next
+    checked = Gains.from_dynamics(sim, 0.02, configurations=[(level, later)])
+    design = _arm_radius(sim, checked, level, start, 0.02)
+    assert _arm_radius(sim, checked, level, later, 0.02) <= max(RHO_MAX, 1.0 - 0.5 * (1.0 - design)) + 1e-12

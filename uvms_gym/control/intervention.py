@@ -59,6 +59,8 @@ from .whole_body import Setpoint, WholeBodyController
 
 __all__ = ["InterventionOptions", "Intervention"]
 
+GAIN_CHECKS = 8  # configurations along the approach plan at which the controller's gains are checked
+
 
 @dataclass(frozen=True)
 class InterventionOptions:
@@ -276,15 +278,21 @@ class Intervention:
         _, reset_info = env.reset(seed=int(seed))
         friction = set_valve_friction(sim, valve_friction)
         stiffen_grasp(sim)
-        ctl = WholeBodyController(
-            sim, dt=env.dt, force_axis=self.problem.force_axis, moment_axis=self.problem.moment_axis
-        )
-        run = _Run(env, ctl, opt.saturation_hold, float(reset_info["target_angle"]), frames_every)
         dt = env.dt
         eta0, q0, _ = sim.state()
         p_ee, R_ee = sim.data.site_xpos[sim.site_ee].copy(), sim.data.site_xmat[sim.site_ee].reshape(3, 3).copy()
         n_app = max(2, int(round(opt.approach_time / dt)))
         xs, app_stats = self.approach_plan(_rpy_pose(p_ee, R_ee), n_app)
+        # The gains are placed at the start and checked along the plan's set-points and at the grasp.
+        held = [(x[:6], x[6:]) for x in xs[:: max(1, n_app // GAIN_CHECKS)]] + [(self.grasp.eta, self.grasp.q)]
+        ctl = WholeBodyController(
+            sim,
+            dt=dt,
+            force_axis=self.problem.force_axis,
+            moment_axis=self.problem.moment_axis,
+            configurations=held,
+        )
+        run = _Run(env, ctl, opt.saturation_hold, float(reset_info["target_angle"]), frames_every)
         offset = np.concatenate([eta0, q0]) - xs[0]
         offset[5] = wrap_angle(float(offset[5]))
         fade = 1.0 - quintic(np.linspace(0.0, 1.0, n_app))

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import mujoco
 import numpy as np
 
 from ..errors import UserInputError
@@ -48,6 +49,28 @@ def actuator_limits(sim: MujocoModel) -> tuple[np.ndarray, np.ndarray]:
     return lo, hi
 
 
+def _qpos(sim: MujocoModel, eta, q) -> np.ndarray:
+    """The sim's qpos with the vehicle attitude and the joints of (eta, q) (the mass matrix's arguments)."""
+    qpos = sim.data.qpos.copy()
+    quat = np.zeros(4)
+    mujoco.mju_mat2Quat(quat, rpy_to_matrix(np.asarray(eta, float)[3:6]).ravel())
+    qpos[sim.qpos_vehicle : sim.qpos_vehicle + 3] = np.asarray(eta, float)[:3]
+    qpos[sim.qpos_vehicle + 3 : sim.qpos_vehicle + 7] = quat
+    qpos[sim.qpos_joints] = np.asarray(q, float)
+    return qpos
+
+
+def _inertia(sim: MujocoModel, qpos: np.ndarray, dofs: np.ndarray) -> np.ndarray:
+    """The joint-space mass matrix (added mass included) at ``qpos``, rows and columns ``dofs``."""
+    m = sim.model
+    data = mujoco.MjData(m)
+    data.qpos[:] = qpos
+    mujoco.mj_forward(m, data)
+    M = np.zeros((m.nv, m.nv))
+    mujoco.mj_fullM(m, data, M)
+    return M[np.ix_(dofs, dofs)]
+
+
 @dataclass(frozen=True)
 class Gains:
     """PID gains: vehicle per body axis [surge, sway, heave, roll, pitch, yaw], joints per joint.
@@ -66,44 +89,55 @@ class Gains:
     i_limit_q: np.ndarray
 
     @classmethod
-    def from_dynamics(cls, sim: MujocoModel, dt: float) -> Gains:
+    def from_dynamics(cls, sim: MujocoModel, dt: float, configurations=()) -> Gains:
         """PID gains from the platform's own dynamics at the sim's configuration, by pole placement.
 
         :func:`uvms_gym.envs.setpoint_controller.spec_gains` (the env's set-point controller uses
         the same design): per DOF the inertia (the joint-space mass matrix, added mass included),
         the linear damping (the vehicle's hydrodynamic, the joints' own), the force or torque it
         can make (:func:`~uvms_gym.envs.setpoint_controller.wrench_capacity` of the thrusters,
-        the motor limits) and a set-point error of ``LEAD_POSITION`` / ``LEAD_ANGLE`` that must not
-        saturate it; a triple pole at the largest such bandwidth the zero-order hold of ``dt``
-        keeps stable, so the gains grow with the platform as well as shrink. An axis no thruster
-        drives gets none; a joint's integral action is no faster than the vehicle's. Each integrator's
-        contribution is bounded by ``I_LIMIT`` of its capacity.
-        """
-        import mujoco
+        the motor limits) and a set-point error of ``LEAD_POSITION`` / ``LEAD_ANGLE`` /
+        ``LEAD_JOINT`` that must not saturate it; a triple pole at the largest such bandwidth the
+        zero-order hold of ``dt`` keeps stable, so the gains grow with the platform as well as
+        shrink. An axis no thruster drives gets none; a joint's integral action is no faster than
+        the vehicle's. Each integrator's contribution is bounded by ``I_LIMIT`` of its capacity.
 
-        from ..envs.setpoint_controller import spec_gains, wrench_capacity
+        ``configurations``: further (eta, q) the loop will hold (a plan's set-points). The arm's
+        inertia coupling changes with its configuration, so the joints' bandwidth is lowered (steps
+        of 0.8) until the arm's coupled sampled loop keeps, at each of them, at least half the
+        contraction per hold it has where the gains were placed (or ``RHO_MAX``).
+        """
+        from ..envs.setpoint_controller import RHO_MAX, hold_spectral_radius, spec_gains, wrench_capacity
 
         spec, m = sim.spec, sim.model
         p, n = spec.n_thrusters, spec.n_joints
-        data = mujoco.MjData(m)
-        data.qpos[:] = sim.data.qpos
-        mujoco.mj_forward(m, data)
-        M = np.zeros((m.nv, m.nv))
-        mujoco.mj_fullM(m, data, M)
         dofs = np.r_[np.arange(sim.dof_vehicle, sim.dof_vehicle + 6), sim.dof_joints]
+        blocks = [_inertia(sim, sim.data.qpos, dofs)]
+        for eta, q in configurations:
+            blocks.append(_inertia(sim, _qpos(sim, eta, q), dofs))
         damping = np.r_[spec.vehicle.linear_damping, m.dof_damping[sim.dof_joints]]
         lo, hi = actuator_limits(sim)
         capacity = np.r_[wrench_capacity(spec.thrusters.tcm, lo[:p], hi[:p]), np.minimum(hi[p:], -lo[p:])]
         reach = np.linalg.norm(ThrustAllocator(spec.thrusters.tcm, lo[:p], hi[:p]).P, axis=0)
         capacity[:6] = np.where(reach > 0.5, capacity[:6], 0.0)  # (the Girona500's roll: passive)
         leads = np.r_[np.full(3, LEAD_POSITION), np.full(3, LEAD_ANGLE), np.full(n, LEAD_JOINT)]
-        kp, kd, ki = spec_gains(M[np.ix_(dofs, dofs)], damping, capacity, leads, float(dt))
-        # Under the grasp every joint carries the vehicle: a joint's integral is made no faster than
-        # the vehicle's slowest placed loop (the triple pole at -omega has ki / kp = omega / 3), or it
-        # winds against the vehicle's loops instead of removing an offset.
-        on = kp[:6] > 0
-        omega_vehicle = float(np.min(3.0 * ki[:6][on] / kp[:6][on])) if on.any() else 0.0
-        ki[6:] = np.minimum(ki[6:], kp[6:] * omega_vehicle / 3.0)
+        for _ in range(60):  # (0.8^60: far below any physical bandwidth)
+            kp, kd, ki = spec_gains(blocks[0], damping, capacity, leads, float(dt))
+            # Under the grasp every joint carries the vehicle: a joint's integral is made no faster than
+            # the vehicle's slowest placed loop (the triple pole at -omega has ki / kp = omega / 3), or
+            # it winds against the vehicle's loops instead of removing an offset.
+            on = kp[:6] > 0
+            omega_vehicle = float(np.min(3.0 * ki[:6][on] / kp[:6][on])) if on.any() else 0.0
+            ki[6:] = np.minimum(ki[6:], kp[6:] * omega_vehicle / 3.0)
+            act = 6 + np.flatnonzero(kp[6:] > 0)  # the arm's loops: their coupling is what moves
+
+            def radius(B, act=act, kp=kp, kd=kd, ki=ki):
+                return hold_spectral_radius(B[np.ix_(act, act)], damping[act], dt, kp[act], kd[act], ki[act])
+
+            bound = max(RHO_MAX, 1.0 - 0.5 * (1.0 - radius(blocks[0])))  # half the design's contraction
+            if all(radius(B) <= bound for B in blocks[1:]):
+                break
+            leads[6:] /= 0.64  # Kp lead <= capacity: the saturation bandwidth drops by 0.8
         limit = I_LIMIT * capacity
         return cls(kp[:6], kd[:6], ki[:6], kp[6:], kd[6:], ki[6:], limit[:6], limit[6:])
 
@@ -148,6 +182,7 @@ class WholeBodyController:
         force_axis=(1.0, 0.0, 0.0),
         moment_axis=(1.0, 0.0, 0.0),
         compensate_unactuated: bool = True,
+        configurations=(),
     ):
         if not (np.isfinite(dt) and dt > 0):
             raise UserInputError(f"dt: expected a positive control period, got {dt!r}")
@@ -158,7 +193,7 @@ class WholeBodyController:
             raise UserInputError(
                 f"sim: expected {self.p} thrusters + {self.n} motors, the model has {sim.nu} actuators"
             )
-        self.gains = Gains.from_dynamics(sim, self.dt) if gains is None else gains
+        self.gains = Gains.from_dynamics(sim, self.dt, configurations) if gains is None else gains
         self.force_axis = np.asarray(force_axis, float)
         self.moment_axis = np.asarray(moment_axis, float)
         # The tighter of the spec's and MuJoCo's limits: a command is never clipped by MuJoCo.
