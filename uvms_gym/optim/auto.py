@@ -8,7 +8,12 @@ Paths, tried in order from the given start (one start for all of them):
    solve (:func:`~uvms_gym.optim.verify.verify_configuration`, 1e-6).
 2. ``ipopt``: otherwise IPOPT from the same start (and duals, if given), exactly as
    ``solver="ipopt"`` would run it: same options, same optimum.
-3. ``multistart``: if asked (:func:`solve` with ``multistart=k``) and IPOPT did not succeed either,
+3. ``cold``: if IPOPT from that start did not succeed either and the start was not the cold start
+   itself (a policy's guess far from any optimum), IPOPT from the geometric cold start
+   (:func:`~uvms_gym.optim.starts.cold_start`), as ``solver="ipopt", start="cold"`` runs it. So a
+   bad learned start never solves fewer tasks than the cold start would; the benchmark's route
+   table shows how often this path serves.
+4. ``multistart``: if asked (:func:`solve` with ``multistart=k``) and IPOPT did not succeed either,
    the best of ``k`` random IPOPT starts.
 
 A solution says which path produced it: ``solution.solver`` is ``"auto"`` and ``solution.route`` the path.
@@ -34,16 +39,17 @@ from .solvers import SolverOutput, run_solver
 
 __all__ = ["ROUTES", "route", "solve_weight_set", "solve"]
 
-ROUTES = ("interior", "ipopt", "multistart")
+ROUTES = ("interior", "ipopt", "cold", "multistart")
 
 
 def route(solution: Solution) -> str:
-    """The path of an ``auto`` solution ("interior", "ipopt", "multistart"), "" for any other solve."""
+    """The path of an ``auto`` solution ("interior", "ipopt", "cold", "multistart"), "" for any other solve."""
     return solution.route if solution.solver == "auto" else ""
 
 
-def solve_weight_set(problem, x0, P, duals, max_iter: int, cold: bool, finish) -> Solution:
-    """One weight set of ``HoverProblem.solve(solver="auto")``: the interior point, else IPOPT.
+def solve_weight_set(problem, x0, P, duals, max_iter: int, cold: bool, finish, cold_start=None) -> Solution:
+    """One weight set of ``HoverProblem.solve(solver="auto")``: the interior point, else IPOPT, else
+    (``cold_start``: a callable returning the geometric cold start) IPOPT from the cold start.
 
     ``finish(out, solver)`` turns a :class:`SolverOutput` into a verified :class:`Solution`
     (``HoverProblem._finish`` with the task bound).
@@ -63,7 +69,16 @@ def solve_weight_set(problem, x0, P, duals, max_iter: int, cold: bool, finish) -
     sol.route = "ipopt"
     sol.message = f"{sol.message}; after {note}"
     sol.iterations = out.iterations + res.iterations  # the fallback's record shows all the work
-    return sol
+    if sol.success or cold_start is None:
+        return sol
+    out = run_solver(problem, "ipopt", cold_start(), P, None, max_iter, cold=True)
+    from_cold = finish(out, "auto")
+    if not from_cold.success:
+        return sol
+    from_cold.route = "cold"
+    from_cold.message = f"{from_cold.message}; after IPOPT from the start: {sol.message}"
+    from_cold.iterations = out.iterations + sol.iterations
+    return from_cold
 
 
 def solve(problem, pose, start="policy", multistart: int = 0, seed: int = 0, **kwargs) -> Solution:

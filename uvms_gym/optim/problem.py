@@ -402,6 +402,10 @@ class HoverProblem:
         weight_sets = [np.array([1 - w_task, w_task])]
         if self.norm == "linf":
             weight_sets = [np.array([1.0, 0.0]), np.array([0.0, 1.0])]
+
+        def cold_start() -> np.ndarray:  # the auto route's last path (optim/auto.py), made only if needed
+            return starts.cold_start(self, pose=pose, w=w_task, force_axis=a_f, moment_axis=a_mu)
+
         sols = []
         for c in weight_sets:
             P = np.concatenate([pose, c, a_f, a_mu])
@@ -415,6 +419,7 @@ class HoverProblem:
                     max_iter,
                     cold,
                     lambda out, name: self._finish(out, pose, w_task, a_f, a_mu, name),
+                    None if cold or duals is not None else cold_start,
                 )
             else:
                 out = run_solver(self, solver, x0, P, duals, max_iter, cold=cold)

@@ -10,6 +10,7 @@ solving held-out tasks from their starts, and the better one is exported (numpy 
 from __future__ import annotations
 
 import hashlib
+import math
 import platform
 import time
 from importlib import resources
@@ -91,6 +92,14 @@ def _deterministic(model, algo: str, obs_t):
         model.policy.extract_features(obs_t, model.policy.pi_features_extractor)
     )
     return model.policy.action_net(latent).clamp(-1.0, 1.0)
+
+
+def bc_epochs(n_rows: int, epochs: int, batch_size: int, min_updates: int) -> int:
+    """Epochs of behaviour cloning: ``epochs``, or more where a small dataset would give the actor
+    fewer than ``min_updates`` Adam steps (200 rows in one 256-row batch: 300 epochs are 300 steps,
+    too few to fit the actor; the same budget in updates serves any dataset size)."""
+    batches = max(1, math.ceil(n_rows / max(1, batch_size)))
+    return max(epochs, math.ceil(min_updates / batches))
 
 
 def behaviour_clone(model, algo, obs, acts, epochs, batch_size, lr, seed) -> list[float]:
@@ -252,7 +261,9 @@ def train_policy(
             algo,
             obs,
             acts,
-            int(bc.get("epochs", 300)),
+            bc_epochs(
+                len(obs), int(bc.get("epochs", 300)), int(bc.get("batch_size", 256)), int(bc.get("min_updates", 3000))
+            ),
             int(bc.get("batch_size", 256)),
             float(bc.get("learning_rate", 1e-3)),
             seed,

@@ -17,5 +17,6 @@ uvms_gym/HoverConfig-v1:
     net_arch: [64, 64]
   bc:
     epochs: 300
+    min_updates: 3000  # at least this many Adam steps, whatever the dataset size (uvms_gym.train.policy.bc_epochs)
     batch_size: 256
     learning_rate: 0.001
