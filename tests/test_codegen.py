@@ -223,7 +223,7 @@ def test_hover_problem_keeps_its_checked_nlp_library_when_the_cache_is_damaged(s
     from uvms_gym.optim import HoverProblem
 
     problem = HoverProblem(spec, compiled=True)
-    problem.nlp = _tiny_nlp()  # stands in for the hovering NLP: compiled in a second rather than ten
+    problem.scaled.nlp = _tiny_nlp()  # stands in for the (scaled) hovering NLP nlp_source compiles: a second, not ten
     path = problem.nlp_source()
     assert isinstance(path, str) and not codegen_warnings(caplog)
     lib = _only_library(cache, "uvms_hover_nlp_*.so")
@@ -238,7 +238,7 @@ def test_hover_problem_keeps_its_checked_nlp_library_when_the_cache_is_damaged(s
     assert iters == iters_ref
     np.testing.assert_allclose(x, x_ref, atol=1e-12)
     other = HoverProblem(spec, compiled=True)  # a new problem checks the cache again, and repairs it
-    other.nlp = _tiny_nlp()
+    other.scaled.nlp = _tiny_nlp()
     assert Path(other.nlp_source()).read_bytes() == lib.read_bytes() and lib.read_bytes()[:4] == b"\x7fELF"
     (warning,) = codegen_warnings(caplog)
     assert lib.name in warning and "rebuilt" in warning

@@ -70,10 +70,20 @@ def test_kkt_point_carries_the_optimum_multipliers_on_the_central_path(solved):
         x, y, v, s, mu = kkt_point(problem, sol, P)
         assert mu == TOL / 10 and np.all(s > 0) and np.all(v > 0)
         np.testing.assert_allclose(s * v, mu, rtol=1e-9)
-        # back in CasADi's convention: the solution's multipliers (the fixed variables' are not in the system)
-        lam = np.concatenate([sol.lam_g, sol.lam_x])
+        # The solution's multipliers on the scaled NLP the loop runs on, in CasADi's convention; on each
+        # inequality row, the solution's own multiplier v_sol and value c.
+        lam = ip.loop_multipliers(sol.lam_x, sol.lam_g)
+        v_sol = np.maximum(0.0, -ip.sgn * lam[ip.rows])
+        c = np.maximum(ip.constraints(x, P), 0.0)
+        # A row counted inactive (v_sol <= c) keeps its slack and takes mu / c: the solution's multiplier
+        # there need not be reproduced, but must be complementary to that slack to the certificate's
+        # tolerance (a solver leaves a small multiplier on a bound it nearly touches, on its central path).
+        inactive = v_sol <= c
+        assert np.all(v_sol[inactive] * c[inactive] <= TOL)
+        # Everything else is reproduced: lam_[g; x] = E_y y + E_v v (the fixed variables' are not in the system).
         keep = np.ones(lam.size, bool)
         keep[problem.ng + np.flatnonzero(ip.fixed)] = False
+        keep[ip.rows[inactive & (v_sol > 0)]] = False
         np.testing.assert_allclose((ip._Ey @ y + ip._Ev @ v)[keep], lam[keep], atol=1e-8 * (1 + np.abs(lam).max()))
 
 

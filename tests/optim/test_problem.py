@@ -7,6 +7,8 @@ from uvms_gym.eval.case_studies import CASES
 from uvms_gym.optim import HoverProblem, verify
 from uvms_gym.statics import box_limits, max_wrench
 
+from ..planning.conftest import regular_vertex
+
 # The goal pose (a path's last pose) and weight w of the thesis's case studies 1-3 (secs. 4.2.1-4.2.3), as
 # uvms_gym.eval.case_studies.CASES holds them.
 CASE_GOALS = {n: (list(CASES[n].goal_pose), CASES[n].w) for n in (1, 2, 3)}
@@ -96,13 +98,23 @@ def test_case_study_goals_solve_with_level_vehicle(problem, spec, case):
 
 
 def test_cases_1_and_2_differ_mainly_in_wrist_roll(problem):
-    # thesis observation: same goal position, EE rolled by pi/2 -> mostly q4 changes
-    s1 = problem.solve(CASE_GOALS[1][0])
-    s2 = problem.solve(CASE_GOALS[2][0], start=s1.x)
-    assert s1.success and s2.success
+    """Thesis observation: same goal position, EE rolled by pi/2 -> mostly q4 changes.
+
+    The thesis made it on its optimum, the wrist-limited vertex (lam_mu at the wrist roll's torque
+    limit), so it is checked there (tests.planning.conftest.regular_vertex pins that branch). At
+    w = 0.9 the default start now finds the force vertex (lam_mu = 0), a better optimum of the same
+    objective: the default solve must never do worse than the thesis's branch.
+    """
+    s1 = regular_vertex(problem, CASE_GOALS[1][0], w=CASE_GOALS[1][1])
+    s2 = regular_vertex(problem, CASE_GOALS[2][0], w=CASE_GOALS[2][1])
     dq = np.abs(s2.q - s1.q)
     assert dq[3] == pytest.approx(np.pi / 2, abs=0.05)
     assert np.all(dq[:3] < 0.05)
+    for case, regular in ((1, s1), (2, s2)):
+        pose, w = CASE_GOALS[case]
+        default = problem.solve(pose, w=w)
+        assert default.success, default.message
+        assert default.objective >= regular.objective - 1e-6 * regular.objective
 
 
 def test_box_objective_dominates_allocation(problem, box_problem, goal_solution):

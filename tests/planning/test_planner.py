@@ -41,9 +41,21 @@ def test_resolve_planner_on_case_study_1(problem, case1_path, case1_resolve):
     np.testing.assert_array_equal(res.poses, case1_path)
 
 
+def test_the_default_start_does_at_least_as_well_as_the_regular_branch(problem, case1_path, case1_resolve):
+    """From the default start the planners find the force vertex at w = 0.9, a better optimum of the
+    thesis's objective than its wrist-limited branch (conftest.regular_vertex): never a worse one."""
+    for method in ("resolve", "sensitivity"):
+        res = plan(problem, case1_path, method=method, w=0.9)
+        assert res.success and res.max_violation.max() <= TOLERANCE
+        assert np.all(res.objective >= case1_resolve.objective * (1 - 1e-6))
+
+
 @pytest.mark.parametrize("corrector", [True, False], ids=["corrector", "pure-predictor"])
-def test_tracker_on_case_study_1_path(problem, case1_path, case1_resolve, corrector):
-    trk = plan(problem, case1_path, method="sensitivity", w=0.9, corrector=corrector)
+def test_tracker_on_case_study_1_path(problem, case1_path, case1_first, case1_resolve, corrector):
+    """The tracker along the case-1 path on its regular (wrist-limited) branch, started there
+    (conftest.regular_vertex): the global optimum at w = 0.9 is the degenerate force vertex, and the
+    tracker's theory (eqs. 3.42-3.58) is that of a regular point."""
+    trk = plan(problem, case1_path, method="sensitivity", w=0.9, corrector=corrector, start=case1_first)
     assert len(trk.steps) == 100 and trk.success
     for step in trk.steps:  # every step independently re-verified
         report = _reverify(problem, step)
@@ -116,8 +128,10 @@ def test_problem_variant_keeps_the_settings(problem):
         problem.variant(colour="red")
 
 
-def test_start_is_passed_through(problem, case1_path):
-    first = problem.solve(case1_path[0], w=0.9)
+def test_start_is_passed_through(problem, case1_path, case1_first):
+    """A start at a regular vertex (conftest.regular_vertex) is where a warm start should converge in a
+    few iterations; at the degenerate force vertex (the global optimum at w = 0.9) it need not."""
+    first = case1_first
     res = plan(problem, case1_path[:3], method="resolve", start=first, solver="ipopt")
     assert res.success and res.steps[0].iterations <= 5  # IPOPT's primal-dual warm start
     res = plan(problem, case1_path[:3], method="resolve", start=first)  # auto: the interior point, primal only
@@ -151,3 +165,22 @@ def test_bad_arguments_raise(problem, case1_path):
         plan(problem, case1_path[:2], w=1.5)
     with pytest.raises(ValueError, match="corrector"):
         plan(problem, case1_path[:2], method="sensitivity", corrector=-1)
+
+
+@pytest.mark.parametrize("norm", ["l1", "linf"])
+def test_a_normalised_problem_reports_its_own_objective_along_a_path(spec, case1_path, norm):
+    from uvms_gym.optim import HoverProblem
+    from uvms_gym.statics import wrench_norm
+
+    normalised = HoverProblem(spec, objective="normalised", norm=norm)
+    poses = case1_path[:4]
+    exact = normalised.solve(poses[0])
+    for method in ("resolve", "sensitivity"):
+        res = plan(normalised, poses, method=method)
+        assert res.success
+        assert res.steps[0].objective == pytest.approx(exact.objective, rel=1e-6)
+        if method == "sensitivity":
+            assert any(not s.exact_solve for s in res.steps)  # tracked steps report it too
+        for step in res.steps:  # the norm of lam / (F_ref, M_ref), not of lam in N and N m
+            expected = wrench_norm(step.lam / np.asarray(normalised.reference), res.w, norm)
+            assert step.objective == pytest.approx(expected, rel=1e-12)

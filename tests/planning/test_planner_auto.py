@@ -1,4 +1,9 @@
-"""The planners' exact solves run the certified ``auto`` route by default, IPOPT behind it."""
+"""The planners' exact solves run the certified ``auto`` route by default, IPOPT behind it.
+
+The paths start at the case-1 path's regular vertex (conftest.regular_vertex), the thesis's
+wrist-limited branch: the global optimum at w = 0.9 is a degenerate force vertex, where neither the
+tracker's theory (eqs. 3.42-3.58) nor a unique configuration to compare the two solvers' paths holds.
+"""
 
 import json
 
@@ -31,13 +36,14 @@ def _same_results(a, b, same_pattern: bool = True):
 
 
 @pytest.fixture(scope="module")
-def predictor_auto(problem, case1_path):
-    return plan(problem, case1_path[:N_POSES], method="sensitivity", w=0.9, corrector=False)
+def predictor_auto(problem, case1_path, case1_first):
+    return plan(problem, case1_path[:N_POSES], method="sensitivity", w=0.9, corrector=False, start=case1_first)
 
 
 @pytest.fixture(scope="module")
-def predictor_ipopt(problem, case1_path):
-    return plan(problem, case1_path[:N_POSES], method="sensitivity", w=0.9, corrector=False, solver="ipopt")
+def predictor_ipopt(problem, case1_path, case1_first):
+    poses = case1_path[:N_POSES]
+    return plan(problem, poses, method="sensitivity", w=0.9, corrector=False, solver="ipopt", start=case1_first)
 
 
 def test_resolves_use_auto_by_default_and_are_verified(problem, predictor_auto, case1_resolve):
@@ -59,12 +65,12 @@ def test_resolves_use_auto_by_default_and_are_verified(problem, predictor_auto, 
 
 
 def test_ipopt_stays_selectable_and_gives_the_same_path(
-    problem, case1_path, case1_resolve, predictor_auto, predictor_ipopt
+    problem, case1_path, case1_first, case1_resolve, predictor_auto, predictor_ipopt
 ):
     assert predictor_ipopt.solver == "ipopt" and predictor_ipopt.success
     assert all(s.route == "" for s in predictor_ipopt.steps)
     _same_results(predictor_auto, predictor_ipopt, same_pattern=False)
-    ipopt = plan(problem, case1_path, method="resolve", w=0.9, solver="ipopt")
+    ipopt = plan(problem, case1_path, method="resolve", w=0.9, solver="ipopt", start=case1_first)
     assert ipopt.success and all(s.route == "" for s in ipopt.steps)
     _same_results(case1_resolve, ipopt)
     np.testing.assert_allclose(case1_resolve.q, ipopt.q, atol=1e-6)
@@ -85,13 +91,17 @@ class _Never:
 
 
 @pytest.mark.parametrize("method", ["resolve", "sensitivity"])
-def test_forced_fallback_is_ipopt_and_labelled(problem, case1_path, predictor_ipopt, monkeypatch, method):
+def test_forced_fallback_is_ipopt_and_labelled(problem, case1_path, case1_first, predictor_ipopt, monkeypatch, method):
     """With the interior point failing everywhere, every exact solve is IPOPT's from the same start."""
     kwargs = dict(method=method, w=0.9) | ({"corrector": False} if method == "sensitivity" else {})
     poses = case1_path[:N_POSES]
-    ref = predictor_ipopt if method == "sensitivity" else plan(problem, poses, solver="ipopt", **kwargs)
+    ref = (
+        predictor_ipopt
+        if method == "sensitivity"
+        else plan(problem, poses, solver="ipopt", start=case1_first, **kwargs)
+    )
     monkeypatch.setattr(auto_module, "interior_point", _Never)
-    res = plan(problem, poses, **kwargs)
+    res = plan(problem, poses, start=case1_first, **kwargs)
     assert res.solver == "auto" and res.success
     assert len(_exact(res)) > 1
     assert all(s.route == "ipopt" for s in _exact(res))

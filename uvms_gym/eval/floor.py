@@ -12,13 +12,13 @@ time is held against.
 (b) is the ``auto`` route's own Newton system (:mod:`uvms_gym.optim.polish`): one call of the
 interior point's compiled step function at (x, y, v, s, mu), which assembles the whole matrix M
 and right-hand side, then ``np.linalg.solve(M, rhs)`` (LU with partial pivoting). Its inputs
-come from the optimum: x the solution's point, y and v its multipliers mapped from CasADi's
-convention (:class:`~uvms_gym.optim.polish.InteriorPoint`: lam_[g; x] = E_y y + E_v v), mu the
-interior point's final barrier (TOL / 10), and on each inequality row the slack and multiplier
-of a point on that barrier's central path (s v = mu): an active row (its multiplier larger than
-its value c) keeps its multiplier and takes s = mu / v, an inactive row keeps its value s = c
-and takes v = mu / c. The system is as
-ill-conditioned as the interior point's last iterations are (sigma = v / s ~ v^2 / mu); an LU
+come from the optimum: x the solution's point, y and v its SI multipliers carried onto the
+scaled NLP the loop runs on (:meth:`~uvms_gym.optim.polish.InteriorPoint.loop_multipliers`:
+lam_[g; x] = E_y y + E_v v in CasADi's convention), mu the interior point's final barrier
+(TOL / 10), and on each inequality row the slack and multiplier of a point on that barrier's
+central path (s v = mu): an active row (its multiplier larger than its value c) keeps its
+multiplier and takes s = mu / v, an inactive row keeps its value s = c and takes v = mu / c.
+The system is as ill-conditioned as the interior point's last iterations are (sigma = v / s ~ v^2 / mu); an LU
 solve's time does not depend on that.
 
 Both are timed through Python, as one call each (the interior point's numpy loop makes the same
@@ -61,7 +61,7 @@ def kkt_point(problem, solution, P) -> tuple:
         raise UserInputError("physical_floor: every solution needs its point and multipliers (x, lam_x, lam_g)")
     ip = interior_point(problem)
     x = np.asarray(solution.x, float)
-    lam = np.concatenate([np.asarray(solution.lam_g, float), np.asarray(solution.lam_x, float)])  # [g; x]
+    lam = ip.loop_multipliers(solution.lam_x, solution.lam_g)  # the scaled NLP's [g; x], as the loop's y and v
     mu = TOL / 10  # the interior point's final barrier
     y = lam[ip.eq]
     v_opt = np.maximum(0.0, -ip.sgn * lam[ip.rows])  # E_v[rows_j, j] = -sgn_j

@@ -29,7 +29,6 @@ from ..errors import UserInputError
 from ..optim import auto
 from ..optim.solution import Solution
 from ..optim.solvers import SOLVERS
-from ..statics import wrench_norm
 from ..validation import floats, wrap_angle
 from .kkt import TOL_MULT, constraint_name
 from .linearization import Linearization, linearize
@@ -160,7 +159,7 @@ class Plan:
 
 
 # ---------------------------------------------------------------------------------------- helpers
-def _step_from_solution(sol: Solution, pose, w, norm, elapsed, note) -> PlanStep:
+def _step_from_solution(problem, sol: Solution, pose, w, elapsed, note) -> PlanStep:
     return PlanStep(
         pose=np.array(pose, float),
         eta=np.array(sol.eta, float),
@@ -171,7 +170,7 @@ def _step_from_solution(sol: Solution, pose, w, norm, elapsed, note) -> PlanStep
         status=sol.status,
         exact_solve=True,
         time_s=elapsed,
-        objective=wrench_norm(sol.lam, w, norm),
+        objective=problem.objective_value(sol.lam, w),  # the problem's own objective (thesis or normalised)
         max_violation=float(sol.max_violation),
         note=note if sol.success else (f"{note}; " if note else "") + (sol.message or "exact solve failed"),
         iterations=int(sol.iterations),
@@ -279,7 +278,7 @@ def _plan_resolve(problem, poses, start, w, solver, max_iter, result: Plan) -> N
         starts = [start] if k == 0 else _fallback_starts(prev, learned)
         sol = _exact(problem, pose, starts, solver, w, max_iter)
         note = "first pose" if k == 0 else ""
-        result.steps.append(_step_from_solution(sol, pose, w, problem.norm, time.perf_counter() - t0, note))
+        result.steps.append(_step_from_solution(problem, sol, pose, w, time.perf_counter() - t0, note))
         if sol.success:
             prev = sol
         elif not isinstance(prev, Solution) and sol.x is not None:
@@ -418,7 +417,7 @@ class _Tracker:
             status="success",
             exact_solve=False,
             time_s=0.0,
-            objective=wrench_norm(lam, self.w, pr.norm),
+            objective=pr.objective_value(lam, self.w),
             max_violation=violation,
             newton_steps=steps,
         )
@@ -449,7 +448,7 @@ def _plan_sensitivity(problem, poses, start, w, n_corr, solver, max_iter, result
             note = f"{note} | here: {why}"
         if not sol.success and not isinstance(tr.last, Solution | Prediction) and sol.x is not None:
             tr.last = np.array(sol.x, float)
-        result.steps.append(_step_from_solution(sol, pose, w, problem.norm, time.perf_counter() - t0, note))
+        result.steps.append(_step_from_solution(problem, sol, pose, w, time.perf_counter() - t0, note))
 
 
 # Each linf problem's l1 variant, built once and kept for as long as the problem lives (the variant
@@ -470,7 +469,7 @@ def _plan_linf_sensitivity(problem, poses, start, n_corr, solver, max_iter, resu
     ]
     for a, b in zip(plans[0].steps, plans[1].steps, strict=True):
         for s in (a, b):
-            s.objective = wrench_norm(s.lam, result.w, "linf")
+            s.objective = problem.objective_value(s.lam, result.w)
         ok = [s for s in (a, b) if s.success]
         best = max(ok, key=lambda s: s.objective) if ok else min((a, b), key=lambda s: s.max_violation)
         notes = [f"{name}: {s.note}" for name, s in (("max lam_f", a), ("max lam_mu", b)) if s.note]
