@@ -19,6 +19,7 @@ import signal
 import sys
 import tempfile
 import time
+import warnings
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
@@ -1189,6 +1190,11 @@ def main(argv: list[str] | None = None) -> int:
     _check_command(parser, argv)
     args = parser.parse_args(argv)
     args.argv = argv
+    # Gymnasium warns on every make() of an id with a newer version; here the older versions are
+    # chosen on purpose (ValveTurn-v1 is the shipped agent's benchmark), so say nothing.
+    warnings.filterwarnings(
+        "ignore", message=r".*The environment uvms_gym/\S+ is out of date", category=DeprecationWarning
+    )
     try:
         for flag, kind in getattr(args, "outputs", {}).items():
             value = getattr(args, flag, None)
