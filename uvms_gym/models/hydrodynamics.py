@@ -152,6 +152,7 @@ class Hydrodynamics:
 
     def coupled_damping(self, nu: list[float]) -> list[float]:
         """``-(D_l nu + D_q (|nu| * nu))``, the body-frame damping wrench of full 6x6 matrices."""
+        assert self._d_full is not None, "coupled_damping needs the full matrices (a coupled spec)"
         D_l, D_q = self._d_full
         x = np.asarray(nu, dtype=float)
         return (-(D_l @ x + D_q @ (np.abs(x) * x))).tolist()

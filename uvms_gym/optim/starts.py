@@ -212,6 +212,7 @@ def geometric_start(problem, pose, *, w=None, force_axis=None, moment_axis=None)
             best = (bad, eta, q, J, R_E, g)
         if bad == 0.0:
             break
+    assert best is not None  # postures() yields at least the mid-range posture
     _, eta, q, J, R_E, g = best
     eta = clear.repair(eta)
     task = Task(
