@@ -13,7 +13,7 @@ import importlib as _importlib
 import os as _os
 from typing import Any
 
-__version__ = "0.2.0"  # the one place the version is written: pyproject.toml reads it, CHANGELOG.md records it
+__version__ = "0.3.0"  # the one place the version is written: pyproject.toml reads it, CHANGELOG.md records it
 
 # Offscreen rendering on a headless machine: OSMesa unless the user chose a backend.
 if "MUJOCO_GL" not in _os.environ and not _os.environ.get("DISPLAY"):
