@@ -150,11 +150,81 @@ def _independent(A: np.ndarray, order: np.ndarray) -> np.ndarray:
     return np.sort(np.array(keep, dtype=int))
 
 
+def _null_multipliers(A: np.ndarray) -> np.ndarray:
+    """A basis (columns) of the multiplier directions n with A^T n = 0: the dependencies of A's rows.
+
+    Rank from the singular values of the row-normalised A (a gap-free greedy test can keep a row
+    whose distance to the others' span is ~TOL_INDEPENDENT and produce meaningless multipliers).
+    """
+    norms = np.maximum(np.linalg.norm(A, axis=1), 1e-300)
+    u, s, _ = np.linalg.svd(A / norms[:, None])
+    rank = int(np.sum(s > TOL_INDEPENDENT))
+    return u[:, rank:] / norms[:, None]  # (D A)^T u = 0  <=>  A^T (D u) = 0
+
+
+def _ratio_drops(mu: np.ndarray, n: np.ndarray, sign: np.ndarray) -> list[tuple[int, np.ndarray]]:
+    """Rows that can leave a dependent set while its multipliers keep their signs: (row, multipliers).
+
+    mu + t n fits the same gradient for every t (A^T n = 0). Moving t from 0 either way, the
+    first active inequality whose multiplier reaches zero bounds the step (the simplex ratio
+    test); that inequality, or an equality whose multiplier reaches zero before it, leaves the
+    set with multipliers that are sign-consistent, and the rows left keep A's span.
+    """
+    nn = n / max(float(np.max(np.abs(n))), 1e-300)
+    usable = np.abs(nn) > np.sqrt(TOL_INDEPENDENT)  # a row barely in the dependency: dropping it leaves U ill-posed
+    ineq = sign != 0
+    out: list[tuple[int, float, np.ndarray]] = []
+    for d in (nn, -nn):
+        toward = ineq & usable & (sign * d < 0)
+        t = np.full(mu.size, np.inf)
+        t[usable] = -mu[usable] / d[usable]
+        bound = float(np.min(t[toward])) if toward.any() else np.inf
+        for i in np.flatnonzero(usable & (t >= 0) & (t <= bound) & (toward | ~ineq)):
+            out.append((int(i), float(t[i]), d))
+    out.sort(key=lambda c: (sign[c[0]] == 0, abs(c[1])))  # inequalities first: equalities stay enforced
+    res: list[tuple[int, np.ndarray]] = []
+    for row, step, d in out:
+        m = mu + step * d
+        m[row] = 0.0
+        res.append((row, m))
+    return res
+
+
+def _sign_consistent_subsets(A: np.ndarray, mu: np.ndarray, sign: np.ndarray, limit: int = 6) -> list[np.ndarray]:
+    """Independent subsets of A's rows on which multipliers of the KKT point's signs exist.
+
+    At a degenerate vertex (more active rows than their rank) the multipliers form a polyhedron;
+    starting from the solver's sign-consistent ones, each dependent row is removed by a ratio
+    test (:func:`_ratio_drops`), which keeps the signs and the span. The first removal branches
+    over every admissible row (at most ``limit``); further ones take the first choice.
+    """
+    N = _null_multipliers(A)
+    if not N.shape[1]:
+        return []
+    out = []
+    for i, m in _ratio_drops(mu, N[:, -1], sign)[:limit]:
+        keep = np.delete(np.arange(A.shape[0]), i)
+        m = np.delete(m, i)
+        while keep.size:
+            N = _null_multipliers(A[keep])
+            if not N.shape[1]:
+                out.append(keep)
+                break
+            drops = _ratio_drops(m, N[:, -1], sign[keep])
+            if not drops:
+                break
+            j, m = drops[0]
+            keep, m = np.delete(keep, j), np.delete(m, j)
+    return out
+
+
 def _candidates(problem, k, x, lam_x, lam_g, tol_active, tol_mult):
     """Independent active subsets to try, as (active, sign, dropped names); or a KKT failure string.
 
     Dependent rows are dropped greedily: first keeping equalities and then inequalities by
     decreasing |multiplier|; if that leaves a flat direction, keeping the inequalities first.
+    At a degenerate vertex, where neither may admit sign-consistent multipliers, the subsets a
+    ratio test reaches from the point's own multipliers follow (:func:`_sign_consistent_subsets`).
     """
     tm = mult_tol(k["grad_f"], tol_mult)
     gr, gv, gs, gweak, gbad = active_rows(k["g"], problem.lbg, problem.ubg, lam_g, tol_active, tm)
@@ -167,10 +237,15 @@ def _candidates(problem, k, x, lam_x, lam_g, tol_active, tol_mult):
     )
     A = active_jacobian(k["jac_g"], gr, xr)
     sign_all = np.concatenate([gs, xs])
-    size = np.abs(np.concatenate([np.asarray(lam_g, float)[gr], np.asarray(lam_x, float)[xr]]))
+    mu = np.concatenate([np.asarray(lam_g, float)[gr], np.asarray(lam_x, float)[xr]])
+    size = np.abs(mu)
     kg, out, seen = gr.size, [], set()
-    for order in (np.lexsort((-size, sign_all != 0)), np.lexsort((-size, sign_all == 0))):
-        keep = _independent(A, order) if A.shape[0] else np.zeros(0, int)
+    greedy = [
+        _independent(A, order) if A.shape[0] else np.zeros(0, int)
+        for order in (np.lexsort((-size, sign_all != 0)), np.lexsort((-size, sign_all == 0)))
+    ]
+    for keep in greedy + (_sign_consistent_subsets(A, mu, sign_all) if A.shape[0] else []):
+        keep = np.sort(keep)
         if tuple(keep) in seen:
             continue
         seen.add(tuple(keep))
