@@ -2,9 +2,10 @@
 
 Where :func:`~uvms_gym.planning.kkt_sensitivities` reports every degeneracy, :func:`linearize`
 keeps what a tracker can still use at a KKT point: an independent subset of the active rows
-where LICQ fails, re-fitted multipliers, and a proximal term on zero-curvature directions. The
-resulting :class:`Linearization` holds U^-1 and S = -U^-1 V (eq. 3.82) and runs the chord-Newton
-corrector on them (compiled C through :mod:`._chord` when available, else numpy).
+where LICQ fails (at a degenerate vertex, one on which the multipliers keep their signs),
+re-fitted multipliers, and a proximal term on zero-curvature directions. The resulting
+:class:`Linearization` holds U^-1 and S = -U^-1 V (eq. 3.82) and runs the chord-Newton corrector
+on them (compiled C through :mod:`._chord` when available, else numpy).
 """
 
 from __future__ import annotations
@@ -171,7 +172,7 @@ def _ratio_drops(mu: np.ndarray, n: np.ndarray, sign: np.ndarray) -> list[tuple[
     set with multipliers that are sign-consistent, and the rows left keep A's span.
     """
     nn = n / max(float(np.max(np.abs(n))), 1e-300)
-    usable = np.abs(nn) > np.sqrt(TOL_INDEPENDENT)  # a row barely in the dependency: dropping it leaves U ill-posed
+    usable = np.abs(nn) > np.sqrt(TOL_INDEPENDENT)  # barely in the dependency: the rest stay nearly dependent
     ineq = sign != 0
     out: list[tuple[int, float, np.ndarray]] = []
     for d in (nn, -nn):
