@@ -84,12 +84,13 @@ def _path_rows(out: dict, names: tuple, fallback: bool) -> list[str]:
 
 def route_table(out: dict) -> str:
     """A Markdown table of the ``auto`` rows' paths (certified by the fast path vs fallbacks), "" if none."""
-    lines = _path_rows(out, ("interior", "ipopt", "multistart"), fallback=False)
+    lines = _path_rows(out, ("interior", "ipopt", "cold", "multistart"), fallback=False)
     if not lines:
         return ""
     head = [
-        "| start / solver | certified by the interior point (median time) | IPOPT fallback | multistart fallback |",
-        "|---|---:|---:|---:|",
+        "| start / solver | certified by the interior point (median time) | IPOPT fallback "
+        "| IPOPT from the cold start | multistart fallback |",
+        "|---|---:|---:|---:|---:|",
     ]
     return "\n".join(head + lines)
 
