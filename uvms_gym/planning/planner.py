@@ -441,7 +441,10 @@ def _plan_sensitivity(problem, poses, start, w, n_corr, solver, max_iter, result
                 step.time_s = time.perf_counter() - t0
                 result.steps.append(step)
                 continue
-            starts = learned + [pred, *_fallback_starts(tr.last)]
+            # A corrector that did not converge leaves a prediction whose multipliers are not to be
+            # trusted as a dual start: the last exact optimum (a nearby pose, its own duals) goes first.
+            trusted = not (note.startswith("corrector") or note == "non-finite prediction")
+            starts = learned + ([pred] if trusted else []) + _fallback_starts(tr.last) + ([] if trusted else [pred])
         sol = _exact(problem, pose, starts, solver, w, max_iter)
         why = tr.reset(sol, pose)
         if why:
