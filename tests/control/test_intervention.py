@@ -132,3 +132,32 @@ def test_intervene_passes_scene_and_policy_through_to_the_env_and_the_plan(tmp_p
     assert res["episodes"][0]["valve_friction"] == 1.25  # the env was built on the given scene
     assert res["meta"]["grasp"]["start"] == "policy"
     assert res["summary"]["success_rate"] == 1.0
+
+
+def test_set_point_rates_are_the_plans_motion_and_ignore_a_re_solve_step():
+    """The fed-forward rates of a plan: its linear, angular ({I}, at any roll and pitch) and joint velocity;
+    a one-step jump of the set-point (an exact re-solve) is not a velocity."""
+    from uvms_gym.control.intervention import _rates
+    from uvms_gym.geometry import matrix_to_rpy, rpy_to_matrix
+
+    dt, n = 0.02, 60
+    v, w, qd = np.array([0.1, -0.05, 0.02]), np.array([0.1, -0.2, 0.3]), np.array([0.4, -0.1])
+    R0 = rpy_to_matrix([0.3, -0.4, 1.0])
+    xs = []
+    for k in range(n):
+        t = k * dt
+        th = np.linalg.norm(w) * t
+        a = w / np.linalg.norm(w)
+        K = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
+        R = (np.eye(3) + np.sin(th) * K + (1 - np.cos(th)) * K @ K) @ R0  # rotating at w in {I}
+        xs.append(np.concatenate([v * t, matrix_to_rpy(R), qd * t]))
+    xs = np.array(xs)
+    xs[30:, 6:] += 0.05  # a re-solve steps the joints within one control step
+    r = _rates(xs, dt)
+    inner = slice(3, n - 3)
+    np.testing.assert_allclose(r[inner, :3], np.broadcast_to(v, (n - 6, 3)), atol=1e-9)
+    np.testing.assert_allclose(r[inner, 3:6], np.broadcast_to(w, (n - 6, 3)), atol=1e-6)
+    away = np.r_[3:27, 34 : n - 3]  # the joints away from the step: their rate exactly
+    np.testing.assert_allclose(r[away, 6:], np.broadcast_to(qd, (away.size, 2)), atol=1e-9)
+    assert np.all(np.abs(r[:, 6:]) <= np.abs(qd) + 1e-9)  # at the step no more than the plan's rate: no spike
+    np.testing.assert_array_equal(r[-1], 0.0)  # the plan ends at rest

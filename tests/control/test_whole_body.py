@@ -157,3 +157,49 @@ def test_the_arms_gains_stay_stable_at_the_configurations_the_plan_visits():
     checked = Gains.from_dynamics(sim, 0.02, configurations=[(level, later)])
     design = _arm_radius(sim, checked, level, start, 0.02)
     assert _arm_radius(sim, checked, level, later, 0.02) <= max(RHO_MAX, 1.0 - 0.5 * (1.0 - design)) + 1e-12
+
+
+def test_the_integrators_remove_an_offset_larger_than_their_band(spec, sim):
+    """A current whose drag exceeds Kp * INTEGRATION_BAND pushes the vehicle beyond the band; the integrators
+    still take it (at a bounded rate) and bring the vehicle back, instead of freezing with the PD's offset."""
+    from uvms_gym.control.whole_body import INTEGRATION_BAND
+
+    ctl = WholeBodyController(sim, dt=0.02)
+    eta, q = DEFAULT_START["girona500_arm5e"]
+    sim.reset_physics()
+    sim.set_state(eta, q)
+    sim.current = np.array([0.3, -0.3, 0.0])
+    sp = Setpoint(eta, q)
+    far = 0.0
+    for k in range(1000):  # 20 s at 50 Hz
+        sim.advance(ctl.command(sp).ctrl, 10)
+        if k < 250:
+            far = max(far, float(np.linalg.norm(sim.state()[0][:2] - eta[:2])))
+    sim.current = np.zeros(3)
+    assert far > 1.5 * INTEGRATION_BAND  # the current does push the vehicle beyond the band
+    assert np.linalg.norm(sim.state()[0][:3] - eta[:3]) < 0.005
+
+
+def _ramp_lag(sim, ctl, v: float, rate: bool) -> float:
+    """Distance between a set-point moving at ``v`` m/s along {I} y and the vehicle after 4 s of it."""
+    eta, q = DEFAULT_START["girona500_arm5e"]
+    sim.reset_physics()
+    sim.set_state(eta, q)
+    sim.current = np.zeros(3)
+    ctl.reset()
+    r = np.zeros(6 + sim.spec.n_joints)
+    r[1] = v
+    for k in range(200):  # 4 s at 50 Hz
+        e = eta + np.array([0.0, v * 0.02 * k, 0, 0, 0, 0])
+        sim.advance(ctl.command(Setpoint(e, q, rate=r if rate else None)).ctrl, 10)
+    return float(np.linalg.norm(sim.state()[0][:3] - (eta[:3] + [0.0, v * 0.02 * 200, 0.0])))
+
+
+def test_a_moving_set_point_is_tracked_without_the_derivative_lag(sim):
+    """With the set-point's rate fed forward the vehicle follows a plan moving at 5 cm/s; with the derivative
+    on the measured velocity alone it lags it by about (Kd + D) v / Kp."""
+    ctl = WholeBodyController(sim, dt=0.02)
+    v = 0.05
+    lag = max(ctl.gains.kd_v[:3] / ctl.gains.kp_v[:3]) * v  # the largest of the translational lags
+    assert _ramp_lag(sim, ctl, v, rate=False) > 0.3 * lag
+    assert _ramp_lag(sim, ctl, v, rate=True) < 0.1 * lag

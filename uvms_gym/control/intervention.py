@@ -12,7 +12,8 @@ and current randomisation) is driven by :class:`~uvms_gym.control.whole_body.Who
    optimum back to the start pose, so the path ends exactly at the planned configuration (the
    optimal set is not a point at w = 1). For ``nominal`` the same IK rule as the grasp
    configuration is applied along the path. The offset between the measured start and the
-   plan's first configuration fades out along the path's own time scaling;
+   plan's first configuration fades out along the path's own time scaling. Each set-point carries
+   its rate along the path (velocity feed-forward), so the vehicle does not lag the plan;
 3. **grasp**: the env's weld closes when the EE comes within its grasp tolerance;
 4. **turn**: the valve-axis rotation of the measured grasp pose is planned the same way (tracker
    or IK) and the set-point follows the *measured* valve angle; the valve is driven by a moment
@@ -39,7 +40,7 @@ import numpy as np
 
 from ..envs.valve_turn import StartConfigurationError, ValveTurnEnv
 from ..errors import UserInputError
-from ..geometry import matrix_to_rpy, rot_x
+from ..geometry import matrix_to_rpy, rot_x, rpy_to_matrix, so3_log
 from ..models.pinocchio_model import PinocchioModel
 from ..optim.problem import HoverProblem, Solution
 from ..planning import ee_path, plan, quintic
@@ -60,6 +61,7 @@ from .whole_body import Setpoint, WholeBodyController
 __all__ = ["InterventionOptions", "Intervention"]
 
 GAIN_CHECKS = 8  # configurations along the approach plan at which the controller's gains are checked
+RATE_WINDOW = 5  # control steps of the running median behind the set-point rates (rejects a 2-step excursion)
 
 
 @dataclass(frozen=True)
@@ -103,8 +105,8 @@ class _Run:
         self.sat_steps = 0
         self.frames: list = []
 
-    def setpoint(self, x: np.ndarray, lam=(0.0, 0.0)) -> Setpoint:
-        return Setpoint(eta=x[:6], q=x[6 : 6 + self.n], lam=np.asarray(lam, float))
+    def setpoint(self, x: np.ndarray, lam=(0.0, 0.0), rate: np.ndarray | None = None) -> Setpoint:
+        return Setpoint(eta=x[:6], q=x[6 : 6 + self.n], lam=np.asarray(lam, float), rate=rate)
 
     def step(self, sp: Setpoint):
         sim = self.sim
@@ -296,12 +298,14 @@ class Intervention:
         offset = np.concatenate([eta0, q0]) - xs[0]
         offset[5] = wrap_angle(float(offset[5]))
         fade = 1.0 - quintic(np.linspace(0.0, 1.0, n_app))
+        xs = xs + fade[:, None] * offset
+        rates = _rates(xs, dt)
 
-        # Approach, then wait at the path's end for the env's grasp.
+        # Approach, then wait at the path's end for the env's grasp (the set-point then holds still).
         k, n_wait, grasp_step, turned = 0, int(round(opt.grasp_wait / dt)), None, False
         while not run.info["grasped"] and not run.term and k < n_app + n_wait:
             i = min(k, n_app - 1)
-            run.step(run.setpoint(xs[i] + fade[i] * offset))
+            run.step(run.setpoint(xs[i], rate=rates[i] if k < n_app else None))
             k += 1
             if run.saturated_too_long:
                 run.stop = "saturation"
@@ -415,6 +419,36 @@ class Intervention:
         if cc < 1e-6:  # no lever: the force cannot help (e.g. along the roll axis)
             return 0.0
         return max(0.0, -float(C[:, 0] @ r) / cc)
+
+
+def _running_median(a: np.ndarray, window: int) -> np.ndarray:
+    """The running median of ``a`` along its rows over ``window`` (odd) rows, the ends held."""
+    h = window // 2
+    padded = np.pad(a, ((h, h), (0, 0)), mode="edge")
+    return np.median(np.lib.stride_tricks.sliding_window_view(padded, 2 * h + 1, axis=0), axis=-1)
+
+
+def _rates(xs: np.ndarray, dt: float, window: int = RATE_WINDOW) -> np.ndarray:
+    """The rates of a set-point sequence [eta, q] held ``dt`` each: [linear, angular velocity in {I}, qdot].
+
+    Forward differences (step k moves the set-point to step k + 1; the angular velocity from the
+    relative rotation of successive attitudes, exact at any roll and pitch), the last step at rest,
+    each through a running median over ``window`` steps: of the set-points first (an excursion onto
+    another branch and back, a flicker between two near optima), then of the differences (a step
+    onto another branch). The plan's exact re-solves make those within a control step; they are not
+    a motion the vehicle is to follow.
+    """
+    xs = np.asarray(xs, float).copy()
+    xs[:, 3:6] = np.unwrap(xs[:, 3:6], axis=0)
+    xs = _running_median(xs, window)
+    d = np.zeros_like(xs)
+    d[:-1, :3], d[:-1, 6:] = np.diff(xs[:, :3], axis=0) / dt, np.diff(xs[:, 6:], axis=0) / dt
+    Rs = [rpy_to_matrix(x[3:6]) for x in xs]
+    for k in range(len(xs) - 1):
+        d[k, 3:6] = so3_log(Rs[k + 1] @ Rs[k].T) / dt
+    out = _running_median(d, window)
+    out[-1] = 0.0
+    return out
 
 
 def _axis_rotation(axis: np.ndarray, angle: float) -> np.ndarray:

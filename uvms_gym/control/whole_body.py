@@ -9,7 +9,11 @@ At every control step (zero-order hold over the physics steps in between):
   tau_m = g_m + E_m lam + Kp_q (q_sp - q) + Ki_q int(...) - Kd_q qdot;
 * tau_v goes through :class:`~uvms_gym.control.allocation.ThrustAllocator` (bounded least squares
   within the thrust limits), joint torques are clipped to the motor limits, so the command never
-  exceeds an actuator limit. The integrators stop while anything saturates (anti-windup).
+  exceeds an actuator limit. The integrators stop while anything saturates (anti-windup) and take
+  errors clipped to ``INTEGRATION_BAND`` (a bounded rate);
+* a set-point moving along a plan carries its rate (:attr:`Setpoint.rate`): fed forward as
+  (Kd + D) nu_sp, so the derivative acts on the error's rate and the loop tracks the plan without
+  the lag (Kd + D) v / Kp of a derivative on the measured velocity alone.
 
 Gains act per body axis and joint, placed from the platform's own inertia, damping and actuator
 limits (:meth:`Gains.from_dynamics`, the env's pole placement), so they grow with a heavier
@@ -33,7 +37,7 @@ from .allocation import Allocation, ThrustAllocator
 
 __all__ = ["Gains", "Setpoint", "Command", "WholeBodyController", "actuator_limits", "command_fractions"]
 
-INTEGRATION_BAND = 0.02  # m or rad: errors beyond this are not integrated
+INTEGRATION_BAND = 0.02  # m or rad: the integrators take errors clipped to this (a bounded rate, never a freeze)
 LEAD_POSITION = 0.3  # m, a position error that may use a DOF's whole capacity (the gains' saturation bound)
 LEAD_ANGLE = 0.5  # rad, the same for attitude errors
 LEAD_JOINT = 0.25  # rad, the same for joint errors (the arm holds a grasp: stiffer than the vehicle)
@@ -149,6 +153,9 @@ class Setpoint:
     eta: np.ndarray  # (6,) vehicle pose [x y z roll pitch yaw]; roll/pitch are targets only where actuated
     q: np.ndarray  # (n,)
     lam: np.ndarray = field(default_factory=lambda: np.zeros(2))  # [lam_f, lam_mu] >= 0 along the task axes
+    # (6 + n,) the set-point's own rate where it moves along a plan: [linear, angular velocity in {I}, qdot];
+    # None holds it still. Fed forward so that a moving set-point is tracked without the lag (Kd + D) v / Kp.
+    rate: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -204,6 +211,8 @@ class WholeBodyController:
         reach = np.linalg.norm(self.allocator.P, axis=0)
         self.actuated_axes = reach > 0.5
         self._q_lo, self._q_hi = spec.arm.joint_lower, spec.arm.joint_upper
+        # Linear damping per DOF (the vehicle's hydrodynamic, the joints' own): what moving at a rate costs.
+        self._damping = np.r_[spec.vehicle.linear_damping, sim.model.dof_damping[sim.dof_joints]]
         self.compensate_unactuated = bool(compensate_unactuated)
         U, sv, _ = np.linalg.svd(spec.thrusters.tcm)
         rank = self.allocator.rank
@@ -254,6 +263,11 @@ class WholeBodyController:
         nu = np.where(self.actuated_axes, zeta[:6], 0.0)
         tau_v = ff[:6] + gn.kp_v * e + np.clip(gn.ki_v * self._iv, -gn.i_limit_v, gn.i_limit_v) - gn.kd_v * nu
         tau_m = ff[6:] + gn.kp_q * eq + np.clip(gn.ki_q * self._iq, -gn.i_limit_q, gn.i_limit_q) - gn.kd_q * zeta[6:]
+        if sp.rate is not None:  # velocity feed-forward: damp the error's rate, not the motion the plan asks for
+            rate = np.asarray(sp.rate, float)
+            nu_sp = np.where(self.actuated_axes, np.r_[R.T @ rate[:3], R.T @ rate[3:6]], 0.0)
+            tau_v = tau_v + (gn.kd_v + self._damping[:6]) * nu_sp
+            tau_m = tau_m + (gn.kd_q + self._damping[6:]) * rate[6:]
 
         alloc = self.allocator.allocate(tau_v)
         lo, hi = self.ctrl_lo[self.p :], self.ctrl_hi[self.p :]
@@ -261,9 +275,10 @@ class WholeBodyController:
         clipped = bool(np.any(np.abs(joints - tau_m) > 1e-9))
         saturated = (not alloc.exact) or clipped
         if integrate and not saturated:  # anti-windup: integrate only what the actuators can still deliver,
-            # and only near the set-point (a large transient error is the PD's job, not a bias to learn)
-            self._iv += self.dt * np.where(np.abs(e) < INTEGRATION_BAND, e, 0.0)
-            self._iq += self.dt * np.where(np.abs(eq) < INTEGRATION_BAND, eq, 0.0)
+            # and a large error at a bounded rate (a transient is the PD's job, not a bias to learn); a
+            # freeze beyond the band instead would leave any offset above Kp * band (a current) for good
+            self._iv += self.dt * np.clip(e, -INTEGRATION_BAND, INTEGRATION_BAND)
+            self._iq += self.dt * np.clip(eq, -INTEGRATION_BAND, INTEGRATION_BAND)
         ctrl = np.clip(np.concatenate([alloc.thrust, joints]), self.ctrl_lo, self.ctrl_hi)
         tf, jf = command_fractions(ctrl, self.ctrl_lo, self.ctrl_hi, self.p)
         return Command(ctrl, tau_v, alloc, tau_m, saturated, tf, jf)
