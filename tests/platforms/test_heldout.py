@@ -7,9 +7,8 @@ import numpy as np
 import pytest
 
 import uvms_gym
-from tests.conftest import random_configurations
+from tests.models.test_agreement import _three_models_agree as three_models_agree
 from tests.platforms import held_out_distribution, held_out_scene, held_out_spec
-from uvms_gym.geometry import ee_transform, link_points, transform
 from uvms_gym.models.casadi_model import CasadiModel
 from uvms_gym.models.mujoco_model import MujocoModel
 from uvms_gym.models.pinocchio_model import numeric_model
@@ -46,22 +45,8 @@ def test_held_out_platform_loads_whole(held_out):
 @pytest.mark.parametrize("which", ["held_out", "rexrov2_oberon7"])
 def test_three_models_agree_with_a_tool_offset(which, held_out):
     spec = held_out if which == "held_out" else uvms_gym.load_spec("rexrov2_oberon7")
-    cm, pm, mm = CasadiModel(spec), numeric_model(spec), MujocoModel(spec, scene=None)
-    T_nE = ee_transform(spec)
-    for eta, q in random_configurations(spec, 50, seed=7):
-        p_ref, R_ref = pm.fk(eta, q)
-        J_ref, g_ref = pm.jacobian(eta, q), pm.restoring(eta, q)
-        # the EE is the tip frame {n} moved by the spec's tool offset
-        tip = transform(R_ref, p_ref) @ np.linalg.inv(T_nE)
-        np.testing.assert_allclose(tip[:3, 3], link_points(spec, eta, q)[-1], atol=1e-9)
-        for m in (cm, mm):
-            p, R = m.fk(eta, q)
-            np.testing.assert_allclose(p, p_ref, atol=1e-9)
-            np.testing.assert_allclose(R, R_ref, atol=1e-9)
-            np.testing.assert_allclose(m.jacobian(eta, q), J_ref, atol=1e-9)
-            np.testing.assert_allclose(m.restoring(eta, q), g_ref, atol=1e-9)
-    for m in (cm, pm, mm):
-        np.testing.assert_allclose(m.tcm, spec.thrusters.tcm, atol=1e-12)
+    assert np.linalg.norm(spec.arm.ee_translation) > 0  # what the agreement's EE check must handle
+    three_models_agree(spec, (CasadiModel(spec), numeric_model(spec), MujocoModel(spec, scene=None)))
 
 
 def test_rexrov2_thrusters_are_the_published_allocation():
